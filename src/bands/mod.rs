@@ -1,0 +1,1 @@
+//! Band specs, reconstruction from selected levels, areal parameters.

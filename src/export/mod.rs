@@ -1,0 +1,1 @@
+//! Binary PLY output and summary.json.

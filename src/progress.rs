@@ -1,0 +1,1 @@
+//! Progress events the library reports; the CLI decides how to show them.

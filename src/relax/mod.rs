@@ -1,0 +1,1 @@
+//! The level operator and the streamed decomposition.

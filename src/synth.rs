@@ -1,0 +1,1 @@
+//! The paper's test surfaces (section 6.1).
