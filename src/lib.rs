@@ -4,6 +4,7 @@
 pub mod bands;
 pub mod export;
 pub mod import;
+pub mod info;
 pub mod mesh;
 pub mod progress;
 pub mod relax;

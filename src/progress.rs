@@ -1,1 +1,21 @@
 //! Progress events the library reports; the CLI decides how to show them.
+//! The library never prints.
+
+/// Receives progress events. Every method has a do-nothing default.
+pub trait Progress: Sync {
+    /// A named stage begins ("read", "weights", "write store", "bands", ...).
+    fn stage(&self, _name: &str) {}
+    /// Level `level` of `last` begins; it will report `frames` frames.
+    fn level_start(&self, _level: u32, _last: u32, _frames: usize) {}
+    /// One frame of the current level is done.
+    fn frame_done(&self) {}
+    /// Level `level` finished in `secs` seconds, its detail file `bytes` long.
+    fn level_done(&self, _level: u32, _last: u32, _secs: f64, _bytes: u64) {}
+    /// Something worth telling the user that is not an error.
+    fn note(&self, _msg: &str) {}
+}
+
+/// Reports nothing.
+pub struct Silent;
+
+impl Progress for Silent {}

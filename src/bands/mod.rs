@@ -1,1 +1,332 @@
-//! Band specs, reconstruction from selected levels, areal parameters.
+//! `bands`: band specs, reconstruction of each band from only the levels it
+//! selects, and the area-weighted areal parameters of its height.
+
+pub mod params;
+pub mod spec;
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+pub use params::{ArealParams, Moments};
+pub use spec::{Band, SpecError, default_bands, parse_band, resolve_bands};
+
+use crate::export::{ExportError, PlyOut};
+use crate::progress::Progress;
+use crate::store::level::LevelFile;
+use crate::store::{Field, HEADER_LEN, MappedMut, Store, StoreError, ValuesFile, write_atomic};
+
+#[derive(Debug, thiserror::Error)]
+pub enum BandsError {
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error(transparent)]
+    Export(#[from] ExportError),
+    #[error("{}: store is not decomposed yet (no levels/approx.mb); run `meshbands decompose {}` first", path.display(), path.display())]
+    NotDecomposed { path: PathBuf },
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct BandsConfig {
+    /// `NAME=SPEC` arguments; empty means the default split.
+    pub bands: Vec<String>,
+    pub threads: Option<usize>,
+}
+
+/// What `bands` wrote, as also written to `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub store: String,
+    pub levels: u32,
+    pub field: String,
+    pub vertices: u64,
+    pub bands: Vec<BandSummary>,
+    pub unused_levels: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BandSummary {
+    pub name: String,
+    pub spec: String,
+    pub levels: Vec<u32>,
+    pub approx: bool,
+    pub file: String,
+    /// What the parameters describe: the band's `height` (detail-only
+    /// bands), or the height of its detail part over the form (bands with
+    /// `approx`); `None` for the approximation alone.
+    pub height_of: Option<String>,
+    pub area: f64,
+    pub parameters: Option<ArealParams>,
+}
+
+/// Per-band output of one frame, in store order.
+struct FrameOut {
+    rows: Vec<f64>,
+    moments: Vec<Moments>,
+}
+
+/// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
+pub fn bands(root: &Path, out: &Path, cfg: &BandsConfig, progress: &dyn Progress) -> Result<Summary, BandsError> {
+    let store = Store::open(root)?;
+    let paths = &store.paths;
+    if !paths.approx().exists() {
+        return Err(BandsError::NotDecomposed {
+            path: root.to_path_buf(),
+        });
+    }
+    let approx = ValuesFile::open(&paths.approx())?;
+    let have = approx.level;
+    let (bands, unused) = resolve_bands(&cfg.bands, have)?;
+    // Open (and so check) every selected level before writing anything.
+    let mut needed: Vec<u32> = bands.iter().flat_map(|b| b.levels.iter().copied()).collect();
+    needed.sort_unstable();
+    needed.dedup();
+    let levels: Vec<LevelFile> = needed
+        .iter()
+        .map(|&l| LevelFile::open(&paths.level(l)))
+        .collect::<Result<_, _>>()?;
+    let n = store.vertex_count();
+    let width = store.width();
+    for lf in &levels {
+        if lf.shape.rows != n as u64 || lf.shape.width as usize != width {
+            return Err(StoreError::Corrupt {
+                path: lf.path().to_path_buf(),
+                msg: "byte 16: level shape differs from the store".into(),
+            }
+            .into());
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
+
+    let threads = cfg.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| StoreError::io(out, std::io::Error::other(e.to_string())))?;
+
+    progress.stage("form normals");
+    let form = FormGeometry::build(&store, &approx, out)?;
+
+    let xyz = store.manifest.field == Field::Xyz;
+    let field_name = match &store.manifest.field {
+        Field::Xyz => "xyz".to_string(),
+        Field::Scalar(s) => s.clone(),
+    };
+    let props_of = |b: &Band| -> Vec<String> {
+        let mut p: Vec<String> = vec!["x".into(), "y".into(), "z".into()];
+        match (xyz, b.approx) {
+            (true, false) => p.extend(["dx", "dy", "dz", "height"].map(String::from)),
+            (true, true) => {}
+            (false, _) => p.push(field_name.clone()),
+        }
+        p
+    };
+    let props: Vec<Vec<String>> = bands.iter().map(props_of).collect();
+    let mut outs = Vec::with_capacity(bands.len());
+    for (b, p) in bands.iter().zip(&props) {
+        let names: Vec<&str> = p.iter().map(|s| s.as_str()).collect();
+        let comments = vec![
+            format!("meshbands {} band {}", env!("CARGO_PKG_VERSION"), b),
+            format!("store {}", root.display()),
+        ];
+        outs.push(PlyOut::create(&out.join(format!("{}.ply", b.name)), n, &names, store.faces(), &comments)?);
+    }
+
+    progress.stage("bands");
+    let frame_rows = levels.first().map_or(crate::relax::FRAME_ROWS, |l| l.shape.frame_rows) as usize;
+    let frames = n.div_ceil(frame_rows);
+    let window = 2 * threads.max(1);
+    let origin = store.manifest.origin;
+    let positions = store.positions();
+    let approx_v = approx.values();
+    let s2i = store.store_to_input();
+    let form_g = form.data();
+    let mut totals = vec![Moments::default(); bands.len()];
+    for w0 in (0..frames).step_by(window) {
+        let w1 = (w0 + window).min(frames);
+        let results: Vec<Result<FrameOut, StoreError>> = pool.install(|| {
+            (w0..w1)
+                .into_par_iter()
+                .map(|f| {
+                    let r0 = f * frame_rows;
+                    let r1 = (r0 + frame_rows).min(n);
+                    band_frame(&bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions, approx_v, form_g)
+                })
+                .collect()
+        });
+        for (k, res) in results.into_iter().enumerate() {
+            let fo = res?;
+            let r0 = (w0 + k) * frame_rows;
+            let r1 = (r0 + frame_rows).min(n);
+            let mut at = 0;
+            for (bi, o) in outs.iter_mut().enumerate() {
+                let p = props[bi].len();
+                let table = o.vertices_mut();
+                let rows = &fo.rows[at..at + (r1 - r0) * p];
+                for (r, row) in rows.chunks_exact(p).enumerate() {
+                    let dst = s2i[r0 + r] as usize * p;
+                    table[dst..dst + p].copy_from_slice(row);
+                }
+                at += (r1 - r0) * p;
+                totals[bi].merge(&fo.moments[bi]);
+            }
+            progress.frame_done();
+        }
+    }
+    drop(form);
+
+    let mut summary = Summary {
+        store: root.to_string_lossy().into_owned(),
+        levels: have,
+        field: field_name,
+        vertices: n as u64,
+        bands: Vec::new(),
+        unused_levels: unused,
+    };
+    for ((b, o), m) in bands.iter().zip(outs).zip(&totals) {
+        o.finish()?;
+        let height_of = match (b.levels.is_empty(), b.approx) {
+            (true, _) => None,
+            (false, false) => Some(if xyz { "height".into() } else { b.name.clone() }),
+            (false, true) => Some("detail part over the form".into()),
+        };
+        summary.bands.push(BandSummary {
+            name: b.name.clone(),
+            spec: b.spec(),
+            levels: b.levels.clone(),
+            approx: b.approx,
+            file: format!("{}.ply", b.name),
+            parameters: height_of.as_ref().and_then(|_| m.params()),
+            height_of,
+            area: m.area,
+        });
+    }
+    let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
+    write_atomic(&out.join("summary.json"), &json)?;
+    Ok(summary)
+}
+
+/// Computes one frame of every band: output rows (the PLY vertex rows of
+/// each band, concatenated band after band) and partial moments.
+#[allow(clippy::too_many_arguments)]
+fn band_frame(
+    bands: &[Band],
+    needed: &[u32],
+    levels: &[LevelFile],
+    props: &[Vec<String>],
+    r0: usize,
+    r1: usize,
+    width: usize,
+    xyz: bool,
+    origin: [f64; 3],
+    positions: &[f64],
+    approx: &[f64],
+    form: &[f64],
+) -> Result<FrameOut, StoreError> {
+    let m = r1 - r0;
+    let mut acc = vec![0.0; bands.len() * m * width];
+    let mut buf = vec![0.0; m * width];
+    let mut scratch = Vec::new();
+    // Levels ascending, each added to every band that selects it: a fixed
+    // summation order, whatever the threads.
+    for (li, &level) in needed.iter().enumerate() {
+        let frame = r0 / levels[li].shape.frame_rows as usize;
+        levels[li].read_frame(frame, &mut scratch, &mut buf)?;
+        for (bi, b) in bands.iter().enumerate() {
+            if b.levels.contains(&level) {
+                let a = &mut acc[bi * m * width..(bi + 1) * m * width];
+                a.iter_mut().zip(&buf).for_each(|(x, d)| *x += d);
+            }
+        }
+    }
+    let total_rows: usize = props.iter().map(|p| p.len() * m).sum();
+    let mut rows = Vec::with_capacity(total_rows);
+    let mut moments = vec![Moments::default(); bands.len()];
+    for (bi, b) in bands.iter().enumerate() {
+        let a = &acc[bi * m * width..(bi + 1) * m * width];
+        for r in 0..m {
+            let i = r0 + r;
+            let d = &a[r * width..(r + 1) * width];
+            let (nrm, area) = (&form[4 * i..4 * i + 3], form[4 * i + 3]);
+            let height = if xyz { d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2] } else { d[0] };
+            if xyz {
+                let base = &approx[i * 3..i * 3 + 3];
+                if b.approx {
+                    rows.extend((0..3).map(|c| base[c] + d[c] + origin[c]));
+                } else {
+                    rows.extend((0..3).map(|c| base[c] + origin[c]));
+                    rows.extend_from_slice(d);
+                    rows.push(height);
+                }
+            } else {
+                rows.extend((0..3).map(|c| positions[i * 3 + c] + origin[c]));
+                rows.push(if b.approx { approx[i] + d[0] } else { d[0] });
+            }
+            if !b.levels.is_empty() {
+                moments[bi].add(height, area);
+            }
+        }
+    }
+    Ok(FrameOut { rows, moments })
+}
+
+/// Unit area-weighted vertex normals and vertex areas (a third of the
+/// incident triangle areas) of the form surface, in a scratch file mapped in
+/// the output directory so that memory does not grow with the mesh.
+struct FormGeometry {
+    map: MappedMut,
+    n: usize,
+}
+
+impl FormGeometry {
+    fn build(store: &Store, approx: &ValuesFile, out: &Path) -> Result<FormGeometry, StoreError> {
+        let n = store.vertex_count();
+        let path = out.join(format!(".form-geometry.tmp-{}", std::process::id()));
+        let mut map = MappedMut::create(&path, HEADER_LEN + 32 * n)?;
+        // Unlinked at once: the map keeps the pages, nothing is left behind
+        // if the process dies.
+        let _ = std::fs::remove_file(&path);
+        let surface: &[f64] = match store.manifest.field {
+            Field::Xyz => approx.values(),
+            Field::Scalar(_) => store.positions(),
+        };
+        let i2s = store.input_to_store();
+        let g = map.f64s_mut(HEADER_LEN, 4 * n);
+        g.iter_mut().for_each(|x| *x = 0.0);
+        let p = |v: u32| -> [f64; 3] {
+            let s = i2s[v as usize] as usize;
+            [surface[3 * s], surface[3 * s + 1], surface[3 * s + 2]]
+        };
+        store.faces().for_each_triangle(|_, [a, b, c]| {
+            let (pa, pb, pc) = (p(a), p(b), p(c));
+            let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
+            let v = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
+            let cr = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
+            for vtx in [a, b, c] {
+                let s = i2s[vtx as usize] as usize;
+                for k in 0..3 {
+                    g[4 * s + k] += cr[k];
+                }
+                g[4 * s + 3] += area / 3.0;
+            }
+        });
+        for row in g.chunks_exact_mut(4) {
+            let len = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
+            if len > 0.0 {
+                row[0] /= len;
+                row[1] /= len;
+                row[2] /= len;
+            }
+        }
+        Ok(FormGeometry { map, n })
+    }
+
+    /// Rows of (nx, ny, nz, area), store order.
+    fn data(&self) -> &[f64] {
+        self.map.f64s(HEADER_LEN, 4 * self.n)
+    }
+}

@@ -1,1 +1,47 @@
 //! Binary PLY output and summary.json.
+
+mod ply;
+
+pub use ply::*;
+
+use std::path::PathBuf;
+
+/// Errors of writing an output file. Every variant names the file being written.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A PLY face list stores its length in a `uchar`.
+    #[error("{}: face {face} has {corners} corners, more than the 255 a ply face can hold", path.display())]
+    FaceTooLarge {
+        path: PathBuf,
+        face: usize,
+        corners: usize,
+    },
+    /// A face refers to a vertex that is not written (or past the `int` range).
+    #[error("{}: face {face} refers to vertex {index}, but there are {vertex_count} vertices", path.display())]
+    FaceIndex {
+        path: PathBuf,
+        face: usize,
+        index: u32,
+        vertex_count: usize,
+    },
+    /// A property name that is empty, contains whitespace or non-ASCII, or repeats.
+    #[error("{}: invalid or repeated vertex property name {name:?}", path.display())]
+    PropertyName { path: PathBuf, name: String },
+    /// A header comment that would break the header (it contains a line break).
+    #[error("{}: comment {index} contains a line break", path.display())]
+    Comment { path: PathBuf, index: usize },
+    /// A per-vertex column whose length is not the vertex count.
+    #[error("{}: property {name:?} has {len} values, expected {expected}", path.display())]
+    ColumnLength {
+        path: PathBuf,
+        name: String,
+        len: usize,
+        expected: usize,
+    },
+}

@@ -1,2 +1,671 @@
-//! Format detection and the common validation of every reader's output.
-//! (Owned by the reader work; see ARCHITECTURE.md.)
+//! Reading a mesh file: format detection, the common validation of every
+//! reader's output, and welding of coincident vertices.
+//!
+//! The readers (`ply`, `stl`, `obj`, `off`) only parse; everything that holds
+//! for every format (no NaN, indices in range, faces of 3+ corners, a non-empty
+//! mesh) is checked here once, after any reader.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::hash::{BuildHasherDefault, Hash, Hasher};
+use std::ops::Deref;
+use std::path::Path;
+
+use memmap2::Mmap;
+
+use super::{ImportError, Place, obj, off, ply, stl};
+use crate::mesh::Mesh;
+
+/// When to merge vertices whose coordinates are exactly equal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Weld {
+    /// Weld STL only: STL repeats every vertex once per facet.
+    #[default]
+    Auto,
+    /// Weld every format.
+    Always,
+    /// Never weld, not even STL.
+    Never,
+}
+
+/// What to read besides positions and faces, and whether to weld.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// A per-vertex scalar property to read into [`Mesh::field`] (PLY only).
+    /// `None` reads positions and faces only.
+    pub field: Option<String>,
+    pub weld: Weld,
+}
+
+/// Reads a PLY, STL, OBJ or OFF file into a validated [`Mesh`].
+///
+/// The format is found from the content (PLY and OFF magic, binary STL size,
+/// ASCII STL `solid`/`facet`), else from the extension. Positions and faces
+/// keep the file's order; polygons stay polygons. With welding (see [`Weld`]),
+/// vertices with equal coordinates (`-0.0 == 0.0`) become one, numbered in
+/// order of first appearance; the field keeps the first vertex's value.
+///
+/// Every error names the file and the place (line, byte, face or vertex).
+pub fn read_mesh(path: &Path, opts: &ReadOptions) -> Result<Mesh, ImportError> {
+    let bytes = load(path)?;
+    read_bytes(path, &bytes, opts)
+}
+
+/// The formats [`read_mesh`] tells apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Format {
+    Ply,
+    StlBinary,
+    StlAscii,
+    Obj,
+    Off,
+}
+
+impl Format {
+    fn name(self) -> &'static str {
+        match self {
+            Format::Ply => "PLY",
+            Format::StlBinary | Format::StlAscii => "STL",
+            Format::Obj => "OBJ",
+            Format::Off => "OFF",
+        }
+    }
+}
+
+/// [`read_mesh`] on bytes already in memory (`path` names them in errors).
+pub(super) fn read_bytes(
+    path: &Path,
+    data: &[u8],
+    opts: &ReadOptions,
+) -> Result<Mesh, ImportError> {
+    let format = detect(path, data)?;
+    if let Some(name) = &opts.field
+        && format != Format::Ply
+    {
+        let msg = format!(
+            "field `{name}` requested, but {} files have no vertex properties (only PLY has)",
+            format.name()
+        );
+        return Err(ImportError::invalid(path, Place::File, msg));
+    }
+    let mut mesh = match format {
+        Format::Ply => ply::read(path, data, opts.field.as_deref())?,
+        Format::StlBinary => stl::read_binary(path, data)?,
+        Format::StlAscii => stl::read_ascii(path, data)?,
+        Format::Obj => obj::read(path, data)?,
+        Format::Off => off::read(path, data)?,
+    };
+    validate(path, &mesh)?;
+    let is_stl = matches!(format, Format::StlBinary | Format::StlAscii);
+    if opts.weld == Weld::Always || (opts.weld == Weld::Auto && is_stl) {
+        weld(&mut mesh);
+    }
+    Ok(mesh)
+}
+
+/// Content first, then extension.
+fn detect(path: &Path, data: &[u8]) -> Result<Format, ImportError> {
+    if data.starts_with(b"ply\n") || data.starts_with(b"ply\r\n") {
+        return Ok(Format::Ply);
+    }
+    if off::has_magic(data) {
+        return Ok(Format::Off);
+    }
+    if stl::is_binary(data) {
+        return Ok(Format::StlBinary);
+    }
+    if stl::is_ascii(data) {
+        return Ok(Format::StlAscii);
+    }
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        // The PLY reader reports the missing magic line.
+        "ply" => Ok(Format::Ply),
+        "stl" if stl::looks_ascii(data) => Ok(Format::StlAscii),
+        // The binary reader says how the size disagrees with the facet count.
+        "stl" => Ok(Format::StlBinary),
+        "obj" => Ok(Format::Obj),
+        // OFF's header keyword is optional.
+        "off" => Ok(Format::Off),
+        _ if obj::looks_like_obj(data) => Ok(Format::Obj),
+        _ => Err(ImportError::invalid(
+            path,
+            Place::File,
+            "not a mesh file (expected PLY, STL, OBJ or OFF)",
+        )),
+    }
+}
+
+/// The largest vertex count a `u32` face index can address.
+pub(super) const MAX_VERTICES: u64 = u32::MAX as u64 + 1;
+
+/// Checks what every reader's output must satisfy.
+fn validate(path: &Path, mesh: &Mesh) -> Result<(), ImportError> {
+    let bad = |place, msg: String| ImportError::invalid(path, place, msg);
+    let nv = mesh.positions.len();
+    if nv == 0 {
+        return Err(bad(Place::File, "no vertices".into()));
+    }
+    if nv as u64 > MAX_VERTICES {
+        return Err(bad(
+            Place::File,
+            format!("{nv} vertices, at most {MAX_VERTICES} are supported"),
+        ));
+    }
+    if mesh.faces.is_empty() {
+        return Err(bad(Place::File, "no faces".into()));
+    }
+    for (i, p) in mesh.positions.iter().enumerate() {
+        if !p.iter().all(|c| c.is_finite()) {
+            let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
+            return Err(bad(Place::Vertex(i as u64), msg));
+        }
+    }
+    if let Some((name, values)) = &mesh.field {
+        if values.len() != nv {
+            let msg = format!(
+                "field `{name}` has {} values for {nv} vertices",
+                values.len()
+            );
+            return Err(bad(Place::File, msg));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            let msg = format!("field `{name}` is {}, not a finite number", values[i]);
+            return Err(bad(Place::Vertex(i as u64), msg));
+        }
+    }
+    let faces = &mesh.faces;
+    for (f, w) in faces.offsets.windows(2).enumerate() {
+        let corners = usize::try_from(w[0])
+            .ok()
+            .zip(usize::try_from(w[1]).ok())
+            .and_then(|(a, b)| faces.indices.get(a..b))
+            .ok_or_else(|| bad(Place::Face(f as u64), "corrupt face list".into()))?;
+        if corners.len() < 3 {
+            let msg = format!("{} corners, a face needs at least 3", corners.len());
+            return Err(bad(Place::Face(f as u64), msg));
+        }
+        if let Some(&ix) = corners.iter().find(|&&ix| ix as usize >= nv) {
+            return Err(index_out_of_range(path, f as u64, ix.into(), nv as u64));
+        }
+    }
+    Ok(())
+}
+
+/// The error of a face corner `index` that is not a vertex of `vertex_count`.
+pub(super) fn index_out_of_range(
+    path: &Path,
+    face: u64,
+    index: i64,
+    vertex_count: u64,
+) -> ImportError {
+    let msg = format!("vertex index {index} out of range ({vertex_count} vertices)");
+    ImportError::invalid(path, Place::Face(face), msg)
+}
+
+/// Merges vertices with equal coordinates (`-0.0` equal to `0.0`), numbering the
+/// survivors in order of first appearance and remapping faces and field.
+fn weld(mesh: &mut Mesh) {
+    let n = mesh.positions.len();
+    let mut first: HashMap<Key, u32, BuildHasherDefault<KeyHasher>> =
+        HashMap::with_capacity_and_hasher(n, Default::default());
+    let mut remap = Vec::with_capacity(n);
+    let mut positions = Vec::with_capacity(n);
+    let mut kept = Vec::with_capacity(n);
+    for (i, p) in mesh.positions.iter().enumerate() {
+        // Adding +0.0 turns -0.0 into +0.0 and leaves every other value alone.
+        let key = Key(p.map(|c| (c + 0.0).to_bits()));
+        let next = positions.len() as u32;
+        let id = *first.entry(key).or_insert(next);
+        if id == next {
+            positions.push(*p);
+            kept.push(i);
+        }
+        remap.push(id);
+    }
+    if positions.len() == n {
+        return;
+    }
+    for ix in &mut mesh.faces.indices {
+        *ix = remap[*ix as usize];
+    }
+    if let Some((_, values)) = &mut mesh.field {
+        *values = kept.iter().map(|&i| values[i]).collect();
+    }
+    mesh.positions = positions;
+}
+
+/// The bit patterns of a position's coordinates.
+#[derive(PartialEq, Eq)]
+struct Key([u64; 3]);
+
+impl Hash for Key {
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        for &c in &self.0 {
+            state.write_u64(c);
+        }
+    }
+}
+
+/// A fast hasher for [`Key`]: multiply-rotate per word, then a full avalanche
+/// (f32 coordinates converted to f64 have 29 zero low bits, which a plain
+/// multiplicative hash would keep zero).
+#[derive(Default)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+
+    fn finish(&self) -> u64 {
+        // The murmur3 finaliser.
+        let mut h = self.0;
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xff51_afd7_ed55_8ccd);
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xc4ce_b9fe_1a85_ec53);
+        h ^ (h >> 33)
+    }
+}
+
+/// The bytes of an input file.
+enum FileBytes {
+    Mapped(Mmap),
+    Owned(Vec<u8>),
+}
+
+impl Deref for FileBytes {
+    type Target = [u8];
+
+    fn deref(&self) -> &[u8] {
+        match self {
+            FileBytes::Mapped(m) => m,
+            FileBytes::Owned(v) => v,
+        }
+    }
+}
+
+/// Maps a regular non-empty file; reads anything else (empty files, pipes).
+fn load(path: &Path) -> Result<FileBytes, ImportError> {
+    let io = |e| ImportError::io(path, e);
+    let file = File::open(path).map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    if meta.is_file() && meta.len() > 0 {
+        let map = map_file(&file).map_err(io)?;
+        #[cfg(unix)]
+        let _ = map.advise(memmap2::Advice::Sequential);
+        return Ok(FileBytes::Mapped(map));
+    }
+    std::fs::read(path).map(FileBytes::Owned).map_err(io)
+}
+
+#[allow(unsafe_code)]
+fn map_file(file: &File) -> std::io::Result<Mmap> {
+    // SAFETY: the map is read-only and lives only while the file is parsed;
+    // meshbands never writes its input files. If another program truncates the
+    // file meanwhile, the next access raises SIGBUS (the process dies; no Rust
+    // value is corrupted); if it rewrites bytes in place we read a mix of old
+    // and new bytes, which the parser treats like any other input.
+    unsafe { Mmap::map(file) }
+}
+
+// ---- Text helpers shared by the readers -------------------------------------
+
+/// Lines of a text file (`\n` or `\r\n`), numbered from 1, without terminators.
+pub(super) struct Lines<'a> {
+    data: &'a [u8],
+    pos: usize,
+    number: u64,
+}
+
+impl<'a> Lines<'a> {
+    pub(super) fn new(data: &'a [u8]) -> Self {
+        Lines::resume(data, 0, 0)
+    }
+
+    /// Lines from byte `pos`, where `number` lines have been read already.
+    pub(super) fn resume(data: &'a [u8], pos: usize, number: u64) -> Self {
+        Lines { data, pos, number }
+    }
+
+    /// Byte offset of the next line.
+    pub(super) fn pos(&self) -> usize {
+        self.pos
+    }
+
+    /// Number of the line returned last (once exhausted: the last line).
+    pub(super) fn number(&self) -> u64 {
+        self.number
+    }
+}
+
+impl<'a> Iterator for Lines<'a> {
+    type Item = (u64, &'a [u8]);
+
+    fn next(&mut self) -> Option<(u64, &'a [u8])> {
+        let rest = self.data.get(self.pos..).filter(|r| !r.is_empty())?;
+        let (line, advance) = match rest.iter().position(|&b| b == b'\n') {
+            Some(i) => (&rest[..i], i + 1),
+            None => (rest, rest.len()),
+        };
+        self.pos += advance;
+        self.number += 1;
+        Some((self.number, line.strip_suffix(b"\r").unwrap_or(line)))
+    }
+}
+
+/// Whitespace-separated tokens of a line.
+pub(super) fn tokens(line: &[u8]) -> impl Iterator<Item = &[u8]> {
+    line.split(|b| b.is_ascii_whitespace())
+        .filter(|t| !t.is_empty())
+}
+
+/// A token for an error message: lossy UTF-8, escaped, at most 40 characters.
+pub(super) fn show(tok: &[u8]) -> String {
+    let text = String::from_utf8_lossy(tok);
+    let mut out: String = text.chars().take(40).flat_map(char::escape_debug).collect();
+    if text.chars().nth(40).is_some() {
+        out.push_str("...");
+    }
+    out
+}
+
+pub(super) fn parse_f64(path: &Path, line: u64, tok: &[u8]) -> Result<f64, ImportError> {
+    std::str::from_utf8(tok)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| {
+            let msg = format!("cannot parse `{}` as a number", show(tok));
+            ImportError::invalid(path, Place::Line(line), msg)
+        })
+}
+
+pub(super) fn parse_int(path: &Path, line: u64, tok: &[u8]) -> Result<i64, ImportError> {
+    std::str::from_utf8(tok)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| {
+            let msg = format!("cannot parse `{}` as an integer", show(tok));
+            ImportError::invalid(path, Place::Line(line), msg)
+        })
+}
+
+/// A capacity to reserve for `count` items of at least `min_bytes` each when
+/// `rest` bytes are left: never more than the file can hold.
+pub(super) fn capacity(count: u64, rest: usize, min_bytes: usize) -> usize {
+    let fits = rest / min_bytes.max(1);
+    usize::try_from(count).map_or(fits, |c| c.min(fits))
+}
+
+#[cfg(test)]
+pub(super) mod fixture {
+    //! The small mesh every reader test writes in its format, and helpers.
+
+    use std::path::{Path, PathBuf};
+
+    use super::{ImportError, ReadOptions, Weld, read_bytes, read_mesh};
+    use crate::mesh::{FaceBuf, Mesh};
+
+    /// Six vertices, two triangles and a quad; vertices first appear in index
+    /// order, so welded STL gives the same numbering. All values are exact in f32.
+    pub const POSITIONS: [[f64; 3]; 6] = [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.5],
+        [1.0, 1.0, 0.25],
+        [0.0, 1.0, -0.5],
+        [2.0, 0.0, 1.5],
+        [2.0, 1.0, -1.25],
+    ];
+    pub const FACES: [&[u32]; 3] = [&[0, 1, 2], &[0, 2, 3], &[1, 4, 5, 2]];
+    /// The faces with the quad fan-split, for STL.
+    pub const TRIANGLES: [&[u32]; 4] = [&[0, 1, 2], &[0, 2, 3], &[1, 4, 5], &[1, 5, 2]];
+    pub const CONFIDENCE: [f64; 6] = [0.5, 1.0, 0.25, 0.75, 0.125, 2.0];
+
+    pub fn mesh(faces: &[&[u32]]) -> Mesh {
+        let mut buf = FaceBuf::new();
+        for f in faces {
+            buf.push(f);
+        }
+        Mesh {
+            positions: POSITIONS.to_vec(),
+            faces: buf,
+            field: None,
+        }
+    }
+
+    pub fn with_confidence(mut m: Mesh) -> Mesh {
+        m.field = Some(("confidence".into(), CONFIDENCE.to_vec()));
+        m
+    }
+
+    pub struct Dir(pub tempfile::TempDir);
+
+    impl Dir {
+        pub fn new() -> Dir {
+            Dir(tempfile::TempDir::new().expect("temp dir"))
+        }
+
+        pub fn write(&self, name: &str, bytes: &[u8]) -> PathBuf {
+            let p = self.0.path().join(name);
+            std::fs::write(&p, bytes).expect("write test file");
+            p
+        }
+    }
+
+    /// Reads `path` both mapped and read into memory; both must agree.
+    pub fn read(path: &Path, opts: &ReadOptions) -> Result<Mesh, ImportError> {
+        let mapped = read_mesh(path, opts);
+        let bytes = std::fs::read(path).expect("read test file");
+        let owned = read_bytes(path, &bytes, opts);
+        match (&mapped, &owned) {
+            (Ok(a), Ok(b)) => assert_eq!(a, b),
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+            _ => panic!("mapped and read disagree: {mapped:?} vs {owned:?}"),
+        }
+        mapped
+    }
+
+    pub fn opts(field: Option<&str>, weld: Weld) -> ReadOptions {
+        ReadOptions {
+            field: field.map(String::from),
+            weld,
+        }
+    }
+
+    /// Writes `bytes` as `name`, reads it, and returns the error message, which
+    /// must name the file and contain every one of `parts`.
+    pub fn error(name: &str, bytes: &[u8], opts: &ReadOptions, parts: &[&str]) -> String {
+        let dir = Dir::new();
+        let path = dir.write(name, bytes);
+        let msg = match read(&path, opts) {
+            Ok(m) => panic!("{name}: expected an error, got {m:?}"),
+            Err(e) => e.to_string(),
+        };
+        assert!(msg.contains(name), "{msg:?} does not name {name}");
+        for p in parts {
+            assert!(msg.contains(p), "{msg:?} does not contain {p:?}");
+        }
+        assert!(!msg.contains('\n'), "{msg:?} is not one line");
+        msg
+    }
+
+    /// Every prefix and some byte corruptions of `bytes` must read without panicking.
+    pub fn no_panic(name: &str, bytes: &[u8]) {
+        let path = PathBuf::from(name);
+        let opts = [
+            opts(None, Weld::Auto),
+            opts(Some("confidence"), Weld::Always),
+        ];
+        for len in 0..bytes.len() {
+            for o in &opts {
+                let _ = read_bytes(&path, &bytes[..len], o);
+            }
+        }
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for _ in 0..2000 {
+            let mut b = bytes.to_vec();
+            for _ in 0..1 + next() % 4 {
+                let i = (next() % b.len() as u64) as usize;
+                b[i] = match next() % 4 {
+                    0 => 0xff,
+                    1 => 0,
+                    2 => b"0123456789-. \n"[(next() % 14) as usize],
+                    _ => next() as u8,
+                };
+            }
+            for o in &opts {
+                let _ = read_bytes(&path, &b, o);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixture::{self, Dir, opts};
+    use super::*;
+
+    #[test]
+    fn unknown_content_and_extension_is_not_a_mesh() {
+        let msg = fixture::error(
+            "notes.txt",
+            b"hello world\n",
+            &ReadOptions::default(),
+            &["file"],
+        );
+        assert!(
+            msg.contains("not a mesh file (expected PLY, STL, OBJ or OFF)"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn content_wins_over_extension() {
+        let dir = Dir::new();
+        let off = b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        let p = dir.write("really_off.stl", off);
+        let m = fixture::read(&p, &ReadOptions::default()).unwrap();
+        assert_eq!(m.positions.len(), 3);
+        let p = dir.write("noext", b"# comment\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+        assert_eq!(
+            fixture::read(&p, &ReadOptions::default())
+                .unwrap()
+                .faces
+                .len(),
+            1
+        );
+    }
+
+    #[test]
+    fn field_is_only_for_ply() {
+        let off = b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        let o = opts(Some("confidence"), Weld::Auto);
+        fixture::error("m.off", off, &o, &["file", "`confidence`", "OFF"]);
+    }
+
+    #[test]
+    fn missing_file_is_an_io_error() {
+        let dir = Dir::new();
+        let p = dir.0.path().join("absent.ply");
+        let e = read_mesh(&p, &ReadOptions::default()).unwrap_err();
+        assert!(matches!(e, ImportError::Io { .. }));
+        assert!(e.to_string().contains("absent.ply"));
+    }
+
+    #[test]
+    fn validation_errors_name_the_place() {
+        let ok = ReadOptions::default();
+        let tri = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+        fixture::error(
+            "nan.obj",
+            format!("{tri}v 1 nan 0\nf 1 2 3\n").as_bytes(),
+            &ok,
+            &["vertex 3", "NaN"],
+        );
+        fixture::error(
+            "inf.obj",
+            format!("v 0 0 inf\n{tri}f 1 2 3\n").as_bytes(),
+            &ok,
+            &["vertex 0", "inf"],
+        );
+        fixture::error(
+            "two.obj",
+            format!("{tri}f 1 2 3\nf 1 2\n").as_bytes(),
+            &ok,
+            &["face 1", "2 corners"],
+        );
+        let msg = format!("{tri}f 1 2 3\nf 1 2 7\n");
+        fixture::error(
+            "range.obj",
+            msg.as_bytes(),
+            &ok,
+            &["face 1", "index 6", "3 vertices"],
+        );
+        fixture::error("nofaces.obj", tri.as_bytes(), &ok, &["file", "no faces"]);
+        fixture::error(
+            "novertices.obj",
+            b"# nothing\n",
+            &ok,
+            &["file", "no vertices"],
+        );
+        fixture::error("empty.obj", b"", &ok, &["file", "no vertices"]);
+    }
+
+    #[test]
+    fn weld_always_merges_other_formats_and_keeps_first_field_value() {
+        let mut m = fixture::with_confidence(fixture::mesh(&fixture::FACES));
+        // Vertex 6 duplicates vertex 2 (as -0.0 vs 0.0 in one coordinate).
+        m.positions[3] = [0.0, 1.0, 0.0];
+        m.positions.push([0.0, 1.0, -0.0]);
+        m.field.as_mut().unwrap().1.push(9.0);
+        m.faces.indices[5] = 6;
+        weld(&mut m);
+        assert_eq!(m.positions.len(), 6);
+        assert_eq!(m.faces.indices[5], 3);
+        assert_eq!(m.field.unwrap().1, fixture::CONFIDENCE.to_vec());
+    }
+
+    #[test]
+    fn real_meshes_read_with_the_documented_counts() {
+        let dir = std::env::var_os("MESHBANDS_REALDATA")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/realdata"));
+        let cases = [
+            ("bun_zipper.ply", 35_947, 69_451),
+            ("bun000_rangemesh.ply", 40_140, 78_336),
+            ("nefertiti.obj", 49_971, 99_938),
+            ("cgal_bunny00.off", 37_706, 75_408),
+            ("sample-land_mesh.ply", 209_716, 409_373),
+        ];
+        for (name, nv, nf) in cases {
+            let p = dir.join(name);
+            if !p.exists() {
+                eprintln!("skipping {name}: not in {}", dir.display());
+                continue;
+            }
+            let m = read_mesh(&p, &ReadOptions::default()).unwrap();
+            assert_eq!((m.positions.len(), m.faces.len()), (nv, nf), "{name}");
+        }
+        let p = dir.join("bun_zipper.ply");
+        if p.exists() {
+            let m = read_mesh(&p, &opts(Some("confidence"), Weld::Auto)).unwrap();
+            assert_eq!(m.field.unwrap().1.len(), 35_947);
+        }
+    }
+}

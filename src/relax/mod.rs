@@ -1,1 +1,9 @@
-//! The level operator and the streamed decomposition.
+//! The level operator (pure row kernels) and the streamed decomposition.
+//! relax/ never parses meshes or writes PLY; it reads and writes the store.
+
+mod decompose;
+pub mod pass;
+
+pub use decompose::{
+    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, StoreLock, decompose, lock_store,
+};

@@ -1,0 +1,462 @@
+//! Command line: clap types become the library's typed configs here and go no
+//! further; progress bars and log lines live here too.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use meshbands::bands::{self, BandsConfig, Summary};
+use meshbands::import::{self, ImportConfig, Weld};
+use meshbands::progress::Progress;
+use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
+use meshbands::store::{BoundaryPolicy, Scheme, WeightScheme};
+use meshbands::synth;
+
+#[derive(Parser, Debug)]
+#[command(name = "meshbands", version, about = "Split freeform surface meshes into roughness, waviness and form by multi-scale mesh relaxation")]
+pub struct Cli {
+    /// No progress bars or log lines.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Import, decompose and band in one go (the built-in textured saddle if no MESH).
+    Run(RunArgs),
+    /// Read a mesh file into a new store.
+    Import(ImportArgs),
+    /// Compute (or resume, or extend) the detail levels of a store.
+    Decompose(DecomposeArgs),
+    /// Write one PLY per band and summary.json from a decomposed store.
+    Bands(BandsArgs),
+    /// Describe a store.
+    Info(InfoArgs),
+    /// Write one of the paper's test surfaces (section 6.1) as PLY.
+    Synth(SynthArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ImportOpts {
+    /// Value relaxed per vertex: `xyz` (positions) or the name of a vertex property.
+    #[arg(long, default_value = "xyz")]
+    pub field: String,
+    /// Boundary vertices: free (eq. 6 as written), fixed, or rim (relaxed along the boundary curve).
+    #[arg(long, value_enum, default_value_t = BoundaryArg::Free)]
+    pub boundary: BoundaryArg,
+    #[arg(long, value_enum, default_value_t = WeightsArg::Cotan)]
+    pub weights: WeightsArg,
+    /// Weld exactly coincident vertices (always done for STL).
+    #[arg(long)]
+    pub weld: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    pub mesh: Option<PathBuf>,
+    /// Output directory: the store goes to OUT/store, bands beside it.
+    #[arg(short, long, default_value = "meshbands-out")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 32)]
+    pub levels: u32,
+    /// NAME=SPEC, e.g. roughness=1-2 (repeatable; default the paper's split).
+    #[arg(long = "band", value_name = "NAME=SPEC")]
+    pub bands: Vec<String>,
+    #[arg(long)]
+    pub threads: Option<usize>,
+    #[command(flatten)]
+    pub import: ImportOpts,
+}
+
+#[derive(Args, Debug)]
+pub struct ImportArgs {
+    pub mesh: PathBuf,
+    #[arg(short, long, value_name = "STORE")]
+    pub out: PathBuf,
+    /// Replace an existing store (only after the new one is complete).
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub import: ImportOpts,
+}
+
+#[derive(Args, Debug)]
+pub struct DecomposeArgs {
+    pub store: PathBuf,
+    #[arg(long, default_value_t = 32)]
+    pub levels: u32,
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Rows per parallel task (results do not depend on it).
+    #[arg(long, default_value_t = DEFAULT_CHUNK_ROWS)]
+    pub chunk_rows: usize,
+}
+
+#[derive(Args, Debug)]
+pub struct BandsArgs {
+    pub store: PathBuf,
+    #[arg(long = "band", value_name = "NAME=SPEC")]
+    pub bands: Vec<String>,
+    #[arg(short, long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    pub store: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    #[arg(value_enum)]
+    pub surface: SurfaceArg,
+    #[arg(short, long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Grid side (saddle, egg-box, plane).
+    #[arg(long)]
+    pub grid: Option<usize>,
+    /// Sphere segments around the axis.
+    #[arg(long)]
+    pub segments: Option<usize>,
+    /// Sphere latitude bands.
+    #[arg(long)]
+    pub rings: Option<usize>,
+    /// Standard deviation of the Gaussian roughness.
+    #[arg(long)]
+    pub rough_sigma: Option<f64>,
+    #[arg(long)]
+    pub wave_amplitude: Option<f64>,
+    #[arg(long)]
+    pub wave_length: Option<f64>,
+    /// Jitter the vertices and re-triangulate (Delaunay).
+    #[arg(long)]
+    pub irregular: bool,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum BoundaryArg {
+    Free,
+    Fixed,
+    Rim,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum WeightsArg {
+    Cotan,
+    Uniform,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum SurfaceArg {
+    Saddle,
+    Sphere,
+    Eggbox,
+    Plane,
+}
+
+impl ImportOpts {
+    fn config(&self, force: bool) -> ImportConfig {
+        ImportConfig {
+            field: (self.field != "xyz").then(|| self.field.clone()),
+            weights: match self.weights {
+                WeightsArg::Cotan => WeightScheme::Cotan,
+                WeightsArg::Uniform => WeightScheme::Uniform,
+            },
+            boundary: match self.boundary {
+                BoundaryArg::Free => BoundaryPolicy::Free,
+                BoundaryArg::Fixed => BoundaryPolicy::Fixed,
+                BoundaryArg::Rim => BoundaryPolicy::Rim,
+            },
+            weld: if self.weld { Weld::Always } else { Weld::Auto },
+            force,
+        }
+    }
+}
+
+/// A usage error found after parsing (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+pub fn run(cli: Cli) -> Result<()> {
+    let ui = Ui::new(cli.quiet);
+    match cli.command {
+        Command::Import(a) => {
+            let m = import::import(&a.mesh, &a.out, &a.import.config(a.force), &ui)?;
+            ui.finish();
+            ui.line(&format!(
+                "imported {} vertices, {} faces into {}",
+                m.vertex_count,
+                m.face_count,
+                a.out.display()
+            ));
+        }
+        Command::Decompose(a) => {
+            decompose(&a.store, a.levels, a.threads, a.chunk_rows, &ui)?;
+        }
+        Command::Bands(a) => {
+            let s = run_bands(&a.store, &a.out, &a.bands, a.threads, &ui)?;
+            print_table(&s, cli.quiet);
+        }
+        Command::Info(a) => {
+            let info = meshbands::info::info(&a.store)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&info)?);
+            } else {
+                print!("{}", info.text());
+            }
+        }
+        Command::Synth(a) => {
+            let mut cfg = synth::SynthConfig::new(match a.surface {
+                SurfaceArg::Saddle => synth::Surface::Saddle,
+                SurfaceArg::Sphere => synth::Surface::Sphere,
+                SurfaceArg::Eggbox => synth::Surface::Eggbox,
+                SurfaceArg::Plane => synth::Surface::Plane,
+            });
+            if let Some(v) = a.seed {
+                cfg.seed = v;
+            }
+            if let Some(v) = a.grid {
+                if v < 2 {
+                    return Err(UsageError("--grid must be at least 2".into()).into());
+                }
+                cfg.grid = v;
+            }
+            if let Some(v) = a.segments {
+                cfg.segments = v;
+            }
+            if let Some(v) = a.rings {
+                cfg.rings = v;
+            }
+            if (cfg.segments < 3 || cfg.rings < 2) && matches!(a.surface, SurfaceArg::Sphere) {
+                return Err(UsageError("--segments must be at least 3 and --rings at least 2".into()).into());
+            }
+            if let Some(v) = a.rough_sigma {
+                cfg.rough_sigma = v;
+            }
+            if let Some(v) = a.wave_amplitude {
+                cfg.wave_amplitude = v;
+            }
+            if let Some(v) = a.wave_length {
+                cfg.wave_length = v;
+            }
+            cfg.irregular = a.irregular;
+            let s = synth::generate(&cfg);
+            synth::write(&s, &a.out)?;
+            ui.line(&format!(
+                "wrote {} ({} vertices, {} faces)",
+                a.out.display(),
+                s.mesh.positions.len(),
+                s.mesh.faces.len()
+            ));
+        }
+        Command::Run(a) => {
+            let store = a.out.join("store");
+            std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+            let cfg = a.import.config(true);
+            match &a.mesh {
+                Some(mesh) => {
+                    import::import(mesh, &store, &cfg, &ui)?;
+                }
+                None => {
+                    ui.line("no mesh given: using the built-in textured saddle (paper section 6.1)");
+                    let s = synth::builtin();
+                    import::import_mesh(&s.mesh, Path::new("<built-in saddle>"), "synth", 0, &store, &cfg, &ui)?;
+                }
+            }
+            ui.finish();
+            decompose(&store, a.levels, a.threads, DEFAULT_CHUNK_ROWS, &ui)?;
+            let s = run_bands(&store, &a.out, &a.bands, a.threads, &ui)?;
+            print_table(&s, false);
+            ui.line(&format!("bands and summary.json in {}", a.out.display()));
+        }
+    }
+    Ok(())
+}
+
+fn decompose(store: &Path, levels: u32, threads: Option<usize>, chunk_rows: usize, ui: &Ui) -> Result<()> {
+    if levels == 0 {
+        return Err(UsageError("--levels must be at least 1".into()).into());
+    }
+    if chunk_rows == 0 {
+        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
+    }
+    let cfg = DecomposeConfig {
+        levels,
+        threads,
+        chunk_rows,
+        scheme: Scheme::Relax { step: 1.0 },
+    };
+    let t0 = Instant::now();
+    let r = relax::decompose(store, &cfg, ui)?;
+    ui.finish();
+    let vl = r.computed.len() as f64 * r.vertices as f64;
+    let bytes: u64 = r.computed.iter().map(|c| c.2).sum();
+    let secs = t0.elapsed().as_secs_f64();
+    if r.computed.is_empty() {
+        ui.line(&format!("{}: already decomposed to {} levels; nothing to do", store.display(), r.levels));
+    } else {
+        ui.line(&format!(
+            "decomposed {} to {} levels ({} computed{}) in {:.2} s: {:.1} M vertex-levels/s, {:.2} bytes per vertex per level",
+            store.display(),
+            r.levels,
+            r.computed.len(),
+            if r.replayed > 0 { format!(", {} replayed after an interrupted run", r.replayed) } else { String::new() },
+            secs,
+            vl / secs / 1e6,
+            bytes as f64 / vl.max(1.0)
+        ));
+    }
+    Ok(())
+}
+
+fn run_bands(store: &Path, out: &Path, specs: &[String], threads: Option<usize>, ui: &Ui) -> Result<Summary> {
+    let cfg = BandsConfig {
+        bands: specs.to_vec(),
+        threads,
+    };
+    let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
+        bands::BandsError::Spec(s) => anyhow::Error::new(UsageError(s.to_string())),
+        other => other.into(),
+    })?;
+    ui.finish();
+    if !s.unused_levels.is_empty() {
+        ui.line(&format!("levels used by no band: {}", compact(&s.unused_levels)));
+    }
+    Ok(s)
+}
+
+fn compact(levels: &[u32]) -> String {
+    bands::Band {
+        name: String::new(),
+        levels: levels.to_vec(),
+        approx: false,
+    }
+    .spec()
+}
+
+fn print_table(s: &Summary, quiet: bool) {
+    if quiet {
+        return;
+    }
+    println!("{:<12} {:<14} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}", "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku");
+    for b in &s.bands {
+        match &b.parameters {
+            Some(p) => println!(
+                "{:<12} {:<14} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3}",
+                b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku
+            ),
+            None => println!("{:<12} {:<14} {:>12}", b.name, b.spec, "(surface)"),
+        }
+    }
+}
+
+/// Shows progress: bars on a terminal, one plain line per stage or level
+/// otherwise (cluster logs), nothing with --quiet.
+pub struct Ui {
+    mode: Mode,
+    start: Instant,
+    bar: Mutex<Option<ProgressBar>>,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    Quiet,
+    Lines,
+    Bars,
+}
+
+impl Ui {
+    pub fn new(quiet: bool) -> Ui {
+        let mode = if quiet {
+            Mode::Quiet
+        } else if std::io::stderr().is_terminal() {
+            Mode::Bars
+        } else {
+            Mode::Lines
+        };
+        Ui {
+            mode,
+            start: Instant::now(),
+            bar: Mutex::new(None),
+        }
+    }
+
+    fn line(&self, msg: &str) {
+        if self.mode != Mode::Quiet {
+            eprintln!("[{:>8.2}s] {msg}", self.start.elapsed().as_secs_f64());
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = self.bar.lock().expect("progress lock").take() {
+            b.finish_and_clear();
+        }
+    }
+}
+
+impl Progress for Ui {
+    fn stage(&self, name: &str) {
+        match self.mode {
+            Mode::Quiet => {}
+            Mode::Lines => self.line(name),
+            Mode::Bars => {
+                let mut bar = self.bar.lock().expect("progress lock");
+                if let Some(b) = bar.take() {
+                    b.finish_and_clear();
+                }
+                let b = ProgressBar::new_spinner();
+                b.set_message(name.to_string());
+                b.enable_steady_tick(std::time::Duration::from_millis(120));
+                *bar = Some(b);
+            }
+        }
+    }
+
+    fn level_start(&self, level: u32, last: u32, frames: usize) {
+        if self.mode != Mode::Bars {
+            return;
+        }
+        let mut bar = self.bar.lock().expect("progress lock");
+        if let Some(b) = bar.take() {
+            b.finish_and_clear();
+        }
+        let b = ProgressBar::new(frames as u64);
+        b.set_style(
+            ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} frames {elapsed}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        b.set_prefix(format!("level {level}/{last}"));
+        *bar = Some(b);
+    }
+
+    fn frame_done(&self) {
+        if let Some(b) = self.bar.lock().expect("progress lock").as_ref() {
+            b.inc(1);
+        }
+    }
+
+    fn level_done(&self, level: u32, last: u32, secs: f64, bytes: u64) {
+        if self.mode == Mode::Lines {
+            self.line(&format!("level {level}/{last} done in {secs:.3} s ({bytes} bytes)"));
+        }
+    }
+
+    fn note(&self, msg: &str) {
+        self.line(msg);
+    }
+}

@@ -1,0 +1,580 @@
+//! The binary little-endian PLY writer: header and faces written once, the vertex
+//! table memory-mapped so callers fill rows in any order without holding them in
+//! anonymous memory.
+//!
+//! File layout (all written under a temporary name, renamed by [`PlyOut::finish`]):
+//!
+//! ```text
+//! +--------------------------------------------+ 0
+//! | ASCII header, ends "end_header\n";          |
+//! | a "comment pad" line of spaces makes its    |
+//! | length a multiple of 8                      |
+//! +--------------------------------------------+ header_len (≡ 0 mod 8)
+//! | vertex table: N rows × P `double`, LE,      |
+//! | row-major (the mapped part)                 |
+//! +--------------------------------------------+ header_len + 8·N·P
+//! | faces: per face a `uchar` corner count,     |
+//! | then that many `int` (i32 LE) indices       |
+//! +--------------------------------------------+ end of file
+//! ```
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use memmap2::MmapMut;
+use rayon::prelude::*;
+
+use super::ExportError;
+use crate::mesh::FaceView;
+
+// The vertex table is handed out as `&mut [f64]` over the file's bytes, which are
+// little-endian by the PLY format line: only correct on a little-endian host.
+#[cfg(target_endian = "big")]
+compile_error!(
+    "meshbands' PLY writer maps little-endian f64 directly and needs a little-endian target"
+);
+
+/// A binary little-endian PLY file being written: the header and faces are on
+/// disk, the vertex table is mapped for the caller to fill (initially all zeros).
+///
+/// Dropping a `PlyOut` without [`PlyOut::finish`] removes the temporary file, so
+/// an interrupted write never leaves a file under the final name.
+#[derive(Debug)]
+pub struct PlyOut {
+    // Field order is drop order: unmap, close, then remove the temporary file.
+    map: MmapMut,
+    file: File,
+    temp: TempPath,
+    path: PathBuf,
+    /// Byte range of the vertex table in `map`.
+    vertex_range: Range<usize>,
+}
+
+impl PlyOut {
+    /// Creates `<dir>/.<name>.tmp-<pid>` for `path = <dir>/<name>`, writes the header,
+    /// a zero vertex table and the faces, and maps the vertex table.
+    ///
+    /// Every vertex property is `double`; faces are `list uchar int`. The vertex
+    /// table is written as zeros rather than left as a hole so that a full disk is
+    /// an error here, not a SIGBUS when a mapped page is first written.
+    pub fn create(
+        path: &Path,
+        vertex_count: usize,
+        vertex_props: &[&str],
+        faces: FaceView<'_>,
+        comments: &[String],
+    ) -> Result<PlyOut, ExportError> {
+        let io_err = |source| ExportError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        check_props(path, vertex_props)?;
+        check_faces(path, vertex_count, faces)?;
+        let header =
+            header(vertex_count, vertex_props, faces.len(), comments).map_err(|index| {
+                ExportError::Comment {
+                    path: path.to_path_buf(),
+                    index,
+                }
+            })?;
+        let vertex_bytes = vertex_count
+            .checked_mul(vertex_props.len())
+            .and_then(|n| n.checked_mul(8))
+            .ok_or_else(|| io_err(std::io::ErrorKind::FileTooLarge.into()))?;
+
+        let temp = TempPath::for_target(path).map_err(io_err)?;
+        let file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&temp.path)
+            .map_err(io_err)?;
+        write_body(&file, &header, vertex_bytes, faces).map_err(io_err)?;
+
+        // SAFETY: the file is ours: it was just created under a temporary name in
+        // this process and nothing else opens, truncates or resizes it while the
+        // map lives (the map is dropped before the file is renamed or removed).
+        // What can still go wrong: if another process truncates the file anyway,
+        // touching the lost pages raises SIGBUS.
+        #[allow(unsafe_code)]
+        let map = unsafe { MmapMut::map_mut(&file) }.map_err(io_err)?;
+
+        let start = header.len();
+        Ok(PlyOut {
+            map,
+            file,
+            temp,
+            path: path.to_path_buf(),
+            vertex_range: start..start + vertex_bytes,
+        })
+    }
+
+    /// The vertex table: `vertex_count` rows of `vertex_props.len()` f64, row-major,
+    /// in the order the properties were given.
+    pub fn vertices_mut(&mut self) -> &mut [f64] {
+        // The map base is page-aligned and the header length is a multiple of 8,
+        // so this cast cannot fail on alignment.
+        bytemuck::cast_slice_mut(&mut self.map[self.vertex_range.clone()])
+    }
+
+    /// Flushes the map, syncs the file and renames it to its final path.
+    pub fn finish(mut self) -> Result<(), ExportError> {
+        let io_err = |source| ExportError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        self.map.flush().map_err(io_err)?;
+        self.file.sync_all().map_err(io_err)?;
+        fs::rename(&self.temp.path, &self.path).map_err(io_err)?;
+        self.temp.keep = true;
+        // Make the rename itself durable; best effort, since some filesystems
+        // refuse to sync a directory and the file is complete either way.
+        if let Ok(dir) = File::open(parent_dir(&self.path)) {
+            let _ = dir.sync_all();
+        }
+        Ok(())
+    }
+}
+
+/// Writes `positions` as `x y z`, then each `(name, column)` of `extra` as one more
+/// `double` property, and `faces`: a whole PLY file in one call.
+pub fn write_mesh_ply(
+    path: &Path,
+    positions: &[[f64; 3]],
+    extra: &[(&str, &[f64])],
+    faces: FaceView<'_>,
+) -> Result<(), ExportError> {
+    for (name, column) in extra {
+        if column.len() != positions.len() {
+            return Err(ExportError::ColumnLength {
+                path: path.to_path_buf(),
+                name: name.to_string(),
+                len: column.len(),
+                expected: positions.len(),
+            });
+        }
+    }
+    let mut props = vec!["x", "y", "z"];
+    props.extend(extra.iter().map(|(name, _)| *name));
+    let mut out = PlyOut::create(path, positions.len(), &props, faces, &[])?;
+    out.vertices_mut()
+        .par_chunks_mut(props.len())
+        .enumerate()
+        .for_each(|(v, row)| {
+            row[..3].copy_from_slice(&positions[v]);
+            for (slot, (_, column)) in row[3..].iter_mut().zip(extra) {
+                *slot = column[v];
+            }
+        });
+    out.finish()
+}
+
+/// A temporary file beside its target, removed on drop unless `keep` is set.
+#[derive(Debug)]
+struct TempPath {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl TempPath {
+    fn for_target(target: &Path) -> std::io::Result<TempPath> {
+        let name = target.file_name().ok_or_else(|| {
+            std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name")
+        })?;
+        let mut temp_name = std::ffi::OsString::from(".");
+        temp_name.push(name);
+        temp_name.push(format!(".tmp-{}", std::process::id()));
+        Ok(TempPath {
+            path: parent_dir(target).join(temp_name),
+            keep: false,
+        })
+    }
+}
+
+impl Drop for TempPath {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = fs::remove_file(&self.path);
+        }
+    }
+}
+
+fn parent_dir(path: &Path) -> &Path {
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir,
+        _ => Path::new("."),
+    }
+}
+
+/// Property names must be single non-empty ASCII tokens, each used once.
+fn check_props(path: &Path, props: &[&str]) -> Result<(), ExportError> {
+    for (i, name) in props.iter().enumerate() {
+        let token = !name.is_empty() && name.bytes().all(|b| b.is_ascii_graphic());
+        if !token || props[..i].contains(name) {
+            return Err(ExportError::PropertyName {
+                path: path.to_path_buf(),
+                name: name.to_string(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Every face fits a `uchar` count and every index is a written vertex and an `int`.
+fn check_faces(path: &Path, vertex_count: usize, faces: FaceView<'_>) -> Result<(), ExportError> {
+    let limit = vertex_count.min(i32::MAX as usize + 1);
+    for f in 0..faces.len() {
+        let corners = faces.face(f);
+        if corners.len() > u8::MAX as usize {
+            return Err(ExportError::FaceTooLarge {
+                path: path.to_path_buf(),
+                face: f,
+                corners: corners.len(),
+            });
+        }
+        if let Some(&index) = corners.iter().find(|&&i| i as usize >= limit) {
+            return Err(ExportError::FaceIndex {
+                path: path.to_path_buf(),
+                face: f,
+                index,
+                vertex_count,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The header text, padded to a multiple of 8 bytes; `Err(i)` if comment `i`
+/// contains a line break.
+fn header(
+    vertex_count: usize,
+    props: &[&str],
+    face_count: usize,
+    comments: &[String],
+) -> Result<String, usize> {
+    let mut h = String::from("ply\nformat binary_little_endian 1.0\n");
+    for (i, c) in comments.iter().enumerate() {
+        if c.contains(['\n', '\r']) {
+            return Err(i);
+        }
+        h.push_str(&format!("comment {c}\n"));
+    }
+    let mut tail = format!("element vertex {vertex_count}\n");
+    for p in props {
+        tail.push_str(&format!("property double {p}\n"));
+    }
+    tail.push_str(&format!("element face {face_count}\n"));
+    tail.push_str("property list uchar int vertex_indices\nend_header\n");
+
+    // The pad line, "comment pad" plus 0..=7 spaces, aligns the vertex table to 8.
+    let unpadded = h.len() + "comment pad\n".len() + tail.len();
+    let spaces = (8 - unpadded % 8) % 8;
+    h.push_str("comment pad");
+    h.push_str(&" ".repeat(spaces));
+    h.push('\n');
+    h.push_str(&tail);
+    debug_assert_eq!(h.len() % 8, 0);
+    Ok(h)
+}
+
+/// Writes the header, `vertex_bytes` zeros and the faces, sequentially.
+fn write_body(
+    file: &File,
+    header: &str,
+    vertex_bytes: usize,
+    faces: FaceView<'_>,
+) -> std::io::Result<()> {
+    static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
+    let mut w = BufWriter::with_capacity(1 << 20, file);
+    w.write_all(header.as_bytes())?;
+    let mut left = vertex_bytes;
+    while left > 0 {
+        let n = left.min(ZEROS.len());
+        w.write_all(&ZEROS[..n])?;
+        left -= n;
+    }
+    let mut rec = Vec::with_capacity(1 + 4 * u8::MAX as usize);
+    for f in 0..faces.len() {
+        let corners = faces.face(f);
+        rec.clear();
+        rec.push(corners.len() as u8);
+        for &i in corners {
+            rec.extend_from_slice(&(i as i32).to_le_bytes());
+        }
+        w.write_all(&rec)?;
+    }
+    w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::FaceBuf;
+
+    /// What a test reads back from a PLY file written here.
+    struct Parsed {
+        header_len: usize,
+        lines: Vec<String>,
+        props: Vec<String>,
+        vertices: Vec<f64>,
+        faces: Vec<Vec<i32>>,
+    }
+
+    /// A minimal parser for exactly the layout this writer produces.
+    fn parse(path: &Path) -> Parsed {
+        let bytes = fs::read(path).unwrap();
+        let end = b"end_header\n";
+        let header_len = bytes.windows(end.len()).position(|w| w == end).unwrap() + end.len();
+        let text = std::str::from_utf8(&bytes[..header_len]).unwrap();
+        let lines: Vec<String> = text.lines().map(str::to_string).collect();
+        assert_eq!(lines[0], "ply");
+        assert_eq!(lines[1], "format binary_little_endian 1.0");
+        let count = |elem: &str| -> usize {
+            let l = lines.iter().find(|l| l.starts_with(elem)).unwrap();
+            l.split_whitespace().nth(2).unwrap().parse().unwrap()
+        };
+        let (nv, nf) = (count("element vertex"), count("element face"));
+        let props: Vec<String> = lines
+            .iter()
+            .filter_map(|l| l.strip_prefix("property double "))
+            .map(str::to_string)
+            .collect();
+        assert!(lines.contains(&"property list uchar int vertex_indices".to_string()));
+        let mut at = header_len;
+        let vertices: Vec<f64> = (0..nv * props.len())
+            .map(|_| {
+                let v = f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+                at += 8;
+                v
+            })
+            .collect();
+        let mut faces = Vec::new();
+        for _ in 0..nf {
+            let n = bytes[at] as usize;
+            at += 1;
+            let face = (0..n)
+                .map(|k| i32::from_le_bytes(bytes[at + 4 * k..at + 4 * k + 4].try_into().unwrap()))
+                .collect();
+            at += 4 * n;
+            faces.push(face);
+        }
+        assert_eq!(at, bytes.len(), "trailing bytes");
+        Parsed {
+            header_len,
+            lines,
+            props,
+            vertices,
+            faces,
+        }
+    }
+
+    fn quad_and_triangle() -> FaceBuf {
+        let mut faces = FaceBuf::new();
+        faces.push(&[0, 1, 2, 3]);
+        faces.push(&[1, 4, 2]);
+        faces
+    }
+
+    fn no_temp_files(dir: &Path) -> bool {
+        fs::read_dir(dir)
+            .unwrap()
+            .all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp-"))
+    }
+
+    #[test]
+    fn rows_filled_in_any_order_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.ply");
+        let faces = quad_and_triangle();
+        let comments = vec!["made by a test".to_string()];
+        let mut out =
+            PlyOut::create(&path, 5, &["x", "y", "z", "h"], faces.view(), &comments).unwrap();
+        let table = out.vertices_mut();
+        assert_eq!(table.len(), 20);
+        for v in (0..5).rev() {
+            for p in 0..4 {
+                table[4 * v + p] = v as f64 * 10.0 + p as f64 + 0.25;
+            }
+        }
+        out.finish().unwrap();
+
+        let got = parse(&path);
+        assert_eq!(got.props, ["x", "y", "z", "h"]);
+        assert!(got.lines.contains(&"comment made by a test".to_string()));
+        let want: Vec<f64> = (0..20)
+            .map(|i| (i / 4) as f64 * 10.0 + (i % 4) as f64 + 0.25)
+            .collect();
+        assert_eq!(got.vertices, want);
+        assert_eq!(got.faces, vec![vec![0, 1, 2, 3], vec![1, 4, 2]]);
+        assert!(no_temp_files(dir.path()));
+    }
+
+    #[test]
+    fn header_length_is_multiple_of_8() {
+        let dir = tempfile::tempdir().unwrap();
+        let tri = [0u32, 1, 2];
+        // Vary the comment length through all residues mod 8.
+        for extra in 0..16 {
+            let path = dir.path().join(format!("h{extra}.ply"));
+            let comments = vec!["c".repeat(extra)];
+            let out =
+                PlyOut::create(&path, 3, &["x"], FaceView::Triangles(&tri), &comments).unwrap();
+            assert_eq!(out.vertex_range.start % 8, 0);
+            out.finish().unwrap();
+            let got = parse(&path);
+            assert_eq!(got.header_len % 8, 0);
+            assert_eq!(got.vertices, [0.0; 3], "an unfilled table reads as zeros");
+        }
+    }
+
+    #[test]
+    fn dropped_without_finish_leaves_no_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gone.ply");
+        let faces = quad_and_triangle();
+        let mut out = PlyOut::create(&path, 5, &["x"], faces.view(), &[]).unwrap();
+        out.vertices_mut()[0] = 1.0;
+        drop(out);
+        assert!(!path.exists());
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn finish_replaces_an_existing_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.ply");
+        fs::write(&path, b"old contents").unwrap();
+        let tri = [0u32, 1, 2];
+        let positions = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        write_mesh_ply(&path, &positions, &[], FaceView::Triangles(&tri)).unwrap();
+        assert_eq!(parse(&path).vertices.len(), 9);
+    }
+
+    #[test]
+    fn write_mesh_ply_puts_extra_after_xyz() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.ply");
+        let positions = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]];
+        let h = [0.1, 0.2, 0.3];
+        let tri = [0u32, 1, 2];
+        write_mesh_ply(
+            &path,
+            &positions,
+            &[("height", &h)],
+            FaceView::Triangles(&tri),
+        )
+        .unwrap();
+        let got = parse(&path);
+        assert_eq!(got.props, ["x", "y", "z", "height"]);
+        assert_eq!(
+            got.vertices,
+            [1.0, 2.0, 3.0, 0.1, 4.0, 5.0, 6.0, 0.2, 7.0, 8.0, 9.0, 0.3]
+        );
+        assert_eq!(got.faces, vec![vec![0, 1, 2]]);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors_and_leave_no_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.ply");
+        let mut big = FaceBuf::new();
+        big.push(&(0..256).collect::<Vec<u32>>());
+        let err = PlyOut::create(&path, 256, &["x"], big.view(), &[])
+            .err()
+            .unwrap();
+        assert!(
+            matches!(
+                err,
+                ExportError::FaceTooLarge {
+                    face: 0,
+                    corners: 256,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+
+        let tri = [0u32, 1, 3];
+        let err = PlyOut::create(&path, 3, &["x"], FaceView::Triangles(&tri), &[])
+            .err()
+            .unwrap();
+        assert!(
+            matches!(
+                err,
+                ExportError::FaceIndex {
+                    face: 0,
+                    index: 3,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+
+        let tri = [0u32, 1, 2];
+        for props in [&["x", "x"][..], &["a b"], &[""]] {
+            let err = PlyOut::create(&path, 3, props, FaceView::Triangles(&tri), &[])
+                .err()
+                .unwrap();
+            assert!(matches!(err, ExportError::PropertyName { .. }), "{err}");
+        }
+        let comments = vec!["ok".to_string(), "two\nlines".to_string()];
+        let err = PlyOut::create(&path, 3, &["x"], FaceView::Triangles(&tri), &comments)
+            .err()
+            .unwrap();
+        assert!(
+            matches!(err, ExportError::Comment { index: 1, .. }),
+            "{err}"
+        );
+
+        let positions = [[0.0; 3]; 3];
+        let short = [1.0];
+        let err = write_mesh_ply(
+            &path,
+            &positions,
+            &[("h", &short)],
+            FaceView::Triangles(&tri),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ExportError::ColumnLength {
+                    len: 1,
+                    expected: 3,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().starts_with(&path.display().to_string()));
+
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn missing_directory_is_an_io_error_naming_the_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("no/such/dir/x.ply");
+        let tri = [0u32, 1, 2];
+        let err = PlyOut::create(&path, 3, &["x"], FaceView::Triangles(&tri), &[])
+            .err()
+            .unwrap();
+        assert!(matches!(err, ExportError::Io { .. }));
+        assert!(err.to_string().contains("x.ply"), "{err}");
+    }
+
+    #[test]
+    fn empty_mesh() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("empty.ply");
+        let mut out =
+            PlyOut::create(&path, 0, &["x", "y", "z"], FaceView::Triangles(&[]), &[]).unwrap();
+        assert!(out.vertices_mut().is_empty());
+        out.finish().unwrap();
+        let got = parse(&path);
+        assert!(got.vertices.is_empty() && got.faces.is_empty());
+    }
+}

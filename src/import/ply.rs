@@ -1,0 +1,1454 @@
+//! PLY reader: ASCII and binary in either byte order, elements in any order,
+//! extra elements and properties (scalars and lists) skipped.
+//!
+//! Binary vertex elements made only of scalars are decoded by fixed offsets
+//! into each row, in parallel; every other element is walked row by row.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use super::read::{
+    Lines, MAX_VERTICES, capacity, index_out_of_range, parse_f64, parse_int, show, tokens,
+};
+use super::{ImportError, Place};
+use crate::mesh::{FaceBuf, Mesh};
+
+/// Reads a PLY file; `field` names a vertex property to read into `Mesh::field`.
+pub(super) fn read(path: &Path, data: &[u8], field: Option<&str>) -> Result<Mesh, ImportError> {
+    let header = parse_header(path, data)?;
+    let plan = Plan::new(path, &header, field)?;
+    let parts = match header.encoding {
+        Encoding::Ascii => read_ascii(path, data, &header, &plan)?,
+        Encoding::Binary(order) => read_binary(path, data, &header, &plan, order)?,
+    };
+    Ok(Mesh {
+        positions: parts.positions,
+        faces: parts.faces.unwrap_or_else(FaceBuf::new),
+        field: field
+            .zip(parts.field)
+            .map(|(name, v)| (name.to_string(), v)),
+    })
+}
+
+/// The names a face's corner list may have.
+const INDEX_NAMES: [&str; 2] = ["vertex_indices", "vertex_index"];
+
+/// Vertex counts from which binary decoding is split over threads.
+const PARALLEL_VERTICES: u64 = 1 << 16;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ty {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl Ty {
+    fn parse(name: &[u8]) -> Option<Ty> {
+        Some(match name {
+            b"char" | b"int8" => Ty::I8,
+            b"uchar" | b"uint8" => Ty::U8,
+            b"short" | b"int16" => Ty::I16,
+            b"ushort" | b"uint16" => Ty::U16,
+            b"int" | b"int32" => Ty::I32,
+            b"uint" | b"uint32" => Ty::U32,
+            b"float" | b"float32" => Ty::F32,
+            b"double" | b"float64" => Ty::F64,
+            _ => return None,
+        })
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Ty::I8 | Ty::U8 => 1,
+            Ty::I16 | Ty::U16 => 2,
+            Ty::I32 | Ty::U32 | Ty::F32 => 4,
+            Ty::F64 => 8,
+        }
+    }
+
+    fn is_int(self) -> bool {
+        !matches!(self, Ty::F32 | Ty::F64)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Scalar(Ty),
+    List { count: Ty, item: Ty },
+}
+
+#[derive(Debug)]
+struct Property {
+    name: String,
+    kind: Kind,
+    line: u64,
+}
+
+#[derive(Debug)]
+struct Element {
+    name: String,
+    count: u64,
+    props: Vec<Property>,
+    line: u64,
+}
+
+impl Element {
+    /// Row size when every property is a scalar.
+    fn fixed_stride(&self) -> Option<usize> {
+        self.props
+            .iter()
+            .map(|p| match p.kind {
+                Kind::Scalar(t) => Some(t.size()),
+                Kind::List { .. } => None,
+            })
+            .sum()
+    }
+
+    /// The fewest bytes a binary row can take (lists empty).
+    fn min_row(&self) -> usize {
+        self.props
+            .iter()
+            .map(|p| match p.kind {
+                Kind::Scalar(t) | Kind::List { count: t, .. } => t.size(),
+            })
+            .sum()
+    }
+
+    /// Byte offset of scalar property `i` in a fixed-stride row.
+    fn offset(&self, i: usize) -> usize {
+        self.props[..i]
+            .iter()
+            .map(|p| match p.kind {
+                Kind::Scalar(t) | Kind::List { count: t, .. } => t.size(),
+            })
+            .sum()
+    }
+
+    fn scalar_ty(&self, i: usize) -> Ty {
+        match self.props[i].kind {
+            Kind::Scalar(t) | Kind::List { item: t, .. } => t,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Order {
+    Little,
+    Big,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Encoding {
+    Ascii,
+    Binary(Order),
+}
+
+#[derive(Debug)]
+struct Header {
+    encoding: Encoding,
+    elements: Vec<Element>,
+    /// Byte offset of the data after `end_header`.
+    body: usize,
+    /// Line number of `end_header`.
+    lines: u64,
+}
+
+fn parse_header(path: &Path, data: &[u8]) -> Result<Header, ImportError> {
+    let bad = |line, msg: String| ImportError::invalid(path, Place::Line(line), msg);
+    let mut lines = Lines::new(data);
+    if !matches!(lines.next(), Some((_, b"ply"))) {
+        return Err(bad(1, "missing `ply` magic line".into()));
+    }
+    let mut encoding = None;
+    let mut elements: Vec<Element> = Vec::new();
+    loop {
+        let Some((n, line)) = lines.next() else {
+            return Err(ImportError::invalid(
+                path,
+                Place::File,
+                "header has no `end_header` line",
+            ));
+        };
+        let mut toks = tokens(line);
+        let Some(key) = toks.next() else { continue };
+        match key {
+            b"end_header" => break,
+            b"comment" | b"obj_info" => {}
+            b"format" => {
+                encoding = Some(match toks.next() {
+                    Some(b"ascii") => Encoding::Ascii,
+                    Some(b"binary_little_endian") => Encoding::Binary(Order::Little),
+                    Some(b"binary_big_endian") => Encoding::Binary(Order::Big),
+                    other => {
+                        let msg = format!("unknown format `{}`", show(other.unwrap_or_default()));
+                        return Err(bad(n, msg));
+                    }
+                });
+            }
+            b"element" => {
+                let name = toks
+                    .next()
+                    .ok_or_else(|| bad(n, "element has no name".into()))?;
+                let count = toks
+                    .next()
+                    .ok_or_else(|| bad(n, "element has no count".into()))?;
+                let count = std::str::from_utf8(count)
+                    .ok()
+                    .and_then(|s| s.parse::<u64>().ok())
+                    .ok_or_else(|| {
+                        bad(n, format!("cannot parse element count `{}`", show(count)))
+                    })?;
+                elements.push(Element {
+                    name: String::from_utf8_lossy(name).into_owned(),
+                    count,
+                    props: Vec::new(),
+                    line: n,
+                });
+            }
+            b"property" => {
+                let el = elements
+                    .last_mut()
+                    .ok_or_else(|| bad(n, "property before any element".into()))?;
+                let ty = |tok: Option<&[u8]>| {
+                    let tok = tok.ok_or_else(|| bad(n, "property has no type".into()))?;
+                    Ty::parse(tok)
+                        .ok_or_else(|| bad(n, format!("unknown property type `{}`", show(tok))))
+                };
+                let first = toks.next();
+                let kind = if first == Some(b"list") {
+                    let count = ty(toks.next())?;
+                    if !count.is_int() {
+                        return Err(bad(n, "a list's count type must be an integer type".into()));
+                    }
+                    Kind::List {
+                        count,
+                        item: ty(toks.next())?,
+                    }
+                } else {
+                    Kind::Scalar(ty(first)?)
+                };
+                let name = toks
+                    .next()
+                    .ok_or_else(|| bad(n, "property has no name".into()))?;
+                el.props.push(Property {
+                    name: String::from_utf8_lossy(name).into_owned(),
+                    kind,
+                    line: n,
+                });
+            }
+            _ => {
+                return Err(bad(
+                    n,
+                    format!("unexpected header line starting with `{}`", show(key)),
+                ));
+            }
+        }
+    }
+    let encoding =
+        encoding.ok_or_else(|| bad(lines.number(), "header has no `format` line".into()))?;
+    Ok(Header {
+        encoding,
+        elements,
+        body: lines.pos(),
+        lines: lines.number(),
+    })
+}
+
+/// Which element and properties hold what the mesh needs.
+struct Plan {
+    vertex: Option<VertexPlan>,
+    face: Option<FacePlan>,
+    /// Vertex count, for index errors.
+    vertex_count: u64,
+}
+
+struct VertexPlan {
+    element: usize,
+    xyz: [usize; 3],
+    field: Option<usize>,
+}
+
+struct FacePlan {
+    element: usize,
+    list: usize,
+}
+
+impl Plan {
+    fn new(path: &Path, header: &Header, field: Option<&str>) -> Result<Plan, ImportError> {
+        let mut vertex = None;
+        let mut face = None;
+        for (ei, el) in header.elements.iter().enumerate() {
+            let twice = || {
+                ImportError::invalid(
+                    path,
+                    Place::Line(el.line),
+                    format!("second `{}` element", el.name),
+                )
+            };
+            match el.name.as_str() {
+                "vertex" if vertex.is_some() => return Err(twice()),
+                "vertex" => vertex = Some(VertexPlan::new(path, ei, el, field)?),
+                "face" if face.is_some() => return Err(twice()),
+                "face" => face = Some(FacePlan::new(path, ei, el)?),
+                _ => {}
+            }
+        }
+        if let (Some(name), None) = (field, &vertex) {
+            let msg = format!("no vertex property `{name}` (the file has no vertex element)");
+            return Err(ImportError::invalid(path, Place::File, msg));
+        }
+        let vertex_count = vertex
+            .as_ref()
+            .map_or(0, |v| header.elements[v.element].count);
+        Ok(Plan {
+            vertex,
+            face,
+            vertex_count,
+        })
+    }
+}
+
+impl VertexPlan {
+    fn new(
+        path: &Path,
+        element: usize,
+        el: &Element,
+        field: Option<&str>,
+    ) -> Result<VertexPlan, ImportError> {
+        let scalar = |i: usize, place| match el.props[i].kind {
+            Kind::Scalar(_) => Ok(i),
+            Kind::List { .. } => {
+                let msg = format!(
+                    "vertex property `{}` is a list, not a scalar",
+                    el.props[i].name
+                );
+                Err(ImportError::invalid(path, place, msg))
+            }
+        };
+        let find = |name: &str| el.props.iter().position(|p| p.name == name);
+        let mut xyz = [0; 3];
+        for (slot, name) in xyz.iter_mut().zip(["x", "y", "z"]) {
+            let i = find(name).ok_or_else(|| {
+                let msg = format!("vertex element has no property `{name}`");
+                ImportError::invalid(path, Place::Line(el.line), msg)
+            })?;
+            *slot = scalar(i, Place::Line(el.props[i].line))?;
+        }
+        let field = match field {
+            None => None,
+            Some(name) => {
+                let i = find(name).ok_or_else(|| {
+                    let names: Vec<&str> = el.props.iter().map(|p| p.name.as_str()).collect();
+                    let msg = format!("no vertex property `{name}` (has: {})", names.join(", "));
+                    ImportError::invalid(path, Place::File, msg)
+                })?;
+                Some(scalar(i, Place::File)?)
+            }
+        };
+        Ok(VertexPlan {
+            element,
+            xyz,
+            field,
+        })
+    }
+}
+
+impl FacePlan {
+    fn new(path: &Path, element: usize, el: &Element) -> Result<FacePlan, ImportError> {
+        let i = el
+            .props
+            .iter()
+            .position(|p| INDEX_NAMES.contains(&p.name.as_str()))
+            .ok_or_else(|| {
+                let msg = "face element has no list property `vertex_indices` (or `vertex_index`)";
+                ImportError::invalid(path, Place::Line(el.line), msg)
+            })?;
+        let prop = &el.props[i];
+        let bad = |msg: String| ImportError::invalid(path, Place::Line(prop.line), msg);
+        match prop.kind {
+            Kind::Scalar(_) => Err(bad(format!("`{}` must be a list", prop.name))),
+            Kind::List { item, .. } if !item.is_int() => Err(bad(format!(
+                "`{}` must have an integer item type",
+                prop.name
+            ))),
+            Kind::List { .. } => Ok(FacePlan { element, list: i }),
+        }
+    }
+}
+
+/// What an element is read for.
+enum Role<'p> {
+    Vertices(&'p VertexPlan),
+    Faces(&'p FacePlan),
+    Skip,
+}
+
+impl Plan {
+    fn role(&self, element: usize) -> Role<'_> {
+        match (&self.vertex, &self.face) {
+            (Some(v), _) if v.element == element => Role::Vertices(v),
+            (_, Some(f)) if f.element == element => Role::Faces(f),
+            _ => Role::Skip,
+        }
+    }
+}
+
+/// The parts of a mesh as the elements come.
+#[derive(Default)]
+struct Parts {
+    positions: Vec<[f64; 3]>,
+    field: Option<Vec<f64>>,
+    faces: Option<FaceBuf>,
+}
+
+// ---- Binary ------------------------------------------------------------------
+
+fn read_binary(
+    path: &Path,
+    data: &[u8],
+    header: &Header,
+    plan: &Plan,
+    order: Order,
+) -> Result<Parts, ImportError> {
+    let mut parts = Parts::default();
+    let mut pos = header.body;
+    for (ei, el) in header.elements.iter().enumerate() {
+        pos = match plan.role(ei) {
+            Role::Vertices(vp) => binary_vertices(path, data, pos, el, vp, order, &mut parts)?,
+            Role::Faces(fp) => binary_faces(
+                path,
+                data,
+                pos,
+                el,
+                fp,
+                order,
+                plan.vertex_count,
+                &mut parts,
+            )?,
+            Role::Skip => skip_binary(path, data, pos, el, order)?,
+        };
+    }
+    if pos < data.len() {
+        let msg = format!("{} bytes after the last element", data.len() - pos);
+        return Err(ImportError::invalid(path, Place::Byte(pos as u64), msg));
+    }
+    Ok(parts)
+}
+
+fn too_short(path: &Path, at: usize, el: &Element, i: u64) -> ImportError {
+    let msg = format!(
+        "file too short: ends inside {} {i} of {}",
+        el.name, el.count
+    );
+    ImportError::invalid(path, Place::Byte(at as u64), msg)
+}
+
+/// The end of a fixed-stride element starting at `pos`, if the file holds it.
+fn fixed_end(
+    path: &Path,
+    data: &[u8],
+    pos: usize,
+    el: &Element,
+    stride: usize,
+) -> Result<usize, ImportError> {
+    let rest = data.len().saturating_sub(pos);
+    let need = u128::from(el.count) * stride as u128;
+    if need > rest as u128 {
+        return Err(too_short(
+            path,
+            data.len(),
+            el,
+            (rest / stride.max(1)) as u64,
+        ));
+    }
+    Ok(pos + need as usize)
+}
+
+/// Reads a `ty` value from the start of `b`.
+#[inline(always)]
+fn value(ty: Ty, order: Order, b: &[u8]) -> Option<f64> {
+    macro_rules! get {
+        ($t:ty, $n:literal) => {{
+            let a = *b.first_chunk::<$n>()?;
+            match order {
+                Order::Little => <$t>::from_le_bytes(a) as f64,
+                Order::Big => <$t>::from_be_bytes(a) as f64,
+            }
+        }};
+    }
+    Some(match ty {
+        Ty::I8 => get!(i8, 1),
+        Ty::U8 => get!(u8, 1),
+        Ty::I16 => get!(i16, 2),
+        Ty::U16 => get!(u16, 2),
+        Ty::I32 => get!(i32, 4),
+        Ty::U32 => get!(u32, 4),
+        Ty::F32 => get!(f32, 4),
+        Ty::F64 => get!(f64, 8),
+    })
+}
+
+/// Reads an integer `ty` value from the start of `b` (float types: truncated).
+#[inline(always)]
+fn integer(ty: Ty, order: Order, b: &[u8]) -> Option<i64> {
+    macro_rules! get {
+        ($t:ty, $n:literal) => {{
+            let a = *b.first_chunk::<$n>()?;
+            match order {
+                Order::Little => <$t>::from_le_bytes(a) as i64,
+                Order::Big => <$t>::from_be_bytes(a) as i64,
+            }
+        }};
+    }
+    Some(match ty {
+        Ty::I8 => get!(i8, 1),
+        Ty::U8 => get!(u8, 1),
+        Ty::I16 => get!(i16, 2),
+        Ty::U16 => get!(u16, 2),
+        Ty::I32 => get!(i32, 4),
+        Ty::U32 => get!(u32, 4),
+        Ty::F32 => get!(f32, 4),
+        Ty::F64 => get!(f64, 8),
+    })
+}
+
+/// A read position in binary data; every read is bounds-checked.
+struct Cursor<'a> {
+    data: &'a [u8],
+    pos: usize,
+    order: Order,
+}
+
+impl<'a> Cursor<'a> {
+    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        let end = self.pos.checked_add(n)?;
+        let bytes = self.data.get(self.pos..end)?;
+        self.pos = end;
+        Some(bytes)
+    }
+
+    fn value(&mut self, ty: Ty) -> Option<f64> {
+        value(ty, self.order, self.take(ty.size())?)
+    }
+
+    /// A list length: `Err(Some(n))` if negative, `Err(None)` if the data ends.
+    fn len(&mut self, ty: Ty) -> Result<usize, Option<i64>> {
+        let n = integer(ty, self.order, self.take(ty.size()).ok_or(None)?).ok_or(None)?;
+        usize::try_from(n).map_err(|_| Some(n))
+    }
+
+    /// Skips a list of `item`s; `Err` as for [`Cursor::len`].
+    fn skip_list(&mut self, count: Ty, item: Ty) -> Result<(), Option<i64>> {
+        let n = self.len(count)?;
+        n.checked_mul(item.size())
+            .and_then(|b| self.take(b))
+            .ok_or(None)?;
+        Ok(())
+    }
+}
+
+/// The error of a failed list read in row `i` of `el`.
+fn list_error(path: &Path, cur: &Cursor, el: &Element, i: u64, e: Option<i64>) -> ImportError {
+    match e {
+        None => too_short(path, cur.data.len(), el, i),
+        Some(n) => {
+            let msg = format!("negative list length {n} in {} {i}", el.name);
+            ImportError::invalid(path, Place::Byte(cur.pos as u64), msg)
+        }
+    }
+}
+
+fn check_vertex_count(path: &Path, count: u64) -> Result<(), ImportError> {
+    if count > MAX_VERTICES {
+        let msg = format!("{count} vertices, at most {MAX_VERTICES} are supported");
+        return Err(ImportError::invalid(path, Place::File, msg));
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn binary_vertices(
+    path: &Path,
+    data: &[u8],
+    pos: usize,
+    el: &Element,
+    vp: &VertexPlan,
+    order: Order,
+    parts: &mut Parts,
+) -> Result<usize, ImportError> {
+    let Some(stride) = el.fixed_stride() else {
+        return binary_vertices_by_row(path, data, pos, el, vp, order, parts);
+    };
+    let end = fixed_end(path, data, pos, el, stride)?;
+    check_vertex_count(path, el.count)?;
+    let body = data.get(pos..end).unwrap_or_default();
+    let at = vp.xyz.map(|i| (el.offset(i), el.scalar_ty(i)));
+    let coords = |row: &[u8]| -> Option<[f64; 3]> {
+        let get = |(off, ty): (usize, Ty)| value(ty, order, row.get(off..)?);
+        Some([get(at[0])?, get(at[1])?, get(at[2])?])
+    };
+    let parallel = el.count >= PARALLEL_VERTICES;
+    let positions: Option<Vec<[f64; 3]>> = if parallel {
+        body.par_chunks_exact(stride).map(coords).collect()
+    } else {
+        body.chunks_exact(stride).map(coords).collect()
+    };
+    let internal = || {
+        ImportError::invalid(
+            path,
+            Place::Byte(pos as u64),
+            "internal error: vertex row layout",
+        )
+    };
+    parts.positions = positions.ok_or_else(internal)?;
+    if let Some(fi) = vp.field {
+        let (off, ty) = (el.offset(fi), el.scalar_ty(fi));
+        let get = |row: &[u8]| value(ty, order, row.get(off..)?);
+        let values: Option<Vec<f64>> = if parallel {
+            body.par_chunks_exact(stride).map(get).collect()
+        } else {
+            body.chunks_exact(stride).map(get).collect()
+        };
+        parts.field = Some(values.ok_or_else(internal)?);
+    }
+    Ok(end)
+}
+
+/// Vertices with list properties: row by row.
+fn binary_vertices_by_row(
+    path: &Path,
+    data: &[u8],
+    pos: usize,
+    el: &Element,
+    vp: &VertexPlan,
+    order: Order,
+    parts: &mut Parts,
+) -> Result<usize, ImportError> {
+    let cap = capacity(el.count, data.len().saturating_sub(pos), el.min_row());
+    let mut positions = Vec::with_capacity(cap);
+    let mut field = vp.field.map(|_| Vec::with_capacity(cap));
+    let mut cur = Cursor { data, pos, order };
+    for i in 0..el.count {
+        let mut xyz = [0.0; 3];
+        let mut fv = 0.0;
+        for (pi, p) in el.props.iter().enumerate() {
+            match p.kind {
+                Kind::Scalar(t) => {
+                    let v = cur
+                        .value(t)
+                        .ok_or_else(|| too_short(path, data.len(), el, i))?;
+                    for (slot, &xi) in xyz.iter_mut().zip(&vp.xyz) {
+                        if xi == pi {
+                            *slot = v;
+                        }
+                    }
+                    if vp.field == Some(pi) {
+                        fv = v;
+                    }
+                }
+                Kind::List { count, item } => {
+                    cur.skip_list(count, item)
+                        .map_err(|e| list_error(path, &cur, el, i, e))?;
+                }
+            }
+        }
+        positions.push(xyz);
+        if let Some(f) = &mut field {
+            f.push(fv);
+        }
+    }
+    check_vertex_count(path, el.count)?;
+    parts.positions = positions;
+    parts.field = field;
+    Ok(cur.pos)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn binary_faces(
+    path: &Path,
+    data: &[u8],
+    pos: usize,
+    el: &Element,
+    fp: &FacePlan,
+    order: Order,
+    vertex_count: u64,
+    parts: &mut Parts,
+) -> Result<usize, ImportError> {
+    let rest = data.len().saturating_sub(pos);
+    let cap = capacity(el.count, rest, el.min_row());
+    let item = el.scalar_ty(fp.list);
+    let mut offsets = Vec::with_capacity(cap + 1);
+    offsets.push(0u64);
+    let mut indices = Vec::with_capacity(cap.saturating_mul(3).min(rest / item.size()));
+    let mut cur = Cursor { data, pos, order };
+    let bad_index = |f: u64, ix: i64| index_out_of_range(path, f, ix, vertex_count);
+    for f in 0..el.count {
+        for (pi, p) in el.props.iter().enumerate() {
+            match p.kind {
+                Kind::Scalar(t) => {
+                    cur.take(t.size())
+                        .ok_or_else(|| too_short(path, data.len(), el, f))?;
+                }
+                Kind::List { count, item } if pi == fp.list => {
+                    let n = cur
+                        .len(count)
+                        .map_err(|e| list_error(path, &cur, el, f, e))?;
+                    let bytes = n
+                        .checked_mul(item.size())
+                        .and_then(|b| cur.take(b))
+                        .ok_or_else(|| too_short(path, data.len(), el, f))?;
+                    push_indices(bytes, item, order, &mut indices)
+                        .map_err(|ix| bad_index(f, ix))?;
+                }
+                Kind::List { count, item } => {
+                    cur.skip_list(count, item)
+                        .map_err(|e| list_error(path, &cur, el, f, e))?;
+                }
+            }
+        }
+        offsets.push(indices.len() as u64);
+    }
+    parts.faces = Some(FaceBuf { offsets, indices });
+    Ok(cur.pos)
+}
+
+/// Appends the corner indices in `bytes`; `Err(index)` for one that is negative
+/// or too large for `u32`.
+#[inline(always)]
+fn push_indices(bytes: &[u8], item: Ty, order: Order, out: &mut Vec<u32>) -> Result<(), i64> {
+    match (item, order) {
+        (Ty::I32 | Ty::U32, Order::Little) => {
+            let signed = item == Ty::I32;
+            for c in bytes.chunks_exact(4) {
+                let a = [c[0], c[1], c[2], c[3]];
+                let v = u32::from_le_bytes(a);
+                if signed && v > i32::MAX as u32 {
+                    return Err(i64::from(i32::from_le_bytes(a)));
+                }
+                out.push(v);
+            }
+        }
+        _ => {
+            for c in bytes.chunks_exact(item.size()) {
+                let v = integer(item, order, c).unwrap_or(-1);
+                out.push(u32::try_from(v).map_err(|_| v)?);
+            }
+        }
+    }
+    Ok(())
+}
+
+fn skip_binary(
+    path: &Path,
+    data: &[u8],
+    pos: usize,
+    el: &Element,
+    order: Order,
+) -> Result<usize, ImportError> {
+    if let Some(stride) = el.fixed_stride() {
+        return fixed_end(path, data, pos, el, stride);
+    }
+    // Every row has a list, so at least one byte: this loop ends with the file.
+    let mut cur = Cursor { data, pos, order };
+    for i in 0..el.count {
+        for p in &el.props {
+            match p.kind {
+                Kind::Scalar(t) => {
+                    cur.take(t.size())
+                        .ok_or_else(|| too_short(path, data.len(), el, i))?;
+                }
+                Kind::List { count, item } => {
+                    cur.skip_list(count, item)
+                        .map_err(|e| list_error(path, &cur, el, i, e))?;
+                }
+            }
+        }
+    }
+    Ok(cur.pos)
+}
+
+// ---- ASCII -------------------------------------------------------------------
+
+fn read_ascii(
+    path: &Path,
+    data: &[u8],
+    header: &Header,
+    plan: &Plan,
+) -> Result<Parts, ImportError> {
+    let mut lines = Lines::resume(data, header.body, header.lines);
+    let mut parts = Parts::default();
+    let rest = data.len().saturating_sub(header.body);
+    for (ei, el) in header.elements.iter().enumerate() {
+        let role = plan.role(ei);
+        let cap = capacity(el.count, rest, 2 * el.props.len());
+        let mut faces = FaceBuf {
+            offsets: Vec::with_capacity(if matches!(role, Role::Faces(_)) {
+                cap + 1
+            } else {
+                1
+            }),
+            indices: Vec::new(),
+        };
+        faces.offsets.push(0);
+        if let Role::Vertices(vp) = role {
+            parts.positions.reserve(cap);
+            parts.field = vp.field.map(|_| Vec::with_capacity(cap));
+        }
+        for i in 0..el.count {
+            let (n, line) = next_data_line(&mut lines).ok_or_else(|| {
+                let msg = format!(
+                    "file too short: ends inside {} {i} of {}",
+                    el.name, el.count
+                );
+                ImportError::invalid(path, Place::Line(lines.number()), msg)
+            })?;
+            let bad = |msg: String| ImportError::invalid(path, Place::Line(n), msg);
+            let mut toks = tokens(line);
+            let mut next = |prop: &Property| {
+                toks.next().ok_or_else(|| {
+                    bad(format!(
+                        "too few values for {} {i}: line ends before `{}`",
+                        el.name, prop.name
+                    ))
+                })
+            };
+            let mut xyz = [0.0; 3];
+            let mut fv = 0.0;
+            for (pi, p) in el.props.iter().enumerate() {
+                match p.kind {
+                    Kind::Scalar(_) => {
+                        let v = parse_f64(path, n, next(p)?)?;
+                        if let Role::Vertices(vp) = role {
+                            for (slot, &xi) in xyz.iter_mut().zip(&vp.xyz) {
+                                if xi == pi {
+                                    *slot = v;
+                                }
+                            }
+                            if vp.field == Some(pi) {
+                                fv = v;
+                            }
+                        }
+                    }
+                    Kind::List { .. } => {
+                        let len = parse_int(path, n, next(p)?)?;
+                        if len < 0 {
+                            return Err(bad(format!(
+                                "negative list length {len} in {} {i}",
+                                el.name
+                            )));
+                        }
+                        let is_corners = matches!(role, Role::Faces(fp) if fp.list == pi);
+                        for _ in 0..len {
+                            let tok = next(p)?;
+                            if is_corners {
+                                let ix = parse_int(path, n, tok)?;
+                                let ix = u32::try_from(ix).map_err(|_| {
+                                    index_out_of_range(path, i, ix, plan.vertex_count)
+                                })?;
+                                faces.indices.push(ix);
+                            } else {
+                                parse_f64(path, n, tok)?;
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some(extra) = toks.next() {
+                let msg = format!(
+                    "too many values for {} {i}: unexpected `{}`",
+                    el.name,
+                    show(extra)
+                );
+                return Err(bad(msg));
+            }
+            match role {
+                Role::Vertices(_) => {
+                    parts.positions.push(xyz);
+                    if let Some(f) = &mut parts.field {
+                        f.push(fv);
+                    }
+                }
+                Role::Faces(_) => faces.offsets.push(faces.indices.len() as u64),
+                Role::Skip => {}
+            }
+        }
+        if let Role::Faces(_) = role {
+            parts.faces = Some(faces);
+        }
+    }
+    if let Some((n, _)) = next_data_line(&mut lines) {
+        let msg = "unexpected data after the last element";
+        return Err(ImportError::invalid(path, Place::Line(n), msg));
+    }
+    Ok(parts)
+}
+
+/// The next line that is not blank.
+fn next_data_line<'a>(lines: &mut Lines<'a>) -> Option<(u64, &'a [u8])> {
+    lines.find(|(_, l)| tokens(l).next().is_some())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::read::fixture::{self, CONFIDENCE, Dir, FACES, POSITIONS, opts};
+    use super::super::read::{ReadOptions, Weld};
+
+    #[derive(Clone, Copy)]
+    pub enum Enc {
+        Ascii,
+        Le,
+        Be,
+    }
+
+    /// How to write the fixture as PLY.
+    #[derive(Clone, Copy)]
+    pub struct Spec {
+        pub enc: Enc,
+        pub xyz: &'static str,
+        pub count: &'static str,
+        pub index: &'static str,
+        pub faces_first: bool,
+        /// A list property in the vertex element (forces row-by-row decoding).
+        pub vertex_list: bool,
+        pub index_name: &'static str,
+    }
+
+    impl Spec {
+        pub fn new(enc: Enc, xyz: &'static str, count: &'static str, index: &'static str) -> Spec {
+            Spec {
+                enc,
+                xyz,
+                count,
+                index,
+                faces_first: false,
+                vertex_list: false,
+                index_name: "vertex_indices",
+            }
+        }
+    }
+
+    fn put(out: &mut Vec<u8>, enc: Enc, ty: &str, v: f64) {
+        macro_rules! bin {
+            ($t:ty) => {{
+                let x = v as $t;
+                match enc {
+                    Enc::Le => out.extend_from_slice(&x.to_le_bytes()),
+                    Enc::Be => out.extend_from_slice(&x.to_be_bytes()),
+                    Enc::Ascii => out.extend_from_slice(format!("{x} ").as_bytes()),
+                }
+            }};
+        }
+        match ty {
+            "char" | "int8" => bin!(i8),
+            "uchar" | "uint8" => bin!(u8),
+            "short" | "int16" => bin!(i16),
+            "ushort" | "uint16" => bin!(u16),
+            "int" | "int32" => bin!(i32),
+            "uint" | "uint32" => bin!(u32),
+            "float" | "float32" => bin!(f32),
+            "double" | "float64" => bin!(f64),
+            _ => panic!("type {ty}"),
+        }
+    }
+
+    fn newline(out: &mut Vec<u8>, enc: Enc) {
+        if let Enc::Ascii = enc {
+            out.pop();
+            out.push(b'\n');
+        }
+    }
+
+    /// The fixture with `confidence`, an extra `uchar red` between x and y, an
+    /// extra `material` element with a list, and extra face properties.
+    pub fn write(s: Spec) -> Vec<u8> {
+        let format = match s.enc {
+            Enc::Ascii => "ascii",
+            Enc::Le => "binary_little_endian",
+            Enc::Be => "binary_big_endian",
+        };
+        let vertex_header = format!(
+            "element vertex 6\nproperty {xyz} x\nproperty uchar red\nproperty {xyz} y\nproperty {xyz} z\n\
+             property float confidence\n{list}",
+            xyz = s.xyz,
+            list = if s.vertex_list {
+                "property list uchar short neighbours\n"
+            } else {
+                ""
+            },
+        );
+        let material_header =
+            "element material 2\nproperty list uchar uchar name\nproperty float shininess\n";
+        let face_header = format!(
+            "element face 3\nproperty uchar flags\nproperty list {} {} {}\nproperty int material_id\n",
+            s.count, s.index, s.index_name
+        );
+        let mut out =
+            format!("ply\nformat {format} 1.0\ncomment written by the tests\nobj_info none\n")
+                .into_bytes();
+        let elements: Vec<&str> = if s.faces_first {
+            vec!["face", "material", "vertex"]
+        } else {
+            vec!["vertex", "material", "face"]
+        };
+        for e in &elements {
+            out.extend_from_slice(match *e {
+                "vertex" => vertex_header.as_bytes(),
+                "material" => material_header.as_bytes(),
+                _ => face_header.as_bytes(),
+            });
+        }
+        out.extend_from_slice(b"end_header\n");
+        for e in &elements {
+            match *e {
+                "vertex" => {
+                    for (i, p) in POSITIONS.iter().enumerate() {
+                        put(&mut out, s.enc, s.xyz, p[0]);
+                        put(&mut out, s.enc, "uchar", 200.0 + i as f64);
+                        put(&mut out, s.enc, s.xyz, p[1]);
+                        put(&mut out, s.enc, s.xyz, p[2]);
+                        put(&mut out, s.enc, "float", CONFIDENCE[i]);
+                        if s.vertex_list {
+                            put(&mut out, s.enc, "uchar", (i % 3) as f64);
+                            for k in 0..i % 3 {
+                                put(&mut out, s.enc, "short", -(k as f64));
+                            }
+                        }
+                        newline(&mut out, s.enc);
+                    }
+                }
+                "material" => {
+                    for m in 0..2 {
+                        put(&mut out, s.enc, "uchar", 3.0 + m as f64);
+                        for c in 0..3 + m {
+                            put(&mut out, s.enc, "uchar", 97.0 + c as f64);
+                        }
+                        put(&mut out, s.enc, "float", 0.5);
+                        newline(&mut out, s.enc);
+                    }
+                }
+                _ => {
+                    for (f, face) in FACES.iter().enumerate() {
+                        put(&mut out, s.enc, "uchar", f as f64);
+                        put(&mut out, s.enc, s.count, face.len() as f64);
+                        for &ix in *face {
+                            put(&mut out, s.enc, s.index, f64::from(ix));
+                        }
+                        put(&mut out, s.enc, "int", -7.0);
+                        newline(&mut out, s.enc);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn all_specs() -> Vec<Spec> {
+        let mut specs = Vec::new();
+        for enc in [Enc::Ascii, Enc::Le, Enc::Be] {
+            for xyz in ["float", "double", "float32", "float64"] {
+                for (count, index) in [
+                    ("uchar", "int"),
+                    ("uchar", "uint"),
+                    ("int", "int"),
+                    ("uint8", "ushort"),
+                ] {
+                    for faces_first in [false, true] {
+                        for vertex_list in [false, true] {
+                            let mut s = Spec::new(enc, xyz, count, index);
+                            s.faces_first = faces_first;
+                            s.vertex_list = vertex_list;
+                            specs.push(s);
+                        }
+                    }
+                }
+            }
+        }
+        specs
+    }
+
+    #[test]
+    fn every_layout_reads_the_same_mesh() {
+        let dir = Dir::new();
+        let expect = fixture::mesh(&FACES);
+        let with_field = fixture::with_confidence(expect.clone());
+        for (k, s) in all_specs().into_iter().enumerate() {
+            let path = dir.write(&format!("m{k}.ply"), &write(s));
+            let m = fixture::read(&path, &ReadOptions::default()).unwrap();
+            assert_eq!(m, expect, "spec {k}");
+            let m = fixture::read(&path, &opts(Some("confidence"), Weld::Auto)).unwrap();
+            assert_eq!(m, with_field, "spec {k}");
+            // No coincident vertices: welding changes nothing.
+            let m = fixture::read(&path, &opts(Some("confidence"), Weld::Always)).unwrap();
+            assert_eq!(m, with_field, "spec {k}");
+        }
+    }
+
+    #[test]
+    fn vertex_index_name_and_crlf_header() {
+        let dir = Dir::new();
+        let mut s = Spec::new(Enc::Le, "double", "uchar", "int");
+        s.index_name = "vertex_index";
+        let bytes = write(s);
+        let path = dir.write("vi.ply", &bytes);
+        assert_eq!(
+            fixture::read(&path, &ReadOptions::default()).unwrap(),
+            fixture::mesh(&FACES)
+        );
+        let text =
+            String::from_utf8(write(Spec::new(Enc::Ascii, "float", "uchar", "int"))).unwrap();
+        let path = dir.write("crlf.ply", text.replace('\n', "\r\n").as_bytes());
+        assert_eq!(
+            fixture::read(&path, &ReadOptions::default()).unwrap(),
+            fixture::mesh(&FACES)
+        );
+    }
+
+    #[test]
+    fn integer_field_becomes_f64() {
+        let dir = Dir::new();
+        let path = dir.write(
+            "red.ply",
+            &write(Spec::new(Enc::Be, "double", "uchar", "int")),
+        );
+        let m = fixture::read(&path, &opts(Some("red"), Weld::Never)).unwrap();
+        let (name, values) = m.field.unwrap();
+        assert_eq!(name, "red");
+        assert_eq!(
+            values,
+            (0..6).map(|i| 200.0 + f64::from(i)).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn weld_always_merges_duplicate_vertices() {
+        // Vertex 3 repeats vertex 0; the face using it is remapped.
+        let text = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n\
+                    property float z\nproperty float c\nelement face 2\nproperty list uchar int vertex_indices\n\
+                    end_header\n0 0 0 1\n1 0 0 2\n0 1 0 3\n-0 0 0 4\n3 0 1 2\n3 3 2 1\n";
+        let dir = Dir::new();
+        let path = dir.write("dup.ply", text.as_bytes());
+        let m = fixture::read(&path, &opts(Some("c"), Weld::Always)).unwrap();
+        assert_eq!(m.positions.len(), 3);
+        assert_eq!(m.faces.indices, vec![0, 1, 2, 0, 2, 1]);
+        assert_eq!(m.field.unwrap().1, vec![1.0, 2.0, 3.0]);
+        let m = fixture::read(&path, &opts(None, Weld::Auto)).unwrap();
+        assert_eq!(m.positions.len(), 4);
+    }
+
+    fn ascii() -> String {
+        String::from_utf8(write(Spec::new(Enc::Ascii, "float", "uchar", "int"))).unwrap()
+    }
+
+    /// The header has 18 lines; vertex rows are lines 19..=24, materials 25..=26,
+    /// faces 27..=29 (`lines[i]` below is line `i + 1`).
+    #[test]
+    fn ascii_fixture_line_numbers() {
+        let text = ascii();
+        assert_eq!(text.lines().nth(17), Some("end_header"));
+        assert_eq!(text.lines().nth(20), Some("1 202 1 0.25 0.25"));
+        assert_eq!(text.lines().nth(26), Some("0 3 0 1 2 -7"));
+    }
+
+    #[test]
+    fn ascii_errors_name_the_line() {
+        let ok = ReadOptions::default();
+        let text = ascii();
+        let lines: Vec<&str> = text.lines().collect();
+        let with = |i: usize, line: &str| {
+            let mut l = lines.clone();
+            l[i] = line;
+            l.join("\n") + "\n"
+        };
+        let few = with(20, "1 202 1");
+        fixture::error(
+            "few.ply",
+            few.as_bytes(),
+            &ok,
+            &["line 21", "too few values for vertex 2"],
+        );
+        let many = with(20, "1 202 1 0.25 0.25 9");
+        fixture::error(
+            "many.ply",
+            many.as_bytes(),
+            &ok,
+            &["line 21", "too many values", "`9`"],
+        );
+        let many_face = with(28, "2 4 1 4 5 2 -7 8");
+        fixture::error(
+            "manyface.ply",
+            many_face.as_bytes(),
+            &ok,
+            &["line 29", "face 2", "`8`"],
+        );
+        let garbage = text.clone() + "\n1 2 3\n";
+        fixture::error(
+            "trail.ply",
+            garbage.as_bytes(),
+            &ok,
+            &["line 31", "after the last element"],
+        );
+        let number = with(19, "1 201 zero 0.5 1");
+        fixture::error("num.ply", number.as_bytes(), &ok, &["line 20", "`zero`"]);
+        let index = with(26, "0 3 0 x 2 -7");
+        fixture::error("idx.ply", index.as_bytes(), &ok, &["line 27", "`x`"]);
+        let short = lines[..23].join("\n") + "\n";
+        fixture::error(
+            "short.ply",
+            short.as_bytes(),
+            &ok,
+            &["line 23", "file too short", "vertex 5 of 6"],
+        );
+        let neg = with(26, "0 3 0 -1 2 -7");
+        fixture::error(
+            "neg.ply",
+            neg.as_bytes(),
+            &ok,
+            &["face 0", "index -1", "6 vertices"],
+        );
+        let range = with(27, "1 3 0 2 6 -7");
+        fixture::error(
+            "range.ply",
+            range.as_bytes(),
+            &ok,
+            &["face 1", "index 6", "6 vertices"],
+        );
+        let two = with(27, "1 2 0 2 -7");
+        fixture::error("two.ply", two.as_bytes(), &ok, &["face 1", "2 corners"]);
+        let nan = with(20, "1 202 1 nan 0.25");
+        fixture::error("nan.ply", nan.as_bytes(), &ok, &["vertex 2", "NaN"]);
+        let fnan = with(20, "1 202 1 0.25 NaN");
+        let f = opts(Some("confidence"), Weld::Auto);
+        fixture::error(
+            "fnan.ply",
+            fnan.as_bytes(),
+            &f,
+            &["vertex 2", "`confidence`", "NaN"],
+        );
+        // Not an error without the field.
+        fixture::read(&Dir::new().write("fnan_ok.ply", fnan.as_bytes()), &ok).unwrap();
+    }
+
+    #[test]
+    fn header_errors_name_the_line() {
+        let ok = ReadOptions::default();
+        let text = ascii();
+        let bad_type = text.replacen("property uchar red", "property uchr red", 1);
+        fixture::error(
+            "type.ply",
+            bad_type.as_bytes(),
+            &ok,
+            &["line 7", "unknown property type `uchr`"],
+        );
+        let bad_list = text.replacen(
+            "list uchar int vertex_indices",
+            "list uchar integer vertex_indices",
+            1,
+        );
+        fixture::error(
+            "list.ply",
+            bad_list.as_bytes(),
+            &ok,
+            &["line 16", "`integer`"],
+        );
+        let float_index = text.replacen(
+            "list uchar int vertex_indices",
+            "list uchar float vertex_indices",
+            1,
+        );
+        fixture::error(
+            "findex.ply",
+            float_index.as_bytes(),
+            &ok,
+            &["line 16", "integer"],
+        );
+        let no_list = text.replacen("vertex_indices", "corners", 1);
+        fixture::error(
+            "nolist.ply",
+            no_list.as_bytes(),
+            &ok,
+            &["line 14", "vertex_indices"],
+        );
+        let no_z = text.replacen("property float z", "property float w", 1);
+        fixture::error(
+            "noz.ply",
+            no_z.as_bytes(),
+            &ok,
+            &["line 5", "no property `z`"],
+        );
+        let count = text.replacen("element vertex 6", "element vertex six", 1);
+        fixture::error("count.ply", count.as_bytes(), &ok, &["line 5", "`six`"]);
+        let format = text.replacen("format ascii", "format text", 1);
+        fixture::error("format.ply", format.as_bytes(), &ok, &["line 2", "`text`"]);
+        let end = text.replacen("end_header", "end_headr", 1);
+        fixture::error("end.ply", end.as_bytes(), &ok, &["line 18", "`end_headr`"]);
+        fixture::error("magic.ply", b"plyx\n", &ok, &["line 1", "`ply`"]);
+        fixture::error(
+            "noend.ply",
+            b"ply\nformat ascii 1.0\n",
+            &ok,
+            &["file", "end_header"],
+        );
+        let f = opts(Some("height"), Weld::Auto);
+        fixture::error(
+            "field.ply",
+            text.as_bytes(),
+            &f,
+            &[
+                "file",
+                "no vertex property `height` (has: x, red, y, z, confidence)",
+            ],
+        );
+    }
+
+    #[test]
+    fn empty_elements_are_empty_meshes() {
+        let ok = ReadOptions::default();
+        let no_face = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n";
+        fixture::error("points.ply", no_face.as_bytes(), &ok, &["file", "no faces"]);
+        let no_vertex = "ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+        fixture::error(
+            "none.ply",
+            no_vertex.as_bytes(),
+            &ok,
+            &["file", "no vertices"],
+        );
+    }
+
+    #[test]
+    fn binary_truncation_names_the_byte_and_row() {
+        let ok = ReadOptions::default();
+        for enc in [Enc::Le, Enc::Be] {
+            let bytes = write(Spec::new(enc, "double", "uchar", "int"));
+            let header = bytes
+                .windows(11)
+                .position(|w| w == b"end_header\n")
+                .unwrap()
+                + 11;
+            // Vertex rows are 8+1+8+8+4 = 29 bytes; cut inside vertex 3.
+            let cut = header + 3 * 29 + 10;
+            let at = format!("byte {cut}");
+            fixture::error(
+                "cut.ply",
+                &bytes[..cut],
+                &ok,
+                &[&at, "file too short: ends inside vertex 3 of 6"],
+            );
+            let cut = bytes.len() - 3;
+            let at = format!("byte {cut}");
+            fixture::error(
+                "cutface.ply",
+                &bytes[..cut],
+                &ok,
+                &[&at, "inside face 2 of 3"],
+            );
+            let mut long = bytes.clone();
+            long.extend_from_slice(b"xx");
+            let at = format!("byte {}", bytes.len());
+            fixture::error(
+                "long.ply",
+                &long,
+                &ok,
+                &[&at, "2 bytes after the last element"],
+            );
+        }
+        let mut s = Spec::new(Enc::Le, "float", "uchar", "int");
+        s.vertex_list = true;
+        let bytes = write(s);
+        // Faces take 58 bytes, materials 17; vertex 5 has 22.
+        let cut = &bytes[..bytes.len() - 58 - 17 - 10];
+        fixture::error(
+            "cutlist.ply",
+            cut,
+            &ok,
+            &["file too short", "inside vertex 5 of 6"],
+        );
+    }
+
+    #[test]
+    fn huge_counts_fail_cleanly_before_allocating() {
+        let ok = ReadOptions::default();
+        let bytes = write(Spec::new(Enc::Le, "double", "uchar", "int"));
+        let patch = |from: &str, to: &str| replace_bytes(&bytes, from.as_bytes(), to.as_bytes());
+        let huge = patch("element vertex 6", "element vertex 1000000000000000");
+        fixture::error(
+            "huge.ply",
+            &huge,
+            &ok,
+            &["file too short", "inside vertex 8 of 1000000000000000"],
+        );
+        let huge = patch("element vertex 6", "element vertex 18446744073709551615");
+        fixture::error("max.ply", &huge, &ok, &["file too short"]);
+        let huge = patch("element face 3", "element face 1000000000000000");
+        fixture::error(
+            "hugef.ply",
+            &huge,
+            &ok,
+            &["file too short", "face 3 of 1000000000000000"],
+        );
+        let huge = patch("element material 2", "element material 1000000000000000");
+        fixture::error(
+            "hugem.ply",
+            &huge,
+            &ok,
+            &["file too short", "of 1000000000000000"],
+        );
+        let ascii = "ply\nformat ascii 1.0\nelement vertex 1000000000000000\nproperty float x\n\
+                     property float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n";
+        let msg = [
+            "line 10",
+            "file too short: ends inside vertex 3 of 1000000000000000",
+        ];
+        fixture::error("hugea.ply", ascii.as_bytes(), &ok, &msg);
+        // A corner count of 2^32-1 with `uint` count type.
+        let mut s = Spec::new(Enc::Le, "double", "uint", "int");
+        s.faces_first = true;
+        let mut b = write(s);
+        let header = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        b[header + 1..header + 5].copy_from_slice(&u32::MAX.to_le_bytes());
+        fixture::error("hugelist.ply", &b, &ok, &["file too short", "face 0 of 3"]);
+    }
+
+    fn replace_bytes(bytes: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+        let at = bytes.windows(from.len()).position(|w| w == from).unwrap();
+        [&bytes[..at], to, &bytes[at + from.len()..]].concat()
+    }
+
+    #[test]
+    fn binary_index_errors() {
+        let ok = ReadOptions::default();
+        let mut s = Spec::new(Enc::Le, "double", "uchar", "int");
+        s.faces_first = true;
+        let mut b = write(s);
+        let header = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        // Face 0: flags(1) count(1) then corners.
+        b[header + 2..header + 6].copy_from_slice(&(-3i32).to_le_bytes());
+        fixture::error("negidx.ply", &b, &ok, &["face 0", "index -3", "6 vertices"]);
+        b[header + 2..header + 6].copy_from_slice(&9i32.to_le_bytes());
+        fixture::error("bigidx.ply", &b, &ok, &["face 0", "index 9", "6 vertices"]);
+        let mut s = Spec::new(Enc::Be, "double", "char", "int");
+        s.faces_first = true;
+        let mut b = write(s);
+        let header = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        b[header + 1] = 0xff;
+        fixture::error(
+            "negcount.ply",
+            &b,
+            &ok,
+            &["negative list length -1 in face 0"],
+        );
+    }
+
+    #[test]
+    fn no_input_panics() {
+        for (k, s) in all_specs().into_iter().enumerate().step_by(3) {
+            fixture::no_panic(&format!("p{k}.ply"), &write(s));
+        }
+    }
+}

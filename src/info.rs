@@ -1,0 +1,97 @@
+//! `info`: what a store holds, for people (text) and pipelines (JSON).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::store::level::LevelFile;
+use crate::store::{Manifest, Store, StoreError, ValuesFile, read_decomposition};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Info {
+    pub store: String,
+    pub manifest: Manifest,
+    /// Levels of the finished decomposition (the approximation's level).
+    pub levels: u32,
+    /// Detail files present, by level (a killed run may leave more than `levels`).
+    pub detail_levels: Vec<u32>,
+    pub scheme: Option<String>,
+    /// Stored bytes per vertex per level, over the detail files present.
+    pub detail_bytes_per_vertex_level: Option<f64>,
+    pub files: Vec<(String, u64)>,
+}
+
+pub fn info(root: &Path) -> Result<Info, StoreError> {
+    let store = Store::open(root)?;
+    let paths = &store.paths;
+    let levels = ValuesFile::open(&paths.approx()).map_or(0, |a| a.level);
+    let mut detail_levels = Vec::new();
+    let mut detail_bytes = 0u64;
+    if let Ok(rd) = std::fs::read_dir(paths.levels()) {
+        let mut found: Vec<u32> = rd
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                name.strip_prefix("detail-")?.strip_suffix(".mbl")?.parse().ok()
+            })
+            .collect();
+        found.sort_unstable();
+        for l in found {
+            if let Ok(lf) = LevelFile::open(&paths.level(l)) {
+                detail_bytes += lf.file_len();
+                detail_levels.push(l);
+            }
+        }
+    }
+    let scheme = read_decomposition(&paths.decomposition()).ok().map(|d| format!("{:?}", d.scheme));
+    let n = store.vertex_count() as f64;
+    Ok(Info {
+        store: root.to_string_lossy().into_owned(),
+        manifest: store.manifest.clone(),
+        levels,
+        detail_bytes_per_vertex_level: (!detail_levels.is_empty())
+            .then(|| detail_bytes as f64 / (n * detail_levels.len() as f64)),
+        detail_levels,
+        scheme,
+        files: store.file_sizes(),
+    })
+}
+
+impl Info {
+    /// The human-readable report.
+    pub fn text(&self) -> String {
+        let m = &self.manifest;
+        let s = &m.stats;
+        let mut o = String::new();
+        let _ = writeln!(o, "store            {}", self.store);
+        let _ = writeln!(o, "source           {} ({}, {} bytes)", m.source_path, m.source_format, m.source_bytes);
+        let _ = writeln!(o, "vertices         {}", m.vertex_count);
+        let _ = writeln!(o, "faces            {} ({} triangles)", m.face_count, m.triangle_count);
+        let _ = writeln!(o, "edges            {}", s.edges);
+        let _ = writeln!(o, "boundary         {} vertices, {} edges, {} loops", s.boundary_vertices, s.boundary_edges, s.boundary_loops);
+        let _ = writeln!(o, "non-manifold     {} edges", s.nonmanifold_edges);
+        let _ = writeln!(o, "isolated         {} vertices", s.isolated_vertices);
+        let _ = writeln!(o, "degenerate       {} faces", s.degenerate_faces);
+        let _ = writeln!(o, "weights          {:?}, boundary {:?}: {} clamped edge weights, {} fallback rows, {} nonzeros", m.weights, m.boundary, s.clamped_weights, s.fallback_rows, s.nonzeros);
+        let _ = writeln!(o, "field            {:?}", m.field);
+        let _ = writeln!(
+            o,
+            "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}] (diagonal {:.6e})",
+            s.bbox_min[0], s.bbox_min[1], s.bbox_min[2], s.bbox_max[0], s.bbox_max[1], s.bbox_max[2], s.bbox_diagonal()
+        );
+        let _ = writeln!(o, "mean edge length {:.6e}", s.mean_edge_length);
+        let _ = writeln!(o, "levels           {} decomposed{}", self.levels, self.scheme.as_ref().map(|s| format!(" ({s})")).unwrap_or_default());
+        if self.detail_levels.len() as u32 != self.levels {
+            let _ = writeln!(o, "detail files     {:?}", self.detail_levels);
+        }
+        if let Some(b) = self.detail_bytes_per_vertex_level {
+            let _ = writeln!(o, "detail storage   {b:.2} bytes per vertex per level");
+        }
+        let _ = writeln!(o, "files");
+        for (name, size) in &self.files {
+            let _ = writeln!(o, "  {name:<22} {size:>14}");
+        }
+        o
+    }
+}

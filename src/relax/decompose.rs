@@ -1,0 +1,344 @@
+//! `decompose`: the bookkeeping of levels around the streamed pass — where to
+//! start, resuming, replaying, the pipeline from compute to disk.
+//!
+//! The stored details define the approximations: `M_k = M_{k-1} − d_k`,
+//! bitwise (see [`super::pass::undo_rows`]). So work buffers are scratch: a
+//! run that was killed resumes from the newest durable approximation
+//! (`approx.mb`, or the input) by replaying the detail files after it, and
+//! reaches the same bits an uninterrupted run would have had.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crossbeam_channel::bounded;
+use rayon::prelude::*;
+
+use super::pass::{relax_rows, undo_rows};
+use crate::progress::Progress;
+use crate::store::level::{EncodedFrame, LevelFile, LevelShape, LevelWriter, encode_frame};
+use crate::store::{
+    Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError, ValuesFile,
+    read_decomposition, sync_dir, write_decomposition,
+};
+
+/// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
+/// level files are byte-identical whatever chunk size or thread count made them.
+pub const FRAME_ROWS: u64 = 65536;
+/// Default rows per parallel task inside a frame.
+pub const DEFAULT_CHUNK_ROWS: usize = 8192;
+
+#[derive(Debug, Clone)]
+pub struct DecomposeConfig {
+    pub levels: u32,
+    /// Worker threads; `None` uses every core.
+    pub threads: Option<usize>,
+    pub chunk_rows: usize,
+    pub scheme: Scheme,
+}
+
+impl Default for DecomposeConfig {
+    fn default() -> Self {
+        DecomposeConfig {
+            levels: 32,
+            threads: None,
+            chunk_rows: DEFAULT_CHUNK_ROWS,
+            scheme: Scheme::Relax { step: 1.0 },
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct DecomposeReport {
+    /// Levels in the store after this run.
+    pub levels: u32,
+    /// The level the run started from (0 = the input).
+    pub resumed_from: u32,
+    /// Levels whose detail files were already there and were replayed.
+    pub replayed: u32,
+    /// Levels computed by this run, with their seconds and file bytes.
+    pub computed: Vec<(u32, f64, u64)>,
+    pub vertices: u64,
+    pub width: u32,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DecomposeError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("{}: {msg}", path.display())]
+    Conflict { path: PathBuf, msg: String },
+    #[error("{}: cannot start {threads} worker threads: {msg}", path.display())]
+    Threads { path: PathBuf, threads: usize, msg: String },
+}
+
+/// Holds the store's lock file for the life of a decompose.
+pub struct StoreLock {
+    _file: File,
+}
+
+pub fn lock_store(store: &Store) -> Result<StoreLock, StoreError> {
+    use std::io::Write;
+    let path = store.paths.lock();
+    let mut file = File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(|e| StoreError::io(&path, e))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => return Err(StoreError::Locked { path }),
+        Err(std::fs::TryLockError::Error(e)) => return Err(StoreError::io(&path, e)),
+    }
+    let _ = file.set_len(0);
+    let _ = writeln!(file, "{}", std::process::id());
+    Ok(StoreLock { _file: file })
+}
+
+/// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
+pub fn decompose(root: &Path, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<DecomposeReport, DecomposeError> {
+    let store = Store::open(root)?;
+    let _lock = lock_store(&store)?;
+    let threads = cfg.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| DecomposeError::Threads {
+            path: root.to_path_buf(),
+            threads,
+            msg: e.to_string(),
+        })?;
+    pool.install(|| run(&store, cfg, progress))
+}
+
+fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<DecomposeReport, DecomposeError> {
+    let paths = &store.paths;
+    std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
+    let decomp = Decomposition {
+        scheme: cfg.scheme,
+        frame_rows: FRAME_ROWS,
+    };
+    let dpath = paths.decomposition();
+    if dpath.exists() {
+        let existing = read_decomposition(&dpath)?;
+        if existing.scheme != decomp.scheme {
+            return Err(DecomposeError::Conflict {
+                path: dpath,
+                msg: format!(
+                    "store was decomposed with {:?}, not {:?}; import again to decompose differently",
+                    existing.scheme, decomp.scheme
+                ),
+            });
+        }
+    } else {
+        write_decomposition(&dpath, &decomp)?;
+    }
+    let decomp = read_decomposition(&dpath)?;
+    let n = store.vertex_count();
+    let width = store.width();
+    let shape = |level| LevelShape {
+        level,
+        rows: n as u64,
+        width: width as u32,
+        frame_rows: decomp.frame_rows,
+    };
+
+    if cfg.levels == 0 {
+        return Err(DecomposeError::Conflict {
+            path: paths.root.clone(),
+            msg: "--levels must be at least 1".into(),
+        });
+    }
+    // approx.mb is durable and self-sufficient: levels below it may even have
+    // been deleted. Detail files after it (from a killed run) are replayed.
+    let approx = match ValuesFile::open(&paths.approx()) {
+        Ok(a) if a.rows == n && a.width == width => Some(a),
+        _ => None,
+    };
+    let approx_level = approx.as_ref().map_or(0, |a| a.level);
+    let have = contiguous_levels(store, approx_level, decomp.frame_rows, width);
+    let mut report = DecomposeReport {
+        levels: cfg.levels,
+        resumed_from: approx_level,
+        vertices: n as u64,
+        width: width as u32,
+        ..Default::default()
+    };
+    if approx_level == cfg.levels {
+        report.levels = approx_level;
+        return Ok(report);
+    }
+    if approx_level > cfg.levels {
+        return Err(DecomposeError::Conflict {
+            path: paths.approx(),
+            msg: format!(
+                "store already has {approx_level} levels; ask for --levels {approx_level} or more (bands can use any subset)"
+            ),
+        });
+    }
+
+    let data_len = n * width;
+    let file_len = HEADER_LEN + 8 * data_len;
+    let mut bufs = [
+        MappedMut::create(&paths.work(0), file_len)?,
+        MappedMut::create(&paths.work(1), file_len)?,
+    ];
+    let base: &[f64] = match &approx {
+        Some(a) => a.values(),
+        None => store.values.values(),
+    };
+    store.advise_sequential();
+    let csr = store.csr();
+    let Scheme::Relax { step } = decomp.scheme;
+    // `cur` is None while the current level is still `base`.
+    let mut cur: Option<usize> = None;
+    let frame_len = decomp.frame_rows as usize * width;
+    let mut scratch = Vec::new();
+    let mut detail = vec![0.0; frame_len];
+
+    // Replay levels whose detail files survived a killed run.
+    for level in approx_level + 1..=have.min(cfg.levels) {
+        let lf = LevelFile::open(&paths.level(level))?;
+        let nxt = cur.map_or(0, |c| 1 - c);
+        let (a, b) = bufs.split_at_mut(1);
+        let (src_buf, dst_buf) = if nxt == 0 { (&b[0], &mut a[0]) } else { (&a[0], &mut b[0]) };
+        let prev = match cur {
+            Some(_) => src_buf.f64s(HEADER_LEN, data_len),
+            None => base,
+        };
+        let next = dst_buf.f64s_mut(HEADER_LEN, data_len);
+        for f in 0..lf.shape.frame_count() {
+            let (r0, r1) = lf.shape.frame_range(f);
+            let d = &mut detail[..(r1 - r0) * width];
+            lf.read_frame(f, &mut scratch, d)?;
+            undo_rows(&prev[r0 * width..r1 * width], d, &mut next[r0 * width..r1 * width]);
+        }
+        cur = Some(nxt);
+        report.replayed += 1;
+    }
+
+    let start = approx_level + report.replayed;
+    for level in start + 1..=cfg.levels {
+        let t0 = Instant::now();
+        let sh = shape(level);
+        progress.level_start(level, cfg.levels, sh.frame_count());
+        let nxt = cur.map_or(0, |c| 1 - c);
+        let (a, b) = bufs.split_at_mut(1);
+        let (src_buf, dst_buf) = if nxt == 0 { (&b[0], &mut a[0]) } else { (&a[0], &mut b[0]) };
+        let prev = match cur {
+            Some(_) => src_buf.f64s(HEADER_LEN, data_len),
+            None => base,
+        };
+        let next = dst_buf.f64s_mut(HEADER_LEN, data_len);
+        let bytes = stream_level(&csr, prev, next, width, step, sh, cfg.chunk_rows, &paths.level(level), progress)?;
+        cur = Some(nxt);
+        let secs = t0.elapsed().as_secs_f64();
+        progress.level_done(level, cfg.levels, secs, bytes);
+        report.computed.push((level, secs, bytes));
+    }
+
+    // The last approximation becomes approx.mb: header first, then sync, then
+    // rename, so approx.mb is always a complete, durable level.
+    let last = cur.expect("at least one level ran or was replayed");
+    let header = Header::new(MAGIC_VALUES, 0, [n as u64, width as u64, cfg.levels as u64, 0, 0]);
+    bufs[last].bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
+    bufs[last].sync()?;
+    let [b0, b1] = bufs;
+    drop((b0, b1));
+    std::fs::rename(paths.work(last), paths.approx()).map_err(|e| StoreError::io(paths.approx(), e))?;
+    sync_dir(&paths.approx());
+    let _ = std::fs::remove_file(paths.work(1 - last));
+    report.levels = cfg.levels;
+    Ok(report)
+}
+
+/// The last level k such that detail files `after+1..=k` all open cleanly and
+/// have this store's shape (`after` if there are none).
+fn contiguous_levels(store: &Store, after: u32, frame_rows: u64, width: usize) -> u32 {
+    let mut k = after;
+    loop {
+        let p = store.paths.level(k + 1);
+        match LevelFile::open(&p) {
+            Ok(lf)
+                if lf.shape.rows == store.vertex_count() as u64
+                    && lf.shape.width as usize == width
+                    && lf.shape.frame_rows == frame_rows
+                    && lf.shape.level == k + 1 =>
+            {
+                k += 1
+            }
+            _ => return k,
+        }
+    }
+}
+
+/// One level through the pipeline: rayon computes and compresses a window of
+/// frames at a time; a plain thread appends them to the level file while the
+/// next window computes. The bounded channel keeps at most two windows in
+/// flight, so memory is a few frames whatever the mesh size.
+#[allow(clippy::too_many_arguments)]
+fn stream_level(
+    csr: &crate::store::CsrParts<'_>,
+    prev: &[f64],
+    next: &mut [f64],
+    width: usize,
+    step: f64,
+    shape: LevelShape,
+    chunk_rows: usize,
+    path: &Path,
+    progress: &dyn Progress,
+) -> Result<u64, StoreError> {
+    let frame_len = shape.frame_rows as usize * width;
+    let window = 2 * rayon::current_num_threads().max(1);
+    let chunk_len = chunk_rows.max(1) * width;
+    let (tx, rx) = bounded::<Vec<EncodedFrame>>(2);
+    let mut writer = LevelWriter::create(path, shape)?;
+    std::thread::scope(|s| {
+        let io = s.spawn(move || -> Result<u64, StoreError> {
+            for batch in rx {
+                for f in &batch {
+                    writer.push(f)?;
+                }
+            }
+            writer.finish()
+        });
+        let mut send_failed = false;
+        for (w, win) in next.chunks_mut(frame_len * window).enumerate() {
+            let first_frame = w * window;
+            let frames: Vec<EncodedFrame> = win
+                .par_chunks_mut(frame_len)
+                .enumerate()
+                .map(|(k, out)| {
+                    let r0 = (first_frame + k) * shape.frame_rows as usize;
+                    let mut det = vec![0.0; out.len()];
+                    out.par_chunks_mut(chunk_len)
+                        .zip(det.par_chunks_mut(chunk_len))
+                        .enumerate()
+                        .for_each(|(c, (o, d))| {
+                            let rr = r0 + c * chunk_rows.max(1);
+                            match width {
+                                3 => relax_rows::<3>(csr, prev, step, rr, o, d),
+                                _ => relax_rows::<1>(csr, prev, step, rr, o, d),
+                            }
+                        });
+                    let mut scratch = Vec::new();
+                    encode_frame(&det, width, &mut scratch)
+                })
+                .collect();
+            for _ in 0..frames.len() {
+                progress.frame_done();
+            }
+            if tx.send(frames).is_err() {
+                // The writer stopped on an error; it reports it below.
+                send_failed = true;
+                break;
+            }
+        }
+        drop(tx);
+        let res = io.join().expect("level writer thread panicked");
+        debug_assert!(res.is_err() || !send_failed);
+        res
+    })
+}

@@ -1,0 +1,320 @@
+//! Detail level files: one per level, zstd-compressed frames of byte-shuffled
+//! f64 rows, a CRC-32 per frame and an index of frames at the end.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use super::StoreError;
+use super::header::{AtomicFile, HEADER_LEN, Header, MAGIC_LEVEL};
+use super::mapped::MappedFile;
+
+/// Codec id in the header flags: components split, bytes shuffled into 8
+/// planes per component, then zstd. Lossless.
+pub const CODEC_SHUFFLE_ZSTD: u32 = 1;
+const INDEX_ENTRY_LEN: usize = 16;
+const TRAILER_LEN: usize = 16;
+const TRAILER_MAGIC: [u8; 4] = *b"MBLE";
+/// zstd level: frames are mostly noise in their low mantissa bytes, where higher
+/// levels buy little and cost a lot of time.
+pub const ZSTD_LEVEL: i32 = 1;
+
+/// Static description of a level file, from its header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LevelShape {
+    pub level: u32,
+    pub rows: u64,
+    pub width: u32,
+    pub frame_rows: u64,
+}
+
+impl LevelShape {
+    pub fn frame_count(&self) -> usize {
+        self.rows.div_ceil(self.frame_rows) as usize
+    }
+
+    pub fn frame_range(&self, frame: usize) -> (usize, usize) {
+        let r0 = frame as u64 * self.frame_rows;
+        let r1 = (r0 + self.frame_rows).min(self.rows);
+        (r0 as usize, r1 as usize)
+    }
+
+    fn header(&self) -> Header {
+        Header::new(
+            MAGIC_LEVEL,
+            CODEC_SHUFFLE_ZSTD,
+            [
+                self.level as u64,
+                self.rows,
+                self.width as u64,
+                self.frame_rows,
+                self.frame_count() as u64,
+            ],
+        )
+    }
+}
+
+/// A compressed frame ready to be appended.
+pub struct EncodedFrame {
+    pub bytes: Vec<u8>,
+    pub crc: u32,
+}
+
+/// Splits components and shuffles bytes so that the sign/exponent bytes of
+/// all values sit together (they compress well) and the noisy low mantissa
+/// bytes sit together, then compresses. `values` is rows × `width`, row-major.
+pub fn encode_frame(values: &[f64], width: usize, shuffled: &mut Vec<u8>) -> EncodedFrame {
+    let rows = values.len() / width;
+    shuffled.clear();
+    shuffled.resize(values.len() * 8, 0);
+    for c in 0..width {
+        for (r, v) in values[c..].iter().step_by(width).enumerate() {
+            let b = v.to_le_bytes();
+            for (plane, byte) in b.iter().enumerate() {
+                shuffled[(c * 8 + plane) * rows + r] = *byte;
+            }
+        }
+    }
+    let bytes = zstd::bulk::compress(shuffled, ZSTD_LEVEL).expect("zstd compression into a Vec cannot fail");
+    let crc = crc32fast::hash(&bytes);
+    EncodedFrame { bytes, crc }
+}
+
+fn unshuffle(shuffled: &[u8], width: usize, out: &mut [f64]) {
+    let rows = out.len() / width;
+    for c in 0..width {
+        for r in 0..rows {
+            let mut b = [0u8; 8];
+            for (plane, byte) in b.iter_mut().enumerate() {
+                *byte = shuffled[(c * 8 + plane) * rows + r];
+            }
+            out[r * width + c] = f64::from_le_bytes(b);
+        }
+    }
+}
+
+/// Appends frames in order, then writes the index and trailer and renames the
+/// file into place.
+pub struct LevelWriter {
+    file: AtomicFile,
+    shape: LevelShape,
+    index: Vec<u8>,
+    at: u64,
+    frames: usize,
+}
+
+impl LevelWriter {
+    pub fn create(path: &Path, shape: LevelShape) -> Result<LevelWriter, StoreError> {
+        let mut file = AtomicFile::create(path)?;
+        let h = shape.header().encode();
+        file.file.write_all(&h).map_err(|e| StoreError::io(file.tmp_path(), e))?;
+        Ok(LevelWriter {
+            file,
+            shape,
+            index: Vec::with_capacity(shape.frame_count() * INDEX_ENTRY_LEN),
+            at: HEADER_LEN as u64,
+            frames: 0,
+        })
+    }
+
+    pub fn push(&mut self, frame: &EncodedFrame) -> Result<(), StoreError> {
+        self.file
+            .file
+            .write_all(&frame.bytes)
+            .map_err(|e| StoreError::io(self.file.tmp_path(), e))?;
+        self.index.extend_from_slice(&self.at.to_le_bytes());
+        self.index.extend_from_slice(&(frame.bytes.len() as u32).to_le_bytes());
+        self.index.extend_from_slice(&frame.crc.to_le_bytes());
+        self.at += frame.bytes.len() as u64;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Bytes written so far (header and frames).
+    pub fn bytes_written(&self) -> u64 {
+        self.at
+    }
+
+    pub fn finish(mut self) -> Result<u64, StoreError> {
+        assert_eq!(self.frames, self.shape.frame_count(), "every frame pushed");
+        let mut trailer = Vec::with_capacity(TRAILER_LEN);
+        trailer.extend_from_slice(&self.at.to_le_bytes());
+        trailer.extend_from_slice(&crc32fast::hash(&self.index).to_le_bytes());
+        trailer.extend_from_slice(&TRAILER_MAGIC);
+        let tmp = self.file.tmp_path().to_path_buf();
+        self.file
+            .file
+            .write_all(&self.index)
+            .and_then(|_| self.file.file.write_all(&trailer))
+            .map_err(|e| StoreError::io(&tmp, e))?;
+        let total = self.at + (self.index.len() + TRAILER_LEN) as u64;
+        self.file.commit()?;
+        Ok(total)
+    }
+}
+
+/// A level file opened for reading: header, trailer and index are checked on
+/// open; each frame's checksum and length are checked when it is read.
+pub struct LevelFile {
+    map: MappedFile,
+    pub shape: LevelShape,
+    index: Vec<(u64, u32, u32)>,
+}
+
+impl LevelFile {
+    pub fn open(path: &Path) -> Result<LevelFile, StoreError> {
+        let map = MappedFile::open(path)?;
+        let h = map.header(MAGIC_LEVEL)?;
+        let corrupt = |msg: String| StoreError::Corrupt {
+            path: path.to_path_buf(),
+            msg,
+        };
+        if h.flags != CODEC_SHUFFLE_ZSTD {
+            return Err(corrupt(format!("byte 12: unknown codec {}", h.flags)));
+        }
+        let [level, rows, width, frame_rows, frame_count] = h.params;
+        if frame_rows == 0 || !(1..=3).contains(&width) {
+            return Err(corrupt(format!(
+                "byte 16: invalid shape (width {width}, frame rows {frame_rows})"
+            )));
+        }
+        let shape = LevelShape {
+            level: level as u32,
+            rows,
+            width: width as u32,
+            frame_rows,
+        };
+        if shape.frame_count() as u64 != frame_count {
+            return Err(corrupt(format!(
+                "byte 48: frame count {frame_count} does not match {rows} rows in frames of {frame_rows}"
+            )));
+        }
+        let b = map.bytes();
+        let index_len = frame_count as usize * INDEX_ENTRY_LEN;
+        if b.len() < HEADER_LEN + index_len + TRAILER_LEN {
+            return Err(corrupt(format!(
+                "file is {} bytes, too short for {frame_count} frames (truncated)",
+                b.len()
+            )));
+        }
+        let t = &b[b.len() - TRAILER_LEN..];
+        if t[12..16] != TRAILER_MAGIC {
+            return Err(corrupt(format!(
+                "byte {}: trailer missing (truncated or unfinished level file)",
+                b.len() - TRAILER_LEN
+            )));
+        }
+        let index_at = u64::from_le_bytes(t[0..8].try_into().expect("8")) as usize;
+        let index_crc = u32::from_le_bytes(t[8..12].try_into().expect("4"));
+        if index_at + index_len != b.len() - TRAILER_LEN {
+            return Err(corrupt(format!(
+                "byte {}: index offset {index_at} inconsistent with file size",
+                b.len() - TRAILER_LEN
+            )));
+        }
+        let raw = &b[index_at..index_at + index_len];
+        if crc32fast::hash(raw) != index_crc {
+            return Err(corrupt(format!("byte {index_at}: frame index checksum mismatch")));
+        }
+        let mut index = Vec::with_capacity(frame_count as usize);
+        for (i, e) in raw.chunks_exact(INDEX_ENTRY_LEN).enumerate() {
+            let off = u64::from_le_bytes(e[0..8].try_into().expect("8"));
+            let len = u32::from_le_bytes(e[8..12].try_into().expect("4"));
+            let crc = u32::from_le_bytes(e[12..16].try_into().expect("4"));
+            if off < HEADER_LEN as u64 || off + len as u64 > index_at as u64 {
+                return Err(corrupt(format!("frame {i}: offset {off}+{len} outside the frame area")));
+            }
+            index.push((off, len, crc));
+        }
+        Ok(LevelFile { map, shape, index })
+    }
+
+    pub fn path(&self) -> &Path {
+        self.map.path()
+    }
+
+    pub fn file_len(&self) -> u64 {
+        self.map.bytes().len() as u64
+    }
+
+    /// Decodes frame `frame` into `out` (its rows × width values).
+    pub fn read_frame(&self, frame: usize, scratch: &mut Vec<u8>, out: &mut [f64]) -> Result<(), StoreError> {
+        let (r0, r1) = self.shape.frame_range(frame);
+        let width = self.shape.width as usize;
+        assert_eq!(out.len(), (r1 - r0) * width, "output sized to the frame");
+        let (off, len, crc) = self.index[frame];
+        let bad = |msg: String| StoreError::Frame {
+            path: self.map.path().to_path_buf(),
+            frame,
+            offset: off,
+            msg,
+        };
+        let bytes = &self.map.bytes()[off as usize..off as usize + len as usize];
+        if crc32fast::hash(bytes) != crc {
+            return Err(bad("checksum mismatch".into()));
+        }
+        let expect = out.len() * 8;
+        scratch.clear();
+        scratch.resize(expect, 0);
+        let got = zstd::bulk::decompress_to_buffer(bytes, &mut scratch[..])
+            .map_err(|e| bad(format!("cannot decompress: {e}")))?;
+        if got != expect {
+            return Err(bad(format!("decompressed to {got} bytes, expected {expect}")));
+        }
+        unshuffle(scratch, width, out);
+        Ok(())
+    }
+}
+
+/// The path of detail level `level` in a store's `levels/` directory.
+pub fn level_path(levels_dir: &Path, level: u32) -> PathBuf {
+    levels_dir.join(format!("detail-{level:04}.mbl"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_bitwise_and_damage_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = level_path(dir.path(), 3);
+        let shape = LevelShape {
+            level: 3,
+            rows: 1000,
+            width: 3,
+            frame_rows: 300,
+        };
+        let values: Vec<f64> = (0..3000).map(|i| ((i as f64) * 0.37).sin() * 1e-3).collect();
+        let mut w = LevelWriter::create(&path, shape).unwrap();
+        let mut scratch = Vec::new();
+        for f in 0..shape.frame_count() {
+            let (r0, r1) = shape.frame_range(f);
+            w.push(&encode_frame(&values[r0 * 3..r1 * 3], 3, &mut scratch)).unwrap();
+        }
+        w.finish().unwrap();
+        let lf = LevelFile::open(&path).unwrap();
+        let mut out = vec![0.0; 3000];
+        for f in 0..lf.shape.frame_count() {
+            let (r0, r1) = lf.shape.frame_range(f);
+            lf.read_frame(f, &mut scratch, &mut out[r0 * 3..r1 * 3]).unwrap();
+        }
+        assert!(values.iter().zip(&out).all(|(a, b)| a.to_bits() == b.to_bits()));
+
+        // Flip one byte inside frame 1: only that frame fails, and says so.
+        let mut bytes = std::fs::read(&path).unwrap();
+        let off = lf.index[1].0 as usize + 5;
+        drop(lf);
+        bytes[off] ^= 0x40;
+        std::fs::write(&path, &bytes).unwrap();
+        let lf = LevelFile::open(&path).unwrap();
+        let (r0, r1) = lf.shape.frame_range(0);
+        lf.read_frame(0, &mut scratch, &mut out[r0 * 3..r1 * 3]).unwrap();
+        let (r0, r1) = lf.shape.frame_range(1);
+        let e = lf.read_frame(1, &mut scratch, &mut out[r0 * 3..r1 * 3]).unwrap_err().to_string();
+        assert!(e.contains("frame 1") && e.contains("detail-0003.mbl"), "{e}");
+
+        // Truncation is caught on open.
+        std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
+        assert!(LevelFile::open(&path).is_err());
+    }
+}

@@ -1,0 +1,159 @@
+//! Memory maps of store files, and typed views of their sections.
+//!
+//! This is the one place that maps files (and so the one place with `unsafe`).
+//! A map stays valid while the file exists; if another process truncates a
+//! mapped file the next access raises SIGBUS. Store files are only ever
+//! replaced by rename, never truncated in place, so readers of an old
+//! version keep a consistent map.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use memmap2::{Mmap, MmapMut};
+
+use super::StoreError;
+use super::header::{HEADER_LEN, Header, align_up};
+
+/// Byte offsets of consecutive sections after the header, each aligned to
+/// [`super::header::ALIGN`].
+pub fn section_offsets(lengths: &[usize]) -> (Vec<usize>, usize) {
+    let mut offsets = Vec::with_capacity(lengths.len());
+    let mut at = HEADER_LEN;
+    for &len in lengths {
+        at = align_up(at);
+        offsets.push(at);
+        at += len;
+    }
+    (offsets, at)
+}
+
+/// A read-only map of a whole store file.
+pub struct MappedFile {
+    map: Mmap,
+    path: PathBuf,
+}
+
+impl MappedFile {
+    #[allow(unsafe_code)]
+    pub fn open(path: &Path) -> Result<MappedFile, StoreError> {
+        let file = File::open(path).map_err(|e| StoreError::io(path, e))?;
+        let len = file.metadata().map_err(|e| StoreError::io(path, e))?.len();
+        if len == 0 {
+            return Err(StoreError::Corrupt {
+                path: path.to_path_buf(),
+                msg: "byte 0: file is empty".into(),
+            });
+        }
+        // SAFETY: store files are written under a temporary name and renamed
+        // into place complete; nothing in meshbands writes or truncates a
+        // file after the rename, so the mapped bytes do not change under us.
+        // Another program truncating it would raise SIGBUS, not UB in Rust terms
+        // we can prevent; that is documented in ARCHITECTURE.md.
+        let map = unsafe { Mmap::map(&file) }.map_err(|e| StoreError::io(path, e))?;
+        Ok(MappedFile {
+            map,
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &self.map
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn header(&self, magic: [u8; 8]) -> Result<Header, StoreError> {
+        Header::decode(&self.map, magic, &self.path)
+    }
+
+    /// Hints the kernel that the file will be read front to back.
+    pub fn advise_sequential(&self) {
+        #[cfg(unix)]
+        let _ = self.map.advise(memmap2::Advice::Sequential);
+    }
+
+    /// `count` values of `T` at byte `offset`, checked against the file size.
+    pub fn section<T: bytemuck::Pod>(&self, offset: usize, count: usize) -> Result<&[T], StoreError> {
+        let size = std::mem::size_of::<T>();
+        let end = count
+            .checked_mul(size)
+            .and_then(|b| b.checked_add(offset))
+            .filter(|&e| e <= self.map.len());
+        let Some(end) = end else {
+            return Err(StoreError::Corrupt {
+                path: self.path.clone(),
+                msg: format!(
+                    "byte {offset}: section of {count} × {size} bytes runs past the end of the {}-byte file (truncated?)",
+                    self.map.len()
+                ),
+            });
+        };
+        bytemuck::try_cast_slice(&self.map[offset..end]).map_err(|e| StoreError::Corrupt {
+            path: self.path.clone(),
+            msg: format!("byte {offset}: misaligned section: {e}"),
+        })
+    }
+}
+
+/// A writable map of a file that this process created (work buffers of
+/// `decompose`, the output of `bands`).
+pub struct MappedMut {
+    map: MmapMut,
+    file: File,
+    path: PathBuf,
+}
+
+impl MappedMut {
+    /// Opens (creating if needed) `path` with exactly `len` bytes and maps it.
+    #[allow(unsafe_code)]
+    pub fn create(path: &Path, len: usize) -> Result<MappedMut, StoreError> {
+        let file = File::options()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| StoreError::io(path, e))?;
+        file.set_len(len as u64).map_err(|e| StoreError::io(path, e))?;
+        // SAFETY: the file is private to this store and only this process
+        // (which holds the store's lock) writes it; its length was just set and
+        // nothing truncates it while mapped.
+        let map = unsafe { MmapMut::map_mut(&file) }.map_err(|e| StoreError::io(path, e))?;
+        Ok(MappedMut {
+            map,
+            file,
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &self.map
+    }
+
+    pub fn bytes_mut(&mut self) -> &mut [u8] {
+        &mut self.map
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes dirty pages and the file's data to disk.
+    pub fn sync(&self) -> Result<(), StoreError> {
+        self.map
+            .flush()
+            .and_then(|_| self.file.sync_data())
+            .map_err(|e| StoreError::io(&self.path, e))
+    }
+
+    /// The f64 array starting at byte `offset`.
+    pub fn f64s_mut(&mut self, offset: usize, count: usize) -> &mut [f64] {
+        bytemuck::cast_slice_mut(&mut self.map[offset..offset + 8 * count])
+    }
+
+    pub fn f64s(&self, offset: usize, count: usize) -> &[f64] {
+        bytemuck::cast_slice(&self.map[offset..offset + 8 * count])
+    }
+}

@@ -1,0 +1,167 @@
+//! The store's operator and levels against an independent dense reference
+//! computed here from angles (acos), not from the library's formulas.
+
+use meshbands::mesh::Mesh;
+use meshbands::store::level::LevelFile;
+use meshbands::store::{BoundaryPolicy, Store};
+
+use crate::util::*;
+
+/// Dense row-normalised weight matrix per the contract, from angles.
+fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec<Vec<f64>> {
+    let n = mesh.positions.len();
+    let pos: Vec<[f64; 3]> = mesh
+        .positions
+        .iter()
+        .map(|p| [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]])
+        .collect();
+    let mut cot = vec![vec![0.0f64; n]; n];
+    let mut faces_on = vec![vec![0u32; n]; n];
+    let view = mesh.faces.view();
+    for f in 0..view.len() {
+        let c = view.face(f);
+        for k in 1..c.len() - 1 {
+            let t = [c[0] as usize, c[k] as usize, c[k + 1] as usize];
+            if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                continue;
+            }
+            let len = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+            let (u, v) = (sub(pos[t[1]], pos[t[0]]), sub(pos[t[2]], pos[t[0]]));
+            let cr = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let degenerate = len(cr) <= 1e-14 * len(u) * len(v);
+            for corner in 0..3 {
+                let (a, b, o) = (t[(corner + 1) % 3], t[(corner + 2) % 3], t[corner]);
+                faces_on[a][b] += 1;
+                faces_on[b][a] += 1;
+                if degenerate {
+                    continue;
+                }
+                let (e1, e2) = (sub(pos[a], pos[o]), sub(pos[b], pos[o]));
+                let cosang = (e1[0] * e2[0] + e1[1] * e2[1] + e1[2] * e2[2]) / (len(e1) * len(e2));
+                let angle = cosang.clamp(-1.0, 1.0).acos();
+                let c = 1.0 / angle.tan();
+                cot[a][b] += c;
+                cot[b][a] += c;
+            }
+        }
+    }
+    let mut w = vec![vec![0.0f64; n]; n];
+    for i in 0..n {
+        let nbrs: Vec<usize> = (0..n).filter(|&j| faces_on[i][j] > 0).collect();
+        let boundary_nbrs: Vec<usize> = nbrs.iter().copied().filter(|&j| faces_on[i][j] == 1).collect();
+        let on_boundary = !boundary_nbrs.is_empty();
+        if nbrs.is_empty() || (on_boundary && policy == BoundaryPolicy::Fixed) {
+            continue; // identity row: handled by the caller
+        }
+        if on_boundary && policy == BoundaryPolicy::Rim {
+            for &j in &boundary_nbrs {
+                let d: f64 = (0..3).map(|k| (pos[j][k] - pos[i][k]).powi(2)).sum::<f64>().sqrt();
+                w[i][j] = 1.0 / d;
+            }
+        } else {
+            for &j in &nbrs {
+                w[i][j] = cot[i][j].max(0.0);
+            }
+        }
+        let s: f64 = w[i].iter().sum();
+        if s < 1e-12 {
+            for &j in if on_boundary && policy == BoundaryPolicy::Rim { &boundary_nbrs } else { &nbrs } {
+                w[i][j] = 1.0 / (if on_boundary && policy == BoundaryPolicy::Rim { boundary_nbrs.len() } else { nbrs.len() }) as f64;
+            }
+        } else {
+            w[i].iter_mut().for_each(|x| *x /= s);
+        }
+    }
+    w
+}
+
+fn dense_from_store(store: &Store) -> Vec<Vec<f64>> {
+    let n = store.vertex_count();
+    let csr = store.csr();
+    let mut w = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for k in csr.row_ptr[i] as usize..csr.row_ptr[i + 1] as usize {
+            w[i][csr.cols[k] as usize] += csr.weights[k];
+        }
+    }
+    w
+}
+
+#[test]
+fn weights_equal_the_dense_reference_for_each_boundary_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = awkward_mesh();
+    for policy in [BoundaryPolicy::Free, BoundaryPolicy::Fixed, BoundaryPolicy::Rim] {
+        let store_path = import_into(dir.path(), &format!("{policy:?}"), &mesh, policy);
+        let store = Store::open(&store_path).unwrap();
+        let got = dense_from_store(&store);
+        let want = dense_reference(&mesh, store.manifest.origin, policy);
+        let mut worst = 0.0f64;
+        for i in 0..got.len() {
+            for j in 0..got.len() {
+                worst = worst.max((got[i][j] - want[i][j]).abs());
+            }
+        }
+        assert!(worst < 1e-12, "{policy:?}: max weight difference {worst:e}");
+        let s = &store.manifest.stats;
+        assert!(s.clamped_weights > 0, "the mesh has obtuse triangles: {s:?}");
+        assert_eq!(s.degenerate_faces, 2, "{s:?}");
+        assert_eq!(s.isolated_vertices, 1, "{s:?}");
+        if policy == BoundaryPolicy::Free {
+            assert!(s.fallback_rows >= 3, "the collinear triangle's rows fall back: {s:?}");
+        }
+        assert!(s.boundary_loops >= 2, "{s:?}");
+    }
+}
+
+/// M_k from the store: M_0 minus the stored details up to k.
+fn store_levels(store: &Store, levels: u32) -> Vec<Vec<f64>> {
+    let mut cur = store.values.values().to_vec();
+    let mut out = vec![cur.clone()];
+    let mut scratch = Vec::new();
+    for l in 1..=levels {
+        let lf = LevelFile::open(&store.paths.level(l)).unwrap();
+        let mut d = vec![0.0; cur.len()];
+        let w = lf.shape.width as usize;
+        for f in 0..lf.shape.frame_count() {
+            let (r0, r1) = lf.shape.frame_range(f);
+            lf.read_frame(f, &mut scratch, &mut d[r0 * w..r1 * w]).unwrap();
+        }
+        cur.iter_mut().zip(&d).for_each(|(c, d)| *c -= d);
+        out.push(cur.clone());
+    }
+    out
+}
+
+#[test]
+fn every_level_equals_dense_iteration_of_the_reference_matrix() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = awkward_mesh();
+    for policy in [BoundaryPolicy::Free, BoundaryPolicy::Fixed, BoundaryPolicy::Rim] {
+        let store_path = import_into(dir.path(), &format!("lv{policy:?}"), &mesh, policy);
+        decompose_store(&store_path, 12, 2, 7);
+        let store = Store::open(&store_path).unwrap();
+        let w = dense_reference(&mesh, store.manifest.origin, policy);
+        let n = store.vertex_count();
+        let got = store_levels(&store, 12);
+        let mut m = got[0].clone();
+        let scale = store.manifest.stats.bbox_diagonal();
+        for (k, level) in got.iter().enumerate().skip(1) {
+            let mut next = vec![0.0; 3 * n];
+            for i in 0..n {
+                let row_sum: f64 = w[i].iter().sum();
+                for c in 0..3 {
+                    next[3 * i + c] = if row_sum == 0.0 {
+                        m[3 * i + c]
+                    } else {
+                        (0..n).map(|j| w[i][j] * m[3 * j + c]).sum()
+                    };
+                }
+            }
+            let worst = next.iter().zip(level).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(worst < 1e-12 * scale, "{policy:?} level {k}: {worst:e}");
+            m = next;
+        }
+    }
+}

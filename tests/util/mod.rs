@@ -1,0 +1,197 @@
+//! Shared helpers of the integration tests: meshes, the binary, PLY reading.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use meshbands::export::write_mesh_ply;
+use meshbands::import::{ImportConfig, import};
+use meshbands::mesh::{FaceBuf, Mesh};
+use meshbands::progress::Silent;
+use meshbands::relax::{DecomposeConfig, decompose};
+use meshbands::store::BoundaryPolicy;
+use meshbands::synth::{self, Surface, SynthConfig};
+
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_meshbands"))
+}
+
+/// Runs the binary; returns (exit code, stdout, stderr).
+pub fn run(args: &[&str]) -> (i32, String, String) {
+    let out: Output = bin().args(args).output().expect("binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+pub fn p(path: &Path) -> &str {
+    path.to_str().expect("utf-8 temp path")
+}
+
+pub fn write_mesh(path: &Path, mesh: &Mesh) {
+    write_mesh_ply(path, &mesh.positions, &[], mesh.faces.view()).expect("write ply");
+}
+
+pub fn synth_mesh(surface: Surface, f: impl FnOnce(&mut SynthConfig)) -> synth::Synth {
+    let mut cfg = SynthConfig::new(surface);
+    f(&mut cfg);
+    synth::generate(&cfg)
+}
+
+/// Writes `mesh` to DIR/NAME.ply and imports it into DIR/NAME.store.
+pub fn import_into(dir: &Path, name: &str, mesh: &Mesh, boundary: BoundaryPolicy) -> PathBuf {
+    let ply = dir.join(format!("{name}.ply"));
+    write_mesh(&ply, mesh);
+    let store = dir.join(format!("{name}.store"));
+    let cfg = ImportConfig {
+        boundary,
+        ..Default::default()
+    };
+    import(&ply, &store, &cfg, &Silent).expect("import");
+    store
+}
+
+pub fn decompose_store(store: &Path, levels: u32, threads: usize, chunk_rows: usize) {
+    let cfg = DecomposeConfig {
+        levels,
+        threads: Some(threads),
+        chunk_rows,
+        ..Default::default()
+    };
+    decompose(store, &cfg, &Silent).expect("decompose");
+}
+
+/// A binary little-endian PLY of double vertex properties, as `bands` writes.
+pub struct PlyTable {
+    pub names: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+    pub faces: Vec<Vec<u32>>,
+}
+
+impl PlyTable {
+    pub fn col(&self, name: &str) -> Vec<f64> {
+        let k = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
+        self.rows.iter().map(|r| r[k]).collect()
+    }
+    pub fn vec3(&self, a: &str, b: &str, c: &str) -> Vec<[f64; 3]> {
+        let (x, y, z) = (self.col(a), self.col(b), self.col(c));
+        (0..x.len()).map(|i| [x[i], y[i], z[i]]).collect()
+    }
+}
+
+pub fn read_ply_table(path: &Path) -> PlyTable {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header end") + 11;
+    let header = std::str::from_utf8(&bytes[..end]).unwrap();
+    assert!(header.contains("format binary_little_endian 1.0"));
+    let mut names = Vec::new();
+    let (mut nv, mut nf) = (0usize, 0usize);
+    let mut in_vertex = false;
+    for line in header.lines() {
+        let t: Vec<&str> = line.split_whitespace().collect();
+        match t.as_slice() {
+            ["element", "vertex", n] => {
+                nv = n.parse().unwrap();
+                in_vertex = true;
+            }
+            ["element", "face", n] => {
+                nf = n.parse().unwrap();
+                in_vertex = false;
+            }
+            ["property", "double", name] if in_vertex => names.push(name.to_string()),
+            _ => {}
+        }
+    }
+    let mut at = end;
+    let mut rows = Vec::with_capacity(nv);
+    for _ in 0..nv {
+        let row = (0..names.len())
+            .map(|k| f64::from_le_bytes(bytes[at + 8 * k..at + 8 * k + 8].try_into().unwrap()))
+            .collect();
+        at += 8 * names.len();
+        rows.push(row);
+    }
+    let mut faces = Vec::with_capacity(nf);
+    for _ in 0..nf {
+        let k = bytes[at] as usize;
+        at += 1;
+        faces.push((0..k).map(|j| u32::from_le_bytes(bytes[at + 4 * j..at + 4 * j + 4].try_into().unwrap())).collect());
+        at += 4 * k;
+    }
+    assert_eq!(at, bytes.len(), "trailing bytes in {}", path.display());
+    PlyTable { names, rows, faces }
+}
+
+/// A small irregular open mesh with obtuse triangles, a sliver, a zero-area
+/// triangle, a triangle with a repeated corner and an isolated vertex: the
+/// cases eq. (6) leaves open.
+pub fn awkward_mesh() -> Mesh {
+    let mut positions = Vec::new();
+    let side = 7;
+    let mut state = 12345u64;
+    let mut rnd = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    for j in 0..side {
+        for i in 0..side {
+            let interior = i > 0 && j > 0 && i < side - 1 && j < side - 1;
+            let (jx, jy) = if interior { (0.7 * rnd(), 0.7 * rnd()) } else { (0.0, 0.0) };
+            let (x, y) = (i as f64 + jx, j as f64 + jy);
+            positions.push([x, y, 0.3 * (0.7 * x).sin() * (0.5 * y).cos() + 0.05 * rnd()]);
+        }
+    }
+    let mut faces = FaceBuf::new();
+    for j in 0..side - 1 {
+        for i in 0..side - 1 {
+            let v = |a: usize, b: usize| (b * side + a) as u32;
+            if (i + j) % 3 == 0 {
+                faces.push(&[v(i, j), v(i + 1, j), v(i + 1, j + 1), v(i, j + 1)]);
+            } else {
+                faces.push(&[v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+                faces.push(&[v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+            }
+        }
+    }
+    // A strongly obtuse triangle hanging off the rim.
+    let a = positions.len() as u32;
+    positions.push([3.0, -0.05, 0.0]);
+    faces.push(&[0, a, 1]);
+    // Zero-area triangle: three collinear points on their own.
+    let b = positions.len() as u32;
+    positions.extend([[10.0, 0.0, 0.0], [11.0, 0.0, 0.0], [12.5, 0.0, 0.0]]);
+    faces.push(&[b, b + 1, b + 2]);
+    // A triangle with a repeated corner, and an isolated vertex.
+    faces.push(&[3, 3, 4]);
+    positions.push([20.0, 20.0, 1.0]);
+    Mesh {
+        positions,
+        faces,
+        field: None,
+    }
+}
+
+pub fn rms(v: &[[f64; 3]]) -> f64 {
+    (v.iter().map(|a| a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+pub fn rms_diff(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    let d: Vec<[f64; 3]> = a.iter().zip(b).map(|(x, y)| [x[0] - y[0], x[1] - y[1], x[2] - y[2]]).collect();
+    rms(&d)
+}
+
+pub fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().is_file())
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), std::fs::read(e.path()).unwrap()))
+        .collect();
+    out.sort();
+    out
+}
