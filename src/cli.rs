@@ -230,9 +230,6 @@ pub fn run(cli: Cli) -> Result<()> {
                 cfg.seed = v;
             }
             if let Some(v) = a.grid {
-                if v < 2 {
-                    return Err(UsageError("--grid must be at least 2".into()).into());
-                }
                 cfg.grid = v;
             }
             if let Some(v) = a.segments {
@@ -240,9 +237,6 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             if let Some(v) = a.rings {
                 cfg.rings = v;
-            }
-            if (cfg.segments < 3 || cfg.rings < 2) && matches!(a.surface, SurfaceArg::Sphere) {
-                return Err(UsageError("--segments must be at least 3 and --rings at least 2".into()).into());
             }
             if let Some(v) = a.rough_sigma {
                 cfg.rough_sigma = v;
@@ -254,6 +248,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 cfg.wave_length = v;
             }
             cfg.irregular = a.irregular;
+            cfg.validate().map_err(|e| UsageError(e.to_string()))?;
             let s = synth::generate(&cfg);
             synth::write(&s, &a.out)?;
             ui.line(&format!(
@@ -329,7 +324,9 @@ fn run_bands(store: &Path, out: &Path, specs: &[String], threads: Option<usize>,
         threads,
     };
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
-        bands::BandsError::Spec(s) => anyhow::Error::new(UsageError(s.to_string())),
+        bands::BandsError::Spec(s) if !matches!(s, bands::SpecError::NotDecomposed { .. }) => {
+            anyhow::Error::new(UsageError(s.to_string()))
+        }
         other => other.into(),
     })?;
     ui.finish();

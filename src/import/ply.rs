@@ -687,8 +687,30 @@ fn binary_faces(
     let mut offsets = Vec::with_capacity(cap + 1);
     offsets.push(0u64);
     let mut indices = Vec::with_capacity(cap.saturating_mul(3).min(rest / item.size()));
-    let mut cur = Cursor { data, pos, order };
     let bad_index = |f: u64, ix: i64| index_out_of_range(path, f, ix, vertex_count);
+    if let (
+        [_],
+        Kind::List {
+            count: Ty::U8,
+            item: item @ (Ty::I32 | Ty::U32),
+        },
+        Order::Little,
+    ) = (&el.props[..], el.props[fp.list].kind, order)
+    {
+        // The common layout, `list uchar int vertex_indices` alone, in a tight loop.
+        let mut at = pos;
+        for f in 0..el.count {
+            let short = || too_short(path, data.len(), el, f);
+            let n = usize::from(*data.get(at).ok_or_else(short)?);
+            let bytes = data.get(at + 1..at + 1 + 4 * n).ok_or_else(short)?;
+            push_indices(bytes, item, order, &mut indices).map_err(|ix| bad_index(f, ix))?;
+            offsets.push(indices.len() as u64);
+            at += 1 + 4 * n;
+        }
+        parts.faces = Some(FaceBuf { offsets, indices });
+        return Ok(at);
+    }
+    let mut cur = Cursor { data, pos, order };
     for f in 0..el.count {
         for (pi, p) in el.props.iter().enumerate() {
             match p.kind {

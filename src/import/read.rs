@@ -158,11 +158,11 @@ fn validate(path: &Path, mesh: &Mesh) -> Result<(), ImportError> {
     if mesh.faces.is_empty() {
         return Err(bad(Place::File, "no faces".into()));
     }
-    for (i, p) in mesh.positions.iter().enumerate() {
-        if !p.iter().all(|c| c.is_finite()) {
-            let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
-            return Err(bad(Place::Vertex(i as u64), msg));
-        }
+    let finite = |p: &[f64; 3]| p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
+    if let Some(i) = mesh.positions.iter().position(|p| !finite(p)) {
+        let p = mesh.positions[i];
+        let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
+        return Err(bad(Place::Vertex(i as u64), msg));
     }
     if let Some((name, values)) = &mesh.field {
         if values.len() != nv {
@@ -177,20 +177,37 @@ fn validate(path: &Path, mesh: &Mesh) -> Result<(), ImportError> {
             return Err(bad(Place::Vertex(i as u64), msg));
         }
     }
+    // Two cheap whole-array passes; the failing face is searched only on failure.
     let faces = &mesh.faces;
-    for (f, w) in faces.offsets.windows(2).enumerate() {
-        let corners = usize::try_from(w[0])
-            .ok()
-            .zip(usize::try_from(w[1]).ok())
-            .and_then(|(a, b)| faces.indices.get(a..b))
-            .ok_or_else(|| bad(Place::Face(f as u64), "corrupt face list".into()))?;
-        if corners.len() < 3 {
-            let msg = format!("{} corners, a face needs at least 3", corners.len());
-            return Err(bad(Place::Face(f as u64), msg));
-        }
-        if let Some(&ix) = corners.iter().find(|&&ix| ix as usize >= nv) {
-            return Err(index_out_of_range(path, f as u64, ix.into(), nv as u64));
-        }
+    let well_formed = faces.offsets.first() == Some(&0)
+        && faces.offsets.last() == Some(&(faces.indices.len() as u64));
+    if let Some(f) = faces
+        .offsets
+        .windows(2)
+        .position(|w| w[1] < w[0].saturating_add(3))
+    {
+        let msg = match faces.offsets[f + 1].checked_sub(faces.offsets[f]) {
+            Some(n) => format!("{n} corners, a face needs at least 3"),
+            None => "corrupt face list".into(),
+        };
+        return Err(bad(Place::Face(f as u64), msg));
+    }
+    if !well_formed {
+        return Err(bad(Place::File, "corrupt face list".into()));
+    }
+    let max = faces.indices.iter().copied().max().unwrap_or(0);
+    if max as usize >= nv {
+        let corner = faces
+            .indices
+            .iter()
+            .position(|&ix| ix as usize >= nv)
+            .unwrap_or(0);
+        let f = faces
+            .offsets
+            .partition_point(|&o| o <= corner as u64)
+            .saturating_sub(1);
+        let ix = faces.indices[corner];
+        return Err(index_out_of_range(path, f as u64, ix.into(), nv as u64));
     }
     Ok(())
 }
@@ -211,7 +228,7 @@ pub(super) fn index_out_of_range(
 fn weld(mesh: &mut Mesh) {
     let n = mesh.positions.len();
     let mut first: HashMap<Key, u32, BuildHasherDefault<KeyHasher>> =
-        HashMap::with_capacity_and_hasher(n, Default::default());
+        HashMap::with_capacity_and_hasher(n / 4, Default::default());
     let mut remap = Vec::with_capacity(n);
     let mut positions = Vec::with_capacity(n);
     let mut kept = Vec::with_capacity(n);

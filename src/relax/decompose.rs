@@ -116,6 +116,7 @@ pub fn decompose(root: &Path, cfg: &DecomposeConfig, progress: &dyn Progress) ->
 fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<DecomposeReport, DecomposeError> {
     let paths = &store.paths;
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
+    remove_stale_temporaries(&paths.levels());
     let decomp = Decomposition {
         scheme: cfg.scheme,
         frame_rows: FRAME_ROWS,
@@ -220,24 +221,62 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
     }
 
     let start = approx_level + report.replayed;
-    for level in start + 1..=cfg.levels {
-        let t0 = Instant::now();
-        let sh = shape(level);
-        progress.level_start(level, cfg.levels, sh.frame_count());
-        let nxt = cur.map_or(0, |c| 1 - c);
-        let (a, b) = bufs.split_at_mut(1);
-        let (src_buf, dst_buf) = if nxt == 0 { (&b[0], &mut a[0]) } else { (&a[0], &mut b[0]) };
-        let prev = match cur {
-            Some(_) => src_buf.f64s(HEADER_LEN, data_len),
-            None => base,
-        };
-        let next = dst_buf.f64s_mut(HEADER_LEN, data_len);
-        let bytes = stream_level(&csr, prev, next, width, step, sh, cfg.chunk_rows, &paths.level(level), progress)?;
-        cur = Some(nxt);
-        let secs = t0.elapsed().as_secs_f64();
-        progress.level_done(level, cfg.levels, secs, bytes);
-        report.computed.push((level, secs, bytes));
-    }
+    // One writer thread for the whole run: it appends frames, and finishes
+    // each level file (fsync, rename) while the next level computes.
+    let (tx, rx) = bounded::<ToWriter>(2);
+    let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
+    let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
+        let writer = s.spawn(move || write_levels(rx, done_tx));
+        let mut secs = Vec::new();
+        let mut failed = false;
+        for level in start + 1..=cfg.levels {
+            let t0 = Instant::now();
+            let sh = shape(level);
+            progress.level_start(level, cfg.levels, sh.frame_count());
+            let nxt = cur.map_or(0, |c| 1 - c);
+            let (a, b) = bufs.split_at_mut(1);
+            let (src_buf, dst_buf) = if nxt == 0 { (&b[0], &mut a[0]) } else { (&a[0], &mut b[0]) };
+            let prev = match cur {
+                Some(_) => src_buf.f64s(HEADER_LEN, data_len),
+                None => base,
+            };
+            let next = dst_buf.f64s_mut(HEADER_LEN, data_len);
+            let lw = match LevelWriter::create(&paths.level(level), sh) {
+                Ok(w) => w,
+                Err(e) => {
+                    drop(tx);
+                    let _ = writer.join();
+                    return Err(e);
+                }
+            };
+            if tx.send(ToWriter::Begin(lw)).is_err()
+                || !stream_level(&csr, prev, next, width, step, sh, cfg.chunk_rows, &tx, progress)
+                || tx.send(ToWriter::End).is_err()
+            {
+                failed = true;
+                break;
+            }
+            cur = Some(nxt);
+            secs.push((level, t0.elapsed().as_secs_f64()));
+            for (l, bytes) in done_rx.try_iter() {
+                progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
+            }
+        }
+        drop(tx);
+        let res = writer.join().expect("level writer thread panicked");
+        res?;
+        debug_assert!(!failed, "a send failed only if the writer stopped on an error");
+        for (l, bytes) in done_rx.try_iter() {
+            progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
+        }
+        Ok(secs)
+    });
+    let computed = computed?;
+    let sizes: Vec<u64> = computed
+        .iter()
+        .map(|(l, _)| std::fs::metadata(paths.level(*l)).map_or(0, |m| m.len()))
+        .collect();
+    report.computed = computed.iter().zip(sizes).map(|(&(l, t), b)| (l, t, b)).collect();
 
     // The last approximation becomes approx.mb: header first, then sync, then
     // rename, so approx.mb is always a complete, durable level.
@@ -252,6 +291,18 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
     let _ = std::fs::remove_file(paths.work(1 - last));
     report.levels = cfg.levels;
     Ok(report)
+}
+
+/// Removes temporary files a killed run left in `levels/`; safe because we
+/// hold the store's lock, so no other writer exists.
+fn remove_stale_temporaries(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') && name.contains(".tmp-") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 /// The last level k such that detail files `after+1..=k` all open cleanly and
@@ -274,10 +325,44 @@ fn contiguous_levels(store: &Store, after: u32, frame_rows: u64, width: usize) -
     }
 }
 
-/// One level through the pipeline: rayon computes and compresses a window of
-/// frames at a time; a plain thread appends them to the level file while the
-/// next window computes. The bounded channel keeps at most two windows in
-/// flight, so memory is a few frames whatever the mesh size.
+/// Messages to the writer thread.
+enum ToWriter {
+    Begin(LevelWriter),
+    Frames(Vec<EncodedFrame>),
+    End,
+}
+
+/// The writer thread: appends frames to the current level file; at `End`
+/// makes it durable and renames it into place, then reports its size.
+fn write_levels(rx: crossbeam_channel::Receiver<ToWriter>, done: crossbeam_channel::Sender<(u32, u64)>) -> Result<(), StoreError> {
+    let mut current: Option<(LevelWriter, u32)> = None;
+    for msg in rx {
+        match msg {
+            ToWriter::Begin(w) => {
+                let level = w.level();
+                current = Some((w, level));
+            }
+            ToWriter::Frames(frames) => {
+                let (w, _) = current.as_mut().expect("Begin precedes Frames");
+                for f in &frames {
+                    w.push(f)?;
+                }
+            }
+            ToWriter::End => {
+                let (w, level) = current.take().expect("Begin precedes End");
+                let bytes = w.finish()?;
+                let _ = done.send((level, bytes));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Computes one level: rayon computes and compresses a window of frames at
+/// a time and hands it to the writer thread, which appends it while the next
+/// window computes. The bounded channel keeps at most two windows in flight,
+/// so memory is a few frames whatever the mesh size. Returns false if the
+/// writer stopped (it reports why).
 #[allow(clippy::too_many_arguments)]
 fn stream_level(
     csr: &crate::store::CsrParts<'_>,
@@ -287,58 +372,41 @@ fn stream_level(
     step: f64,
     shape: LevelShape,
     chunk_rows: usize,
-    path: &Path,
+    tx: &crossbeam_channel::Sender<ToWriter>,
     progress: &dyn Progress,
-) -> Result<u64, StoreError> {
+) -> bool {
     let frame_len = shape.frame_rows as usize * width;
     let window = 2 * rayon::current_num_threads().max(1);
-    let chunk_len = chunk_rows.max(1) * width;
-    let (tx, rx) = bounded::<Vec<EncodedFrame>>(2);
-    let mut writer = LevelWriter::create(path, shape)?;
-    std::thread::scope(|s| {
-        let io = s.spawn(move || -> Result<u64, StoreError> {
-            for batch in rx {
-                for f in &batch {
-                    writer.push(f)?;
-                }
-            }
-            writer.finish()
-        });
-        let mut send_failed = false;
-        for (w, win) in next.chunks_mut(frame_len * window).enumerate() {
-            let first_frame = w * window;
-            let frames: Vec<EncodedFrame> = win
-                .par_chunks_mut(frame_len)
-                .enumerate()
-                .map(|(k, out)| {
-                    let r0 = (first_frame + k) * shape.frame_rows as usize;
-                    let mut det = vec![0.0; out.len()];
-                    out.par_chunks_mut(chunk_len)
-                        .zip(det.par_chunks_mut(chunk_len))
-                        .enumerate()
-                        .for_each(|(c, (o, d))| {
-                            let rr = r0 + c * chunk_rows.max(1);
-                            match width {
-                                3 => relax_rows::<3>(csr, prev, step, rr, o, d),
-                                _ => relax_rows::<1>(csr, prev, step, rr, o, d),
-                            }
-                        });
-                    let mut scratch = Vec::new();
-                    encode_frame(&det, width, &mut scratch)
-                })
-                .collect();
-            for _ in 0..frames.len() {
-                progress.frame_done();
-            }
-            if tx.send(frames).is_err() {
-                // The writer stopped on an error; it reports it below.
-                send_failed = true;
-                break;
-            }
+    let chunk_rows = chunk_rows.max(1);
+    let chunk_len = chunk_rows * width;
+    for (w, win) in next.chunks_mut(frame_len * window).enumerate() {
+        let first_frame = w * window;
+        let frames: Vec<EncodedFrame> = win
+            .par_chunks_mut(frame_len)
+            .enumerate()
+            .map(|(k, out)| {
+                let r0 = (first_frame + k) * shape.frame_rows as usize;
+                let mut det = vec![0.0; out.len()];
+                out.par_chunks_mut(chunk_len)
+                    .zip(det.par_chunks_mut(chunk_len))
+                    .enumerate()
+                    .for_each(|(c, (o, d))| {
+                        let rr = r0 + c * chunk_rows;
+                        match width {
+                            3 => relax_rows::<3>(csr, prev, step, rr, o, d),
+                            _ => relax_rows::<1>(csr, prev, step, rr, o, d),
+                        }
+                    });
+                let mut scratch = Vec::new();
+                encode_frame(&det, width, &mut scratch)
+            })
+            .collect();
+        for _ in 0..frames.len() {
+            progress.frame_done();
         }
-        drop(tx);
-        let res = io.join().expect("level writer thread panicked");
-        debug_assert!(res.is_err() || !send_failed);
-        res
-    })
+        if tx.send(ToWriter::Frames(frames)).is_err() {
+            return false;
+        }
+    }
+    true
 }

@@ -129,6 +129,10 @@ impl LevelWriter {
         Ok(())
     }
 
+    pub fn level(&self) -> u32 {
+        self.shape.level
+    }
+
     /// Bytes written so far (header and frames).
     pub fn bytes_written(&self) -> u64 {
         self.at

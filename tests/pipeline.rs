@@ -1,0 +1,268 @@
+//! The core pipeline end to end: reconstruction, determinism, resumption,
+//! faults and the errors users see.
+
+use std::path::Path;
+use std::time::Duration;
+
+use meshbands::bands::{BandsConfig, bands};
+use meshbands::progress::Silent;
+use meshbands::store::{BoundaryPolicy, Store};
+use meshbands::synth::Surface;
+
+use crate::util::*;
+
+fn run_bands(store: &Path, out: &Path, specs: &[&str], threads: usize) -> meshbands::bands::Summary {
+    let cfg = BandsConfig {
+        bands: specs.iter().map(|s| s.to_string()).collect(),
+        threads: Some(threads),
+    };
+    bands(store, out, &cfg, &Silent).expect("bands")
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            copy_dir(&p, &to.join(e.file_name()));
+        } else {
+            std::fs::copy(&p, to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+#[test]
+fn all_levels_plus_approximation_give_the_input_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("saddle", synth_mesh(Surface::Saddle, |_| {}).mesh),
+        ("sphere", synth_mesh(Surface::Sphere, |_| {}).mesh),
+        ("eggbox", synth_mesh(Surface::Eggbox, |_| {}).mesh),
+        ("irregular", synth_mesh(Surface::Plane, |c| c.irregular = true).mesh),
+        ("awkward", awkward_mesh()),
+    ];
+    for (name, mesh) in cases {
+        let store = import_into(dir.path(), name, &mesh, BoundaryPolicy::Free);
+        decompose_store(&store, 32, 2, 4096);
+        let out = dir.path().join(format!("{name}-out"));
+        run_bands(&store, &out, &["all=1-32+approx"], 2);
+        let t = read_ply_table(&out.join("all.ply"));
+        let got = t.vec3("x", "y", "z");
+        let diag = Store::open(&store).unwrap().manifest.stats.bbox_diagonal();
+        let worst = got
+            .iter()
+            .zip(&mesh.positions)
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        assert!(worst <= 1e-12 * diag, "{name}: reconstruction error {worst:e} (diagonal {diag})");
+        let faces: Vec<Vec<u32>> = (0..mesh.faces.len()).map(|f| mesh.faces.view().face(f).to_vec()).collect();
+        assert_eq!(t.faces, faces, "{name}: faces as in the input");
+    }
+}
+
+#[test]
+fn results_are_bitwise_identical_for_any_threads_and_chunk_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    // 400² = 160000 vertices: three frames, so windows of frames run in parallel.
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 400).mesh;
+    let base = import_into(dir.path(), "base", &mesh, BoundaryPolicy::Free);
+    let runs = [(1usize, 8192usize), (2, 1000), (2, 65536), (3, 777)];
+    let mut level_files = Vec::new();
+    let mut outputs = Vec::new();
+    for (k, &(threads, chunk)) in runs.iter().enumerate() {
+        let store = dir.path().join(format!("s{k}"));
+        copy_dir(&base, &store);
+        decompose_store(&store, 6, threads, chunk);
+        level_files.push(files_of(&store.join("levels")));
+        let out = dir.path().join(format!("o{k}"));
+        run_bands(&store, &out, &[], threads);
+        outputs.push(
+            ["roughness.ply", "waviness.ply", "form.ply"]
+                .map(|f| read_ply_table(&out.join(f)).rows.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u64>>()),
+        );
+    }
+    for k in 1..runs.len() {
+        assert!(level_files[k] == level_files[0], "level files differ for {:?}", runs[k]);
+        assert!(outputs[k] == outputs[0], "band files differ for {:?}", runs[k]);
+    }
+}
+
+#[test]
+fn translating_the_input_by_1000_changes_no_band_by_more_than_1e9_edge() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let mut moved = mesh.clone();
+    moved.positions.iter_mut().for_each(|p| p.iter_mut().for_each(|c| *c += 1000.0));
+    let a = import_into(dir.path(), "a", &mesh, BoundaryPolicy::Free);
+    let b = import_into(dir.path(), "b", &moved, BoundaryPolicy::Free);
+    let edge = Store::open(&a).unwrap().manifest.stats.mean_edge_length;
+    for s in [&a, &b] {
+        decompose_store(s, 32, 2, 8192);
+    }
+    let (oa, ob) = (dir.path().join("oa"), dir.path().join("ob"));
+    run_bands(&a, &oa, &[], 2);
+    run_bands(&b, &ob, &[], 2);
+    for (band, cols) in [
+        ("roughness", &["dx", "dy", "dz", "height"][..]),
+        ("waviness", &["dx", "dy", "dz", "height"][..]),
+        ("form", &["x", "y", "z"][..]),
+    ] {
+        let (ta, tb) = (read_ply_table(&oa.join(format!("{band}.ply"))), read_ply_table(&ob.join(format!("{band}.ply"))));
+        for c in cols {
+            let shift = if band == "form" { 1000.0 } else { 0.0 };
+            let worst = ta.col(c).iter().zip(tb.col(c)).map(|(x, y)| (x + shift - y).abs()).fold(0.0, f64::max);
+            assert!(worst <= 1e-9 * edge, "{band}.{c}: moved by {worst:e}, mean edge {edge:e}");
+        }
+    }
+}
+
+#[test]
+fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 300).mesh;
+    let base = import_into(dir.path(), "base", &mesh, BoundaryPolicy::Free);
+    let clean = dir.path().join("clean");
+    let killed = dir.path().join("killed");
+    copy_dir(&base, &clean);
+    copy_dir(&base, &killed);
+    decompose_store(&clean, 120, 2, 8192);
+
+    let mut killed_at = 0;
+    for attempt in 0..3 {
+        let mut child = bin()
+            .args(["--quiet", "decompose", p(&killed), "--levels", "120", "--threads", "2"])
+            .spawn()
+            .unwrap();
+        // Wait until a few more levels exist, then SIGKILL mid-run.
+        let target = 5 + 30 * attempt;
+        let t0 = std::time::Instant::now();
+        while !killed.join("levels").join(format!("detail-{target:04}.mbl")).exists() && t0.elapsed() < Duration::from_secs(60) {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        killed_at = target;
+    }
+    assert!(killed_at > 0);
+    assert!(!killed.join("levels").join("approx.mb").exists(), "killed before the end");
+    let (code, _, err) = run(&["--quiet", "decompose", p(&killed), "--levels", "120"]);
+    assert_eq!(code, 0, "{err}");
+    let strip = |v: Vec<(String, Vec<u8>)>| v.into_iter().filter(|(n, _)| n != "work-0.mb" && n != "work-1.mb").collect::<Vec<_>>();
+    let (a, b) = (strip(files_of(&clean.join("levels"))), strip(files_of(&killed.join("levels"))));
+    assert_eq!(a.iter().map(|x| &x.0).collect::<Vec<_>>(), b.iter().map(|x| &x.0).collect::<Vec<_>>(), "same files, no temporaries left");
+    assert!(a == b, "resumed store differs from a clean run");
+}
+
+#[test]
+fn decompose_again_does_nothing_and_a_larger_n_extends_bitwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Sphere, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let t = dir.path().join("t");
+    copy_dir(&s, &t);
+    decompose_store(&s, 10, 2, 8192);
+    let before = files_of(&s.join("levels"));
+    let (code, _, err) = run(&["decompose", p(&s), "--levels", "10"]);
+    assert_eq!(code, 0);
+    assert!(err.contains("nothing to do"), "{err}");
+    assert!(files_of(&s.join("levels")) == before);
+    decompose_store(&s, 16, 1, 100);
+    decompose_store(&t, 16, 2, 8192);
+    assert!(files_of(&s.join("levels")) == files_of(&t.join("levels")));
+    let (code, _, err) = run(&["decompose", p(&s), "--levels", "8"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("already has 16 levels"), "{err}");
+}
+
+#[test]
+fn bands_reads_only_the_levels_it_selects() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Eggbox, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    decompose_store(&s, 32, 2, 8192);
+    let full = dir.path().join("full");
+    run_bands(&s, &full, &["r=1-2", "f=approx"], 2);
+    for l in 3..=32 {
+        std::fs::remove_file(s.join("levels").join(format!("detail-{l:04}.mbl"))).unwrap();
+    }
+    let part = dir.path().join("part");
+    run_bands(&s, &part, &["r=1-2", "f=approx"], 2);
+    for f in ["r.ply", "f.ply"] {
+        assert_eq!(read_ply_table(&full.join(f)).rows, read_ply_table(&part.join(f)).rows, "{f}");
+    }
+    let (code, _, err) = run(&["bands", p(&s), "--band", "w=3-30", "-o", p(&dir.path().join("w"))]);
+    assert_eq!(code, 1);
+    assert!(err.contains("detail-0003.mbl"), "{err}");
+}
+
+#[test]
+fn a_damaged_level_file_is_named_with_its_frame_and_other_bands_still_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    decompose_store(&s, 8, 2, 8192);
+    let lvl = s.join("levels").join("detail-0005.mbl");
+    let mut bytes = std::fs::read(&lvl).unwrap();
+    bytes[200] ^= 0x10;
+    std::fs::write(&lvl, &bytes).unwrap();
+    let out = dir.path().join("o");
+    let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "w=3-6", "-o", p(&out)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("detail-0005.mbl") && err.contains("frame 0"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(!out.join("w.ply").exists(), "no output that looks complete");
+    let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "r=1-2", "-o", p(&out)]);
+    assert_eq!(code, 0, "{err}");
+    // Truncation is caught when the file is opened.
+    std::fs::write(&lvl, &bytes[..bytes.len() / 2]).unwrap();
+    let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "w=3-6", "-o", p(&out)]);
+    assert_eq!(code, 1);
+    assert!(err.contains("detail-0005.mbl"), "{err}");
+}
+
+#[test]
+fn a_second_decompose_on_a_locked_store_refuses() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Sphere, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let store = Store::open(&s).unwrap();
+    let lock = meshbands::relax::lock_store(&store).unwrap();
+    let (code, _, err) = run(&["decompose", p(&s), "--levels", "4"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("locked"), "{err}");
+    drop(lock);
+    let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--levels", "4"]);
+    assert_eq!(code, 0, "{err}");
+}
+
+#[test]
+fn bad_band_specs_are_refused_before_any_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Sphere, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let out = dir.path().join("o");
+    let (code, _, err) = run(&["bands", p(&s), "-o", p(&out)]);
+    assert_eq!(code, 1);
+    assert!(err.contains("not decomposed"), "{err}");
+    decompose_store(&s, 8, 2, 8192);
+    for (spec, code_want, msg) in [
+        ("r=1-9", 1, "level 9 is not decomposed"),
+        ("r=", 2, "empty SPEC"),
+        ("r=1-3+2-4", 2, "appears twice"),
+        ("r", 2, "NAME=SPEC"),
+        ("r=1-x", 2, "not a level"),
+    ] {
+        let (code, _, err) = run(&["bands", p(&s), "--band", spec, "-o", p(&out)]);
+        assert_eq!(code, code_want, "{spec}: {err}");
+        assert!(err.contains(msg), "{spec}: {err}");
+        assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0, "{spec}: output written");
+    }
+    let (code, _, err) = run(&["bands", p(&s), "--band", "a=1", "--band", "a=2", "-o", p(&out)]);
+    assert_eq!(code, 2);
+    assert!(err.contains("given twice"), "{err}");
+    // Different bands may share levels.
+    let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "a=1-3", "--band", "b=2-5", "-o", p(&out)]);
+    assert_eq!(code, 0, "{err}");
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["unused_levels"], serde_json::json!([6, 7, 8]));
+}
