@@ -4,3 +4,4 @@ mod util;
 
 mod pipeline;
 mod reference;
+mod separation;

@@ -121,7 +121,7 @@ impl Element {
             .sum()
     }
 
-    /// Byte offset of scalar property `i` in a fixed-stride row.
+    /// Byte offset of property `i` in a row (fixed-stride elements only).
     fn offset(&self, i: usize) -> usize {
         self.props[..i]
             .iter()
@@ -131,7 +131,8 @@ impl Element {
             .sum()
     }
 
-    fn scalar_ty(&self, i: usize) -> Ty {
+    /// The type of property `i`'s values (a list's items).
+    fn value_ty(&self, i: usize) -> Ty {
         match self.props[i].kind {
             Kind::Scalar(t) | Kind::List { item: t, .. } => t,
         }
@@ -410,6 +411,14 @@ struct Parts {
 
 // ---- Binary ------------------------------------------------------------------
 
+/// What every binary decoding step needs.
+#[derive(Clone, Copy)]
+struct Binary<'a> {
+    path: &'a Path,
+    data: &'a [u8],
+    order: Order,
+}
+
 fn read_binary(
     path: &Path,
     data: &[u8],
@@ -417,22 +426,14 @@ fn read_binary(
     plan: &Plan,
     order: Order,
 ) -> Result<Parts, ImportError> {
+    let bin = Binary { path, data, order };
     let mut parts = Parts::default();
     let mut pos = header.body;
     for (ei, el) in header.elements.iter().enumerate() {
         pos = match plan.role(ei) {
-            Role::Vertices(vp) => binary_vertices(path, data, pos, el, vp, order, &mut parts)?,
-            Role::Faces(fp) => binary_faces(
-                path,
-                data,
-                pos,
-                el,
-                fp,
-                order,
-                plan.vertex_count,
-                &mut parts,
-            )?,
-            Role::Skip => skip_binary(path, data, pos, el, order)?,
+            Role::Vertices(vp) => binary_vertices(&bin, pos, el, vp, &mut parts)?,
+            Role::Faces(fp) => binary_faces(&bin, pos, el, fp, plan.vertex_count, &mut parts)?,
+            Role::Skip => skip_binary(&bin, pos, el)?,
         };
     }
     if pos < data.len() {
@@ -573,23 +574,21 @@ fn check_vertex_count(path: &Path, count: u64) -> Result<(), ImportError> {
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn binary_vertices(
-    path: &Path,
-    data: &[u8],
+    bin: &Binary,
     pos: usize,
     el: &Element,
     vp: &VertexPlan,
-    order: Order,
     parts: &mut Parts,
 ) -> Result<usize, ImportError> {
+    let Binary { path, data, order } = *bin;
     let Some(stride) = el.fixed_stride() else {
-        return binary_vertices_by_row(path, data, pos, el, vp, order, parts);
+        return binary_vertices_by_row(bin, pos, el, vp, parts);
     };
     let end = fixed_end(path, data, pos, el, stride)?;
     check_vertex_count(path, el.count)?;
     let body = data.get(pos..end).unwrap_or_default();
-    let at = vp.xyz.map(|i| (el.offset(i), el.scalar_ty(i)));
+    let at = vp.xyz.map(|i| (el.offset(i), el.value_ty(i)));
     let coords = |row: &[u8]| -> Option<[f64; 3]> {
         let get = |(off, ty): (usize, Ty)| value(ty, order, row.get(off..)?);
         Some([get(at[0])?, get(at[1])?, get(at[2])?])
@@ -609,7 +608,7 @@ fn binary_vertices(
     };
     parts.positions = positions.ok_or_else(internal)?;
     if let Some(fi) = vp.field {
-        let (off, ty) = (el.offset(fi), el.scalar_ty(fi));
+        let (off, ty) = (el.offset(fi), el.value_ty(fi));
         let get = |row: &[u8]| value(ty, order, row.get(off..)?);
         let values: Option<Vec<f64>> = if parallel {
             body.par_chunks_exact(stride).map(get).collect()
@@ -623,14 +622,13 @@ fn binary_vertices(
 
 /// Vertices with list properties: row by row.
 fn binary_vertices_by_row(
-    path: &Path,
-    data: &[u8],
+    bin: &Binary,
     pos: usize,
     el: &Element,
     vp: &VertexPlan,
-    order: Order,
     parts: &mut Parts,
 ) -> Result<usize, ImportError> {
+    let Binary { path, data, order } = *bin;
     let cap = capacity(el.count, data.len().saturating_sub(pos), el.min_row());
     let mut positions = Vec::with_capacity(cap);
     let mut field = vp.field.map(|_| Vec::with_capacity(cap));
@@ -670,20 +668,18 @@ fn binary_vertices_by_row(
     Ok(cur.pos)
 }
 
-#[allow(clippy::too_many_arguments)]
 fn binary_faces(
-    path: &Path,
-    data: &[u8],
+    bin: &Binary,
     pos: usize,
     el: &Element,
     fp: &FacePlan,
-    order: Order,
     vertex_count: u64,
     parts: &mut Parts,
 ) -> Result<usize, ImportError> {
+    let Binary { path, data, order } = *bin;
     let rest = data.len().saturating_sub(pos);
     let cap = capacity(el.count, rest, el.min_row());
-    let item = el.scalar_ty(fp.list);
+    let item = el.value_ty(fp.list);
     let mut offsets = Vec::with_capacity(cap + 1);
     offsets.push(0u64);
     let mut indices = Vec::with_capacity(cap.saturating_mul(3).min(rest / item.size()));
@@ -767,13 +763,8 @@ fn push_indices(bytes: &[u8], item: Ty, order: Order, out: &mut Vec<u32>) -> Res
     Ok(())
 }
 
-fn skip_binary(
-    path: &Path,
-    data: &[u8],
-    pos: usize,
-    el: &Element,
-    order: Order,
-) -> Result<usize, ImportError> {
+fn skip_binary(bin: &Binary, pos: usize, el: &Element) -> Result<usize, ImportError> {
+    let Binary { path, data, order } = *bin;
     if let Some(stride) = el.fixed_stride() {
         return fixed_end(path, data, pos, el, stride);
     }
