@@ -18,7 +18,11 @@ use meshbands::store::{BoundaryPolicy, Scheme, WeightScheme};
 use meshbands::synth;
 
 #[derive(Parser, Debug)]
-#[command(name = "meshbands", version, about = "Split freeform surface meshes into roughness, waviness and form by multi-scale mesh relaxation")]
+#[command(
+    name = "meshbands",
+    version,
+    about = "Split freeform surface meshes into roughness, waviness and form by multi-scale mesh relaxation"
+)]
 pub struct Cli {
     /// No progress bars or log lines.
     #[arg(long, short, global = true)]
@@ -260,16 +264,27 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Run(a) => {
             let store = a.out.join("store");
-            std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+            std::fs::create_dir_all(&a.out)
+                .with_context(|| format!("{}: cannot create", a.out.display()))?;
             let cfg = a.import.config(true);
             match &a.mesh {
                 Some(mesh) => {
                     import::import(mesh, &store, &cfg, &ui)?;
                 }
                 None => {
-                    ui.line("no mesh given: using the built-in textured saddle (paper section 6.1)");
+                    ui.line(
+                        "no mesh given: using the built-in textured saddle (paper section 6.1)",
+                    );
                     let s = synth::builtin();
-                    import::import_mesh(&s.mesh, Path::new("<built-in saddle>"), "synth", 0, &store, &cfg, &ui)?;
+                    import::import_mesh(
+                        &s.mesh,
+                        Path::new("<built-in saddle>"),
+                        "synth",
+                        0,
+                        &store,
+                        &cfg,
+                        &ui,
+                    )?;
                 }
             }
             ui.finish();
@@ -282,7 +297,13 @@ pub fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-fn decompose(store: &Path, levels: u32, threads: Option<usize>, chunk_rows: usize, ui: &Ui) -> Result<()> {
+fn decompose(
+    store: &Path,
+    levels: u32,
+    threads: Option<usize>,
+    chunk_rows: usize,
+    ui: &Ui,
+) -> Result<()> {
     if levels == 0 {
         return Err(UsageError("--levels must be at least 1".into()).into());
     }
@@ -302,7 +323,11 @@ fn decompose(store: &Path, levels: u32, threads: Option<usize>, chunk_rows: usiz
     let bytes: u64 = r.computed.iter().map(|c| c.2).sum();
     let secs = t0.elapsed().as_secs_f64();
     if r.computed.is_empty() {
-        ui.line(&format!("{}: already decomposed to {} levels; nothing to do", store.display(), r.levels));
+        ui.line(&format!(
+            "{}: already decomposed to {} levels; nothing to do",
+            store.display(),
+            r.levels
+        ));
     } else {
         ui.line(&format!(
             "decomposed {} to {} levels ({} computed{}) in {:.2} s: {:.1} M vertex-levels/s, {:.2} bytes per vertex per level",
@@ -318,7 +343,13 @@ fn decompose(store: &Path, levels: u32, threads: Option<usize>, chunk_rows: usiz
     Ok(())
 }
 
-fn run_bands(store: &Path, out: &Path, specs: &[String], threads: Option<usize>, ui: &Ui) -> Result<Summary> {
+fn run_bands(
+    store: &Path,
+    out: &Path,
+    specs: &[String],
+    threads: Option<usize>,
+    ui: &Ui,
+) -> Result<Summary> {
     let cfg = BandsConfig {
         bands: specs.to_vec(),
         threads,
@@ -331,7 +362,10 @@ fn run_bands(store: &Path, out: &Path, specs: &[String], threads: Option<usize>,
     })?;
     ui.finish();
     if !s.unused_levels.is_empty() {
-        ui.line(&format!("levels used by no band: {}", compact(&s.unused_levels)));
+        ui.line(&format!(
+            "levels used by no band: {}",
+            compact(&s.unused_levels)
+        ));
     }
     Ok(s)
 }
@@ -349,7 +383,10 @@ fn print_table(s: &Summary, quiet: bool) {
     if quiet {
         return;
     }
-    println!("{:<12} {:<14} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}", "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku");
+    println!(
+        "{:<12} {:<14} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}",
+        "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku"
+    );
     for b in &s.bands {
         match &b.parameters {
             Some(p) => println!(
@@ -449,7 +486,9 @@ impl Progress for Ui {
 
     fn level_done(&self, level: u32, last: u32, secs: f64, bytes: u64) {
         if self.mode == Mode::Lines {
-            self.line(&format!("level {level}/{last} done in {secs:.3} s ({bytes} bytes)"));
+            self.line(&format!(
+                "level {level}/{last} done in {secs:.3} s ({bytes} bytes)"
+            ));
         }
     }
 

@@ -33,7 +33,10 @@ pub fn info(root: &Path) -> Result<Info, StoreError> {
             .flatten()
             .filter_map(|e| {
                 let name = e.file_name().to_string_lossy().into_owned();
-                name.strip_prefix("detail-")?.strip_suffix(".mbl")?.parse().ok()
+                name.strip_prefix("detail-")?
+                    .strip_suffix(".mbl")?
+                    .parse()
+                    .ok()
             })
             .collect();
         found.sort_unstable();
@@ -44,7 +47,9 @@ pub fn info(root: &Path) -> Result<Info, StoreError> {
             }
         }
     }
-    let scheme = read_decomposition(&paths.decomposition()).ok().map(|d| format!("{:?}", d.scheme));
+    let scheme = read_decomposition(&paths.decomposition())
+        .ok()
+        .map(|d| format!("{:?}", d.scheme));
     let n = store.vertex_count() as f64;
     Ok(Info {
         store: root.to_string_lossy().into_owned(),
@@ -65,23 +70,53 @@ impl Info {
         let s = &m.stats;
         let mut o = String::new();
         let _ = writeln!(o, "store            {}", self.store);
-        let _ = writeln!(o, "source           {} ({}, {} bytes)", m.source_path, m.source_format, m.source_bytes);
+        let _ = writeln!(
+            o,
+            "source           {} ({}, {} bytes)",
+            m.source_path, m.source_format, m.source_bytes
+        );
         let _ = writeln!(o, "vertices         {}", m.vertex_count);
-        let _ = writeln!(o, "faces            {} ({} triangles)", m.face_count, m.triangle_count);
+        let _ = writeln!(
+            o,
+            "faces            {} ({} triangles)",
+            m.face_count, m.triangle_count
+        );
         let _ = writeln!(o, "edges            {}", s.edges);
-        let _ = writeln!(o, "boundary         {} vertices, {} edges, {} loops", s.boundary_vertices, s.boundary_edges, s.boundary_loops);
+        let _ = writeln!(
+            o,
+            "boundary         {} vertices, {} edges, {} loops",
+            s.boundary_vertices, s.boundary_edges, s.boundary_loops
+        );
         let _ = writeln!(o, "non-manifold     {} edges", s.nonmanifold_edges);
         let _ = writeln!(o, "isolated         {} vertices", s.isolated_vertices);
         let _ = writeln!(o, "degenerate       {} faces", s.degenerate_faces);
-        let _ = writeln!(o, "weights          {:?}, boundary {:?}: {} clamped edge weights, {} fallback rows, {} nonzeros", m.weights, m.boundary, s.clamped_weights, s.fallback_rows, s.nonzeros);
+        let _ = writeln!(
+            o,
+            "weights          {:?}, boundary {:?}: {} clamped edge weights, {} fallback rows, {} nonzeros",
+            m.weights, m.boundary, s.clamped_weights, s.fallback_rows, s.nonzeros
+        );
         let _ = writeln!(o, "field            {:?}", m.field);
         let _ = writeln!(
             o,
             "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}] (diagonal {:.6e})",
-            s.bbox_min[0], s.bbox_min[1], s.bbox_min[2], s.bbox_max[0], s.bbox_max[1], s.bbox_max[2], s.bbox_diagonal()
+            s.bbox_min[0],
+            s.bbox_min[1],
+            s.bbox_min[2],
+            s.bbox_max[0],
+            s.bbox_max[1],
+            s.bbox_max[2],
+            s.bbox_diagonal()
         );
         let _ = writeln!(o, "mean edge length {:.6e}", s.mean_edge_length);
-        let _ = writeln!(o, "levels           {} decomposed{}", self.levels, self.scheme.as_ref().map(|s| format!(" ({s})")).unwrap_or_default());
+        let _ = writeln!(
+            o,
+            "levels           {} decomposed{}",
+            self.levels,
+            self.scheme
+                .as_ref()
+                .map(|s| format!(" ({s})"))
+                .unwrap_or_default()
+        );
         if self.detail_levels.len() as u32 != self.levels {
             let _ = writeln!(o, "detail files     {:?}", self.detail_levels);
         }

@@ -11,7 +11,12 @@ use meshbands::synth::Surface;
 
 use crate::util::*;
 
-fn run_bands(store: &Path, out: &Path, specs: &[&str], threads: usize) -> meshbands::bands::Summary {
+fn run_bands(
+    store: &Path,
+    out: &Path,
+    specs: &[&str],
+    threads: usize,
+) -> meshbands::bands::Summary {
     let cfg = BandsConfig {
         bands: specs.iter().map(|s| s.to_string()).collect(),
         threads: Some(threads),
@@ -38,7 +43,10 @@ fn all_levels_plus_approximation_give_the_input_back() {
         ("saddle", synth_mesh(Surface::Saddle, |_| {}).mesh),
         ("sphere", synth_mesh(Surface::Sphere, |_| {}).mesh),
         ("eggbox", synth_mesh(Surface::Eggbox, |_| {}).mesh),
-        ("irregular", synth_mesh(Surface::Plane, |c| c.irregular = true).mesh),
+        (
+            "irregular",
+            synth_mesh(Surface::Plane, |c| c.irregular = true).mesh,
+        ),
         ("awkward", awkward_mesh()),
     ];
     for (name, mesh) in cases {
@@ -54,8 +62,13 @@ fn all_levels_plus_approximation_give_the_input_back() {
             .zip(&mesh.positions)
             .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
             .fold(0.0, f64::max);
-        assert!(worst <= 1e-12 * diag, "{name}: reconstruction error {worst:e} (diagonal {diag})");
-        let faces: Vec<Vec<u32>> = (0..mesh.faces.len()).map(|f| mesh.faces.view().face(f).to_vec()).collect();
+        assert!(
+            worst <= 1e-12 * diag,
+            "{name}: reconstruction error {worst:e} (diagonal {diag})"
+        );
+        let faces: Vec<Vec<u32>> = (0..mesh.faces.len())
+            .map(|f| mesh.faces.view().face(f).to_vec())
+            .collect();
         assert_eq!(t.faces, faces, "{name}: faces as in the input");
     }
 }
@@ -76,14 +89,26 @@ fn results_are_bitwise_identical_for_any_threads_and_chunk_rows() {
         level_files.push(files_of(&store.join("levels")));
         let out = dir.path().join(format!("o{k}"));
         run_bands(&store, &out, &[], threads);
-        outputs.push(
-            ["roughness.ply", "waviness.ply", "form.ply"]
-                .map(|f| read_ply_table(&out.join(f)).rows.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u64>>()),
-        );
+        outputs.push(["roughness.ply", "waviness.ply", "form.ply"].map(|f| {
+            read_ply_table(&out.join(f))
+                .rows
+                .iter()
+                .flatten()
+                .map(|v| v.to_bits())
+                .collect::<Vec<u64>>()
+        }));
     }
     for k in 1..runs.len() {
-        assert!(level_files[k] == level_files[0], "level files differ for {:?}", runs[k]);
-        assert!(outputs[k] == outputs[0], "band files differ for {:?}", runs[k]);
+        assert!(
+            level_files[k] == level_files[0],
+            "level files differ for {:?}",
+            runs[k]
+        );
+        assert!(
+            outputs[k] == outputs[0],
+            "band files differ for {:?}",
+            runs[k]
+        );
     }
 }
 
@@ -92,7 +117,10 @@ fn translating_the_input_by_1000_changes_no_band_by_more_than_1e9_edge() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
     let mut moved = mesh.clone();
-    moved.positions.iter_mut().for_each(|p| p.iter_mut().for_each(|c| *c += 1000.0));
+    moved
+        .positions
+        .iter_mut()
+        .for_each(|p| p.iter_mut().for_each(|c| *c += 1000.0));
     let a = import_into(dir.path(), "a", &mesh, BoundaryPolicy::Free);
     let b = import_into(dir.path(), "b", &moved, BoundaryPolicy::Free);
     let edge = Store::open(&a).unwrap().manifest.stats.mean_edge_length;
@@ -107,11 +135,22 @@ fn translating_the_input_by_1000_changes_no_band_by_more_than_1e9_edge() {
         ("waviness", &["dx", "dy", "dz", "height"][..]),
         ("form", &["x", "y", "z"][..]),
     ] {
-        let (ta, tb) = (read_ply_table(&oa.join(format!("{band}.ply"))), read_ply_table(&ob.join(format!("{band}.ply"))));
+        let (ta, tb) = (
+            read_ply_table(&oa.join(format!("{band}.ply"))),
+            read_ply_table(&ob.join(format!("{band}.ply"))),
+        );
         for c in cols {
             let shift = if band == "form" { 1000.0 } else { 0.0 };
-            let worst = ta.col(c).iter().zip(tb.col(c)).map(|(x, y)| (x + shift - y).abs()).fold(0.0, f64::max);
-            assert!(worst <= 1e-9 * edge, "{band}.{c}: moved by {worst:e}, mean edge {edge:e}");
+            let worst = ta
+                .col(c)
+                .iter()
+                .zip(tb.col(c))
+                .map(|(x, y)| (x + shift - y).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= 1e-9 * edge,
+                "{band}.{c}: moved by {worst:e}, mean edge {edge:e}"
+            );
         }
     }
 }
@@ -130,13 +169,26 @@ fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
     let mut killed_at = 0;
     for attempt in 0..3 {
         let mut child = bin()
-            .args(["--quiet", "decompose", p(&killed), "--levels", "120", "--threads", "2"])
+            .args([
+                "--quiet",
+                "decompose",
+                p(&killed),
+                "--levels",
+                "120",
+                "--threads",
+                "2",
+            ])
             .spawn()
             .unwrap();
         // Wait until a few more levels exist, then SIGKILL mid-run.
         let target = 5 + 30 * attempt;
         let t0 = std::time::Instant::now();
-        while !killed.join("levels").join(format!("detail-{target:04}.mbl")).exists() && t0.elapsed() < Duration::from_secs(60) {
+        while !killed
+            .join("levels")
+            .join(format!("detail-{target:04}.mbl"))
+            .exists()
+            && t0.elapsed() < Duration::from_secs(60)
+        {
             std::thread::sleep(Duration::from_millis(2));
         }
         child.kill().unwrap();
@@ -144,12 +196,26 @@ fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
         killed_at = target;
     }
     assert!(killed_at > 0);
-    assert!(!killed.join("levels").join("approx.mb").exists(), "killed before the end");
+    assert!(
+        !killed.join("levels").join("approx.mb").exists(),
+        "killed before the end"
+    );
     let (code, _, err) = run(&["--quiet", "decompose", p(&killed), "--levels", "120"]);
     assert_eq!(code, 0, "{err}");
-    let strip = |v: Vec<(String, Vec<u8>)>| v.into_iter().filter(|(n, _)| n != "work-0.mb" && n != "work-1.mb").collect::<Vec<_>>();
-    let (a, b) = (strip(files_of(&clean.join("levels"))), strip(files_of(&killed.join("levels"))));
-    assert_eq!(a.iter().map(|x| &x.0).collect::<Vec<_>>(), b.iter().map(|x| &x.0).collect::<Vec<_>>(), "same files, no temporaries left");
+    let strip = |v: Vec<(String, Vec<u8>)>| {
+        v.into_iter()
+            .filter(|(n, _)| n != "work-0.mb" && n != "work-1.mb")
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (
+        strip(files_of(&clean.join("levels"))),
+        strip(files_of(&killed.join("levels"))),
+    );
+    assert_eq!(
+        a.iter().map(|x| &x.0).collect::<Vec<_>>(),
+        b.iter().map(|x| &x.0).collect::<Vec<_>>(),
+        "same files, no temporaries left"
+    );
     assert!(a == b, "resumed store differs from a clean run");
 }
 
@@ -188,9 +254,20 @@ fn bands_reads_only_the_levels_it_selects() {
     let part = dir.path().join("part");
     run_bands(&s, &part, &["r=1-2", "f=approx"], 2);
     for f in ["r.ply", "f.ply"] {
-        assert_eq!(read_ply_table(&full.join(f)).rows, read_ply_table(&part.join(f)).rows, "{f}");
+        assert_eq!(
+            read_ply_table(&full.join(f)).rows,
+            read_ply_table(&part.join(f)).rows,
+            "{f}"
+        );
     }
-    let (code, _, err) = run(&["bands", p(&s), "--band", "w=3-30", "-o", p(&dir.path().join("w"))]);
+    let (code, _, err) = run(&[
+        "bands",
+        p(&s),
+        "--band",
+        "w=3-30",
+        "-o",
+        p(&dir.path().join("w")),
+    ]);
     assert_eq!(code, 1);
     assert!(err.contains("detail-0003.mbl"), "{err}");
 }
@@ -208,8 +285,15 @@ fn a_damaged_level_file_is_named_with_its_frame_and_other_bands_still_work() {
     let out = dir.path().join("o");
     let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "w=3-6", "-o", p(&out)]);
     assert_eq!(code, 1, "{err}");
-    assert!(err.contains("detail-0005.mbl") && err.contains("frame 0"), "{err}");
-    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(
+        err.contains("detail-0005.mbl") && err.contains("frame 0"),
+        "{err}"
+    );
+    assert_eq!(
+        err.trim().lines().count(),
+        1,
+        "one line (with --quiet): {err}"
+    );
     assert!(!out.join("w.ply").exists(), "no output that looks complete");
     let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "r=1-2", "-o", p(&out)]);
     assert_eq!(code, 0, "{err}");
@@ -255,14 +339,37 @@ fn bad_band_specs_are_refused_before_any_output() {
         let (code, _, err) = run(&["bands", p(&s), "--band", spec, "-o", p(&out)]);
         assert_eq!(code, code_want, "{spec}: {err}");
         assert!(err.contains(msg), "{spec}: {err}");
-        assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0, "{spec}: output written");
+        assert!(
+            !out.exists() || std::fs::read_dir(&out).unwrap().count() == 0,
+            "{spec}: output written"
+        );
     }
-    let (code, _, err) = run(&["bands", p(&s), "--band", "a=1", "--band", "a=2", "-o", p(&out)]);
+    let (code, _, err) = run(&[
+        "bands",
+        p(&s),
+        "--band",
+        "a=1",
+        "--band",
+        "a=2",
+        "-o",
+        p(&out),
+    ]);
     assert_eq!(code, 2);
     assert!(err.contains("given twice"), "{err}");
     // Different bands may share levels.
-    let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "a=1-3", "--band", "b=2-5", "-o", p(&out)]);
+    let (code, _, err) = run(&[
+        "--quiet",
+        "bands",
+        p(&s),
+        "--band",
+        "a=1-3",
+        "--band",
+        "b=2-5",
+        "-o",
+        p(&out),
+    ]);
     assert_eq!(code, 0, "{err}");
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["unused_levels"], serde_json::json!([6, 7, 8]));
 }

@@ -1,6 +1,8 @@
 //! The store's operator and levels against an independent dense reference
 //! computed here from angles (acos), not from the library's formulas.
 
+#![allow(clippy::needless_range_loop)] // dense matrices read clearest indexed
+
 use meshbands::mesh::Mesh;
 use meshbands::store::level::LevelFile;
 use meshbands::store::{BoundaryPolicy, Store};
@@ -28,7 +30,11 @@ fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec
             let len = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
             let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
             let (u, v) = (sub(pos[t[1]], pos[t[0]]), sub(pos[t[2]], pos[t[0]]));
-            let cr = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let cr = [
+                u[1] * v[2] - u[2] * v[1],
+                u[2] * v[0] - u[0] * v[2],
+                u[0] * v[1] - u[1] * v[0],
+            ];
             let degenerate = len(cr) <= 1e-14 * len(u) * len(v);
             for corner in 0..3 {
                 let (a, b, o) = (t[(corner + 1) % 3], t[(corner + 2) % 3], t[corner]);
@@ -49,14 +55,21 @@ fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec
     let mut w = vec![vec![0.0f64; n]; n];
     for i in 0..n {
         let nbrs: Vec<usize> = (0..n).filter(|&j| faces_on[i][j] > 0).collect();
-        let boundary_nbrs: Vec<usize> = nbrs.iter().copied().filter(|&j| faces_on[i][j] == 1).collect();
+        let boundary_nbrs: Vec<usize> = nbrs
+            .iter()
+            .copied()
+            .filter(|&j| faces_on[i][j] == 1)
+            .collect();
         let on_boundary = !boundary_nbrs.is_empty();
         if nbrs.is_empty() || (on_boundary && policy == BoundaryPolicy::Fixed) {
             continue; // identity row: handled by the caller
         }
         if on_boundary && policy == BoundaryPolicy::Rim {
             for &j in &boundary_nbrs {
-                let d: f64 = (0..3).map(|k| (pos[j][k] - pos[i][k]).powi(2)).sum::<f64>().sqrt();
+                let d: f64 = (0..3)
+                    .map(|k| (pos[j][k] - pos[i][k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
                 w[i][j] = 1.0 / d;
             }
         } else {
@@ -66,8 +79,17 @@ fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec
         }
         let s: f64 = w[i].iter().sum();
         if s < 1e-12 {
-            for &j in if on_boundary && policy == BoundaryPolicy::Rim { &boundary_nbrs } else { &nbrs } {
-                w[i][j] = 1.0 / (if on_boundary && policy == BoundaryPolicy::Rim { boundary_nbrs.len() } else { nbrs.len() }) as f64;
+            for &j in if on_boundary && policy == BoundaryPolicy::Rim {
+                &boundary_nbrs
+            } else {
+                &nbrs
+            } {
+                w[i][j] = 1.0
+                    / (if on_boundary && policy == BoundaryPolicy::Rim {
+                        boundary_nbrs.len()
+                    } else {
+                        nbrs.len()
+                    }) as f64;
             }
         } else {
             w[i].iter_mut().for_each(|x| *x /= s);
@@ -92,7 +114,11 @@ fn dense_from_store(store: &Store) -> Vec<Vec<f64>> {
 fn weights_equal_the_dense_reference_for_each_boundary_policy() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = awkward_mesh();
-    for policy in [BoundaryPolicy::Free, BoundaryPolicy::Fixed, BoundaryPolicy::Rim] {
+    for policy in [
+        BoundaryPolicy::Free,
+        BoundaryPolicy::Fixed,
+        BoundaryPolicy::Rim,
+    ] {
         let store_path = import_into(dir.path(), &format!("{policy:?}"), &mesh, policy);
         let store = Store::open(&store_path).unwrap();
         let got = dense_from_store(&store);
@@ -105,11 +131,17 @@ fn weights_equal_the_dense_reference_for_each_boundary_policy() {
         }
         assert!(worst < 1e-12, "{policy:?}: max weight difference {worst:e}");
         let s = &store.manifest.stats;
-        assert!(s.clamped_weights > 0, "the mesh has obtuse triangles: {s:?}");
+        assert!(
+            s.clamped_weights > 0,
+            "the mesh has obtuse triangles: {s:?}"
+        );
         assert_eq!(s.degenerate_faces, 2, "{s:?}");
         assert_eq!(s.isolated_vertices, 1, "{s:?}");
         if policy == BoundaryPolicy::Free {
-            assert!(s.fallback_rows >= 3, "the collinear triangle's rows fall back: {s:?}");
+            assert!(
+                s.fallback_rows >= 3,
+                "the collinear triangle's rows fall back: {s:?}"
+            );
         }
         assert!(s.boundary_loops >= 2, "{s:?}");
     }
@@ -126,7 +158,8 @@ fn store_levels(store: &Store, levels: u32) -> Vec<Vec<f64>> {
         let w = lf.shape.width as usize;
         for f in 0..lf.shape.frame_count() {
             let (r0, r1) = lf.shape.frame_range(f);
-            lf.read_frame(f, &mut scratch, &mut d[r0 * w..r1 * w]).unwrap();
+            lf.read_frame(f, &mut scratch, &mut d[r0 * w..r1 * w])
+                .unwrap();
         }
         cur.iter_mut().zip(&d).for_each(|(c, d)| *c -= d);
         out.push(cur.clone());
@@ -138,7 +171,11 @@ fn store_levels(store: &Store, levels: u32) -> Vec<Vec<f64>> {
 fn every_level_equals_dense_iteration_of_the_reference_matrix() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = awkward_mesh();
-    for policy in [BoundaryPolicy::Free, BoundaryPolicy::Fixed, BoundaryPolicy::Rim] {
+    for policy in [
+        BoundaryPolicy::Free,
+        BoundaryPolicy::Fixed,
+        BoundaryPolicy::Rim,
+    ] {
         let store_path = import_into(dir.path(), &format!("lv{policy:?}"), &mesh, policy);
         decompose_store(&store_path, 12, 2, 7);
         let store = Store::open(&store_path).unwrap();
@@ -159,7 +196,11 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
                     };
                 }
             }
-            let worst = next.iter().zip(level).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let worst = next
+                .iter()
+                .zip(level)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             assert!(worst < 1e-12 * scale, "{policy:?} level {k}: {worst:e}");
             m = next;
         }

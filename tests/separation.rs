@@ -45,11 +45,17 @@ fn measure(surface: Surface, name: &'static str, boundary: BoundaryPolicy) -> Ro
     let out = dir.path().join("out");
     let cfg = BandsConfig::default();
     bands(&store, &out, &cfg, &Silent).unwrap();
-    let (rt, wt) = (read_ply_table(&out.join("roughness.ply")), read_ply_table(&out.join("waviness.ply")));
+    let (rt, wt) = (
+        read_ply_table(&out.join("roughness.ply")),
+        read_ply_table(&out.join("waviness.ply")),
+    );
     let (r, w) = (rt.vec3("dx", "dy", "dz"), wt.vec3("dx", "dy", "dz"));
     let f = read_ply_table(&out.join("form.ply")).vec3("x", "y", "z");
     let along = |v: &[[f64; 3]]| -> Vec<f64> {
-        v.iter().zip(&s.normals).map(|(a, n)| a[0] * n[0] + a[1] * n[1] + a[2] * n[2]).collect()
+        v.iter()
+            .zip(&s.normals)
+            .map(|(a, n)| a[0] * n[0] + a[1] * n[1] + a[2] * n[2])
+            .collect()
     };
     let (rough_true, wave_true) = (along(&s.rough), along(&s.wave));
     let all: Vec<usize> = (0..s.mesh.positions.len()).collect();
@@ -60,7 +66,8 @@ fn measure(surface: Surface, name: &'static str, boundary: BoundaryPolicy) -> Ro
         .copied()
         .filter(|&i| {
             let p = s.form[i];
-            matches!(surface, Surface::Sphere) || (p[0].abs() < 1.0 - 40.0 / 120.0 && p[1].abs() < 1.0 - 40.0 / 120.0)
+            matches!(surface, Surface::Sphere)
+                || (p[0].abs() < 1.0 - 40.0 / 120.0 && p[1].abs() < 1.0 - 40.0 / 120.0)
         })
         .collect();
     let (rh, wh) = (rt.col("height"), wt.col("height"));
@@ -81,13 +88,40 @@ fn bands_separate_the_textured_surfaces_as_measured() {
     // (surface, boundary, bounds on rough, wave, form, rough interior, wave interior)
     // Bounds: the measured value (README "Separation") plus 5%.
     let cases: [(Surface, &str, BoundaryPolicy, [f64; 7]); 5] = [
-        (Surface::Saddle, "saddle", BoundaryPolicy::Free, [1.61, 2.94, 2.1e-2, 0.61, 0.35, 0.57, 0.29]),
-        (Surface::Saddle, "saddle", BoundaryPolicy::Fixed, [0.63, 0.31, 1.2e-3, 0.60, 0.29, 0.57, 0.29]),
-        (Surface::Saddle, "saddle", BoundaryPolicy::Rim, [0.62, 0.56, 3.3e-3, 0.59, 0.33, 0.57, 0.29]),
-        (Surface::Sphere, "sphere", BoundaryPolicy::Free, [1.39, 4.02, 8.3e-2, 1.36, 4.01, 1.36, 4.01]),
-        (Surface::Eggbox, "eggbox", BoundaryPolicy::Free, [1.38, 2.43, 1.8e-2, 0.62, 0.51, 0.58, 0.56]),
+        (
+            Surface::Saddle,
+            "saddle",
+            BoundaryPolicy::Free,
+            [1.61, 2.94, 2.1e-2, 0.61, 0.35, 0.57, 0.29],
+        ),
+        (
+            Surface::Saddle,
+            "saddle",
+            BoundaryPolicy::Fixed,
+            [0.63, 0.31, 1.2e-3, 0.60, 0.29, 0.57, 0.29],
+        ),
+        (
+            Surface::Saddle,
+            "saddle",
+            BoundaryPolicy::Rim,
+            [0.62, 0.56, 3.3e-3, 0.59, 0.33, 0.57, 0.29],
+        ),
+        (
+            Surface::Sphere,
+            "sphere",
+            BoundaryPolicy::Free,
+            [1.39, 4.02, 8.3e-2, 1.36, 4.01, 1.36, 4.01],
+        ),
+        (
+            Surface::Eggbox,
+            "eggbox",
+            BoundaryPolicy::Free,
+            [1.38, 2.43, 1.8e-2, 0.62, 0.51, 0.58, 0.56],
+        ),
     ];
-    let mut table = String::from("| surface | boundary | roughness | waviness | form | roughness height | waviness height | roughness height, interior | waviness height, interior |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut table = String::from(
+        "| surface | boundary | roughness | waviness | form | roughness height | waviness height | roughness height, interior | waviness height, interior |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
     let mut failures = Vec::new();
     for (surface, name, boundary, bound) in cases {
         let r = measure(surface, name, boundary);
@@ -104,7 +138,7 @@ fn bands_separate_the_textured_surfaces_as_measured() {
             (r.rough_hi, bound[5], "roughness height (interior)"),
             (r.wave_hi, bound[6], "waviness height (interior)"),
         ] {
-            if !(got <= b) {
+            if got.is_nan() || got > b {
                 failures.push(format!("{name} {boundary:?} {what}: {got:.4} > {b}"));
             }
         }

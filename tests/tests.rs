@@ -2,6 +2,7 @@
 
 mod util;
 
+mod import_cli;
 mod pipeline;
 mod reference;
 mod separation;

@@ -69,7 +69,12 @@ struct FrameOut {
 }
 
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
-pub fn bands(root: &Path, out: &Path, cfg: &BandsConfig, progress: &dyn Progress) -> Result<Summary, BandsError> {
+pub fn bands(
+    root: &Path,
+    out: &Path,
+    cfg: &BandsConfig,
+    progress: &dyn Progress,
+) -> Result<Summary, BandsError> {
     let store = Store::open(root)?;
     let paths = &store.paths;
     if !paths.approx().exists() {
@@ -81,7 +86,10 @@ pub fn bands(root: &Path, out: &Path, cfg: &BandsConfig, progress: &dyn Progress
     let have = approx.level;
     let (bands, unused) = resolve_bands(&cfg.bands, have)?;
     // Open (and so check) every selected level before writing anything.
-    let mut needed: Vec<u32> = bands.iter().flat_map(|b| b.levels.iter().copied()).collect();
+    let mut needed: Vec<u32> = bands
+        .iter()
+        .flat_map(|b| b.levels.iter().copied())
+        .collect();
     needed.sort_unstable();
     needed.dedup();
     let levels: Vec<LevelFile> = needed
@@ -101,7 +109,9 @@ pub fn bands(root: &Path, out: &Path, cfg: &BandsConfig, progress: &dyn Progress
     }
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
 
-    let threads = cfg.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads = cfg
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -132,11 +142,19 @@ pub fn bands(root: &Path, out: &Path, cfg: &BandsConfig, progress: &dyn Progress
             format!("meshbands {} band {}", env!("CARGO_PKG_VERSION"), b),
             format!("store {}", root.display()),
         ];
-        outs.push(PlyOut::create(&out.join(format!("{}.ply", b.name)), n, &names, store.faces(), &comments)?);
+        outs.push(PlyOut::create(
+            &out.join(format!("{}.ply", b.name)),
+            n,
+            &names,
+            store.faces(),
+            &comments,
+        )?);
     }
 
     progress.stage("bands");
-    let frame_rows = levels.first().map_or(crate::relax::FRAME_ROWS, |l| l.shape.frame_rows) as usize;
+    let frame_rows = levels
+        .first()
+        .map_or(crate::relax::FRAME_ROWS, |l| l.shape.frame_rows) as usize;
     let frames = n.div_ceil(frame_rows);
     let window = 2 * threads.max(1);
     let origin = store.manifest.origin;
@@ -153,7 +171,10 @@ pub fn bands(root: &Path, out: &Path, cfg: &BandsConfig, progress: &dyn Progress
                 .map(|f| {
                     let r0 = f * frame_rows;
                     let r1 = (r0 + frame_rows).min(n);
-                    band_frame(&bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions, approx_v, form_g)
+                    band_frame(
+                        &bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions,
+                        approx_v, form_g,
+                    )
                 })
                 .collect()
         });
@@ -251,7 +272,11 @@ fn band_frame(
             let i = r0 + r;
             let d = &a[r * width..(r + 1) * width];
             let (nrm, area) = (&form[4 * i..4 * i + 3], form[4 * i + 3]);
-            let height = if xyz { d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2] } else { d[0] };
+            let height = if xyz {
+                d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2]
+            } else {
+                d[0]
+            };
             if xyz {
                 let base = &approx[i * 3..i * 3 + 3];
                 if b.approx {
@@ -304,7 +329,11 @@ impl FormGeometry {
             let (pa, pb, pc) = (p(a), p(b), p(c));
             let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
             let v = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
-            let cr = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let cr = [
+                u[1] * v[2] - u[2] * v[1],
+                u[2] * v[0] - u[0] * v[2],
+                u[0] * v[1] - u[1] * v[0],
+            ];
             let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
             for vtx in [a, b, c] {
                 let s = i2s[vtx as usize] as usize;

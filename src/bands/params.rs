@@ -64,7 +64,7 @@ impl Moments {
     /// The parameters, heights taken from the band's own reference (no mean
     /// removed: a band is already a deviation from its reference surface).
     pub fn params(&self) -> Option<ArealParams> {
-        if self.count == 0 || !(self.area > 0.0) {
+        if self.count == 0 || self.area.is_nan() || self.area <= 0.0 {
             return None;
         }
         let a = self.area;
@@ -120,7 +120,10 @@ mod tests {
             m.add(if i % 2 == 0 { 1.0 } else { -1.0 }, 0.5);
         }
         let p = m.params().unwrap();
-        assert_eq!((p.sa, p.sq, p.ssk, p.sku, p.sp, p.sv, p.sz), (1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 2.0));
+        assert_eq!(
+            (p.sa, p.sq, p.ssk, p.sku, p.sp, p.sv, p.sz),
+            (1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 2.0)
+        );
         // Area weighting: a height of 3 on area 3 and 0 on area 1.
         let mut m = Moments::default();
         m.add(3.0, 3.0);

@@ -24,7 +24,11 @@ impl Band {
                 i += 1;
                 b += 1;
             }
-            parts.push(if a == b { a.to_string() } else { format!("{a}-{b}") });
+            parts.push(if a == b {
+                a.to_string()
+            } else {
+                format!("{a}-{b}")
+            });
             i += 1;
         }
         if self.approx {
@@ -46,7 +50,9 @@ pub enum SpecError {
     Malformed { arg: String, msg: String },
     #[error("band name `{0}` given twice")]
     Duplicate(String),
-    #[error("band `{arg}`: level {level} is not decomposed (the store has levels 1..={have}); run decompose with --levels {level} or more")]
+    #[error(
+        "band `{arg}`: level {level} is not decomposed (the store has levels 1..={have}); run decompose with --levels {level} or more"
+    )]
     NotDecomposed { arg: String, level: u32, have: u32 },
 }
 
@@ -56,17 +62,26 @@ pub fn parse_band(arg: &str) -> Result<Band, SpecError> {
         arg: arg.to_string(),
         msg: msg.to_string(),
     };
-    let (name, spec) = arg.split_once('=').ok_or_else(|| bad("expected NAME=SPEC, e.g. roughness=1-2"))?;
+    let (name, spec) = arg
+        .split_once('=')
+        .ok_or_else(|| bad("expected NAME=SPEC, e.g. roughness=1-2"))?;
     let name = name.trim();
     if name.is_empty() {
         return Err(bad("empty band name"));
     }
-    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(bad("band names may use letters, digits, '_' and '-' only (the name becomes a file name)"));
+    if !name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(bad(
+            "band names may use letters, digits, '_' and '-' only (the name becomes a file name)",
+        ));
     }
     let spec = spec.trim();
     if spec.is_empty() {
-        return Err(bad("empty SPEC; expected e.g. 1-2, 5, approx or 31-32+approx"));
+        return Err(bad(
+            "empty SPEC; expected e.g. 1-2, 5, approx or 31-32+approx",
+        ));
     }
     let mut levels = Vec::new();
     let mut approx = false;
@@ -87,8 +102,11 @@ pub fn parse_band(arg: &str) -> Result<Band, SpecError> {
             None => (part, part),
         };
         let parse = |s: &str| -> Result<u32, SpecError> {
-            s.parse::<u32>()
-                .map_err(|_| bad(&format!("`{part}` is not a level, a range like 3-30, or `approx`")))
+            s.parse::<u32>().map_err(|_| {
+                bad(&format!(
+                    "`{part}` is not a level, a range like 3-30, or `approx`"
+                ))
+            })
         };
         let (a, b) = (parse(a)?, parse(b)?);
         if a == 0 {
@@ -99,7 +117,9 @@ pub fn parse_band(arg: &str) -> Result<Band, SpecError> {
         }
         for l in a..=b {
             if levels.contains(&l) {
-                return Err(bad(&format!("level {l} appears twice in this band (parts overlap)")));
+                return Err(bad(&format!(
+                    "level {l} appears twice in this band (parts overlap)"
+                )));
             }
             levels.push(l);
         }
@@ -147,7 +167,9 @@ pub fn resolve_bands(args: &[String], have: u32) -> Result<(Vec<Band>, Vec<u32>)
     let bands = if args.is_empty() {
         default_bands(have)
     } else {
-        args.iter().map(|a| parse_band(a)).collect::<Result<Vec<_>, _>>()?
+        args.iter()
+            .map(|a| parse_band(a))
+            .collect::<Result<Vec<_>, _>>()?
     };
     for (i, b) in bands.iter().enumerate() {
         if bands[..i].iter().any(|o| o.name == b.name) {
@@ -161,7 +183,9 @@ pub fn resolve_bands(args: &[String], have: u32) -> Result<(Vec<Band>, Vec<u32>)
             });
         }
     }
-    let unused = (1..=have).filter(|l| !bands.iter().any(|b| b.levels.contains(l))).collect();
+    let unused = (1..=have)
+        .filter(|l| !bands.iter().any(|b| b.levels.contains(l)))
+        .collect();
     Ok((bands, unused))
 }
 
@@ -181,7 +205,18 @@ mod tests {
 
     #[test]
     fn rejects_bad_specs() {
-        for bad in ["r", "=1-2", "r=", "r=1-3+2-4", "r=0", "r=3-1", "r=x", "r=1++2", "r/x=1", "r=approx+approx"] {
+        for bad in [
+            "r",
+            "=1-2",
+            "r=",
+            "r=1-3+2-4",
+            "r=0",
+            "r=3-1",
+            "r=x",
+            "r=1++2",
+            "r/x=1",
+            "r=approx+approx",
+        ] {
             assert!(parse_band(bad).is_err(), "{bad} accepted");
         }
         let e = resolve_bands(&["a=1".into(), "a=2".into()], 4).unwrap_err();
@@ -193,7 +228,10 @@ mod tests {
     #[test]
     fn default_split_is_the_papers_and_reports_unused_levels() {
         let (b, unused) = resolve_bands(&[], 32).unwrap();
-        assert_eq!(b.iter().map(|b| b.to_string()).collect::<Vec<_>>(), ["roughness=1-2", "waviness=3-30", "form=approx"]);
+        assert_eq!(
+            b.iter().map(|b| b.to_string()).collect::<Vec<_>>(),
+            ["roughness=1-2", "waviness=3-30", "form=approx"]
+        );
         assert_eq!(unused, vec![31, 32]);
         let (_, unused) = resolve_bands(&["a=1-2".into(), "b=2-3".into()], 4).unwrap();
         assert_eq!(unused, vec![4]);

@@ -108,9 +108,9 @@ pub fn import_mesh(
         ..Default::default()
     };
     for p in &mesh.positions {
-        for k in 0..3 {
-            stats.bbox_min[k] = stats.bbox_min[k].min(p[k]);
-            stats.bbox_max[k] = stats.bbox_max[k].max(p[k]);
+        for (k, &c) in p.iter().enumerate() {
+            stats.bbox_min[k] = stats.bbox_min[k].min(c);
+            stats.bbox_max[k] = stats.bbox_max[k].max(c);
         }
     }
     let origin: [f64; 3] = std::array::from_fn(|k| 0.5 * (stats.bbox_min[k] + stats.bbox_max[k]));

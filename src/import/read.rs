@@ -108,11 +108,12 @@ fn detect(path: &Path, data: &[u8]) -> Result<Format, ImportError> {
     if data.starts_with(b"ply\n") || data.starts_with(b"ply\r\n") {
         return Ok(Format::Ply);
     }
-    if off::has_magic(data) {
-        return Ok(Format::Off);
-    }
+    // Before OFF: an STL header is free text and may start with anything.
     if stl::is_binary(data) {
         return Ok(Format::StlBinary);
+    }
+    if off::has_magic(data) {
+        return Ok(Format::Off);
     }
     if stl::is_ascii(data) {
         return Ok(Format::StlAscii);

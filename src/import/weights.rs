@@ -73,7 +73,8 @@ pub fn triangle_cotangents(pa: [f64; 3], pb: [f64; 3], pc: [f64; 3]) -> Option<(
     let (ab, ac, bc) = (sub(pb, pa), sub(pc, pa), sub(pc, pb));
     let twice_area = norm(cross(ab, ac));
     let scale = norm(ab) * norm(ac);
-    if !(twice_area > DEGENERATE_REL * scale) {
+    // Written to be true for NaN too.
+    if twice_area.is_nan() || twice_area <= DEGENERATE_REL * scale {
         return None;
     }
     // cot of the angle between u and v is (u·v) / |u × v|, and |u × v| is

@@ -18,8 +18,8 @@ use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::level::{EncodedFrame, LevelFile, LevelShape, LevelWriter, encode_frame};
 use crate::store::{
-    Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError, ValuesFile,
-    read_decomposition, sync_dir, write_decomposition,
+    Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError,
+    ValuesFile, read_decomposition, sync_dir, write_decomposition,
 };
 
 /// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
@@ -69,7 +69,11 @@ pub enum DecomposeError {
     #[error("{}: {msg}", path.display())]
     Conflict { path: PathBuf, msg: String },
     #[error("{}: cannot start {threads} worker threads: {msg}", path.display())]
-    Threads { path: PathBuf, threads: usize, msg: String },
+    Threads {
+        path: PathBuf,
+        threads: usize,
+        msg: String,
+    },
 }
 
 /// Holds the store's lock file for the life of a decompose.
@@ -98,10 +102,16 @@ pub fn lock_store(store: &Store) -> Result<StoreLock, StoreError> {
 }
 
 /// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
-pub fn decompose(root: &Path, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<DecomposeReport, DecomposeError> {
+pub fn decompose(
+    root: &Path,
+    cfg: &DecomposeConfig,
+    progress: &dyn Progress,
+) -> Result<DecomposeReport, DecomposeError> {
     let store = Store::open(root)?;
     let _lock = lock_store(&store)?;
-    let threads = cfg.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads = cfg
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -113,7 +123,11 @@ pub fn decompose(root: &Path, cfg: &DecomposeConfig, progress: &dyn Progress) ->
     pool.install(|| run(&store, cfg, progress))
 }
 
-fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<DecomposeReport, DecomposeError> {
+fn run(
+    store: &Store,
+    cfg: &DecomposeConfig,
+    progress: &dyn Progress,
+) -> Result<DecomposeReport, DecomposeError> {
     let paths = &store.paths;
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
     remove_stale_temporaries(&paths.levels());
@@ -204,7 +218,11 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
         let lf = LevelFile::open(&paths.level(level))?;
         let nxt = cur.map_or(0, |c| 1 - c);
         let (a, b) = bufs.split_at_mut(1);
-        let (src_buf, dst_buf) = if nxt == 0 { (&b[0], &mut a[0]) } else { (&a[0], &mut b[0]) };
+        let (src_buf, dst_buf) = if nxt == 0 {
+            (&b[0], &mut a[0])
+        } else {
+            (&a[0], &mut b[0])
+        };
         let prev = match cur {
             Some(_) => src_buf.f64s(HEADER_LEN, data_len),
             None => base,
@@ -214,7 +232,11 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
             let (r0, r1) = lf.shape.frame_range(f);
             let d = &mut detail[..(r1 - r0) * width];
             lf.read_frame(f, &mut scratch, d)?;
-            undo_rows(&prev[r0 * width..r1 * width], d, &mut next[r0 * width..r1 * width]);
+            undo_rows(
+                &prev[r0 * width..r1 * width],
+                d,
+                &mut next[r0 * width..r1 * width],
+            );
         }
         cur = Some(nxt);
         report.replayed += 1;
@@ -235,7 +257,11 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
             progress.level_start(level, cfg.levels, sh.frame_count());
             let nxt = cur.map_or(0, |c| 1 - c);
             let (a, b) = bufs.split_at_mut(1);
-            let (src_buf, dst_buf) = if nxt == 0 { (&b[0], &mut a[0]) } else { (&a[0], &mut b[0]) };
+            let (src_buf, dst_buf) = if nxt == 0 {
+                (&b[0], &mut a[0])
+            } else {
+                (&a[0], &mut b[0])
+            };
             let prev = match cur {
                 Some(_) => src_buf.f64s(HEADER_LEN, data_len),
                 None => base,
@@ -250,7 +276,17 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
                 }
             };
             if tx.send(ToWriter::Begin(lw)).is_err()
-                || !stream_level(&csr, prev, next, width, step, sh, cfg.chunk_rows, &tx, progress)
+                || !stream_level(
+                    &csr,
+                    prev,
+                    next,
+                    width,
+                    step,
+                    sh,
+                    cfg.chunk_rows,
+                    &tx,
+                    progress,
+                )
                 || tx.send(ToWriter::End).is_err()
             {
                 failed = true;
@@ -265,7 +301,10 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
         drop(tx);
         let res = writer.join().expect("level writer thread panicked");
         res?;
-        debug_assert!(!failed, "a send failed only if the writer stopped on an error");
+        debug_assert!(
+            !failed,
+            "a send failed only if the writer stopped on an error"
+        );
         for (l, bytes) in done_rx.try_iter() {
             progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
         }
@@ -276,17 +315,26 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
         .iter()
         .map(|(l, _)| std::fs::metadata(paths.level(*l)).map_or(0, |m| m.len()))
         .collect();
-    report.computed = computed.iter().zip(sizes).map(|(&(l, t), b)| (l, t, b)).collect();
+    report.computed = computed
+        .iter()
+        .zip(sizes)
+        .map(|(&(l, t), b)| (l, t, b))
+        .collect();
 
     // The last approximation becomes approx.mb: header first, then sync, then
     // rename, so approx.mb is always a complete, durable level.
     let last = cur.expect("at least one level ran or was replayed");
-    let header = Header::new(MAGIC_VALUES, 0, [n as u64, width as u64, cfg.levels as u64, 0, 0]);
+    let header = Header::new(
+        MAGIC_VALUES,
+        0,
+        [n as u64, width as u64, cfg.levels as u64, 0, 0],
+    );
     bufs[last].bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
     bufs[last].sync()?;
     let [b0, b1] = bufs;
     drop((b0, b1));
-    std::fs::rename(paths.work(last), paths.approx()).map_err(|e| StoreError::io(paths.approx(), e))?;
+    std::fs::rename(paths.work(last), paths.approx())
+        .map_err(|e| StoreError::io(paths.approx(), e))?;
     sync_dir(&paths.approx());
     let _ = std::fs::remove_file(paths.work(1 - last));
     report.levels = cfg.levels;
@@ -296,7 +344,9 @@ fn run(store: &Store, cfg: &DecomposeConfig, progress: &dyn Progress) -> Result<
 /// Removes temporary files a killed run left in `levels/`; safe because we
 /// hold the store's lock, so no other writer exists.
 fn remove_stale_temporaries(dir: &Path) {
-    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         if name.starts_with('.') && name.contains(".tmp-") {
@@ -334,7 +384,10 @@ enum ToWriter {
 
 /// The writer thread: appends frames to the current level file; at `End`
 /// makes it durable and renames it into place, then reports its size.
-fn write_levels(rx: crossbeam_channel::Receiver<ToWriter>, done: crossbeam_channel::Sender<(u32, u64)>) -> Result<(), StoreError> {
+fn write_levels(
+    rx: crossbeam_channel::Receiver<ToWriter>,
+    done: crossbeam_channel::Sender<(u32, u64)>,
+) -> Result<(), StoreError> {
     let mut current: Option<(LevelWriter, u32)> = None;
     for msg in rx {
         match msg {

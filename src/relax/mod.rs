@@ -5,5 +5,6 @@ mod decompose;
 pub mod pass;
 
 pub use decompose::{
-    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, StoreLock, decompose, lock_store,
+    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, StoreLock,
+    decompose, lock_store,
 };

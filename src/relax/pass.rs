@@ -16,7 +16,14 @@ use crate::store::CsrParts;
 /// sum is over small differences, never over large values. `next` and
 /// `detail` are the rows' slices; `f` is the whole previous level.
 /// A row without entries keeps its value (isolated or fixed vertices).
-pub fn relax_rows<const W: usize>(csr: &CsrParts<'_>, f: &[f64], step: f64, r0: usize, next: &mut [f64], detail: &mut [f64]) {
+pub fn relax_rows<const W: usize>(
+    csr: &CsrParts<'_>,
+    f: &[f64],
+    step: f64,
+    r0: usize,
+    next: &mut [f64],
+    detail: &mut [f64],
+) {
     let rows = next.len() / W;
     debug_assert_eq!(detail.len(), rows * W);
     let row_ptr = &csr.row_ptr[r0..r0 + rows + 1];

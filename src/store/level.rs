@@ -74,7 +74,8 @@ pub fn encode_frame(values: &[f64], width: usize, shuffled: &mut Vec<u8>) -> Enc
             }
         }
     }
-    let bytes = zstd::bulk::compress(shuffled, ZSTD_LEVEL).expect("zstd compression into a Vec cannot fail");
+    let bytes = zstd::bulk::compress(shuffled, ZSTD_LEVEL)
+        .expect("zstd compression into a Vec cannot fail");
     let crc = crc32fast::hash(&bytes);
     EncodedFrame { bytes, crc }
 }
@@ -106,7 +107,9 @@ impl LevelWriter {
     pub fn create(path: &Path, shape: LevelShape) -> Result<LevelWriter, StoreError> {
         let mut file = AtomicFile::create(path)?;
         let h = shape.header().encode();
-        file.file.write_all(&h).map_err(|e| StoreError::io(file.tmp_path(), e))?;
+        file.file
+            .write_all(&h)
+            .map_err(|e| StoreError::io(file.tmp_path(), e))?;
         Ok(LevelWriter {
             file,
             shape,
@@ -122,7 +125,8 @@ impl LevelWriter {
             .write_all(&frame.bytes)
             .map_err(|e| StoreError::io(self.file.tmp_path(), e))?;
         self.index.extend_from_slice(&self.at.to_le_bytes());
-        self.index.extend_from_slice(&(frame.bytes.len() as u32).to_le_bytes());
+        self.index
+            .extend_from_slice(&(frame.bytes.len() as u32).to_le_bytes());
         self.index.extend_from_slice(&frame.crc.to_le_bytes());
         self.at += frame.bytes.len() as u64;
         self.frames += 1;
@@ -217,7 +221,9 @@ impl LevelFile {
         }
         let raw = &b[index_at..index_at + index_len];
         if crc32fast::hash(raw) != index_crc {
-            return Err(corrupt(format!("byte {index_at}: frame index checksum mismatch")));
+            return Err(corrupt(format!(
+                "byte {index_at}: frame index checksum mismatch"
+            )));
         }
         let mut index = Vec::with_capacity(frame_count as usize);
         for (i, e) in raw.chunks_exact(INDEX_ENTRY_LEN).enumerate() {
@@ -225,7 +231,9 @@ impl LevelFile {
             let len = u32::from_le_bytes(e[8..12].try_into().expect("4"));
             let crc = u32::from_le_bytes(e[12..16].try_into().expect("4"));
             if off < HEADER_LEN as u64 || off + len as u64 > index_at as u64 {
-                return Err(corrupt(format!("frame {i}: offset {off}+{len} outside the frame area")));
+                return Err(corrupt(format!(
+                    "frame {i}: offset {off}+{len} outside the frame area"
+                )));
             }
             index.push((off, len, crc));
         }
@@ -241,7 +249,12 @@ impl LevelFile {
     }
 
     /// Decodes frame `frame` into `out` (its rows × width values).
-    pub fn read_frame(&self, frame: usize, scratch: &mut Vec<u8>, out: &mut [f64]) -> Result<(), StoreError> {
+    pub fn read_frame(
+        &self,
+        frame: usize,
+        scratch: &mut Vec<u8>,
+        out: &mut [f64],
+    ) -> Result<(), StoreError> {
         let (r0, r1) = self.shape.frame_range(frame);
         let width = self.shape.width as usize;
         assert_eq!(out.len(), (r1 - r0) * width, "output sized to the frame");
@@ -262,7 +275,9 @@ impl LevelFile {
         let got = zstd::bulk::decompress_to_buffer(bytes, &mut scratch[..])
             .map_err(|e| bad(format!("cannot decompress: {e}")))?;
         if got != expect {
-            return Err(bad(format!("decompressed to {got} bytes, expected {expect}")));
+            return Err(bad(format!(
+                "decompressed to {got} bytes, expected {expect}"
+            )));
         }
         unshuffle(scratch, width, out);
         Ok(())
@@ -288,21 +303,30 @@ mod tests {
             width: 3,
             frame_rows: 300,
         };
-        let values: Vec<f64> = (0..3000).map(|i| ((i as f64) * 0.37).sin() * 1e-3).collect();
+        let values: Vec<f64> = (0..3000)
+            .map(|i| ((i as f64) * 0.37).sin() * 1e-3)
+            .collect();
         let mut w = LevelWriter::create(&path, shape).unwrap();
         let mut scratch = Vec::new();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
-            w.push(&encode_frame(&values[r0 * 3..r1 * 3], 3, &mut scratch)).unwrap();
+            w.push(&encode_frame(&values[r0 * 3..r1 * 3], 3, &mut scratch))
+                .unwrap();
         }
         w.finish().unwrap();
         let lf = LevelFile::open(&path).unwrap();
         let mut out = vec![0.0; 3000];
         for f in 0..lf.shape.frame_count() {
             let (r0, r1) = lf.shape.frame_range(f);
-            lf.read_frame(f, &mut scratch, &mut out[r0 * 3..r1 * 3]).unwrap();
+            lf.read_frame(f, &mut scratch, &mut out[r0 * 3..r1 * 3])
+                .unwrap();
         }
-        assert!(values.iter().zip(&out).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(
+            values
+                .iter()
+                .zip(&out)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
 
         // Flip one byte inside frame 1: only that frame fails, and says so.
         let mut bytes = std::fs::read(&path).unwrap();
@@ -312,10 +336,17 @@ mod tests {
         std::fs::write(&path, &bytes).unwrap();
         let lf = LevelFile::open(&path).unwrap();
         let (r0, r1) = lf.shape.frame_range(0);
-        lf.read_frame(0, &mut scratch, &mut out[r0 * 3..r1 * 3]).unwrap();
+        lf.read_frame(0, &mut scratch, &mut out[r0 * 3..r1 * 3])
+            .unwrap();
         let (r0, r1) = lf.shape.frame_range(1);
-        let e = lf.read_frame(1, &mut scratch, &mut out[r0 * 3..r1 * 3]).unwrap_err().to_string();
-        assert!(e.contains("frame 1") && e.contains("detail-0003.mbl"), "{e}");
+        let e = lf
+            .read_frame(1, &mut scratch, &mut out[r0 * 3..r1 * 3])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("frame 1") && e.contains("detail-0003.mbl"),
+            "{e}"
+        );
 
         // Truncation is caught on open.
         std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();

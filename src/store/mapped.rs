@@ -75,7 +75,11 @@ impl MappedFile {
     }
 
     /// `count` values of `T` at byte `offset`, checked against the file size.
-    pub fn section<T: bytemuck::Pod>(&self, offset: usize, count: usize) -> Result<&[T], StoreError> {
+    pub fn section<T: bytemuck::Pod>(
+        &self,
+        offset: usize,
+        count: usize,
+    ) -> Result<&[T], StoreError> {
         let size = std::mem::size_of::<T>();
         let end = count
             .checked_mul(size)
@@ -116,7 +120,8 @@ impl MappedMut {
             .truncate(false)
             .open(path)
             .map_err(|e| StoreError::io(path, e))?;
-        file.set_len(len as u64).map_err(|e| StoreError::io(path, e))?;
+        file.set_len(len as u64)
+            .map_err(|e| StoreError::io(path, e))?;
         // SAFETY: the file is private to this store and only this process
         // (which holds the store's lock) writes it; its length was just set and
         // nothing truncates it while mapped.

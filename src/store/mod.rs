@@ -125,7 +125,9 @@ pub struct MeshStats {
 
 impl MeshStats {
     pub fn bbox_diagonal(&self) -> f64 {
-        let d: f64 = (0..3).map(|i| (self.bbox_max[i] - self.bbox_min[i]).powi(2)).sum();
+        let d: f64 = (0..3)
+            .map(|i| (self.bbox_max[i] - self.bbox_min[i]).powi(2))
+            .sum();
         d.sqrt()
     }
 }
@@ -179,7 +181,13 @@ fn encode_meta<T: Serialize>(kind: u32, value: &T) -> Vec<u8> {
     let h = Header::new(
         MAGIC_META,
         kind,
-        [payload.len() as u64, crc32fast::hash(&payload) as u64, 0, 0, 0],
+        [
+            payload.len() as u64,
+            crc32fast::hash(&payload) as u64,
+            0,
+            0,
+            0,
+        ],
     );
     let mut out = h.encode().to_vec();
     out.extend_from_slice(&payload);
@@ -190,14 +198,25 @@ fn decode_meta<T: for<'de> Deserialize<'de>>(path: &Path, kind: u32) -> Result<T
     let bytes = std::fs::read(path).map_err(|e| StoreError::io(path, e))?;
     let h = Header::decode(&bytes, MAGIC_META, path)?;
     if h.flags != kind {
-        return Err(StoreError::corrupt(path, format!("byte 12: metadata kind {} is not {kind}", h.flags)));
+        return Err(StoreError::corrupt(
+            path,
+            format!("byte 12: metadata kind {} is not {kind}", h.flags),
+        ));
     }
     let len = h.params[0] as usize;
     let payload = bytes
         .get(HEADER_LEN..HEADER_LEN.saturating_add(len))
-        .ok_or_else(|| StoreError::corrupt(path, format!("byte {HEADER_LEN}: payload of {len} bytes truncated")))?;
+        .ok_or_else(|| {
+            StoreError::corrupt(
+                path,
+                format!("byte {HEADER_LEN}: payload of {len} bytes truncated"),
+            )
+        })?;
     if crc32fast::hash(payload) as u64 != h.params[1] {
-        return Err(StoreError::corrupt(path, format!("byte {HEADER_LEN}: payload checksum mismatch")));
+        return Err(StoreError::corrupt(
+            path,
+            format!("byte {HEADER_LEN}: payload checksum mismatch"),
+        ));
     }
     let (v, _) = bincode::serde::decode_from_slice(payload, bincode_config())
         .map_err(|e| StoreError::corrupt(path, format!("byte {HEADER_LEN}: cannot decode: {e}")))?;
@@ -282,9 +301,11 @@ fn write_sections(dest: &Path, header: Header, sections: &[&[u8]]) -> Result<(),
     let tmp = f.tmp_path().to_path_buf();
     let mut w = std::io::BufWriter::with_capacity(1 << 20, &mut f.file);
     let mut at = HEADER_LEN;
-    w.write_all(&header.encode()).map_err(|e| StoreError::io(&tmp, e))?;
+    w.write_all(&header.encode())
+        .map_err(|e| StoreError::io(&tmp, e))?;
     for (s, &off) in sections.iter().zip(&offsets) {
-        w.write_all(&vec![0u8; off - at]).map_err(|e| StoreError::io(&tmp, e))?;
+        w.write_all(&vec![0u8; off - at])
+            .map_err(|e| StoreError::io(&tmp, e))?;
         w.write_all(s).map_err(|e| StoreError::io(&tmp, e))?;
         at = off + s.len();
     }
@@ -316,9 +337,18 @@ pub fn write_csr(path: &Path, csr: &CsrParts<'_>) -> Result<(), StoreError> {
 }
 
 /// Writes a values file: `rows` × `width` f64 at `level`.
-pub fn write_values(path: &Path, width: usize, level: u32, values: &[f64]) -> Result<(), StoreError> {
+pub fn write_values(
+    path: &Path,
+    width: usize,
+    level: u32,
+    values: &[f64],
+) -> Result<(), StoreError> {
     let rows = values.len() / width.max(1);
-    let h = Header::new(MAGIC_VALUES, 0, [rows as u64, width as u64, level as u64, 0, 0]);
+    let h = Header::new(
+        MAGIC_VALUES,
+        0,
+        [rows as u64, width as u64, level as u64, 0, 0],
+    );
     write_sections(path, h, &[bytemuck::cast_slice(values)])
 }
 
@@ -326,27 +356,53 @@ pub fn write_values(path: &Path, width: usize, level: u32, values: &[f64]) -> Re
 /// triangle areas) and the row sum of the clamped cotangent weights.
 pub fn write_geom(path: &Path, area: &[f64], cot_row_sum: &[f64]) -> Result<(), StoreError> {
     let h = Header::new(MAGIC_GEOM, 0, [area.len() as u64, 0, 0, 0, 0]);
-    write_sections(path, h, &[bytemuck::cast_slice(area), bytemuck::cast_slice(cot_row_sum)])
+    write_sections(
+        path,
+        h,
+        &[
+            bytemuck::cast_slice(area),
+            bytemuck::cast_slice(cot_row_sum),
+        ],
+    )
 }
 
-pub fn write_order(path: &Path, store_to_input: &[u32], input_to_store: &[u32]) -> Result<(), StoreError> {
+pub fn write_order(
+    path: &Path,
+    store_to_input: &[u32],
+    input_to_store: &[u32],
+) -> Result<(), StoreError> {
     let h = Header::new(MAGIC_ORDER, 0, [store_to_input.len() as u64, 0, 0, 0, 0]);
     write_sections(
         path,
         h,
-        &[bytemuck::cast_slice(store_to_input), bytemuck::cast_slice(input_to_store)],
+        &[
+            bytemuck::cast_slice(store_to_input),
+            bytemuck::cast_slice(input_to_store),
+        ],
     )
 }
 
 pub fn write_faces(path: &Path, faces: FaceView<'_>) -> Result<(), StoreError> {
     match faces {
         FaceView::Triangles(ix) => {
-            let h = Header::new(MAGIC_FACES, 1, [faces.len() as u64, ix.len() as u64, 0, 0, 0]);
+            let h = Header::new(
+                MAGIC_FACES,
+                1,
+                [faces.len() as u64, ix.len() as u64, 0, 0, 0],
+            );
             write_sections(path, h, &[bytemuck::cast_slice(ix)])
         }
         FaceView::Polygons { offsets, indices } => {
-            let h = Header::new(MAGIC_FACES, 0, [faces.len() as u64, indices.len() as u64, 0, 0, 0]);
-            write_sections(path, h, &[bytemuck::cast_slice(offsets), bytemuck::cast_slice(indices)])
+            let h = Header::new(
+                MAGIC_FACES,
+                0,
+                [faces.len() as u64, indices.len() as u64, 0, 0, 0],
+            );
+            write_sections(
+                path,
+                h,
+                &[bytemuck::cast_slice(offsets), bytemuck::cast_slice(indices)],
+            )
         }
     }
 }
@@ -419,7 +475,10 @@ impl Store {
         let h = csr.header(MAGIC_CSR)?;
         let (rows, nnz) = (h.params[0] as usize, h.params[1] as usize);
         if rows != n {
-            return Err(StoreError::corrupt(&paths.csr(), format!("byte 16: {rows} rows, manifest says {n} vertices")));
+            return Err(StoreError::corrupt(
+                &paths.csr(),
+                format!("byte 16: {rows} rows, manifest says {n} vertices"),
+            ));
         }
         let (off, _) = section_offsets(&[8 * (rows + 1), 4 * nnz, 8 * nnz]);
         let offsets = [off[0], off[1], off[2]];
@@ -430,14 +489,20 @@ impl Store {
         let geom = MappedFile::open(&paths.geom())?;
         let gh = geom.header(MAGIC_GEOM)?;
         if gh.params[0] as usize != n {
-            return Err(StoreError::corrupt(&paths.geom(), "byte 16: vertex count differs from the manifest"));
+            return Err(StoreError::corrupt(
+                &paths.geom(),
+                "byte 16: vertex count differs from the manifest",
+            ));
         }
         let (goff, _) = section_offsets(&[8 * n, 8 * n]);
         geom.section::<f64>(goff[1], n)?;
 
         let values = ValuesFile::open(&paths.values())?;
         if values.rows != n || values.width != manifest.field.width() {
-            return Err(StoreError::corrupt(&paths.values(), "byte 16: shape differs from the manifest"));
+            return Err(StoreError::corrupt(
+                &paths.values(),
+                "byte 16: shape differs from the manifest",
+            ));
         }
         let positions = match manifest.field {
             Field::Xyz => None,
@@ -483,9 +548,18 @@ impl Store {
 
     pub fn csr(&self) -> CsrParts<'_> {
         CsrParts {
-            row_ptr: self.csr.section(self.offsets[0], self.csr_rows + 1).expect("checked on open"),
-            cols: self.csr.section(self.offsets[1], self.csr_nnz).expect("checked on open"),
-            weights: self.csr.section(self.offsets[2], self.csr_nnz).expect("checked on open"),
+            row_ptr: self
+                .csr
+                .section(self.offsets[0], self.csr_rows + 1)
+                .expect("checked on open"),
+            cols: self
+                .csr
+                .section(self.offsets[1], self.csr_nnz)
+                .expect("checked on open"),
+            weights: self
+                .csr
+                .section(self.offsets[2], self.csr_nnz)
+                .expect("checked on open"),
         }
     }
 
@@ -525,7 +599,9 @@ impl Store {
     fn try_faces(&self) -> Result<FaceView<'_>, StoreError> {
         if self.faces_triangles {
             let (off, _) = section_offsets(&[4 * self.corner_count]);
-            Ok(FaceView::Triangles(self.faces.section(off[0], self.corner_count)?))
+            Ok(FaceView::Triangles(
+                self.faces.section(off[0], self.corner_count)?,
+            ))
         } else {
             let (off, _) = section_offsets(&[8 * (self.face_count + 1), 4 * self.corner_count]);
             Ok(FaceView::Polygons {
@@ -550,13 +626,19 @@ impl Store {
 }
 
 fn collect_sizes(root: &Path, dir: &Path, out: &mut Vec<(String, u64)>) {
-    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in rd.flatten() {
         let p = e.path();
         if p.is_dir() {
             collect_sizes(root, &p, out);
         } else if let Ok(md) = e.metadata() {
-            let name = p.strip_prefix(root).unwrap_or(&p).to_string_lossy().into_owned();
+            let name = p
+                .strip_prefix(root)
+                .unwrap_or(&p)
+                .to_string_lossy()
+                .into_owned();
             out.push((name, md.len()));
         }
     }

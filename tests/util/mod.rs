@@ -73,7 +73,11 @@ pub struct PlyTable {
 
 impl PlyTable {
     pub fn col(&self, name: &str) -> Vec<f64> {
-        let k = self.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no column {name}"));
+        let k = self
+            .names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
         self.rows.iter().map(|r| r[k]).collect()
     }
     pub fn vec3(&self, a: &str, b: &str, c: &str) -> Vec<[f64; 3]> {
@@ -84,7 +88,11 @@ impl PlyTable {
 
 pub fn read_ply_table(path: &Path) -> PlyTable {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header end") + 11;
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .expect("header end")
+        + 11;
     let header = std::str::from_utf8(&bytes[..end]).unwrap();
     assert!(header.contains("format binary_little_endian 1.0"));
     let mut names = Vec::new();
@@ -118,7 +126,11 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
     for _ in 0..nf {
         let k = bytes[at] as usize;
         at += 1;
-        faces.push((0..k).map(|j| u32::from_le_bytes(bytes[at + 4 * j..at + 4 * j + 4].try_into().unwrap())).collect());
+        faces.push(
+            (0..k)
+                .map(|j| u32::from_le_bytes(bytes[at + 4 * j..at + 4 * j + 4].try_into().unwrap()))
+                .collect(),
+        );
         at += 4 * k;
     }
     assert_eq!(at, bytes.len(), "trailing bytes in {}", path.display());
@@ -141,7 +153,11 @@ pub fn awkward_mesh() -> Mesh {
     for j in 0..side {
         for i in 0..side {
             let interior = i > 0 && j > 0 && i < side - 1 && j < side - 1;
-            let (jx, jy) = if interior { (0.7 * rnd(), 0.7 * rnd()) } else { (0.0, 0.0) };
+            let (jx, jy) = if interior {
+                (0.7 * rnd(), 0.7 * rnd())
+            } else {
+                (0.0, 0.0)
+            };
             let (x, y) = (i as f64 + jx, j as f64 + jy);
             positions.push([x, y, 0.3 * (0.7 * x).sin() * (0.5 * y).cos() + 0.05 * rnd()]);
         }
@@ -177,11 +193,19 @@ pub fn awkward_mesh() -> Mesh {
 }
 
 pub fn rms(v: &[[f64; 3]]) -> f64 {
-    (v.iter().map(|a| a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sum::<f64>() / v.len() as f64).sqrt()
+    (v.iter()
+        .map(|a| a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+        .sum::<f64>()
+        / v.len() as f64)
+        .sqrt()
 }
 
 pub fn rms_diff(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
-    let d: Vec<[f64; 3]> = a.iter().zip(b).map(|(x, y)| [x[0] - y[0], x[1] - y[1], x[2] - y[2]]).collect();
+    let d: Vec<[f64; 3]> = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| [x[0] - y[0], x[1] - y[1], x[2] - y[2]])
+        .collect();
     rms(&d)
 }
 
@@ -190,7 +214,12 @@ pub fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
         .unwrap()
         .flatten()
         .filter(|e| e.path().is_file())
-        .map(|e| (e.file_name().to_string_lossy().into_owned(), std::fs::read(e.path()).unwrap()))
+        .map(|e| {
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
         .collect();
     out.sort();
     out

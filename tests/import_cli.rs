@@ -1,0 +1,397 @@
+//! `import` from the user's side: every format gives the same store, and bad
+//! input gives one line naming the file and the place, exit 1, no store.
+
+use std::path::Path;
+
+use meshbands::mesh::{FaceBuf, Mesh};
+
+use crate::util::*;
+
+/// A small mesh: a 3×3 grid of quads split into triangles, with a bump.
+fn small_mesh() -> Mesh {
+    let mut positions = Vec::new();
+    for j in 0..4 {
+        for i in 0..4 {
+            positions.push([i as f64 * 0.5, j as f64 * 0.5, 0.1 * ((i * j) as f64).sin()]);
+        }
+    }
+    let mut faces = FaceBuf::new();
+    for j in 0..3u32 {
+        for i in 0..3u32 {
+            let v = |a: u32, b: u32| b * 4 + a;
+            faces.push(&[v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+            faces.push(&[v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+        }
+    }
+    Mesh {
+        positions,
+        faces,
+        field: None,
+    }
+}
+
+fn tris(m: &Mesh) -> Vec<[u32; 3]> {
+    (0..m.faces.len())
+        .map(|f| m.faces.view().face(f).try_into().unwrap())
+        .collect()
+}
+
+fn write_all_formats(dir: &Path, m: &Mesh) -> Vec<std::path::PathBuf> {
+    let n = m.positions.len();
+    let t = tris(m);
+    let mut out = Vec::new();
+    // PLY ASCII with extra vertex and face properties.
+    let mut s = format!(
+        "ply\nformat ascii 1.0\ncomment test\nelement vertex {n}\nproperty float confidence\nproperty double x\nproperty double y\nproperty double z\nproperty uchar red\nelement face {}\nproperty list uchar int vertex_indices\nproperty int flags\nend_header\n",
+        t.len()
+    );
+    for p in &m.positions {
+        s += &format!("0.5 {:?} {:?} {:?} 7\n", p[0], p[1], p[2]);
+    }
+    for f in &t {
+        s += &format!("3 {} {} {} 1\n", f[0], f[1], f[2]);
+    }
+    out.push(dir.join("ascii.ply"));
+    std::fs::write(out.last().unwrap(), s).unwrap();
+    // PLY binary big-endian, uint indices with a ushort count, extra element.
+    let mut b = format!(
+        "ply\nformat binary_big_endian 1.0\nelement vertex {n}\nproperty double x\nproperty double y\nproperty double z\nproperty short tag\nelement face {}\nproperty list ushort uint vertex_index\nelement camera 1\nproperty float k\nend_header\n",
+        t.len()
+    )
+    .into_bytes();
+    for p in &m.positions {
+        for c in p {
+            b.extend_from_slice(&c.to_be_bytes());
+        }
+        b.extend_from_slice(&(-3i16).to_be_bytes());
+    }
+    for f in &t {
+        b.extend_from_slice(&3u16.to_be_bytes());
+        for v in f {
+            b.extend_from_slice(&v.to_be_bytes());
+        }
+    }
+    b.extend_from_slice(&1.5f32.to_be_bytes());
+    out.push(dir.join("be.ply"));
+    std::fs::write(out.last().unwrap(), b).unwrap();
+    // PLY binary little-endian from the project's writer.
+    out.push(dir.join("le.ply"));
+    write_mesh(out.last().unwrap(), m);
+    // OBJ with v/vt/vn forms and negative indices.
+    let mut s = String::from("# test\no grid\n");
+    for p in &m.positions {
+        s += &format!("v {:?} {:?} {:?}\n", p[0], p[1], p[2]);
+    }
+    s += "vt 0 0\nvn 0 0 1\n";
+    for (k, f) in t.iter().enumerate() {
+        if k % 2 == 0 {
+            s += &format!("f {}/1/1 {}//1 {}/1\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        } else {
+            s += &format!(
+                "f {} {} {}\n",
+                f[0] as i64 - n as i64,
+                f[1] as i64 - n as i64,
+                f[2] as i64 - n as i64
+            );
+        }
+    }
+    out.push(dir.join("mesh.obj"));
+    std::fs::write(out.last().unwrap(), s).unwrap();
+    // OFF.
+    let mut s = format!("OFF\n# comment\n{n} {} 0\n", t.len());
+    for p in &m.positions {
+        s += &format!("{:?} {:?} {:?}\n", p[0], p[1], p[2]);
+    }
+    for f in &t {
+        s += &format!("3 {} {} {}\n", f[0], f[1], f[2]);
+    }
+    out.push(dir.join("mesh.off"));
+    std::fs::write(out.last().unwrap(), s).unwrap();
+    out
+}
+
+fn store_bytes(store: &Path) -> Vec<Vec<u8>> {
+    ["csr.mb", "geom.mb", "values.mb", "faces.mb", "order.mb"]
+        .iter()
+        .map(|f| std::fs::read(store.join(f)).unwrap())
+        .collect()
+}
+
+#[test]
+fn every_format_gives_the_same_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = small_mesh();
+    let files = write_all_formats(dir.path(), &m);
+    let mut stores = Vec::new();
+    for f in &files {
+        let store = dir.path().join(format!(
+            "{}.store",
+            f.file_name().unwrap().to_string_lossy()
+        ));
+        let (code, _, err) = run(&["--quiet", "import", p(f), "-o", p(&store)]);
+        assert_eq!(code, 0, "{}: {err}", f.display());
+        stores.push(store_bytes(&store));
+    }
+    for (k, s) in stores.iter().enumerate() {
+        assert!(
+            s == &stores[0],
+            "{} gives a different store",
+            files[k].display()
+        );
+    }
+}
+
+#[test]
+fn stl_facets_are_welded_into_the_same_store() {
+    let dir = tempfile::tempdir().unwrap();
+    // Positions exactly representable in f32, as STL stores them.
+    let mut m = small_mesh();
+    m.positions
+        .iter_mut()
+        .for_each(|p| p[2] = (p[2] as f32) as f64);
+    let reference = dir.path().join("ref.ply");
+    write_mesh(&reference, &m);
+    let mut ascii = String::from("solid t\n");
+    let mut bin = vec![0u8; 80];
+    bin.extend_from_slice(&(tris(&m).len() as u32).to_le_bytes());
+    for f in tris(&m) {
+        ascii += "facet normal 0 0 1\nouter loop\n";
+        bin.extend_from_slice(&[0u8; 12]);
+        for v in f {
+            let q = m.positions[v as usize];
+            ascii += &format!("vertex {:?} {:?} {:?}\n", q[0], q[1], q[2]);
+            for c in q {
+                bin.extend_from_slice(&(c as f32).to_le_bytes());
+            }
+        }
+        ascii += "endloop\nendfacet\n";
+        bin.extend_from_slice(&[0u8; 2]);
+    }
+    ascii += "endsolid t\n";
+    std::fs::write(dir.path().join("a.stl"), ascii).unwrap();
+    std::fs::write(dir.path().join("b.stl"), bin).unwrap();
+    let mut out = Vec::new();
+    for f in ["ref.ply", "a.stl", "b.stl"] {
+        let store = dir.path().join(format!("{f}.store"));
+        let (code, _, err) = run(&["--quiet", "import", p(&dir.path().join(f)), "-o", p(&store)]);
+        assert_eq!(code, 0, "{f}: {err}");
+        out.push(store_bytes(&store));
+    }
+    // The grid's vertices appear in facet order 0,1,5,... not 0..16, so
+    // compare what does not depend on numbering: sizes and vertex count.
+    let info = |f: &str| {
+        let (code, o, _) = run(&["info", "--json", p(&dir.path().join(format!("{f}.store")))]);
+        assert_eq!(code, 0);
+        let v: serde_json::Value = serde_json::from_str(&o).unwrap();
+        (
+            v["manifest"]["vertex_count"].clone(),
+            v["manifest"]["stats"]["edges"].clone(),
+            v["manifest"]["stats"]["boundary_edges"].clone(),
+        )
+    };
+    assert_eq!(info("a.stl"), info("ref.ply"));
+    assert_eq!(info("b.stl"), info("ref.ply"));
+    assert!(out[1] == out[2], "ASCII and binary STL give the same store");
+}
+
+/// Asserts an import fails with exit 1, a one-line message naming the file
+/// and containing `place`, and leaves no store or temporary behind.
+fn assert_refused(dir: &Path, name: &str, content: &[u8], extra: &[&str], place: &str) {
+    let mesh = dir.join(name);
+    std::fs::write(&mesh, content).unwrap();
+    let store = dir.join(format!("{name}.store"));
+    let mut args = vec!["import", p(&mesh), "-o", p(&store)];
+    args.extend_from_slice(extra);
+    let (code, _, err) = run(&args);
+    assert_eq!(code, 1, "{name}: {err}");
+    assert!(
+        err.contains(name),
+        "{name}: message does not name the file: {err}"
+    );
+    assert!(
+        err.contains(place),
+        "{name}: message lacks `{place}`: {err}"
+    );
+    let errors: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
+    assert!(
+        errors.len() == 1 && errors[0].starts_with("meshbands: error: "),
+        "{name}: one error line: {err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!store.exists(), "{name}: store left behind");
+    let leftovers: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(
+        leftovers.is_empty(),
+        "{name}: temporaries left: {leftovers:?}"
+    );
+}
+
+#[test]
+fn bad_input_is_named_with_its_place_and_leaves_no_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let head = |nv: usize, nf: usize| {
+        format!(
+            "ply\nformat ascii 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\nelement face {nf}\nproperty list uchar int vertex_indices\nend_header\n"
+        )
+    };
+    let good_v = "0 0 0\n1 0 0\n0 1 0\n";
+    // Truncated binary file.
+    let mut le = Vec::new();
+    write_mesh(&d.join("full.ply"), &small_mesh());
+    le.extend_from_slice(&std::fs::read(d.join("full.ply")).unwrap());
+    le.truncate(le.len() - 30);
+    assert_refused(d, "truncated.ply", &le, &[], "byte");
+    // Counts that do not match the data.
+    assert_refused(
+        d,
+        "short.ply",
+        format!("{}0 0 0\n1 0 0\n", head(3, 1)).as_bytes(),
+        &[],
+        "line",
+    );
+    // A face index out of range.
+    assert_refused(
+        d,
+        "range.ply",
+        format!("{}{good_v}3 0 1 7\n", head(3, 1)).as_bytes(),
+        &[],
+        "face 0",
+    );
+    // NaN and infinite coordinates.
+    assert_refused(
+        d,
+        "nan.ply",
+        format!("{}0 0 0\nnan 0 0\n0 1 0\n3 0 1 2\n", head(3, 1)).as_bytes(),
+        &[],
+        "vertex 1",
+    );
+    assert_refused(
+        d,
+        "inf.obj",
+        b"v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n",
+        &[],
+        "vertex 2",
+    );
+    // A face with fewer than 3 vertices.
+    assert_refused(
+        d,
+        "two.ply",
+        format!("{}{good_v}2 0 1\n", head(3, 1)).as_bytes(),
+        &[],
+        "face 0",
+    );
+    // An unknown PLY type.
+    assert_refused(
+        d,
+        "type.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float128 x\nend_header\n",
+        &[],
+        "line 4",
+    );
+    // An empty mesh.
+    assert_refused(d, "empty.ply", head(0, 0).as_bytes(), &[], "no ");
+    assert_refused(d, "empty.off", b"OFF\n0 0 0\n", &[], "no ");
+    // A --field the file does not have.
+    assert_refused(
+        d,
+        "field.ply",
+        format!("{}{good_v}3 0 1 2\n", head(3, 1)).as_bytes(),
+        &["--field", "deviation"],
+        "deviation",
+    );
+    // A non-mesh file.
+    assert_refused(
+        d,
+        "notes.txt",
+        b"hello, this is not a mesh\n",
+        &[],
+        "not a mesh",
+    );
+    // An unreadable (missing) file.
+    let (code, _, err) = run(&[
+        "import",
+        p(&d.join("missing.ply")),
+        "-o",
+        p(&d.join("m.store")),
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("missing.ply"), "{err}");
+}
+
+#[test]
+fn an_existing_store_is_refused_without_force_and_never_damaged() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mesh = d.join("m.ply");
+    write_mesh(&mesh, &small_mesh());
+    let store = d.join("s");
+    assert_eq!(run(&["--quiet", "import", p(&mesh), "-o", p(&store)]).0, 0);
+    let before = store_bytes(&store);
+    let (code, _, err) = run(&["import", p(&mesh), "-o", p(&store)]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("already exists") && err.contains("--force"),
+        "{err}"
+    );
+    // A failing import with --force leaves the old store as it was.
+    std::fs::write(
+        d.join("bad.ply"),
+        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n",
+    )
+    .unwrap();
+    let (code, _, _) = run(&["import", p(&d.join("bad.ply")), "-o", p(&store), "--force"]);
+    assert_eq!(code, 1);
+    assert!(
+        store_bytes(&store) == before,
+        "store damaged by a failed --force import"
+    );
+    let (code, _, err) = run(&[
+        "--quiet",
+        "import",
+        p(&mesh),
+        "-o",
+        p(&store),
+        "--force",
+        "--boundary",
+        "fixed",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(store_bytes(&store) != before, "--force replaced the store");
+}
+
+#[test]
+fn info_reports_what_import_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = import_into(
+        dir.path(),
+        "awk",
+        &awkward_mesh(),
+        meshbands::store::BoundaryPolicy::Free,
+    );
+    let (code, text, err) = run(&["info", p(&store)]);
+    assert_eq!(code, 0, "{err}");
+    for want in [
+        "vertices",
+        "boundary",
+        "loops",
+        "non-manifold",
+        "isolated         1",
+        "degenerate       2",
+        "clamped",
+        "fallback",
+        "mean edge length",
+        "levels           0",
+    ] {
+        assert!(text.contains(want), "info lacks `{want}`:\n{text}");
+    }
+    decompose_store(&store, 3, 1, 8192);
+    let (_, json, _) = run(&["info", "--json", p(&store)]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["levels"], 3);
+    assert!(v["detail_bytes_per_vertex_level"].as_f64().unwrap() > 0.0);
+}
