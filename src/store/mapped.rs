@@ -1,6 +1,7 @@
 //! Memory maps of store files, and typed views of their sections.
 //!
-//! This is the one place that maps files (and so the one place with `unsafe`).
+//! The one place that maps store files (the other maps: the PLY output table in
+//! export/ply.rs and the input mesh in import/read.rs).
 //! A map stays valid while the file exists; if another process truncates a
 //! mapped file the next access raises SIGBUS. Store files are only ever
 //! replaced by rename, never truncated in place, so readers of an old
