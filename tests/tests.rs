@@ -4,5 +4,6 @@ mod util;
 
 mod import_cli;
 mod pipeline;
+mod realdata;
 mod reference;
 mod separation;
