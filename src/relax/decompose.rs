@@ -16,7 +16,9 @@ use rayon::prelude::*;
 
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
-use crate::store::level::{EncodedFrame, LevelFile, LevelShape, LevelWriter, encode_frame};
+use crate::store::level::{
+    EncodedFrame, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel, encode_frame,
+};
 use crate::store::{
     Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError,
     ValuesFile, read_decomposition, sync_dir, write_decomposition,
@@ -383,32 +385,46 @@ enum ToWriter {
 }
 
 /// The writer thread: appends frames to the current level file; at `End`
-/// makes it durable and renames it into place, then reports its size.
+/// seals it and hands it to a syncer thread, which makes it durable and
+/// renames it into place while this thread goes on with the next level.
 fn write_levels(
     rx: crossbeam_channel::Receiver<ToWriter>,
     done: crossbeam_channel::Sender<(u32, u64)>,
 ) -> Result<(), StoreError> {
-    let mut current: Option<(LevelWriter, u32)> = None;
-    for msg in rx {
-        match msg {
-            ToWriter::Begin(w) => {
-                let level = w.level();
-                current = Some((w, level));
-            }
-            ToWriter::Frames(frames) => {
-                let (w, _) = current.as_mut().expect("Begin precedes Frames");
-                for f in &frames {
-                    w.push(f)?;
+    let (sync_tx, sync_rx) = crossbeam_channel::unbounded::<SealedLevel>();
+    let syncer = std::thread::spawn(move || -> Result<(), StoreError> {
+        for sealed in sync_rx {
+            let (level, bytes) = (sealed.level, sealed.bytes);
+            sealed.commit()?;
+            let _ = done.send((level, bytes));
+        }
+        Ok(())
+    });
+    let mut current: Option<LevelWriter> = None;
+    let written = (|| -> Result<(), StoreError> {
+        for msg in rx {
+            match msg {
+                ToWriter::Begin(w) => current = Some(w),
+                ToWriter::Frames(frames) => {
+                    let w = current.as_mut().expect("Begin precedes Frames");
+                    for f in &frames {
+                        w.push(f)?;
+                    }
+                }
+                ToWriter::End => {
+                    let w = current.take().expect("Begin precedes End");
+                    if sync_tx.send(w.seal()?).is_err() {
+                        // The syncer stopped on an error; it is reported below.
+                        return Ok(());
+                    }
                 }
             }
-            ToWriter::End => {
-                let (w, level) = current.take().expect("Begin precedes End");
-                let bytes = w.finish()?;
-                let _ = done.send((level, bytes));
-            }
         }
-    }
-    Ok(())
+        Ok(())
+    })();
+    drop(sync_tx);
+    let synced = syncer.join().expect("level syncer thread panicked");
+    written.and(synced)
 }
 
 /// Computes one level: rayon computes and compresses a window of frames at
@@ -437,22 +453,25 @@ fn stream_level(
         let frames: Vec<EncodedFrame> = win
             .par_chunks_mut(frame_len)
             .enumerate()
-            .map(|(k, out)| {
-                let r0 = (first_frame + k) * shape.frame_rows as usize;
-                let mut det = vec![0.0; out.len()];
-                out.par_chunks_mut(chunk_len)
-                    .zip(det.par_chunks_mut(chunk_len))
-                    .enumerate()
-                    .for_each(|(c, (o, d))| {
-                        let rr = r0 + c * chunk_rows;
-                        match width {
-                            3 => relax_rows::<3>(csr, prev, step, rr, o, d),
-                            _ => relax_rows::<1>(csr, prev, step, rr, o, d),
-                        }
-                    });
-                let mut scratch = Vec::new();
-                encode_frame(&det, width, &mut scratch)
-            })
+            .map_init(
+                || (Vec::<f64>::new(), FrameEncoder::new()),
+                |(det, scratch), (k, out)| {
+                    let r0 = (first_frame + k) * shape.frame_rows as usize;
+                    det.resize(out.len(), 0.0);
+                    let det = &mut det[..out.len()];
+                    out.par_chunks_mut(chunk_len)
+                        .zip(det.par_chunks_mut(chunk_len))
+                        .enumerate()
+                        .for_each(|(c, (o, d))| {
+                            let rr = r0 + c * chunk_rows;
+                            match width {
+                                3 => relax_rows::<3>(csr, prev, step, rr, o, d),
+                                _ => relax_rows::<1>(csr, prev, step, rr, o, d),
+                            }
+                        });
+                    encode_frame(det, width, scratch)
+                },
+            )
             .collect();
         for _ in 0..frames.len() {
             progress.frame_done();

@@ -59,36 +59,95 @@ pub struct EncodedFrame {
     pub crc: u32,
 }
 
+/// Rows shuffled at a time: a block of u64s stays in L1 while its 8 byte
+/// planes are written, each plane write a straight, vectorisable loop.
+const SHUFFLE_BLOCK: usize = 1024;
+
+/// Reusable per-thread buffers and compression context for [`encode_frame`].
+pub struct FrameEncoder {
+    shuffled: Vec<u8>,
+    out: Vec<u8>,
+    cctx: zstd::bulk::Compressor<'static>,
+}
+
+impl FrameEncoder {
+    pub fn new() -> FrameEncoder {
+        FrameEncoder {
+            shuffled: Vec::new(),
+            out: Vec::new(),
+            cctx: zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context"),
+        }
+    }
+}
+
+impl Default for FrameEncoder {
+    fn default() -> Self {
+        FrameEncoder::new()
+    }
+}
+
 /// Splits components and shuffles bytes so that the sign/exponent bytes of
 /// all values sit together (they compress well) and the noisy low mantissa
 /// bytes sit together, then compresses. `values` is rows × `width`, row-major.
-pub fn encode_frame(values: &[f64], width: usize, shuffled: &mut Vec<u8>) -> EncodedFrame {
-    let rows = values.len() / width;
-    shuffled.clear();
-    shuffled.resize(values.len() * 8, 0);
-    for c in 0..width {
-        for (r, v) in values[c..].iter().step_by(width).enumerate() {
-            let b = v.to_le_bytes();
-            for (plane, byte) in b.iter().enumerate() {
-                shuffled[(c * 8 + plane) * rows + r] = *byte;
-            }
-        }
-    }
-    let bytes = zstd::bulk::compress(shuffled, ZSTD_LEVEL)
-        .expect("zstd compression into a Vec cannot fail");
+pub fn encode_frame(values: &[f64], width: usize, enc: &mut FrameEncoder) -> EncodedFrame {
+    shuffle(values, width, &mut enc.shuffled);
+    enc.out.clear();
+    enc.out
+        .reserve(zstd::zstd_safe::compress_bound(enc.shuffled.len()));
+    let n = enc
+        .cctx
+        .compress_to_buffer(&enc.shuffled[..], &mut enc.out)
+        .expect("zstd into a buffer of compress_bound bytes cannot fail");
+    let bytes = enc.out[..n].to_vec();
     let crc = crc32fast::hash(&bytes);
     EncodedFrame { bytes, crc }
 }
 
+/// Byte `(c·8 + b)·rows + r` of the output is byte `b` of component `c` of row `r`.
+fn shuffle(values: &[f64], width: usize, shuffled: &mut Vec<u8>) {
+    let rows = values.len() / width;
+    // Every byte is overwritten below: resize only, no clearing pass.
+    shuffled.resize(values.len() * 8, 0);
+    let mut bits = [0u64; SHUFFLE_BLOCK];
+    for c in 0..width {
+        for b0 in (0..rows).step_by(SHUFFLE_BLOCK) {
+            let m = SHUFFLE_BLOCK.min(rows - b0);
+            for (t, v) in bits[..m]
+                .iter_mut()
+                .zip(values[b0 * width + c..].iter().step_by(width))
+            {
+                *t = v.to_bits();
+            }
+            for plane in 0..8 {
+                let at = (c * 8 + plane) * rows + b0;
+                for (d, t) in shuffled[at..at + m].iter_mut().zip(&bits[..m]) {
+                    *d = (t >> (8 * plane)) as u8;
+                }
+            }
+        }
+    }
+}
+
 fn unshuffle(shuffled: &[u8], width: usize, out: &mut [f64]) {
     let rows = out.len() / width;
+    let mut bits = [0u64; SHUFFLE_BLOCK];
     for c in 0..width {
-        for r in 0..rows {
-            let mut b = [0u8; 8];
-            for (plane, byte) in b.iter_mut().enumerate() {
-                *byte = shuffled[(c * 8 + plane) * rows + r];
+        for b0 in (0..rows).step_by(SHUFFLE_BLOCK) {
+            let m = SHUFFLE_BLOCK.min(rows - b0);
+            bits[..m].fill(0);
+            for plane in 0..8 {
+                let at = (c * 8 + plane) * rows + b0;
+                for (t, s) in bits[..m].iter_mut().zip(&shuffled[at..at + m]) {
+                    *t |= (*s as u64) << (8 * plane);
+                }
             }
-            out[r * width + c] = f64::from_le_bytes(b);
+            for (v, t) in out[b0 * width + c..]
+                .iter_mut()
+                .step_by(width)
+                .zip(&bits[..m])
+            {
+                *v = f64::from_bits(*t);
+            }
         }
     }
 }
@@ -142,7 +201,19 @@ impl LevelWriter {
         self.at
     }
 
-    pub fn finish(mut self) -> Result<u64, StoreError> {
+    /// Writes the index and trailer and makes the file durable under its
+    /// final name. Returns the file's size.
+    pub fn finish(self) -> Result<u64, StoreError> {
+        let sealed = self.seal()?;
+        let bytes = sealed.bytes;
+        sealed.commit()?;
+        Ok(bytes)
+    }
+
+    /// Writes the index and trailer; the file is complete but still under its
+    /// temporary name until [`SealedLevel::commit`] (which may run on another
+    /// thread, so that fsync overlaps the next level's work).
+    pub fn seal(mut self) -> Result<SealedLevel, StoreError> {
         assert_eq!(self.frames, self.shape.frame_count(), "every frame pushed");
         let mut trailer = Vec::with_capacity(TRAILER_LEN);
         trailer.extend_from_slice(&self.at.to_le_bytes());
@@ -154,9 +225,26 @@ impl LevelWriter {
             .write_all(&self.index)
             .and_then(|_| self.file.file.write_all(&trailer))
             .map_err(|e| StoreError::io(&tmp, e))?;
-        let total = self.at + (self.index.len() + TRAILER_LEN) as u64;
-        self.file.commit()?;
-        Ok(total)
+        let bytes = self.at + (self.index.len() + TRAILER_LEN) as u64;
+        Ok(SealedLevel {
+            file: self.file,
+            level: self.shape.level,
+            bytes,
+        })
+    }
+}
+
+/// A complete level file waiting to be made durable and renamed into place.
+pub struct SealedLevel {
+    file: AtomicFile,
+    pub level: u32,
+    pub bytes: u64,
+}
+
+impl SealedLevel {
+    /// fsync, then rename to the final name.
+    pub fn commit(self) -> Result<(), StoreError> {
+        self.file.commit()
     }
 }
 
