@@ -395,10 +395,11 @@ mod tests {
             .map(|i| ((i as f64) * 0.37).sin() * 1e-3)
             .collect();
         let mut w = LevelWriter::create(&path, shape).unwrap();
+        let mut enc = FrameEncoder::new();
         let mut scratch = Vec::new();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
-            w.push(&encode_frame(&values[r0 * 3..r1 * 3], 3, &mut scratch))
+            w.push(&encode_frame(&values[r0 * 3..r1 * 3], 3, &mut enc))
                 .unwrap();
         }
         w.finish().unwrap();
