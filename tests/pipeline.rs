@@ -373,3 +373,45 @@ fn bad_band_specs_are_refused_before_any_output() {
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["unused_levels"], serde_json::json!([6, 7, 8]));
 }
+
+#[test]
+fn a_scalar_field_is_relaxed_and_written_under_its_own_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = synth_mesh(Surface::Saddle, |c| c.grid = 41);
+    let ply = dir.path().join("s.ply");
+    meshbands::synth::write(&s, &ply).unwrap();
+    let store = dir.path().join("s.store");
+    let (code, _, err) = run(&[
+        "--quiet",
+        "import",
+        p(&ply),
+        "-o",
+        p(&store),
+        "--field",
+        "rough_z",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    decompose_store(&store, 8, 2, 8192);
+    let out = dir.path().join("o");
+    let summary = run_bands(&store, &out, &["all=1-8+approx", "r=1-2"], 2);
+    let all = read_ply_table(&out.join("all.ply"));
+    let field: Vec<f64> = s.rough.iter().map(|r| r[2]).collect();
+    let worst = all
+        .col("rough_z")
+        .iter()
+        .zip(&field)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-15, "scalar reconstruction error {worst:e}");
+    // Geometry is the input's, untouched by relaxation.
+    let xyz = all.vec3("x", "y", "z");
+    assert!(
+        xyz.iter()
+            .zip(&s.mesh.positions)
+            .all(|(a, b)| (0..3).all(|k| (a[k] - b[k]).abs() < 1e-12))
+    );
+    let r = read_ply_table(&out.join("r.ply"));
+    assert_eq!(r.names, ["x", "y", "z", "rough_z"]);
+    assert_eq!(summary.field, "rough_z");
+    assert!(summary.bands[1].parameters.unwrap().sq > 0.0);
+}
