@@ -75,6 +75,9 @@ pub struct RunArgs {
     pub bands: Vec<String>,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Quantise details within T (see `decompose --tolerance`).
+    #[arg(long, value_name = "T")]
+    pub tolerance: Option<f64>,
     #[command(flatten)]
     pub import: ImportOpts,
 }
@@ -101,6 +104,10 @@ pub struct DecomposeArgs {
     /// Rows per parallel task (results do not depend on it).
     #[arg(long, default_value_t = DEFAULT_CHUNK_ROWS)]
     pub chunk_rows: usize,
+    /// Store details quantised so every band stays within T (absolute, mesh
+    /// units, per component) of the lossless result. Default: lossless.
+    #[arg(long, value_name = "T")]
+    pub tolerance: Option<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -209,7 +216,14 @@ pub fn run(cli: Cli) -> Result<()> {
             ));
         }
         Command::Decompose(a) => {
-            decompose(&a.store, a.levels, a.threads, a.chunk_rows, &ui)?;
+            decompose(
+                &a.store,
+                a.levels,
+                a.threads,
+                a.chunk_rows,
+                a.tolerance,
+                &ui,
+            )?;
         }
         Command::Bands(a) => {
             let s = run_bands(&a.store, &a.out, &a.bands, a.threads, &ui)?;
@@ -288,7 +302,14 @@ pub fn run(cli: Cli) -> Result<()> {
                 }
             }
             ui.finish();
-            decompose(&store, a.levels, a.threads, DEFAULT_CHUNK_ROWS, &ui)?;
+            decompose(
+                &store,
+                a.levels,
+                a.threads,
+                DEFAULT_CHUNK_ROWS,
+                a.tolerance,
+                &ui,
+            )?;
             let s = run_bands(&store, &a.out, &a.bands, a.threads, &ui)?;
             print_table(&s, false);
             ui.line(&format!("bands and summary.json in {}", a.out.display()));
@@ -302,8 +323,14 @@ fn decompose(
     levels: u32,
     threads: Option<usize>,
     chunk_rows: usize,
+    tolerance: Option<f64>,
     ui: &Ui,
 ) -> Result<()> {
+    if let Some(t) = tolerance
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(UsageError(format!("--tolerance must be a positive number, got {t}")).into());
+    }
     if levels == 0 {
         return Err(UsageError("--levels must be at least 1".into()).into());
     }
@@ -315,6 +342,7 @@ fn decompose(
         threads,
         chunk_rows,
         scheme: Scheme::Relax { step: 1.0 },
+        tolerance,
     };
     let t0 = Instant::now();
     let r = relax::decompose(store, &cfg, ui)?;

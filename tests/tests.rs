@@ -7,3 +7,4 @@ mod pipeline;
 mod realdata;
 mod reference;
 mod separation;
+mod tolerance;

@@ -60,6 +60,10 @@ pub struct BandSummary {
     pub height_of: Option<String>,
     pub area: f64,
     pub parameters: Option<ArealParams>,
+    /// Guaranteed bound on the absolute error of each component of the band
+    /// against lossless details: the sum of its levels' quantisation
+    /// errors (0 for lossless stores).
+    pub max_error_bound: f64,
 }
 
 /// Per-band output of one frame, in store order.
@@ -214,7 +218,16 @@ pub fn bands(
             (false, false) => Some(if xyz { "height".into() } else { b.name.clone() }),
             (false, true) => Some("detail part over the form".into()),
         };
+        let max_error_bound = b
+            .levels
+            .iter()
+            .map(|l| {
+                let i = needed.binary_search(l).expect("every band level is opened");
+                levels[i].shape.codec.max_error()
+            })
+            .sum();
         summary.bands.push(BandSummary {
+            max_error_bound,
             name: b.name.clone(),
             spec: b.spec(),
             levels: b.levels.clone(),

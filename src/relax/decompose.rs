@@ -17,7 +17,8 @@ use rayon::prelude::*;
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::level::{
-    EncodedFrame, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel, encode_frame,
+    Codec, EncodedFrame, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
+    encode_frame,
 };
 use crate::store::{
     Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError,
@@ -37,6 +38,10 @@ pub struct DecomposeConfig {
     pub threads: Option<usize>,
     pub chunk_rows: usize,
     pub scheme: Scheme,
+    /// Quantise details so that every band stays within this absolute error
+    /// of the lossless result; `None` keeps every bit (or, on a store already
+    /// decomposed, what it was decomposed with).
+    pub tolerance: Option<f64>,
 }
 
 impl Default for DecomposeConfig {
@@ -46,6 +51,7 @@ impl Default for DecomposeConfig {
             threads: None,
             chunk_rows: DEFAULT_CHUNK_ROWS,
             scheme: Scheme::Relax { step: 1.0 },
+            tolerance: None,
         }
     }
 }
@@ -133,34 +139,39 @@ fn run(
     let paths = &store.paths;
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
     remove_stale_temporaries(&paths.levels());
-    let decomp = Decomposition {
-        scheme: cfg.scheme,
-        frame_rows: FRAME_ROWS,
-    };
     let dpath = paths.decomposition();
-    if dpath.exists() {
+    let decomp = if dpath.exists() {
         let existing = read_decomposition(&dpath)?;
-        if existing.scheme != decomp.scheme {
+        if existing.scheme != cfg.scheme {
             return Err(DecomposeError::Conflict {
                 path: dpath,
                 msg: format!(
                     "store was decomposed with {:?}, not {:?}; import again to decompose differently",
-                    existing.scheme, decomp.scheme
+                    existing.scheme, cfg.scheme
                 ),
             });
         }
+        if cfg.tolerance.is_some() && cfg.tolerance != existing.tolerance {
+            return Err(DecomposeError::Conflict {
+                path: dpath,
+                msg: format!(
+                    "store was decomposed with tolerance {:?}, not {:?}; import again to change it",
+                    existing.tolerance, cfg.tolerance
+                ),
+            });
+        }
+        existing
     } else {
-        write_decomposition(&dpath, &decomp)?;
-    }
-    let decomp = read_decomposition(&dpath)?;
+        let d = Decomposition {
+            scheme: cfg.scheme,
+            frame_rows: FRAME_ROWS,
+            tolerance: cfg.tolerance,
+        };
+        write_decomposition(&dpath, &d)?;
+        d
+    };
     let n = store.vertex_count();
     let width = store.width();
-    let shape = |level| LevelShape {
-        level,
-        rows: n as u64,
-        width: width as u32,
-        frame_rows: decomp.frame_rows,
-    };
 
     if cfg.levels == 0 {
         return Err(DecomposeError::Conflict {
@@ -202,73 +213,107 @@ fn run(
         MappedMut::create(&paths.work(0), file_len)?,
         MappedMut::create(&paths.work(1), file_len)?,
     ];
+    store.advise_sequential();
+    let csr = store.csr();
+    let Scheme::Relax { step } = decomp.scheme;
+
+    // Where to start: the newest of approx.mb and a work buffer whose header
+    // names a level with its detail file present and whose checksum holds
+    // (a buffer is valid after a kill; after a power loss it fails the
+    // checksum and is not used).
+    let mut cur: Option<usize> = None;
+    let mut start = approx_level;
+    for (w, buf) in bufs.iter().enumerate() {
+        if let Some(level) = valid_work_level(buf, n, width)
+            && level > start
+            && level <= have
+        {
+            start = level;
+            cur = Some(w);
+        }
+    }
+    report.resumed_from = start;
     let base: &[f64] = match &approx {
         Some(a) => a.values(),
         None => store.values.values(),
     };
-    store.advise_sequential();
-    let csr = store.csr();
-    let Scheme::Relax { step } = decomp.scheme;
-    // `cur` is None while the current level is still `base`.
-    let mut cur: Option<usize> = None;
-    let frame_len = decomp.frame_rows as usize * width;
-    let mut scratch = Vec::new();
-    let mut detail = vec![0.0; frame_len];
 
-    // Replay levels whose detail files survived a killed run.
-    for level in approx_level + 1..=have.min(cfg.levels) {
-        let lf = LevelFile::open(&paths.level(level))?;
-        let nxt = cur.map_or(0, |c| 1 - c);
-        let (a, b) = bufs.split_at_mut(1);
-        let (src_buf, dst_buf) = if nxt == 0 {
-            (&b[0], &mut a[0])
-        } else {
-            (&a[0], &mut b[0])
-        };
-        let prev = match cur {
-            Some(_) => src_buf.f64s(HEADER_LEN, data_len),
-            None => base,
-        };
-        let next = dst_buf.f64s_mut(HEADER_LEN, data_len);
-        for f in 0..lf.shape.frame_count() {
-            let (r0, r1) = lf.shape.frame_range(f);
-            let d = &mut detail[..(r1 - r0) * width];
-            lf.read_frame(f, &mut scratch, d)?;
-            undo_rows(
-                &prev[r0 * width..r1 * width],
-                d,
-                &mut next[r0 * width..r1 * width],
-            );
+    // Lossless details define the chain, so the levels after `start` whose
+    // files survived are replayed rather than recomputed. Quantised details
+    // do not: those levels are recomputed (to the same bits).
+    if decomp.tolerance.is_none() {
+        let frame_len = decomp.frame_rows as usize * width;
+        let mut scratch = Vec::new();
+        let mut detail = vec![0.0; frame_len];
+        for level in start + 1..=have.min(cfg.levels) {
+            let lf = LevelFile::open(&paths.level(level))?;
+            let nxt = cur.map_or(0, |c| 1 - c);
+            let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
+            for f in 0..lf.shape.frame_count() {
+                let (r0, r1) = lf.shape.frame_range(f);
+                let d = &mut detail[..(r1 - r0) * width];
+                lf.read_frame(f, &mut scratch, d)?;
+                undo_rows(
+                    &prev[r0 * width..r1 * width],
+                    d,
+                    &mut next[r0 * width..r1 * width],
+                );
+            }
+            let crc = crc32fast::hash(bytemuck::cast_slice(&next[..]));
+            mark_work_level(&mut bufs[nxt], n, width, level, crc);
+            cur = Some(nxt);
+            report.replayed += 1;
         }
-        cur = Some(nxt);
-        report.replayed += 1;
+        start += report.replayed;
     }
 
-    let start = approx_level + report.replayed;
+    let codec = match decomp.tolerance {
+        None => Codec::Lossless,
+        // Each level's error is at most step/2 and a band sums at most
+        // `levels` of them: step = 2T / levels keeps every band within T.
+        Some(t) => Codec::Quantized {
+            step: 2.0 * t / cfg.levels as f64,
+        },
+    };
+    if let Some(t) = decomp.tolerance {
+        check_tolerance(store, t, cfg.levels, base)?;
+    }
+    let shape = |level| LevelShape {
+        level,
+        rows: n as u64,
+        width: width as u32,
+        frame_rows: decomp.frame_rows,
+        codec,
+    };
     // One writer thread for the whole run: it appends frames, and finishes
     // each level file (fsync, rename) while the next level computes.
     let (tx, rx) = bounded::<ToWriter>(2);
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx));
-        let mut secs = Vec::new();
-        let mut failed = false;
+        let mut secs: Vec<(u32, f64)> = Vec::new();
+        let mut committed = start;
+        let report_done = |l: u32, bytes: u64, secs: &[(u32, f64)]| {
+            progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
+        };
         for level in start + 1..=cfg.levels {
+            // With quantised details the exact approximations exist only in
+            // the work buffers: never overwrite M_{k-1} before d_k is durable,
+            // so a resume always finds the buffer of its last level intact.
+            while decomp.tolerance.is_some() && committed + 1 < level {
+                match done_rx.recv() {
+                    Ok((l, bytes)) => {
+                        committed = l;
+                        report_done(l, bytes, &secs);
+                    }
+                    Err(_) => break,
+                }
+            }
             let t0 = Instant::now();
             let sh = shape(level);
             progress.level_start(level, cfg.levels, sh.frame_count());
             let nxt = cur.map_or(0, |c| 1 - c);
-            let (a, b) = bufs.split_at_mut(1);
-            let (src_buf, dst_buf) = if nxt == 0 {
-                (&b[0], &mut a[0])
-            } else {
-                (&a[0], &mut b[0])
-            };
-            let prev = match cur {
-                Some(_) => src_buf.f64s(HEADER_LEN, data_len),
-                None => base,
-            };
-            let next = dst_buf.f64s_mut(HEADER_LEN, data_len);
+            let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
             let lw = match LevelWriter::create(&paths.level(level), sh) {
                 Ok(w) => w,
                 Err(e) => {
@@ -277,38 +322,39 @@ fn run(
                     return Err(e);
                 }
             };
-            if tx.send(ToWriter::Begin(lw)).is_err()
-                || !stream_level(
-                    &csr,
-                    prev,
-                    next,
-                    width,
-                    step,
-                    sh,
-                    cfg.chunk_rows,
-                    &tx,
-                    progress,
-                )
-                || tx.send(ToWriter::End).is_err()
-            {
-                failed = true;
+            if tx.send(ToWriter::Begin(lw)).is_err() {
                 break;
             }
+            let Some(crc) = stream_level(
+                &csr,
+                prev,
+                next,
+                width,
+                step,
+                sh,
+                cfg.chunk_rows,
+                &tx,
+                progress,
+            ) else {
+                break;
+            };
+            if tx.send(ToWriter::End).is_err() {
+                break;
+            }
+            mark_work_level(&mut bufs[nxt], n, width, level, crc);
             cur = Some(nxt);
             secs.push((level, t0.elapsed().as_secs_f64()));
             for (l, bytes) in done_rx.try_iter() {
-                progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
+                committed = l;
+                report_done(l, bytes, &secs);
             }
         }
         drop(tx);
-        let res = writer.join().expect("level writer thread panicked");
-        res?;
-        debug_assert!(
-            !failed,
-            "a send failed only if the writer stopped on an error"
-        );
+        // A failed send above means the writer stopped on an error: this
+        // join returns it.
+        writer.join().expect("level writer thread panicked")?;
         for (l, bytes) in done_rx.try_iter() {
-            progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
+            report_done(l, bytes, &secs);
         }
         Ok(secs)
     });
@@ -341,6 +387,86 @@ fn run(
     let _ = std::fs::remove_file(paths.work(1 - last));
     report.levels = cfg.levels;
     Ok(report)
+}
+
+/// The previous level (`cur`, or `base` while no level is in a buffer) and
+/// the buffer `nxt` to write.
+fn split_bufs<'a>(
+    bufs: &'a mut [MappedMut; 2],
+    cur: Option<usize>,
+    nxt: usize,
+    base: &'a [f64],
+    data_len: usize,
+) -> (&'a [f64], &'a mut [f64]) {
+    let (a, b) = bufs.split_at_mut(1);
+    let (src, dst) = if nxt == 0 {
+        (&b[0], &mut a[0])
+    } else {
+        (&a[0], &mut b[0])
+    };
+    let prev = match cur {
+        Some(_) => src.f64s(HEADER_LEN, data_len),
+        None => base,
+    };
+    (prev, dst.f64s_mut(HEADER_LEN, data_len))
+}
+
+/// Flags bit of a work buffer header: p2 holds a finished level, p3 the
+/// CRC-32 of its values.
+const WORK_VALID: u32 = 1;
+
+fn mark_work_level(buf: &mut MappedMut, n: usize, width: usize, level: u32, crc: u32) {
+    let h = Header::new(
+        MAGIC_VALUES,
+        WORK_VALID,
+        [n as u64, width as u64, level as u64, crc as u64, 0],
+    );
+    buf.bytes_mut()[..HEADER_LEN].copy_from_slice(&h.encode());
+}
+
+/// The level a work buffer holds, if its header says so and its checksum
+/// matches its values.
+fn valid_work_level(buf: &MappedMut, n: usize, width: usize) -> Option<u32> {
+    let h = Header::decode(buf.bytes(), MAGIC_VALUES, buf.path()).ok()?;
+    let [rows, w, level, crc, _] = h.params;
+    if h.flags != WORK_VALID || rows as usize != n || w as usize != width {
+        return None;
+    }
+    let data = buf.f64s(HEADER_LEN, n * width);
+    (crc32fast::hash(bytemuck::cast_slice(data)) as u64 == crc).then_some(level as u32)
+}
+
+/// Refuses a tolerance so small that quantised details would not fit the
+/// integers they are stored as (or that is not a positive number).
+fn check_tolerance(
+    store: &Store,
+    t: f64,
+    levels: u32,
+    values: &[f64],
+) -> Result<(), DecomposeError> {
+    let width = store.width();
+    let mut range = 0.0f64;
+    for c in 0..width {
+        let (lo, hi) = values[c..]
+            .iter()
+            .step_by(width)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
+        range = range.max(hi - lo);
+    }
+    let step = 2.0 * t / levels as f64;
+    // A detail is a difference of convex combinations, so |d| <= range.
+    if !(t.is_finite() && t > 0.0) || range / step >= 2f64.powi(52) {
+        return Err(DecomposeError::Conflict {
+            path: store.paths.root.clone(),
+            msg: format!(
+                "--tolerance {t} is not usable: it must be positive and above {:.3e} for values spanning {range:.3e} over {levels} levels",
+                range * levels as f64 / 2f64.powi(53)
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// Removes temporary files a killed run left in `levels/`; safe because we
@@ -430,8 +556,8 @@ fn write_levels(
 /// Computes one level: rayon computes and compresses a window of frames at
 /// a time and hands it to the writer thread, which appends it while the next
 /// window computes. The bounded channel keeps at most two windows in flight,
-/// so memory is a few frames whatever the mesh size. Returns false if the
-/// writer stopped (it reports why).
+/// so memory is a few frames whatever the mesh size. Returns the CRC-32 of
+/// the new approximation, or `None` if the writer stopped (it reports why).
 #[allow(clippy::too_many_arguments)]
 fn stream_level(
     csr: &crate::store::CsrParts<'_>,
@@ -443,19 +569,20 @@ fn stream_level(
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
     progress: &dyn Progress,
-) -> bool {
+) -> Option<u32> {
     let frame_len = shape.frame_rows as usize * width;
     let window = 2 * rayon::current_num_threads().max(1);
     let chunk_rows = chunk_rows.max(1);
     let chunk_len = chunk_rows * width;
+    let mut crc = crc32fast::Hasher::new();
     for (w, win) in next.chunks_mut(frame_len * window).enumerate() {
         let first_frame = w * window;
-        let frames: Vec<EncodedFrame> = win
+        let frames: Vec<(EncodedFrame, crc32fast::Hasher)> = win
             .par_chunks_mut(frame_len)
             .enumerate()
             .map_init(
                 || (Vec::<f64>::new(), FrameEncoder::new()),
-                |(det, scratch), (k, out)| {
+                |(det, enc), (k, out)| {
                     let r0 = (first_frame + k) * shape.frame_rows as usize;
                     det.resize(out.len(), 0.0);
                     let det = &mut det[..out.len()];
@@ -469,16 +596,21 @@ fn stream_level(
                                 _ => relax_rows::<1>(csr, prev, step, rr, o, d),
                             }
                         });
-                    encode_frame(det, width, scratch)
+                    let mut h = crc32fast::Hasher::new();
+                    h.update(bytemuck::cast_slice(&out[..]));
+                    (encode_frame(det, width, shape.codec, enc), h)
                 },
             )
             .collect();
-        for _ in 0..frames.len() {
+        let mut encoded = Vec::with_capacity(frames.len());
+        for (f, h) in frames {
+            crc.combine(&h);
+            encoded.push(f);
             progress.frame_done();
         }
-        if tx.send(ToWriter::Frames(frames)).is_err() {
-            return false;
+        if tx.send(ToWriter::Frames(encoded)).is_err() {
+            return None;
         }
     }
-    true
+    Some(crc.finalize())
 }

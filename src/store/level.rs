@@ -1,5 +1,6 @@
 //! Detail level files: one per level, zstd-compressed frames of byte-shuffled
-//! f64 rows, a CRC-32 per frame and an index of frames at the end.
+//! rows (f64 bits, or quantised integers), a CRC-32 per frame and an index of
+//! frames at the end.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -11,6 +12,44 @@ use super::mapped::MappedFile;
 /// Codec id in the header flags: components split, bytes shuffled into 8
 /// planes per component, then zstd. Lossless.
 pub const CODEC_SHUFFLE_ZSTD: u32 = 1;
+/// Codec id: each value rounded to the nearest multiple of a step (stored as
+/// an f64 right after the header), the integer zigzag-coded, then shuffled
+/// and compressed like codec 1. Error per value at most step / 2.
+pub const CODEC_QUANTIZED: u32 = 2;
+
+/// How a level's values are represented.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Codec {
+    /// Every f64 bit.
+    Lossless,
+    /// Multiples of `step`; decoded values are within `step / 2`.
+    Quantized { step: f64 },
+}
+
+impl Codec {
+    fn id(&self) -> u32 {
+        match self {
+            Codec::Lossless => CODEC_SHUFFLE_ZSTD,
+            Codec::Quantized { .. } => CODEC_QUANTIZED,
+        }
+    }
+
+    /// Bytes of codec parameters between the header and the first frame.
+    fn params_len(&self) -> usize {
+        match self {
+            Codec::Lossless => 0,
+            Codec::Quantized { .. } => 8,
+        }
+    }
+
+    /// The largest error a decoded value can have.
+    pub fn max_error(&self) -> f64 {
+        match self {
+            Codec::Lossless => 0.0,
+            Codec::Quantized { step } => 0.5 * step,
+        }
+    }
+}
 const INDEX_ENTRY_LEN: usize = 16;
 const TRAILER_LEN: usize = 16;
 const TRAILER_MAGIC: [u8; 4] = *b"MBLE";
@@ -19,12 +58,13 @@ const TRAILER_MAGIC: [u8; 4] = *b"MBLE";
 pub const ZSTD_LEVEL: i32 = 1;
 
 /// Static description of a level file, from its header.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LevelShape {
     pub level: u32,
     pub rows: u64,
     pub width: u32,
     pub frame_rows: u64,
+    pub codec: Codec,
 }
 
 impl LevelShape {
@@ -41,7 +81,7 @@ impl LevelShape {
     fn header(&self) -> Header {
         Header::new(
             MAGIC_LEVEL,
-            CODEC_SHUFFLE_ZSTD,
+            self.codec.id(),
             [
                 self.level as u64,
                 self.rows,
@@ -89,8 +129,26 @@ impl Default for FrameEncoder {
 /// Splits components and shuffles bytes so that the sign/exponent bytes of
 /// all values sit together (they compress well) and the noisy low mantissa
 /// bytes sit together, then compresses. `values` is rows × `width`, row-major.
-pub fn encode_frame(values: &[f64], width: usize, enc: &mut FrameEncoder) -> EncodedFrame {
-    shuffle(values, width, &mut enc.shuffled);
+pub fn encode_frame(
+    values: &[f64],
+    width: usize,
+    codec: Codec,
+    enc: &mut FrameEncoder,
+) -> EncodedFrame {
+    match codec {
+        Codec::Lossless => shuffle(
+            values.iter().map(|v| v.to_bits()),
+            values.len(),
+            width,
+            &mut enc.shuffled,
+        ),
+        Codec::Quantized { step } => {
+            let inv = 1.0 / step;
+            // decompose checks that |value / step| < 2^52, so the cast is exact.
+            let q = values.iter().map(|v| zigzag((v * inv).round() as i64));
+            shuffle(q, values.len(), width, &mut enc.shuffled)
+        }
+    }
     enc.out.clear();
     enc.out
         .reserve(zstd::zstd_safe::compress_bound(enc.shuffled.len()));
@@ -103,24 +161,31 @@ pub fn encode_frame(values: &[f64], width: usize, enc: &mut FrameEncoder) -> Enc
     EncodedFrame { bytes, crc }
 }
 
+fn zigzag(v: i64) -> u64 {
+    ((v << 1) ^ (v >> 63)) as u64
+}
+
+fn unzigzag(u: u64) -> i64 {
+    ((u >> 1) as i64) ^ -((u & 1) as i64)
+}
+
 /// Byte `(c·8 + b)·rows + r` of the output is byte `b` of component `c` of row `r`.
-fn shuffle(values: &[f64], width: usize, shuffled: &mut Vec<u8>) {
-    let rows = values.len() / width;
+fn shuffle(words: impl Iterator<Item = u64>, len: usize, width: usize, shuffled: &mut Vec<u8>) {
+    let rows = len / width;
     // Every byte is overwritten below: resize only, no clearing pass.
-    shuffled.resize(values.len() * 8, 0);
-    let mut bits = [0u64; SHUFFLE_BLOCK];
-    for c in 0..width {
-        for b0 in (0..rows).step_by(SHUFFLE_BLOCK) {
-            let m = SHUFFLE_BLOCK.min(rows - b0);
-            for (t, v) in bits[..m]
-                .iter_mut()
-                .zip(values[b0 * width + c..].iter().step_by(width))
-            {
-                *t = v.to_bits();
-            }
+    shuffled.resize(len * 8, 0);
+    let mut words = words;
+    let mut bits = vec![0u64; SHUFFLE_BLOCK * width];
+    for b0 in (0..rows).step_by(SHUFFLE_BLOCK) {
+        let m = SHUFFLE_BLOCK.min(rows - b0);
+        for t in bits[..m * width].iter_mut() {
+            *t = words.next().expect("len words");
+        }
+        for c in 0..width {
             for plane in 0..8 {
                 let at = (c * 8 + plane) * rows + b0;
-                for (d, t) in shuffled[at..at + m].iter_mut().zip(&bits[..m]) {
+                let src = bits[c..m * width].iter().step_by(width);
+                for (d, t) in shuffled[at..at + m].iter_mut().zip(src) {
                     *d = (t >> (8 * plane)) as u8;
                 }
             }
@@ -128,7 +193,7 @@ fn shuffle(values: &[f64], width: usize, shuffled: &mut Vec<u8>) {
     }
 }
 
-fn unshuffle(shuffled: &[u8], width: usize, out: &mut [f64]) {
+fn unshuffle(shuffled: &[u8], width: usize, codec: Codec, out: &mut [f64]) {
     let rows = out.len() / width;
     let mut bits = [0u64; SHUFFLE_BLOCK];
     for c in 0..width {
@@ -141,12 +206,13 @@ fn unshuffle(shuffled: &[u8], width: usize, out: &mut [f64]) {
                     *t |= (*s as u64) << (8 * plane);
                 }
             }
-            for (v, t) in out[b0 * width + c..]
+            let dst = out[b0 * width + c..]
                 .iter_mut()
                 .step_by(width)
-                .zip(&bits[..m])
-            {
-                *v = f64::from_bits(*t);
+                .zip(&bits[..m]);
+            match codec {
+                Codec::Lossless => dst.for_each(|(v, t)| *v = f64::from_bits(*t)),
+                Codec::Quantized { step } => dst.for_each(|(v, t)| *v = unzigzag(*t) as f64 * step),
             }
         }
     }
@@ -169,11 +235,16 @@ impl LevelWriter {
         file.file
             .write_all(&h)
             .map_err(|e| StoreError::io(file.tmp_path(), e))?;
+        if let Codec::Quantized { step } = shape.codec {
+            file.file
+                .write_all(&step.to_le_bytes())
+                .map_err(|e| StoreError::io(file.tmp_path(), e))?;
+        }
         Ok(LevelWriter {
             file,
             shape,
             index: Vec::with_capacity(shape.frame_count() * INDEX_ENTRY_LEN),
-            at: HEADER_LEN as u64,
+            at: (HEADER_LEN + shape.codec.params_len()) as u64,
             frames: 0,
         })
     }
@@ -264,9 +335,25 @@ impl LevelFile {
             path: path.to_path_buf(),
             msg,
         };
-        if h.flags != CODEC_SHUFFLE_ZSTD {
-            return Err(corrupt(format!("byte 12: unknown codec {}", h.flags)));
-        }
+        let b = map.bytes();
+        let codec = match h.flags {
+            CODEC_SHUFFLE_ZSTD => Codec::Lossless,
+            CODEC_QUANTIZED => {
+                let step = b
+                    .get(HEADER_LEN..HEADER_LEN + 8)
+                    .map(|s| f64::from_le_bytes(s.try_into().expect("8")))
+                    .ok_or_else(|| {
+                        corrupt(format!("byte {HEADER_LEN}: quantisation step missing"))
+                    })?;
+                if !(step.is_finite() && step > 0.0) {
+                    return Err(corrupt(format!(
+                        "byte {HEADER_LEN}: invalid quantisation step {step}"
+                    )));
+                }
+                Codec::Quantized { step }
+            }
+            other => return Err(corrupt(format!("byte 12: unknown codec {other}"))),
+        };
         let [level, rows, width, frame_rows, frame_count] = h.params;
         if frame_rows == 0 || !(1..=3).contains(&width) {
             return Err(corrupt(format!(
@@ -278,13 +365,13 @@ impl LevelFile {
             rows,
             width: width as u32,
             frame_rows,
+            codec,
         };
         if shape.frame_count() as u64 != frame_count {
             return Err(corrupt(format!(
                 "byte 48: frame count {frame_count} does not match {rows} rows in frames of {frame_rows}"
             )));
         }
-        let b = map.bytes();
         let index_len = frame_count as usize * INDEX_ENTRY_LEN;
         if b.len() < HEADER_LEN + index_len + TRAILER_LEN {
             return Err(corrupt(format!(
@@ -367,7 +454,7 @@ impl LevelFile {
                 "decompressed to {got} bytes, expected {expect}"
             )));
         }
-        unshuffle(scratch, width, out);
+        unshuffle(scratch, width, self.shape.codec, out);
         Ok(())
     }
 }
@@ -390,6 +477,7 @@ mod tests {
             rows: 1000,
             width: 3,
             frame_rows: 300,
+            codec: Codec::Lossless,
         };
         let values: Vec<f64> = (0..3000)
             .map(|i| ((i as f64) * 0.37).sin() * 1e-3)
@@ -399,8 +487,13 @@ mod tests {
         let mut scratch = Vec::new();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
-            w.push(&encode_frame(&values[r0 * 3..r1 * 3], 3, &mut enc))
-                .unwrap();
+            w.push(&encode_frame(
+                &values[r0 * 3..r1 * 3],
+                3,
+                shape.codec,
+                &mut enc,
+            ))
+            .unwrap();
         }
         w.finish().unwrap();
         let lf = LevelFile::open(&path).unwrap();
@@ -440,5 +533,61 @@ mod tests {
         // Truncation is caught on open.
         std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
         assert!(LevelFile::open(&path).is_err());
+    }
+}
+
+#[cfg(test)]
+mod quantized_tests {
+    use super::*;
+
+    #[test]
+    fn quantised_frames_are_within_half_a_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = level_path(dir.path(), 1);
+        let step = 1e-7;
+        let shape = LevelShape {
+            level: 1,
+            rows: 5000,
+            width: 1,
+            frame_rows: 2048,
+            codec: Codec::Quantized { step },
+        };
+        let values: Vec<f64> = (0..5000)
+            .map(|i| ((i as f64) * 0.731).sin() * 3e-3 - 1e-3)
+            .collect();
+        let mut w = LevelWriter::create(&path, shape).unwrap();
+        let mut enc = FrameEncoder::new();
+        for f in 0..shape.frame_count() {
+            let (r0, r1) = shape.frame_range(f);
+            w.push(&encode_frame(&values[r0..r1], 1, shape.codec, &mut enc))
+                .unwrap();
+        }
+        let lossless_len = 5000 * 8;
+        let bytes = w.finish().unwrap();
+        assert!(
+            bytes < lossless_len as u64 / 2,
+            "quantised file is {bytes} bytes"
+        );
+        let lf = LevelFile::open(&path).unwrap();
+        assert_eq!(lf.shape.codec, Codec::Quantized { step });
+        let mut out = vec![0.0; 5000];
+        let mut scratch = Vec::new();
+        for f in 0..lf.shape.frame_count() {
+            let (r0, r1) = lf.shape.frame_range(f);
+            lf.read_frame(f, &mut scratch, &mut out[r0..r1]).unwrap();
+        }
+        let worst = values
+            .iter()
+            .zip(&out)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 0.5 * step * (1.0 + 1e-9),
+            "error {worst:e} above half a step"
+        );
+        assert_eq!(zigzag(-1), 1);
+        for v in [0i64, 1, -1, 12345, -12345, i64::MAX / 4, i64::MIN / 4] {
+            assert_eq!(unzigzag(zigzag(v)), v);
+        }
     }
 }

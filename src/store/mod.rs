@@ -158,6 +158,9 @@ pub struct Manifest {
 pub struct Decomposition {
     pub scheme: Scheme,
     pub frame_rows: u64,
+    /// Absolute error bound of every band against lossless details, when
+    /// details are quantised.
+    pub tolerance: Option<f64>,
 }
 
 /// The level operator.
