@@ -6,6 +6,7 @@ mod obj;
 mod off;
 mod ply;
 pub mod read;
+mod sink;
 mod stl;
 
 pub use error::{ImportError, Place};

@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use super::read::{Lines, MAX_VERTICES, parse_f64, show, tokens};
+use super::sink::Emit;
 use super::{ImportError, Place};
-use crate::mesh::{FaceBuf, Mesh};
 
 /// For files without a known extension: the first statement is an OBJ keyword.
 pub(super) fn looks_like_obj(data: &[u8]) -> bool {
@@ -21,11 +21,9 @@ pub(super) fn looks_like_obj(data: &[u8]) -> bool {
 
 /// Reads `v x y z [w] [r g b]` and `f a a/b a//c a/b/c ...` (1-based, or
 /// negative = relative to the vertices so far). A line ending in `\` continues
-/// on the next.
-pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
-    let mut positions: Vec<[f64; 3]> = Vec::new();
-    let mut faces = FaceBuf::new();
-    let mut corners: Vec<u32> = Vec::new();
+/// on the next. Positive indices may refer to vertices further down the
+/// file; they are checked against the vertex count once it is known.
+pub(super) fn read(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), ImportError> {
     let mut joined: Vec<u8> = Vec::new();
     let mut joined_from = 0;
     for (n, line) in Lines::new(data) {
@@ -45,25 +43,14 @@ pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
             joined.extend_from_slice(line);
             (joined_from, joined.as_slice())
         };
-        statement(path, n, stmt, &mut positions, &mut faces, &mut corners)?;
+        statement(path, n, stmt, out)?;
         joined.clear();
     }
-    Ok(Mesh {
-        positions,
-        faces,
-        field: None,
-    })
+    Ok(())
 }
 
 /// Handles one (joined) line: `v` and `f` statements, skipping the rest.
-fn statement(
-    path: &Path,
-    n: u64,
-    line: &[u8],
-    positions: &mut Vec<[f64; 3]>,
-    faces: &mut FaceBuf,
-    corners: &mut Vec<u32>,
-) -> Result<(), ImportError> {
+fn statement(path: &Path, n: u64, line: &[u8], out: &mut Emit) -> Result<(), ImportError> {
     let line = line.split(|&b| b == b'#').next().unwrap_or_default();
     let mut toks = tokens(line);
     match toks.next() {
@@ -75,15 +62,15 @@ fn statement(
                 })?;
                 *c = parse_f64(path, n, tok)?;
             }
-            positions.push(xyz);
+            out.vertex(xyz, 0.0)?;
         }
         Some(b"f") => {
-            let f = faces.len() as u64;
-            corners.clear();
+            let f = out.face_count();
             for tok in toks {
-                corners.push(corner(path, n, f, tok, positions.len())?);
+                let c = corner(path, n, f, tok, out.vertex_count())?;
+                out.corner(c);
             }
-            faces.push(corners);
+            out.end_face()?;
         }
         _ => {}
     }
@@ -96,7 +83,7 @@ fn corner(
     line: u64,
     face: u64,
     tok: &[u8],
-    vertices_so_far: usize,
+    vertices_so_far: u64,
 ) -> Result<u32, ImportError> {
     let part = tok.split(|&b| b == b'/').next().unwrap_or_default();
     let ix: i64 = std::str::from_utf8(part)

@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
-use super::read::{Lines, capacity, index_out_of_range, parse_f64, parse_int, show, tokens};
+use super::read::{Lines, index_out_of_range, parse_f64, parse_int, show, tokens};
+use super::sink::Emit;
 use super::{ImportError, Place};
-use crate::mesh::{FaceBuf, Mesh};
 
 /// The first token is an OFF header keyword (`[ST][C][N][4][n]OFF`).
 pub(super) fn has_magic(data: &[u8]) -> bool {
@@ -28,7 +28,7 @@ fn is_keyword(tok: &[u8]) -> bool {
     flags.is_empty()
 }
 
-pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
+pub(super) fn read(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), ImportError> {
     let bad = |line: u64, msg: String| ImportError::invalid(path, Place::Line(line), msg);
     // Lines with their comments cut off; blank ones skipped.
     let mut lines = Lines::new(data)
@@ -37,7 +37,7 @@ pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
     let last_line = || Lines::new(data).last().map_or(0, |(n, _)| n);
 
     let Some((n, first)) = lines.next() else {
-        return Ok(Mesh::default());
+        return Ok(());
     };
     let mut toks = tokens(first).peekable();
     let mut counts_line = (n, first);
@@ -78,8 +78,6 @@ pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
         }
     };
 
-    let rest = data.len();
-    let mut positions = Vec::with_capacity(capacity(nv, rest, 6));
     for i in 0..nv {
         let Some((n, line)) = lines.next() else {
             let msg = format!("expected {nv} vertices, file ends after {i}");
@@ -93,14 +91,9 @@ pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
                 .ok_or_else(|| bad(n, format!("vertex {i} needs 3 coordinates")))?;
             *c = parse_f64(path, n, tok)?;
         }
-        positions.push(xyz);
+        out.vertex(xyz, 0.0)?;
     }
 
-    let mut faces = FaceBuf {
-        offsets: Vec::with_capacity(capacity(nf, rest, 6) + 1),
-        indices: Vec::new(),
-    };
-    faces.offsets.push(0);
     for f in 0..nf {
         let Some((n, line)) = lines.next() else {
             let msg = format!("expected {nf} faces, file ends after {f}");
@@ -122,16 +115,12 @@ pub(super) fn read(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
             })?;
             let ix = parse_int(path, n, tok)?;
             let ix = u32::try_from(ix).map_err(|_| index_out_of_range(path, f, ix, nv))?;
-            faces.indices.push(ix);
+            out.corner(ix);
         }
         // Anything after the corners is a colour.
-        faces.offsets.push(faces.indices.len() as u64);
+        out.end_face()?;
     }
-    Ok(Mesh {
-        positions,
-        faces,
-        field: None,
-    })
+    Ok(())
 }
 
 #[cfg(test)]

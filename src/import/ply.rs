@@ -8,27 +8,24 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use super::read::{
-    Lines, MAX_VERTICES, capacity, index_out_of_range, parse_f64, parse_int, show, tokens,
-};
+use super::read::{Lines, MAX_VERTICES, index_out_of_range, parse_f64, parse_int, show, tokens};
+use super::sink::Emit;
 use super::{ImportError, Place};
-use crate::mesh::{FaceBuf, Mesh};
 
-/// Reads a PLY file; `field` names a vertex property to read into `Mesh::field`.
-pub(super) fn read(path: &Path, data: &[u8], field: Option<&str>) -> Result<Mesh, ImportError> {
+/// Reads a PLY file into `out`; `field` names a vertex property to emit
+/// with each vertex.
+pub(super) fn read(
+    path: &Path,
+    data: &[u8],
+    field: Option<&str>,
+    out: &mut Emit,
+) -> Result<(), ImportError> {
     let header = parse_header(path, data)?;
     let plan = Plan::new(path, &header, field)?;
-    let parts = match header.encoding {
-        Encoding::Ascii => read_ascii(path, data, &header, &plan)?,
-        Encoding::Binary(order) => read_binary(path, data, &header, &plan, order)?,
-    };
-    Ok(Mesh {
-        positions: parts.positions,
-        faces: parts.faces.unwrap_or_else(FaceBuf::new),
-        field: field
-            .zip(parts.field)
-            .map(|(name, v)| (name.to_string(), v)),
-    })
+    match header.encoding {
+        Encoding::Ascii => read_ascii(path, data, &header, &plan, out),
+        Encoding::Binary(order) => read_binary(path, data, &header, &plan, order, out),
+    }
 }
 
 /// The names a face's corner list may have.
@@ -36,6 +33,8 @@ const INDEX_NAMES: [&str; 2] = ["vertex_indices", "vertex_index"];
 
 /// Vertex counts from which binary decoding is split over threads.
 const PARALLEL_VERTICES: u64 = 1 << 16;
+/// Rows of a fixed-stride vertex element decoded (in parallel) per batch.
+const VERTEX_BATCH: usize = 1 << 18;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Ty {
@@ -107,16 +106,6 @@ impl Element {
             .map(|p| match p.kind {
                 Kind::Scalar(t) => Some(t.size()),
                 Kind::List { .. } => None,
-            })
-            .sum()
-    }
-
-    /// The fewest bytes a binary row can take (lists empty).
-    fn min_row(&self) -> usize {
-        self.props
-            .iter()
-            .map(|p| match p.kind {
-                Kind::Scalar(t) | Kind::List { count: t, .. } => t.size(),
             })
             .sum()
     }
@@ -401,14 +390,6 @@ impl Plan {
     }
 }
 
-/// The parts of a mesh as the elements come.
-#[derive(Default)]
-struct Parts {
-    positions: Vec<[f64; 3]>,
-    field: Option<Vec<f64>>,
-    faces: Option<FaceBuf>,
-}
-
 // ---- Binary ------------------------------------------------------------------
 
 /// What every binary decoding step needs.
@@ -425,14 +406,14 @@ fn read_binary(
     header: &Header,
     plan: &Plan,
     order: Order,
-) -> Result<Parts, ImportError> {
+    out: &mut Emit,
+) -> Result<(), ImportError> {
     let bin = Binary { path, data, order };
-    let mut parts = Parts::default();
     let mut pos = header.body;
     for (ei, el) in header.elements.iter().enumerate() {
         pos = match plan.role(ei) {
-            Role::Vertices(vp) => binary_vertices(&bin, pos, el, vp, &mut parts)?,
-            Role::Faces(fp) => binary_faces(&bin, pos, el, fp, plan.vertex_count, &mut parts)?,
+            Role::Vertices(vp) => binary_vertices(&bin, pos, el, vp, out)?,
+            Role::Faces(fp) => binary_faces(&bin, pos, el, fp, plan.vertex_count, out)?,
             Role::Skip => skip_binary(&bin, pos, el)?,
         };
     }
@@ -440,7 +421,7 @@ fn read_binary(
         let msg = format!("{} bytes after the last element", data.len() - pos);
         return Err(ImportError::invalid(path, Place::Byte(pos as u64), msg));
     }
-    Ok(parts)
+    Ok(())
 }
 
 fn too_short(path: &Path, at: usize, el: &Element, i: u64) -> ImportError {
@@ -579,11 +560,11 @@ fn binary_vertices(
     pos: usize,
     el: &Element,
     vp: &VertexPlan,
-    parts: &mut Parts,
+    out: &mut Emit,
 ) -> Result<usize, ImportError> {
     let Binary { path, data, order } = *bin;
     let Some(stride) = el.fixed_stride() else {
-        return binary_vertices_by_row(bin, pos, el, vp, parts);
+        return binary_vertices_by_row(bin, pos, el, vp, out);
     };
     let end = fixed_end(path, data, pos, el, stride)?;
     check_vertex_count(path, el.count)?;
@@ -593,12 +574,12 @@ fn binary_vertices(
         let get = |(off, ty): (usize, Ty)| value(ty, order, row.get(off..)?);
         Some([get(at[0])?, get(at[1])?, get(at[2])?])
     };
-    let parallel = el.count >= PARALLEL_VERTICES;
-    let positions: Option<Vec<[f64; 3]>> = if parallel {
-        body.par_chunks_exact(stride).map(coords).collect()
-    } else {
-        body.chunks_exact(stride).map(coords).collect()
+    let field_at = vp.field.map(|fi| (el.offset(fi), el.value_ty(fi)));
+    let field = |row: &[u8]| -> Option<f64> {
+        let (off, ty) = field_at?;
+        value(ty, order, row.get(off..)?)
     };
+    let parallel = el.count >= PARALLEL_VERTICES;
     let internal = || {
         ImportError::invalid(
             path,
@@ -606,16 +587,22 @@ fn binary_vertices(
             "internal error: vertex row layout",
         )
     };
-    parts.positions = positions.ok_or_else(internal)?;
-    if let Some(fi) = vp.field {
-        let (off, ty) = (el.offset(fi), el.value_ty(fi));
-        let get = |row: &[u8]| value(ty, order, row.get(off..)?);
-        let values: Option<Vec<f64>> = if parallel {
-            body.par_chunks_exact(stride).map(get).collect()
+    // Batches of rows decoded in parallel, handed on in order.
+    for batch in body.chunks(VERTEX_BATCH * stride.max(1)) {
+        let positions: Option<Vec<[f64; 3]>> = if parallel {
+            batch.par_chunks_exact(stride).map(coords).collect()
         } else {
-            body.chunks_exact(stride).map(get).collect()
+            batch.chunks_exact(stride).map(coords).collect()
         };
-        parts.field = Some(values.ok_or_else(internal)?);
+        let values: Option<Vec<f64>> = match (field_at, parallel) {
+            (None, _) => Some(Vec::new()),
+            (Some(_), true) => batch.par_chunks_exact(stride).map(field).collect(),
+            (Some(_), false) => batch.chunks_exact(stride).map(field).collect(),
+        };
+        out.vertex_batch(
+            &positions.ok_or_else(internal)?,
+            &values.ok_or_else(internal)?,
+        )?;
     }
     Ok(end)
 }
@@ -626,12 +613,9 @@ fn binary_vertices_by_row(
     pos: usize,
     el: &Element,
     vp: &VertexPlan,
-    parts: &mut Parts,
+    out: &mut Emit,
 ) -> Result<usize, ImportError> {
     let Binary { path, data, order } = *bin;
-    let cap = capacity(el.count, data.len().saturating_sub(pos), el.min_row());
-    let mut positions = Vec::with_capacity(cap);
-    let mut field = vp.field.map(|_| Vec::with_capacity(cap));
     let mut cur = Cursor { data, pos, order };
     for i in 0..el.count {
         let mut xyz = [0.0; 3];
@@ -657,14 +641,9 @@ fn binary_vertices_by_row(
                 }
             }
         }
-        positions.push(xyz);
-        if let Some(f) = &mut field {
-            f.push(fv);
-        }
+        out.vertex(xyz, fv)?;
     }
     check_vertex_count(path, el.count)?;
-    parts.positions = positions;
-    parts.field = field;
     Ok(cur.pos)
 }
 
@@ -674,15 +653,9 @@ fn binary_faces(
     el: &Element,
     fp: &FacePlan,
     vertex_count: u64,
-    parts: &mut Parts,
+    out: &mut Emit,
 ) -> Result<usize, ImportError> {
     let Binary { path, data, order } = *bin;
-    let rest = data.len().saturating_sub(pos);
-    let cap = capacity(el.count, rest, el.min_row());
-    let item = el.value_ty(fp.list);
-    let mut offsets = Vec::with_capacity(cap + 1);
-    offsets.push(0u64);
-    let mut indices = Vec::with_capacity(cap.saturating_mul(3).min(rest / item.size()));
     let bad_index = |f: u64, ix: i64| index_out_of_range(path, f, ix, vertex_count);
     if let (
         [_],
@@ -699,11 +672,10 @@ fn binary_faces(
             let short = || too_short(path, data.len(), el, f);
             let n = usize::from(*data.get(at).ok_or_else(short)?);
             let bytes = data.get(at + 1..at + 1 + 4 * n).ok_or_else(short)?;
-            push_indices(bytes, item, order, &mut indices).map_err(|ix| bad_index(f, ix))?;
-            offsets.push(indices.len() as u64);
+            push_indices(bytes, item, order, out.corners()).map_err(|ix| bad_index(f, ix))?;
+            out.end_face()?;
             at += 1 + 4 * n;
         }
-        parts.faces = Some(FaceBuf { offsets, indices });
         return Ok(at);
     }
     let mut cur = Cursor { data, pos, order };
@@ -722,7 +694,7 @@ fn binary_faces(
                         .checked_mul(item.size())
                         .and_then(|b| cur.take(b))
                         .ok_or_else(|| too_short(path, data.len(), el, f))?;
-                    push_indices(bytes, item, order, &mut indices)
+                    push_indices(bytes, item, order, out.corners())
                         .map_err(|ix| bad_index(f, ix))?;
                 }
                 Kind::List { count, item } => {
@@ -731,9 +703,8 @@ fn binary_faces(
                 }
             }
         }
-        offsets.push(indices.len() as u64);
+        out.end_face()?;
     }
-    parts.faces = Some(FaceBuf { offsets, indices });
     Ok(cur.pos)
 }
 
@@ -794,26 +765,11 @@ fn read_ascii(
     data: &[u8],
     header: &Header,
     plan: &Plan,
-) -> Result<Parts, ImportError> {
+    out: &mut Emit,
+) -> Result<(), ImportError> {
     let mut lines = Lines::resume(data, header.body, header.lines);
-    let mut parts = Parts::default();
-    let rest = data.len().saturating_sub(header.body);
     for (ei, el) in header.elements.iter().enumerate() {
         let role = plan.role(ei);
-        let cap = capacity(el.count, rest, 2 * el.props.len());
-        let mut faces = FaceBuf {
-            offsets: Vec::with_capacity(if matches!(role, Role::Faces(_)) {
-                cap + 1
-            } else {
-                1
-            }),
-            indices: Vec::new(),
-        };
-        faces.offsets.push(0);
-        if let Role::Vertices(vp) = role {
-            parts.positions.reserve(cap);
-            parts.field = vp.field.map(|_| Vec::with_capacity(cap));
-        }
         for i in 0..el.count {
             let (n, line) = next_data_line(&mut lines).ok_or_else(|| {
                 let msg = format!(
@@ -865,7 +821,7 @@ fn read_ascii(
                                 let ix = u32::try_from(ix).map_err(|_| {
                                     index_out_of_range(path, i, ix, plan.vertex_count)
                                 })?;
-                                faces.indices.push(ix);
+                                out.corner(ix);
                             } else {
                                 parse_f64(path, n, tok)?;
                             }
@@ -882,25 +838,17 @@ fn read_ascii(
                 return Err(bad(msg));
             }
             match role {
-                Role::Vertices(_) => {
-                    parts.positions.push(xyz);
-                    if let Some(f) = &mut parts.field {
-                        f.push(fv);
-                    }
-                }
-                Role::Faces(_) => faces.offsets.push(faces.indices.len() as u64),
+                Role::Vertices(_) => out.vertex(xyz, fv)?,
+                Role::Faces(_) => out.end_face()?,
                 Role::Skip => {}
             }
-        }
-        if let Role::Faces(_) = role {
-            parts.faces = Some(faces);
         }
     }
     if let Some((n, _)) = next_data_line(&mut lines) {
         let msg = "unexpected data after the last element";
         return Err(ImportError::invalid(path, Place::Line(n), msg));
     }
-    Ok(parts)
+    Ok(())
 }
 
 /// The next line that is not blank.

@@ -13,6 +13,7 @@ use std::path::Path;
 
 use memmap2::Mmap;
 
+use super::sink::{Emit, MeshBuilder, MeshSink};
 use super::{ImportError, Place, obj, off, ply, stl};
 use crate::mesh::Mesh;
 
@@ -78,6 +79,24 @@ pub(super) fn read_bytes(
     data: &[u8],
     opts: &ReadOptions,
 ) -> Result<Mesh, ImportError> {
+    let mut builder = MeshBuilder::new(opts.field.as_deref());
+    let format = parse_into(path, data, opts, &mut builder)?;
+    let mut mesh = builder.into_mesh();
+    validate(path, &mesh)?;
+    let is_stl = matches!(format, Format::StlBinary | Format::StlAscii);
+    if opts.weld == Weld::Always || (opts.weld == Weld::Auto && is_stl) {
+        weld(&mut mesh);
+    }
+    Ok(mesh)
+}
+
+/// Detects the format and runs its reader into `sink`.
+fn parse_into(
+    path: &Path,
+    data: &[u8],
+    opts: &ReadOptions,
+    sink: &mut dyn MeshSink,
+) -> Result<Format, ImportError> {
     let format = detect(path, data)?;
     if let Some(name) = &opts.field
         && format != Format::Ply
@@ -88,19 +107,16 @@ pub(super) fn read_bytes(
         );
         return Err(ImportError::invalid(path, Place::File, msg));
     }
-    let mut mesh = match format {
-        Format::Ply => ply::read(path, data, opts.field.as_deref())?,
-        Format::StlBinary => stl::read_binary(path, data)?,
-        Format::StlAscii => stl::read_ascii(path, data)?,
-        Format::Obj => obj::read(path, data)?,
-        Format::Off => off::read(path, data)?,
-    };
-    validate(path, &mesh)?;
-    let is_stl = matches!(format, Format::StlBinary | Format::StlAscii);
-    if opts.weld == Weld::Always || (opts.weld == Weld::Auto && is_stl) {
-        weld(&mut mesh);
+    let mut out = Emit::new(sink, opts.field.is_some());
+    match format {
+        Format::Ply => ply::read(path, data, opts.field.as_deref(), &mut out)?,
+        Format::StlBinary => stl::read_binary(path, data, &mut out)?,
+        Format::StlAscii => stl::read_ascii(path, data, &mut out)?,
+        Format::Obj => obj::read(path, data, &mut out)?,
+        Format::Off => off::read(path, data, &mut out)?,
     }
-    Ok(mesh)
+    out.finish()?;
+    Ok(format)
 }
 
 /// Content first, then extension.
@@ -416,13 +432,6 @@ pub(super) fn parse_int(path: &Path, line: u64, tok: &[u8]) -> Result<i64, Impor
             let msg = format!("cannot parse `{}` as an integer", show(tok));
             ImportError::invalid(path, Place::Line(line), msg)
         })
-}
-
-/// A capacity to reserve for `count` items of at least `min_bytes` each when
-/// `rest` bytes are left: never more than the file can hold.
-pub(super) fn capacity(count: u64, rest: usize, min_bytes: usize) -> usize {
-    let fits = rest / min_bytes.max(1);
-    usize::try_from(count).map_or(fits, |c| c.min(fits))
 }
 
 #[cfg(test)]

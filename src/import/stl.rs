@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use super::read::{Lines, MAX_VERTICES, parse_f64, show, tokens};
+use super::sink::Emit;
 use super::{ImportError, Place};
-use crate::mesh::{FaceBuf, Mesh};
 
 const HEADER: usize = 84;
 const FACET: usize = 50;
@@ -46,7 +46,7 @@ fn facet_count(data: &[u8]) -> Option<u32> {
 
 /// Binary STL: 80-byte header, `u32` facet count, then per facet a normal and
 /// three corners (12 little-endian `f32`) and a 2-byte attribute.
-pub(super) fn read_binary(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
+pub(super) fn read_binary(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), ImportError> {
     let bad = |at: usize, msg: String| ImportError::invalid(path, Place::Byte(at as u64), msg);
     let Some(count) = facet_count(data) else {
         return Err(bad(
@@ -72,22 +72,20 @@ pub(super) fn read_binary(path: &Path, data: &[u8]) -> Result<Mesh, ImportError>
     }
     check_vertex_count(path, u64::from(count))?;
     let body = data.get(HEADER..).unwrap_or_default();
-    let mut positions = Vec::with_capacity(3 * count as usize);
     for facet in body.chunks_exact(FACET) {
         let f = |k: usize| {
             let b = &facet[4 * k..4 * k + 4];
             f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         };
         // Floats 0..3 are the normal; 3..12 the corners.
+        let first = out.vertex_count() as u32;
         for c in 1..4 {
-            positions.push([f(3 * c), f(3 * c + 1), f(3 * c + 2)]);
+            out.vertex([f(3 * c), f(3 * c + 1), f(3 * c + 2)], 0.0)?;
         }
+        // Each facet's own three vertices, `(0 1 2) (3 4 5) ...`.
+        out.face(&[first, first + 1, first + 2])?;
     }
-    Ok(Mesh {
-        faces: triangles(count as usize),
-        positions,
-        field: None,
-    })
+    Ok(())
 }
 
 fn check_vertex_count(path: &Path, facets: u64) -> Result<(), ImportError> {
@@ -101,21 +99,11 @@ fn check_vertex_count(path: &Path, facets: u64) -> Result<(), ImportError> {
     Ok(())
 }
 
-/// Faces `(0 1 2) (3 4 5) ...`.
-fn triangles(count: usize) -> FaceBuf {
-    FaceBuf {
-        offsets: (0..=count as u64).map(|f| 3 * f).collect(),
-        indices: (0..3 * count as u32).collect(),
-    }
-}
-
 /// ASCII STL: one or more `solid ... endsolid` blocks of
 /// `facet normal n n n / outer loop / vertex x y z (3+) / endloop / endfacet`.
 /// Keywords are case-insensitive; a loop of more than 3 vertices is a polygon.
-pub(super) fn read_ascii(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> {
+pub(super) fn read_ascii(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), ImportError> {
     let mut toks = Tokens::new(data);
-    let mut positions = Vec::new();
-    let mut faces = FaceBuf::new();
     let eof = |toks: &Tokens, what: &str| {
         let msg = format!("file too short: ends {what}");
         ImportError::invalid(path, Place::Line(toks.lines.number()), msg)
@@ -149,7 +137,7 @@ pub(super) fn read_ascii(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> 
         if !key.eq_ignore_ascii_case(b"facet") {
             return Err(unexpected(n, "`facet` or `endsolid`", key));
         }
-        let f = faces.len();
+        let f = out.face_count();
         let inside = format!("inside facet {f}");
         let word = |toks: &mut Tokens, w: &[u8]| {
             toks.expect(w).map_err(|e| match e {
@@ -167,33 +155,32 @@ pub(super) fn read_ascii(path: &Path, data: &[u8]) -> Result<Mesh, ImportError> 
         }
         word(&mut toks, b"outer")?;
         word(&mut toks, b"loop")?;
-        let first = positions.len();
+        let first = out.vertex_count();
         loop {
             match toks.next() {
                 None => return Err(eof(&toks, &format!("inside facet {f}"))),
                 Some((_, t)) if t.eq_ignore_ascii_case(b"vertex") => {
-                    positions.push([number(&mut toks)?, number(&mut toks)?, number(&mut toks)?]);
+                    if out.vertex_count() >= MAX_VERTICES {
+                        return Err(ImportError::invalid(
+                            path,
+                            Place::Line(n),
+                            "too many vertices",
+                        ));
+                    }
+                    let p = [number(&mut toks)?, number(&mut toks)?, number(&mut toks)?];
+                    out.vertex(p, 0.0)?;
                 }
                 Some((_, t)) if t.eq_ignore_ascii_case(b"endloop") => break,
                 Some((n, t)) => return Err(unexpected(n, "`vertex` or `endloop`", t)),
             }
         }
         word(&mut toks, b"endfacet")?;
-        if positions.len() as u64 > MAX_VERTICES {
-            return Err(ImportError::invalid(
-                path,
-                Place::Line(n),
-                "too many vertices",
-            ));
+        for c in first..out.vertex_count() {
+            out.corner(c as u32);
         }
-        let corners: Vec<u32> = (first as u32..positions.len() as u32).collect();
-        faces.push(&corners);
+        out.end_face()?;
     }
-    Ok(Mesh {
-        positions,
-        faces,
-        field: None,
-    })
+    Ok(())
 }
 
 /// Whitespace-separated tokens with their line numbers.
