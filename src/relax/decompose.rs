@@ -571,7 +571,7 @@ fn stream_level(
     progress: &dyn Progress,
 ) -> Option<u32> {
     let frame_len = shape.frame_rows as usize * width;
-    let window = 2 * rayon::current_num_threads().max(1);
+    let window = 8 * rayon::current_num_threads().max(1);
     let chunk_rows = chunk_rows.max(1);
     let chunk_len = chunk_rows * width;
     let mut crc = crc32fast::Hasher::new();

@@ -27,21 +27,24 @@ pub fn relax_rows<const W: usize>(
     let rows = next.len() / W;
     debug_assert_eq!(detail.len(), rows * W);
     let row_ptr = &csr.row_ptr[r0..r0 + rows + 1];
+    // Rows as arrays: one bounds check per neighbour instead of W.
+    let (fv, _) = f.as_chunks::<W>();
+    let (next, _) = next.as_chunks_mut::<W>();
+    let (detail, _) = detail.as_chunks_mut::<W>();
     for r in 0..rows {
-        let i = r0 + r;
         let (a, b) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
-        let fi: [f64; W] = f[i * W..i * W + W].try_into().expect("W values");
+        let fi = fv[r0 + r];
         let mut acc = [0.0f64; W];
         for (&j, &w) in csr.cols[a..b].iter().zip(&csr.weights[a..b]) {
-            let fj = &f[j as usize * W..j as usize * W + W];
+            let fj = fv[j as usize];
             for c in 0..W {
                 acc[c] += w * (fj[c] - fi[c]);
             }
         }
         for c in 0..W {
             let d = step * acc[c];
-            next[r * W + c] = fi[c] + d;
-            detail[r * W + c] = -d;
+            next[r][c] = fi[c] + d;
+            detail[r][c] = -d;
         }
     }
 }

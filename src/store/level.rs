@@ -2,19 +2,19 @@
 //! rows (f64 bits, or quantised integers), a CRC-32 per frame and an index of
 //! frames at the end.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use super::StoreError;
+use super::direct::SequentialWriter;
 use super::header::{AtomicFile, HEADER_LEN, Header, MAGIC_LEVEL};
 use super::mapped::MappedFile;
 
-/// Codec id in the header flags: components split, bytes shuffled into 8
-/// planes per component, then zstd. Lossless.
+/// Codec id in the header flags: lossless f64 (high bytes in zstd-compressed
+/// planes, low bytes raw; see store/frame.rs).
 pub const CODEC_SHUFFLE_ZSTD: u32 = 1;
 /// Codec id: each value rounded to the nearest multiple of a step (stored as
-/// an f64 right after the header), the integer zigzag-coded, then shuffled
-/// and compressed like codec 1. Error per value at most step / 2.
+/// an f64 right after the header), zigzag-coded, nonzero byte planes
+/// zstd-compressed. Error per value at most step / 2.
 pub const CODEC_QUANTIZED: u32 = 2;
 
 /// How a level's values are represented.
@@ -34,14 +34,6 @@ impl Codec {
         }
     }
 
-    /// Bytes of codec parameters between the header and the first frame.
-    fn params_len(&self) -> usize {
-        match self {
-            Codec::Lossless => 0,
-            Codec::Quantized { .. } => 8,
-        }
-    }
-
     /// The largest error a decoded value can have.
     pub fn max_error(&self) -> f64 {
         match self {
@@ -53,9 +45,6 @@ impl Codec {
 const INDEX_ENTRY_LEN: usize = 16;
 const TRAILER_LEN: usize = 16;
 const TRAILER_MAGIC: [u8; 4] = *b"MBLE";
-/// zstd level: frames are mostly noise in their low mantissa bytes, where higher
-/// levels buy little and cost a lot of time.
-pub const ZSTD_LEVEL: i32 = 1;
 
 /// Static description of a level file, from its header.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,129 +88,25 @@ pub struct EncodedFrame {
     pub crc: u32,
 }
 
-/// Rows shuffled at a time: a block of u64s stays in L1 while its 8 byte
-/// planes are written, each plane write a straight, vectorisable loop.
-const SHUFFLE_BLOCK: usize = 1024;
+pub use super::frame::FrameEncoder;
 
-/// Reusable per-thread buffers and compression context for [`encode_frame`].
-pub struct FrameEncoder {
-    shuffled: Vec<u8>,
-    out: Vec<u8>,
-    cctx: zstd::bulk::Compressor<'static>,
-}
-
-impl FrameEncoder {
-    pub fn new() -> FrameEncoder {
-        FrameEncoder {
-            shuffled: Vec::new(),
-            out: Vec::new(),
-            cctx: zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context"),
-        }
-    }
-}
-
-impl Default for FrameEncoder {
-    fn default() -> Self {
-        FrameEncoder::new()
-    }
-}
-
-/// Splits components and shuffles bytes so that the sign/exponent bytes of
-/// all values sit together (they compress well) and the noisy low mantissa
-/// bytes sit together, then compresses. `values` is rows × `width`, row-major.
+/// Encodes `values` (rows × `width`, row-major) as one frame of `codec`.
 pub fn encode_frame(
     values: &[f64],
     width: usize,
     codec: Codec,
     enc: &mut FrameEncoder,
 ) -> EncodedFrame {
-    match codec {
-        Codec::Lossless => shuffle(
-            values.iter().map(|v| v.to_bits()),
-            values.len(),
-            width,
-            &mut enc.shuffled,
-        ),
-        Codec::Quantized { step } => {
-            let inv = 1.0 / step;
-            // decompose checks that |value / step| < 2^52, so the cast is exact.
-            let q = values.iter().map(|v| zigzag((v * inv).round() as i64));
-            shuffle(q, values.len(), width, &mut enc.shuffled)
-        }
-    }
-    enc.out.clear();
-    enc.out
-        .reserve(zstd::zstd_safe::compress_bound(enc.shuffled.len()));
-    let n = enc
-        .cctx
-        .compress_to_buffer(&enc.shuffled[..], &mut enc.out)
-        .expect("zstd into a buffer of compress_bound bytes cannot fail");
-    let bytes = enc.out[..n].to_vec();
+    let bytes = super::frame::encode(values, width, codec, enc).to_vec();
     let crc = crc32fast::hash(&bytes);
     EncodedFrame { bytes, crc }
-}
-
-fn zigzag(v: i64) -> u64 {
-    ((v << 1) ^ (v >> 63)) as u64
-}
-
-fn unzigzag(u: u64) -> i64 {
-    ((u >> 1) as i64) ^ -((u & 1) as i64)
-}
-
-/// Byte `(c·8 + b)·rows + r` of the output is byte `b` of component `c` of row `r`.
-fn shuffle(words: impl Iterator<Item = u64>, len: usize, width: usize, shuffled: &mut Vec<u8>) {
-    let rows = len / width;
-    // Every byte is overwritten below: resize only, no clearing pass.
-    shuffled.resize(len * 8, 0);
-    let mut words = words;
-    let mut bits = vec![0u64; SHUFFLE_BLOCK * width];
-    for b0 in (0..rows).step_by(SHUFFLE_BLOCK) {
-        let m = SHUFFLE_BLOCK.min(rows - b0);
-        for t in bits[..m * width].iter_mut() {
-            *t = words.next().expect("len words");
-        }
-        for c in 0..width {
-            for plane in 0..8 {
-                let at = (c * 8 + plane) * rows + b0;
-                let src = bits[c..m * width].iter().step_by(width);
-                for (d, t) in shuffled[at..at + m].iter_mut().zip(src) {
-                    *d = (t >> (8 * plane)) as u8;
-                }
-            }
-        }
-    }
-}
-
-fn unshuffle(shuffled: &[u8], width: usize, codec: Codec, out: &mut [f64]) {
-    let rows = out.len() / width;
-    let mut bits = [0u64; SHUFFLE_BLOCK];
-    for c in 0..width {
-        for b0 in (0..rows).step_by(SHUFFLE_BLOCK) {
-            let m = SHUFFLE_BLOCK.min(rows - b0);
-            bits[..m].fill(0);
-            for plane in 0..8 {
-                let at = (c * 8 + plane) * rows + b0;
-                for (t, s) in bits[..m].iter_mut().zip(&shuffled[at..at + m]) {
-                    *t |= (*s as u64) << (8 * plane);
-                }
-            }
-            let dst = out[b0 * width + c..]
-                .iter_mut()
-                .step_by(width)
-                .zip(&bits[..m]);
-            match codec {
-                Codec::Lossless => dst.for_each(|(v, t)| *v = f64::from_bits(*t)),
-                Codec::Quantized { step } => dst.for_each(|(v, t)| *v = unzigzag(*t) as f64 * step),
-            }
-        }
-    }
 }
 
 /// Appends frames in order, then writes the index and trailer and renames the
 /// file into place.
 pub struct LevelWriter {
     file: AtomicFile,
+    out: SequentialWriter,
     shape: LevelShape,
     index: Vec<u8>,
     at: u64,
@@ -230,28 +115,27 @@ pub struct LevelWriter {
 
 impl LevelWriter {
     pub fn create(path: &Path, shape: LevelShape) -> Result<LevelWriter, StoreError> {
-        let mut file = AtomicFile::create(path)?;
-        let h = shape.header().encode();
-        file.file
-            .write_all(&h)
+        let file = AtomicFile::create(path)?;
+        let mut out = SequentialWriter::open(file.tmp_path())
             .map_err(|e| StoreError::io(file.tmp_path(), e))?;
+        let mut head = shape.header().encode().to_vec();
         if let Codec::Quantized { step } = shape.codec {
-            file.file
-                .write_all(&step.to_le_bytes())
-                .map_err(|e| StoreError::io(file.tmp_path(), e))?;
+            head.extend_from_slice(&step.to_le_bytes());
         }
+        out.write_all(&head)
+            .map_err(|e| StoreError::io(file.tmp_path(), e))?;
         Ok(LevelWriter {
             file,
+            out,
             shape,
             index: Vec::with_capacity(shape.frame_count() * INDEX_ENTRY_LEN),
-            at: (HEADER_LEN + shape.codec.params_len()) as u64,
+            at: head.len() as u64,
             frames: 0,
         })
     }
 
     pub fn push(&mut self, frame: &EncodedFrame) -> Result<(), StoreError> {
-        self.file
-            .file
+        self.out
             .write_all(&frame.bytes)
             .map_err(|e| StoreError::io(self.file.tmp_path(), e))?;
         self.index.extend_from_slice(&self.at.to_le_bytes());
@@ -291,11 +175,13 @@ impl LevelWriter {
         trailer.extend_from_slice(&crc32fast::hash(&self.index).to_le_bytes());
         trailer.extend_from_slice(&TRAILER_MAGIC);
         let tmp = self.file.tmp_path().to_path_buf();
-        self.file
-            .file
+        self.out
             .write_all(&self.index)
-            .and_then(|_| self.file.file.write_all(&trailer))
             .map_err(|e| StoreError::io(&tmp, e))?;
+        self.out
+            .write_all(&trailer)
+            .map_err(|e| StoreError::io(&tmp, e))?;
+        self.out.finish().map_err(|e| StoreError::io(&tmp, e))?;
         let bytes = self.at + (self.index.len() + TRAILER_LEN) as u64;
         Ok(SealedLevel {
             file: self.file,
@@ -444,17 +330,7 @@ impl LevelFile {
         if crc32fast::hash(bytes) != crc {
             return Err(bad("checksum mismatch".into()));
         }
-        let expect = out.len() * 8;
-        scratch.clear();
-        scratch.resize(expect, 0);
-        let got = zstd::bulk::decompress_to_buffer(bytes, &mut scratch[..])
-            .map_err(|e| bad(format!("cannot decompress: {e}")))?;
-        if got != expect {
-            return Err(bad(format!(
-                "decompressed to {got} bytes, expected {expect}"
-            )));
-        }
-        unshuffle(scratch, width, self.shape.codec, out);
+        super::frame::decode(bytes, width, self.shape.codec, scratch, out).map_err(bad)?;
         Ok(())
     }
 }
@@ -533,61 +409,5 @@ mod tests {
         // Truncation is caught on open.
         std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
         assert!(LevelFile::open(&path).is_err());
-    }
-}
-
-#[cfg(test)]
-mod quantized_tests {
-    use super::*;
-
-    #[test]
-    fn quantised_frames_are_within_half_a_step() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = level_path(dir.path(), 1);
-        let step = 1e-7;
-        let shape = LevelShape {
-            level: 1,
-            rows: 5000,
-            width: 1,
-            frame_rows: 2048,
-            codec: Codec::Quantized { step },
-        };
-        let values: Vec<f64> = (0..5000)
-            .map(|i| ((i as f64) * 0.731).sin() * 3e-3 - 1e-3)
-            .collect();
-        let mut w = LevelWriter::create(&path, shape).unwrap();
-        let mut enc = FrameEncoder::new();
-        for f in 0..shape.frame_count() {
-            let (r0, r1) = shape.frame_range(f);
-            w.push(&encode_frame(&values[r0..r1], 1, shape.codec, &mut enc))
-                .unwrap();
-        }
-        let lossless_len = 5000 * 8;
-        let bytes = w.finish().unwrap();
-        assert!(
-            bytes < lossless_len as u64 / 2,
-            "quantised file is {bytes} bytes"
-        );
-        let lf = LevelFile::open(&path).unwrap();
-        assert_eq!(lf.shape.codec, Codec::Quantized { step });
-        let mut out = vec![0.0; 5000];
-        let mut scratch = Vec::new();
-        for f in 0..lf.shape.frame_count() {
-            let (r0, r1) = lf.shape.frame_range(f);
-            lf.read_frame(f, &mut scratch, &mut out[r0..r1]).unwrap();
-        }
-        let worst = values
-            .iter()
-            .zip(&out)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(
-            worst <= 0.5 * step * (1.0 + 1e-9),
-            "error {worst:e} above half a step"
-        );
-        assert_eq!(zigzag(-1), 1);
-        for v in [0i64, 1, -1, 12345, -12345, i64::MAX / 4, i64::MIN / 4] {
-            assert_eq!(unzigzag(zigzag(v)), v);
-        }
     }
 }

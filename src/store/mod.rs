@@ -1,6 +1,8 @@
 //! The store: a directory of memory-mapped arrays and compressed detail levels.
 //! This module is the only one that knows byte layouts on disk (FORMAT.md).
 
+mod direct;
+mod frame;
 mod header;
 pub mod level;
 mod mapped;
