@@ -18,7 +18,7 @@ use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::level::{
     Codec, EncodedFrame, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
-    encode_frame,
+    encode_frame_into,
 };
 use crate::store::{
     Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError,
@@ -289,8 +289,11 @@ fn run(
     // each level file (fsync, rename) while the next level computes.
     let (tx, rx) = bounded::<ToWriter>(2);
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
+    // Frame buffers go back from the writer to the encoders, so steady state
+    // allocates (and page-faults) nothing per frame.
+    let (recycle_tx, recycle_rx) = bounded::<Vec<u8>>(64);
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
-        let writer = s.spawn(move || write_levels(rx, done_tx));
+        let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
         let mut secs: Vec<(u32, f64)> = Vec::new();
         let mut committed = start;
         let report_done = |l: u32, bytes: u64, secs: &[(u32, f64)]| {
@@ -334,6 +337,7 @@ fn run(
                 sh,
                 cfg.chunk_rows,
                 &tx,
+                &recycle_rx,
                 progress,
             ) else {
                 break;
@@ -457,12 +461,12 @@ fn check_tolerance(
     }
     let step = 2.0 * t / levels as f64;
     // A detail is a difference of convex combinations, so |d| <= range.
-    if !(t.is_finite() && t > 0.0) || range / step >= 2f64.powi(52) {
+    if !(t.is_finite() && t > 0.0) || range / step >= 2f64.powi(51) {
         return Err(DecomposeError::Conflict {
             path: store.paths.root.clone(),
             msg: format!(
                 "--tolerance {t} is not usable: it must be positive and above {:.3e} for values spanning {range:.3e} over {levels} levels",
-                range * levels as f64 / 2f64.powi(53)
+                range * levels as f64 / 2f64.powi(52)
             ),
         });
     }
@@ -516,6 +520,7 @@ enum ToWriter {
 fn write_levels(
     rx: crossbeam_channel::Receiver<ToWriter>,
     done: crossbeam_channel::Sender<(u32, u64)>,
+    recycle: crossbeam_channel::Sender<Vec<u8>>,
 ) -> Result<(), StoreError> {
     let (sync_tx, sync_rx) = crossbeam_channel::unbounded::<SealedLevel>();
     let syncer = std::thread::spawn(move || -> Result<(), StoreError> {
@@ -533,8 +538,11 @@ fn write_levels(
                 ToWriter::Begin(w) => current = Some(w),
                 ToWriter::Frames(frames) => {
                     let w = current.as_mut().expect("Begin precedes Frames");
-                    for f in &frames {
-                        w.push(f)?;
+                    for f in frames {
+                        w.push(&f)?;
+                        // Hand the buffer back for a later frame; if the pool
+                        // is full it is simply freed.
+                        let _ = recycle.try_send(f.bytes);
                     }
                 }
                 ToWriter::End => {
@@ -568,6 +576,7 @@ fn stream_level(
     shape: LevelShape,
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
+    recycled: &crossbeam_channel::Receiver<Vec<u8>>,
     progress: &dyn Progress,
 ) -> Option<u32> {
     let frame_len = shape.frame_rows as usize * width;
@@ -598,7 +607,16 @@ fn stream_level(
                         });
                     let mut h = crc32fast::Hasher::new();
                     h.update(bytemuck::cast_slice(&out[..]));
-                    (encode_frame(det, width, shape.codec, enc), h)
+                    (
+                        encode_frame_into(
+                            det,
+                            width,
+                            shape.codec,
+                            enc,
+                            recycled.try_recv().unwrap_or_default(),
+                        ),
+                        h,
+                    )
                 },
             )
             .collect();

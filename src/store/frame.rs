@@ -18,8 +18,9 @@ const LOW: usize = 8 - HIGH;
 /// Reusable buffers and compression context, one per worker thread.
 pub struct FrameEncoder {
     planes: Vec<u8>,
+    /// Compressed output before it is appended to the frame.
     low: Vec<u8>,
-    out: Vec<u8>,
+    words: Vec<u64>,
     cctx: zstd::bulk::Compressor<'static>,
 }
 
@@ -32,7 +33,7 @@ impl FrameEncoder {
         FrameEncoder {
             planes: Vec::new(),
             low: Vec::new(),
-            out: Vec::new(),
+            words: Vec::new(),
             cctx: zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context"),
         }
     }
@@ -52,78 +53,91 @@ fn unzigzag(u: u64) -> i64 {
     ((u >> 1) as i64) ^ -((u & 1) as i64)
 }
 
-/// Appends zstd of `src` to `out`.
-fn compress_into(cctx: &mut zstd::bulk::Compressor<'static>, src: &[u8], out: &mut Vec<u8>) {
-    let at = out.len();
-    out.resize(at + zstd::zstd_safe::compress_bound(src.len()), 0);
-    let n = cctx
-        .compress_to_buffer(src, &mut out[at..])
+/// Appends zstd of `src` to `out`, through `tmp` (whose capacity is reused,
+/// so nothing is zeroed or faulted in per frame).
+fn compress_into(
+    cctx: &mut zstd::bulk::Compressor<'static>,
+    src: &[u8],
+    tmp: &mut Vec<u8>,
+    out: &mut Vec<u8>,
+) {
+    tmp.clear();
+    tmp.reserve(zstd::zstd_safe::compress_bound(src.len()));
+    cctx.compress_to_buffer(src, tmp)
         .expect("zstd into compress_bound bytes cannot fail");
-    out.truncate(at + n);
+    out.extend_from_slice(tmp);
 }
 
-/// Encodes `values` (rows × `width`, row-major) into `enc.out`.
-pub fn encode<'e>(
+/// `round(x)` for |x| < 2^51 without a libm call: adding and subtracting
+/// 1.5·2^52 rounds to an integer (ties to even) in the FPU's own rounding.
+fn round_small(x: f64) -> f64 {
+    const MAGIC: f64 = 6755399441055744.0;
+    (x + MAGIC) - MAGIC
+}
+
+/// Encodes `values` (rows × `width`, row-major) as one frame into `out`
+/// (replacing its contents; a recycled buffer keeps its allocation).
+pub fn encode(
     values: &[f64],
     width: usize,
     codec: Codec,
-    enc: &'e mut FrameEncoder,
-) -> &'e [u8] {
+    enc: &mut FrameEncoder,
+    out: &mut Vec<u8>,
+) {
     let rows = values.len() / width;
-    enc.out.clear();
+    let n = values.len();
     match codec {
         Codec::Lossless => {
-            enc.planes.resize(HIGH * values.len(), 0);
+            // Layout: raw low bytes, then zstd(high planes).
+            enc.planes.resize(HIGH * n, 0);
             // Low bytes are written 8 at a time, each write overlapping the
-            // next value's slot; 2 spare bytes absorb the last one.
-            enc.low.resize(LOW * values.len() + HIGH, 0);
-            let (p6, p7) = enc.planes.split_at_mut(values.len());
+            // next value's slot; 2 spare bytes absorb the last one. Resizing
+            // a recycled buffer of about this size zeroes nothing.
+            out.resize(LOW * n + HIGH, 0);
+            let (p6, p7) = enc.planes.split_at_mut(n);
             for r in 0..rows {
                 for c in 0..width {
                     let i = r * width + c;
                     let b = values[i].to_bits();
-                    enc.low[LOW * i..LOW * i + 8].copy_from_slice(&b.to_le_bytes());
+                    out[LOW * i..LOW * i + 8].copy_from_slice(&b.to_le_bytes());
                     p6[c * rows + r] = (b >> 48) as u8;
                     p7[c * rows + r] = (b >> 56) as u8;
                 }
             }
-            // Layout: u32 high length, zstd(high planes), raw low bytes.
-            enc.out.extend_from_slice(&[0; 4]);
-            compress_into(&mut enc.cctx, &enc.planes, &mut enc.out);
-            let high_len = (enc.out.len() - 4) as u32;
-            enc.out[..4].copy_from_slice(&high_len.to_le_bytes());
-            enc.out.extend_from_slice(&enc.low[..LOW * values.len()]);
+            out.truncate(LOW * n);
+            compress_into(&mut enc.cctx, &enc.planes, &mut enc.low, out);
         }
         Codec::Quantized { step } => {
             let inv = 1.0 / step;
-            // decompose checks that |value / step| < 2^52, so the cast is exact.
+            // decompose checks that |value / step| < 2^51, so rounding and
+            // the cast are exact. Words are laid out component-major so the
+            // plane loops below are straight.
             let mut max = 0u64;
-            let words: Vec<u64> = values
-                .iter()
-                .map(|v| {
-                    let w = zigzag((v * inv).round() as i64);
-                    max |= w;
-                    w
-                })
-                .collect();
-            let nbytes = (64 - max.leading_zeros() as usize).div_ceil(8);
-            enc.planes.resize(nbytes * values.len(), 0);
+            enc.words.resize(n, 0);
             for c in 0..width {
+                let dst = &mut enc.words[c * rows..(c + 1) * rows];
+                for (w, v) in dst.iter_mut().zip(values[c..].iter().step_by(width)) {
+                    *w = zigzag(round_small(v * inv) as i64);
+                    max |= *w;
+                }
+            }
+            let nbytes = (64 - max.leading_zeros() as usize).div_ceil(8);
+            enc.planes.resize(nbytes * n, 0);
+            for c in 0..width {
+                let words = &enc.words[c * rows..(c + 1) * rows];
                 for b in 0..nbytes {
                     let plane =
                         &mut enc.planes[(c * nbytes + b) * rows..(c * nbytes + b + 1) * rows];
-                    for (d, w) in plane.iter_mut().zip(words[c..].iter().step_by(width)) {
+                    for (d, w) in plane.iter_mut().zip(words) {
                         *d = (w >> (8 * b)) as u8;
                     }
                 }
             }
-            enc.out.push(nbytes as u8);
-            let planes = std::mem::take(&mut enc.planes);
-            compress_into(&mut enc.cctx, &planes, &mut enc.out);
-            enc.planes = planes;
+            out.clear();
+            out.push(nbytes as u8);
+            compress_into(&mut enc.cctx, &enc.planes, &mut enc.low, out);
         }
     }
-    &enc.out
 }
 
 /// Decodes one frame's bytes into `out` (rows × `width`). Errors say what
@@ -149,21 +163,14 @@ pub fn decode(
     };
     match codec {
         Codec::Lossless => {
-            let high_len = bytes
-                .get(..4)
-                .map(|b| u32::from_le_bytes(b.try_into().expect("4")) as usize)
-                .ok_or("frame shorter than its 4-byte prefix")?;
-            let low = bytes
-                .get(4 + high_len..)
-                .ok_or_else(|| format!("high part of {high_len} bytes runs past the frame"))?;
-            if low.len() != LOW * n {
-                return Err(format!(
-                    "low part is {} bytes, expected {}",
-                    low.len(),
+            let (low, high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
+                format!(
+                    "frame of {} bytes is shorter than its {} raw bytes",
+                    bytes.len(),
                     LOW * n
-                ));
-            }
-            decompress(&bytes[4..4 + high_len], HIGH * n, scratch)?;
+                )
+            })?;
+            decompress(high, HIGH * n, scratch)?;
             let (p6, p7) = scratch.split_at(n);
             for r in 0..rows {
                 for c in 0..width {
@@ -217,7 +224,8 @@ mod tests {
                 )
                 .collect();
             let mut enc = FrameEncoder::new();
-            let bytes = encode(&values, width, Codec::Lossless, &mut enc).to_vec();
+            let mut bytes = Vec::new();
+            encode(&values, width, Codec::Lossless, &mut enc, &mut bytes);
             let mut out = vec![0.0; values.len()];
             decode(&bytes, width, Codec::Lossless, &mut Vec::new(), &mut out).unwrap();
             assert!(
@@ -250,7 +258,8 @@ mod tests {
             .map(|i| ((i as f64) * 0.731).sin() * 3e-4)
             .collect();
         let mut enc = FrameEncoder::new();
-        let bytes = encode(&values, 3, codec, &mut enc).to_vec();
+        let mut bytes = Vec::new();
+        encode(&values, 3, codec, &mut enc, &mut bytes);
         assert_eq!(bytes[0], 2, "|q| < 3000·2 fits two bytes");
         let mut out = vec![0.0; values.len()];
         decode(&bytes, 3, codec, &mut Vec::new(), &mut out).unwrap();
@@ -261,7 +270,8 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst <= 0.5 * step * (1.0 + 1e-9), "{worst:e}");
         let zeros = vec![0.0; 300];
-        let bytes = encode(&zeros, 1, codec, &mut enc).to_vec();
+        let mut bytes = vec![7u8; 50];
+        encode(&zeros, 1, codec, &mut enc, &mut bytes);
         assert_eq!(bytes[0], 0);
         let mut out = vec![1.0; 300];
         decode(&bytes, 1, codec, &mut Vec::new(), &mut out).unwrap();

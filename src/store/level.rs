@@ -97,7 +97,18 @@ pub fn encode_frame(
     codec: Codec,
     enc: &mut FrameEncoder,
 ) -> EncodedFrame {
-    let bytes = super::frame::encode(values, width, codec, enc).to_vec();
+    encode_frame_into(values, width, codec, enc, Vec::new())
+}
+
+/// [`encode_frame`] into a recycled buffer, whose allocation is reused.
+pub fn encode_frame_into(
+    values: &[f64],
+    width: usize,
+    codec: Codec,
+    enc: &mut FrameEncoder,
+    mut bytes: Vec<u8>,
+) -> EncodedFrame {
+    super::frame::encode(values, width, codec, enc, &mut bytes);
     let crc = crc32fast::hash(&bytes);
     EncodedFrame { bytes, crc }
 }
