@@ -167,8 +167,15 @@ pub fn bands(
     let s2i = store.store_to_input();
     let form_g = form.data();
     let mut totals = vec![Moments::default(); bands.len()];
+    for lf in &levels {
+        lf.prefetch(0..window);
+    }
     for w0 in (0..frames).step_by(window) {
         let w1 = (w0 + window).min(frames);
+        // The next window's frames are read from disk while this one computes.
+        for lf in &levels {
+            lf.prefetch(w1..w1 + window);
+        }
         let results: Vec<Result<FrameOut, StoreError>> = pool.install(|| {
             (w0..w1)
                 .into_par_iter()

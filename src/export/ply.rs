@@ -19,7 +19,7 @@
 //! ```
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Seek, Write};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -280,21 +280,32 @@ fn header(
     Ok(h)
 }
 
-/// Writes the header, `vertex_bytes` zeros and the faces, sequentially.
+/// Writes the header, reserves `vertex_bytes` for the vertex table (reading
+/// as zeros) and writes the faces after it.
 fn write_body(
     file: &File,
     header: &str,
     vertex_bytes: usize,
     faces: FaceView<'_>,
 ) -> std::io::Result<()> {
-    static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
     let mut w = BufWriter::with_capacity(1 << 20, file);
     w.write_all(header.as_bytes())?;
-    let mut left = vertex_bytes;
-    while left > 0 {
-        let n = left.min(ZEROS.len());
-        w.write_all(&ZEROS[..n])?;
-        left -= n;
+    // Reserving the blocks (instead of leaving a hole) means a full disk is
+    // an error here, not a SIGBUS when a mapped page is first written; where
+    // the file system cannot reserve, zeros are written instead.
+    w.flush()?;
+    if reserve(file, header.len() as u64, vertex_bytes as u64).is_ok() {
+        w.seek(std::io::SeekFrom::Start(
+            (header.len() + vertex_bytes) as u64,
+        ))?;
+    } else {
+        static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
+        let mut left = vertex_bytes;
+        while left > 0 {
+            let n = left.min(ZEROS.len());
+            w.write_all(&ZEROS[..n])?;
+            left -= n;
+        }
     }
     let mut rec = Vec::with_capacity(1 + 4 * u8::MAX as usize);
     for f in 0..faces.len() {
@@ -307,6 +318,31 @@ fn write_body(
         w.write_all(&rec)?;
     }
     w.flush()
+}
+
+/// Allocates disk blocks for `len` bytes at `offset` without writing them.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+fn reserve(file: &File, offset: u64, len: u64) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    if len == 0 {
+        return Ok(());
+    }
+    // SAFETY: posix_fallocate only reads its integer arguments; the fd is
+    // open for writing and owned by `file` for the duration of the call.
+    let rc = unsafe {
+        libc::posix_fallocate(file.as_raw_fd(), offset as libc::off_t, len as libc::off_t)
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::from_raw_os_error(rc))
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn reserve(_file: &File, _offset: u64, _len: u64) -> std::io::Result<()> {
+    Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
 }
 
 #[cfg(test)]

@@ -172,14 +172,22 @@ pub fn decode(
             })?;
             decompress(high, HIGH * n, scratch)?;
             let (p6, p7) = scratch.split_at(n);
+            const MASK: u64 = (1 << (8 * LOW)) - 1;
             for r in 0..rows {
                 for c in 0..width {
                     let i = r * width + c;
-                    let mut b = [0u8; 8];
-                    b[..LOW].copy_from_slice(&low[LOW * i..LOW * i + LOW]);
-                    b[6] = p6[c * rows + r];
-                    b[7] = p7[c * rows + r];
-                    out[i] = f64::from_bits(u64::from_le_bytes(b));
+                    // An 8-byte load reaching into the next value's slot,
+                    // masked; the last value has no slot after it.
+                    let lo = match low.get(LOW * i..LOW * i + 8) {
+                        Some(b) => u64::from_le_bytes(b.try_into().expect("8")) & MASK,
+                        None => {
+                            let mut b = [0u8; 8];
+                            b[..LOW].copy_from_slice(&low[LOW * i..LOW * i + LOW]);
+                            u64::from_le_bytes(b)
+                        }
+                    };
+                    let hi = (p6[c * rows + r] as u64) << 48 | (p7[c * rows + r] as u64) << 56;
+                    out[i] = f64::from_bits(lo | hi);
                 }
             }
         }

@@ -316,6 +316,18 @@ impl LevelFile {
         self.map.path()
     }
 
+    /// Starts reading frames `frames` from disk in the background.
+    pub fn prefetch(&self, frames: std::ops::Range<usize>) {
+        let frames = frames.start.min(self.index.len())..frames.end.min(self.index.len());
+        if frames.is_empty() {
+            return;
+        }
+        let (first, _, _) = self.index[frames.start];
+        let (last, len, _) = self.index[frames.end - 1];
+        self.map
+            .prefetch(first as usize, (last + len as u64 - first) as usize);
+    }
+
     pub fn file_len(&self) -> u64 {
         self.map.bytes().len() as u64
     }

@@ -75,6 +75,18 @@ impl MappedFile {
         let _ = self.map.advise(memmap2::Advice::Sequential);
     }
 
+    /// Asks the kernel to start reading `len` bytes at `offset` now, so a
+    /// later access does not wait for the disk.
+    pub fn prefetch(&self, offset: usize, len: usize) {
+        #[cfg(unix)]
+        if offset < self.map.len() {
+            let len = len.min(self.map.len() - offset);
+            let _ = self
+                .map
+                .advise_range(memmap2::Advice::WillNeed, offset, len);
+        }
+    }
+
     /// `count` values of `T` at byte `offset`, checked against the file size.
     pub fn section<T: bytemuck::Pod>(
         &self,
