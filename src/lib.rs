@@ -3,6 +3,7 @@
 
 pub mod bands;
 pub mod export;
+pub mod geometry;
 pub mod import;
 pub mod info;
 pub mod mesh;

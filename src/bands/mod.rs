@@ -13,6 +13,7 @@ pub use params::{ArealParams, Moments};
 pub use spec::{Band, SpecError, default_bands, parse_band, resolve_bands};
 
 use crate::export::{ExportError, PlyOut};
+use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::{Field, HEADER_LEN, MappedMut, Store, StoreError, ValuesFile, write_atomic};
@@ -318,64 +319,33 @@ fn band_frame(
     Ok(FrameOut { rows, moments })
 }
 
-/// Unit area-weighted vertex normals and vertex areas (a third of the
-/// incident triangle areas) of the form surface, in a scratch file mapped in
-/// the output directory so that memory does not grow with the mesh.
-struct FormGeometry {
-    map: MappedMut,
-    n: usize,
+/// The form's normals and areas: `levels/form.mb` written by decompose, or,
+/// if it is missing or stale, computed into a scratch map in the output
+/// directory (unlinked at once, so nothing is left behind).
+enum FormGeometry {
+    Stored(ValuesFile),
+    Scratch(MappedMut, usize),
 }
 
 impl FormGeometry {
     fn build(store: &Store, approx: &ValuesFile, out: &Path) -> Result<FormGeometry, StoreError> {
+        if let Some(f) = geometry::open_form_geometry(store, approx.level) {
+            return Ok(FormGeometry::Stored(f));
+        }
         let n = store.vertex_count();
         let path = out.join(format!(".form-geometry.tmp-{}", std::process::id()));
         let mut map = MappedMut::create(&path, HEADER_LEN + 32 * n)?;
-        // Unlinked at once: the map keeps the pages, nothing is left behind
-        // if the process dies.
         let _ = std::fs::remove_file(&path);
-        let surface: &[f64] = match store.manifest.field {
-            Field::Xyz => approx.values(),
-            Field::Scalar(_) => store.positions(),
-        };
-        let i2s = store.input_to_store();
-        let g = map.f64s_mut(HEADER_LEN, 4 * n);
-        g.iter_mut().for_each(|x| *x = 0.0);
-        let p = |v: u32| -> [f64; 3] {
-            let s = i2s[v as usize] as usize;
-            [surface[3 * s], surface[3 * s + 1], surface[3 * s + 2]]
-        };
-        store.faces().for_each_triangle(|_, [a, b, c]| {
-            let (pa, pb, pc) = (p(a), p(b), p(c));
-            let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
-            let v = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
-            let cr = [
-                u[1] * v[2] - u[2] * v[1],
-                u[2] * v[0] - u[0] * v[2],
-                u[0] * v[1] - u[1] * v[0],
-            ];
-            let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
-            for vtx in [a, b, c] {
-                let s = i2s[vtx as usize] as usize;
-                for k in 0..3 {
-                    g[4 * s + k] += cr[k];
-                }
-                g[4 * s + 3] += area / 3.0;
-            }
-        });
-        for row in g.chunks_exact_mut(4) {
-            let len = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
-            if len > 0.0 {
-                row[0] /= len;
-                row[1] /= len;
-                row[2] /= len;
-            }
-        }
-        Ok(FormGeometry { map, n })
+        let surface = geometry::form_surface(store, approx.values());
+        geometry::vertex_normals_and_areas(store, surface, map.f64s_mut(HEADER_LEN, 4 * n));
+        Ok(FormGeometry::Scratch(map, n))
     }
 
     /// Rows of (nx, ny, nz, area), store order.
     fn data(&self) -> &[f64] {
-        self.map.f64s(HEADER_LEN, 4 * self.n)
+        match self {
+            FormGeometry::Stored(f) => f.values(),
+            FormGeometry::Scratch(map, n) => map.f64s(HEADER_LEN, 4 * n),
+        }
     }
 }

@@ -196,6 +196,12 @@ fn run(
     };
     if approx_level == cfg.levels {
         report.levels = approx_level;
+        // A run killed after approx.mb but before form.mb left it stale.
+        if let Some(a) = &approx
+            && crate::geometry::open_form_geometry(store, approx_level).is_none()
+        {
+            crate::geometry::write_form_geometry(store, a.values(), approx_level)?;
+        }
         return Ok(report);
     }
     if approx_level > cfg.levels {
@@ -376,12 +382,12 @@ fn run(
     // The last approximation becomes approx.mb: header first, then sync, then
     // rename, so approx.mb is always a complete, durable level.
     let last = cur.expect("at least one level ran or was replayed");
-    let header = Header::new(
-        MAGIC_VALUES,
-        0,
-        [n as u64, width as u64, cfg.levels as u64, 0, 0],
-    );
-    bufs[last].bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
+    // The form's normals and areas, once per decomposition rather than per
+    // `bands` run; written before approx.mb so that a finished store always
+    // has them (a kill in between is repaired by the next decompose).
+    crate::geometry::write_form_geometry(store, bufs[last].f64s(HEADER_LEN, data_len), cfg.levels)?;
+    // The buffer keeps its work header (level, checksum), which also reads as
+    // a values file of that level: sync it, then rename it to approx.mb.
     bufs[last].sync()?;
     let [b0, b1] = bufs;
     drop((b0, b1));

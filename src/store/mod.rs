@@ -270,6 +270,10 @@ impl StorePaths {
     pub fn approx(&self) -> PathBuf {
         self.levels().join("approx.mb")
     }
+    /// Normals and vertex areas of the form surface (`levels/form.mb`).
+    pub fn form(&self) -> PathBuf {
+        self.levels().join("form.mb")
+    }
     pub fn work(&self, which: usize) -> PathBuf {
         self.levels().join(format!("work-{which}.mb"))
     }
