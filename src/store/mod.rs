@@ -103,6 +103,9 @@ pub enum VertexOrder {
     /// The input's order.
     #[default]
     Input,
+    /// Along a 3-D Hilbert curve over the quantised positions (ties by input
+    /// number), for locality of the CSR gather.
+    Hilbert,
 }
 
 /// What import found in the mesh (reported by `info`).
@@ -644,5 +647,677 @@ fn collect_sizes(root: &Path, dir: &Path, out: &mut Vec<(String, u64)>) {
                 .into_owned();
             out.push((name, md.len()));
         }
+    }
+}
+
+// ---- Streaming writers: import of meshes larger than memory -----------------
+//
+// Each writes exactly the bytes of the in-memory writer above (`write_csr`,
+// `write_faces`, `write_sections`), without holding the arrays: front to back
+// through a buffer, or through a map of the file at its final size.
+
+/// A path removed on drop unless kept.
+struct TempPath {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl TempPath {
+    fn new(path: PathBuf) -> TempPath {
+        TempPath { path, keep: false }
+    }
+}
+
+impl Drop for TempPath {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+/// The temporary name of `dest` (beside it), with a suffix.
+fn temp_name(dest: &Path, what: &str) -> PathBuf {
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    dest.with_file_name(format!(".{name}.{what}-{}", std::process::id()))
+}
+
+fn create_rw(path: &Path) -> Result<std::fs::File, StoreError> {
+    std::fs::File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(path)
+        .map_err(|e| StoreError::io(path, e))
+}
+
+const WRITE_BUF: usize = 1 << 20;
+const ZEROS: [u8; 64] = [0; 64];
+
+/// Writes a store file whose section lengths (bytes) are known up front,
+/// front to back: the bytes of [`write_sections`] without holding them.
+pub struct SectionWriter {
+    file: AtomicFile,
+    w: std::io::BufWriter<std::fs::File>,
+    offsets: Vec<usize>,
+    lengths: Vec<usize>,
+    section: usize,
+    at: usize,
+}
+
+impl SectionWriter {
+    pub fn create(
+        dest: &Path,
+        header: Header,
+        lengths: &[usize],
+    ) -> Result<SectionWriter, StoreError> {
+        use std::io::Write;
+        let file = AtomicFile::create(dest)?;
+        let tmp = file.tmp_path().to_path_buf();
+        let clone = file.file.try_clone().map_err(|e| StoreError::io(&tmp, e))?;
+        let mut w = std::io::BufWriter::with_capacity(WRITE_BUF, clone);
+        w.write_all(&header.encode())
+            .map_err(|e| StoreError::io(&tmp, e))?;
+        let (offsets, _) = section_offsets(lengths);
+        Ok(SectionWriter {
+            file,
+            w,
+            offsets,
+            lengths: lengths.to_vec(),
+            section: 0,
+            at: HEADER_LEN,
+        })
+    }
+
+    fn io(&self, e: std::io::Error) -> StoreError {
+        StoreError::io(self.file.tmp_path(), e)
+    }
+
+    /// Zero bytes up to the start of section `s`.
+    fn pad_to(&mut self, s: usize) -> Result<(), StoreError> {
+        use std::io::Write;
+        while self.at < self.offsets[s] {
+            let k = (self.offsets[s] - self.at).min(ZEROS.len());
+            self.w.write_all(&ZEROS[..k]).map_err(|e| self.io(e))?;
+            self.at += k;
+        }
+        Ok(())
+    }
+
+    /// Appends to the sections in order, moving to the next one when the
+    /// current one is full.
+    pub fn write(&mut self, mut bytes: &[u8]) -> Result<(), StoreError> {
+        use std::io::Write;
+        while !bytes.is_empty() {
+            let Some(&end) = self.lengths.get(self.section) else {
+                let msg = "internal error: more bytes than the sections hold";
+                return Err(StoreError::corrupt(self.file.tmp_path(), msg));
+            };
+            let end = self.offsets[self.section] + end;
+            self.pad_to(self.section)?;
+            let room = end - self.at;
+            if room == 0 {
+                self.section += 1;
+                continue;
+            }
+            let k = room.min(bytes.len());
+            self.w.write_all(&bytes[..k]).map_err(|e| self.io(e))?;
+            self.at += k;
+            bytes = &bytes[k..];
+        }
+        Ok(())
+    }
+
+    pub fn write_pod<T: bytemuck::Pod>(&mut self, values: &[T]) -> Result<(), StoreError> {
+        self.write(bytemuck::cast_slice(values))
+    }
+
+    /// Checks every section is complete, syncs and renames into place.
+    pub fn commit(mut self) -> Result<(), StoreError> {
+        use std::io::Write;
+        for s in self.section..self.lengths.len() {
+            self.pad_to(s)?;
+            if self.at != self.offsets[s] + self.lengths[s] {
+                let msg = format!("internal error: section {s} incomplete");
+                return Err(StoreError::corrupt(self.file.tmp_path(), msg));
+            }
+        }
+        self.w.flush().map_err(|e| self.io(e))?;
+        drop(self.w);
+        self.file.commit()
+    }
+}
+
+/// Writes `values.mb`-style files (`MBVALS`) of `rows` × `width` front to back.
+pub fn values_writer(
+    path: &Path,
+    rows: usize,
+    width: usize,
+    level: u32,
+) -> Result<SectionWriter, StoreError> {
+    let h = Header::new(
+        MAGIC_VALUES,
+        0,
+        [rows as u64, width as u64, level as u64, 0, 0],
+    );
+    SectionWriter::create(path, h, &[8 * rows * width])
+}
+
+/// A store file created at its final size and mapped for writing in any
+/// order (scatters such as vertex areas and the inverse permutation);
+/// synced and renamed into place by [`MappedSections::commit`].
+pub struct MappedSections {
+    map: MappedMut,
+    tmp: TempPath,
+    dest: PathBuf,
+    offsets: Vec<usize>,
+    lengths: Vec<usize>,
+}
+
+impl MappedSections {
+    pub fn create(
+        dest: &Path,
+        header: Header,
+        lengths: &[usize],
+    ) -> Result<MappedSections, StoreError> {
+        let (offsets, end) = section_offsets(lengths);
+        let tmp = TempPath::new(temp_name(dest, "tmp"));
+        let _ = std::fs::remove_file(&tmp.path);
+        let mut map = MappedMut::create(&tmp.path, end)?;
+        map.bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
+        Ok(MappedSections {
+            map,
+            tmp,
+            dest: dest.to_path_buf(),
+            offsets,
+            lengths: lengths.to_vec(),
+        })
+    }
+
+    /// Every section as a mutable slice of `T` (all sections of one type).
+    pub fn sections_mut<T: bytemuck::Pod>(&mut self) -> Vec<&mut [T]> {
+        let mut rest: &mut [u8] = &mut self.map.bytes_mut()[HEADER_LEN..];
+        let mut at = HEADER_LEN;
+        let mut out = Vec::with_capacity(self.offsets.len());
+        for (&off, &len) in self.offsets.iter().zip(&self.lengths) {
+            let (_, tail) = std::mem::take(&mut rest).split_at_mut(off - at);
+            let (section, tail) = tail.split_at_mut(len);
+            out.push(bytemuck::cast_slice_mut(section));
+            rest = tail;
+            at = off + len;
+        }
+        out
+    }
+
+    pub fn commit(mut self) -> Result<(), StoreError> {
+        self.map.sync()?;
+        drop(self.map);
+        std::fs::rename(&self.tmp.path, &self.dest).map_err(|e| StoreError::io(&self.dest, e))?;
+        self.tmp.keep = true;
+        sync_dir(&self.dest);
+        Ok(())
+    }
+}
+
+/// `geom.mb` mapped for writing: sections `vertex_area`, `cot_row_sum`.
+pub fn geom_mapped(path: &Path, n: usize) -> Result<MappedSections, StoreError> {
+    let h = Header::new(MAGIC_GEOM, 0, [n as u64, 0, 0, 0, 0]);
+    MappedSections::create(path, h, &[8 * n, 8 * n])
+}
+
+/// `order.mb` mapped for writing: sections `store_to_input`, `input_to_store`.
+pub fn order_mapped(path: &Path, n: usize) -> Result<MappedSections, StoreError> {
+    let h = Header::new(MAGIC_ORDER, 0, [n as u64, 0, 0, 0, 0]);
+    MappedSections::create(path, h, &[4 * n, 4 * n])
+}
+
+/// A finished store file opened read-only, its sections located by their
+/// lengths (checked against the file size).
+pub struct SectionsFile {
+    map: MappedFile,
+    offsets: Vec<usize>,
+    lengths: Vec<usize>,
+}
+
+impl SectionsFile {
+    pub fn open(
+        path: &Path,
+        magic: [u8; 8],
+        lengths: &[usize],
+    ) -> Result<SectionsFile, StoreError> {
+        let map = MappedFile::open(path)?;
+        map.header(magic)?;
+        let (offsets, end) = section_offsets(lengths);
+        if map.bytes().len() < end {
+            return Err(StoreError::corrupt(
+                path,
+                format!(
+                    "file is {} bytes, its sections need {end}",
+                    map.bytes().len()
+                ),
+            ));
+        }
+        Ok(SectionsFile {
+            map,
+            offsets,
+            lengths: lengths.to_vec(),
+        })
+    }
+
+    pub fn section<T: bytemuck::Pod>(&self, i: usize) -> &[T] {
+        let size = std::mem::size_of::<T>();
+        self.map
+            .section(self.offsets[i], self.lengths[i] / size)
+            .expect("checked on open")
+    }
+
+    pub fn advise_sequential(&self) {
+        self.map.advise_sequential();
+    }
+}
+
+/// `order.mb` opened while a store is being built.
+pub fn open_order(path: &Path, n: usize) -> Result<SectionsFile, StoreError> {
+    SectionsFile::open(path, MAGIC_ORDER, &[4 * n, 4 * n])
+}
+
+/// `faces.mb` opened while a store is being built (or any time).
+pub struct FacesFile {
+    file: SectionsFile,
+    triangles: bool,
+}
+
+impl FacesFile {
+    pub fn open(path: &Path) -> Result<FacesFile, StoreError> {
+        let map = MappedFile::open(path)?;
+        let h = map.header(MAGIC_FACES)?;
+        let (faces, corners) = (h.params[0] as usize, h.params[1] as usize);
+        let triangles = h.flags == 1;
+        let lengths = if triangles {
+            vec![4 * corners]
+        } else {
+            vec![8 * (faces + 1), 4 * corners]
+        };
+        drop(map);
+        Ok(FacesFile {
+            file: SectionsFile::open(path, MAGIC_FACES, &lengths)?,
+            triangles,
+        })
+    }
+
+    pub fn view(&self) -> FaceView<'_> {
+        if self.triangles {
+            FaceView::Triangles(self.file.section(0))
+        } else {
+            FaceView::Polygons {
+                offsets: self.file.section(0),
+                indices: self.file.section(1),
+            }
+        }
+    }
+
+    pub fn advise_sequential(&self) {
+        self.file.advise_sequential();
+    }
+}
+
+/// Writes `faces.mb` face by face, front to back: the bytes of
+/// [`write_faces`] of the same faces. Corners go straight to their place in
+/// the file; face offsets (kept only once a face is not a triangle) go to a
+/// side file in `scratch`, and a polygon file is assembled at the end.
+pub struct FacesWriter {
+    dest: PathBuf,
+    tmp: TempPath,
+    corners: std::io::BufWriter<std::fs::File>,
+    offsets: Option<(TempPath, std::io::BufWriter<std::fs::File>)>,
+    scratch: PathBuf,
+    faces: u64,
+    corner_count: u64,
+}
+
+impl FacesWriter {
+    pub fn create(dest: &Path, scratch: &Path) -> Result<FacesWriter, StoreError> {
+        use std::io::{Seek, SeekFrom};
+        let tmp = TempPath::new(temp_name(dest, "tmp"));
+        let mut file = create_rw(&tmp.path)?;
+        file.seek(SeekFrom::Start(HEADER_LEN as u64))
+            .map_err(|e| StoreError::io(&tmp.path, e))?;
+        Ok(FacesWriter {
+            dest: dest.to_path_buf(),
+            corners: std::io::BufWriter::with_capacity(WRITE_BUF, file),
+            tmp,
+            offsets: None,
+            scratch: scratch.to_path_buf(),
+            faces: 0,
+            corner_count: 0,
+        })
+    }
+
+    pub fn face_count(&self) -> u64 {
+        self.faces
+    }
+
+    pub fn corner_count(&self) -> u64 {
+        self.corner_count
+    }
+
+    /// Appends faces: face `k` has corners `indices[offsets[k]..offsets[k + 1]]`.
+    pub fn push(&mut self, offsets: &[u64], indices: &[u32]) -> Result<(), StoreError> {
+        use std::io::Write;
+        let io = |p: &Path, e| StoreError::io(p, e);
+        if self.offsets.is_none() && offsets.windows(2).any(|w| w[1] - w[0] != 3) {
+            // The first polygon: offsets from here on, the triangles' so far.
+            let side = TempPath::new(
+                self.scratch
+                    .join(format!("face-offsets-{}", std::process::id())),
+            );
+            let file = create_rw(&side.path)?;
+            let mut w = std::io::BufWriter::with_capacity(WRITE_BUF, file);
+            for f in 0..=self.faces {
+                w.write_all(&(3 * f).to_le_bytes())
+                    .map_err(|e| io(&side.path, e))?;
+            }
+            self.offsets = Some((side, w));
+        }
+        if let Some((side, w)) = &mut self.offsets {
+            for o in &offsets[1..] {
+                w.write_all(&(self.corner_count + o).to_le_bytes())
+                    .map_err(|e| io(&side.path, e))?;
+            }
+        }
+        self.corners
+            .write_all(bytemuck::cast_slice(indices))
+            .map_err(|e| io(&self.tmp.path, e))?;
+        self.faces += (offsets.len() - 1) as u64;
+        self.corner_count += indices.len() as u64;
+        Ok(())
+    }
+
+    /// Writes the header (and for polygons assembles the file), syncs and
+    /// renames into place.
+    pub fn commit(self) -> Result<(), StoreError> {
+        use std::io::{Seek, SeekFrom, Write};
+        let FacesWriter {
+            dest,
+            tmp,
+            corners,
+            offsets,
+            faces,
+            corner_count,
+            ..
+        } = self;
+        let io = |p: &Path, e| StoreError::io(p, e);
+        let mut file = corners
+            .into_inner()
+            .map_err(|e| io(&tmp.path, e.into_error()))?;
+        let flags = if offsets.is_none() { 1 } else { 0 };
+        let header = Header::new(MAGIC_FACES, flags, [faces, corner_count, 0, 0, 0]);
+        let mut done = match offsets {
+            None => {
+                file.seek(SeekFrom::Start(0))
+                    .map_err(|e| io(&tmp.path, e))?;
+                file.write_all(&header.encode())
+                    .map_err(|e| io(&tmp.path, e))?;
+                file.sync_data().map_err(|e| io(&tmp.path, e))?;
+                tmp
+            }
+            Some((side, w)) => {
+                let mut side_file = w.into_inner().map_err(|e| io(&side.path, e.into_error()))?;
+                let poly = TempPath::new(temp_name(&dest, "poly"));
+                let mut out = create_rw(&poly.path)?;
+                let (off, _) =
+                    section_offsets(&[8 * (faces as usize + 1), 4 * corner_count as usize]);
+                out.write_all(&header.encode())
+                    .map_err(|e| io(&poly.path, e))?;
+                side_file
+                    .seek(SeekFrom::Start(0))
+                    .map_err(|e| io(&side.path, e))?;
+                std::io::copy(&mut side_file, &mut out).map_err(|e| io(&poly.path, e))?;
+                let at = HEADER_LEN + 8 * (faces as usize + 1);
+                out.write_all(&vec![0u8; off[1] - at])
+                    .map_err(|e| io(&poly.path, e))?;
+                file.seek(SeekFrom::Start(HEADER_LEN as u64))
+                    .map_err(|e| io(&tmp.path, e))?;
+                std::io::copy(&mut file, &mut out).map_err(|e| io(&poly.path, e))?;
+                out.sync_data().map_err(|e| io(&poly.path, e))?;
+                drop((side, tmp));
+                poly
+            }
+        };
+        std::fs::rename(&done.path, &dest).map_err(|e| io(&dest, e))?;
+        done.keep = true;
+        sync_dir(&dest);
+        Ok(())
+    }
+}
+
+/// Writes `csr.mb` row by row: `row_ptr` goes straight to its place in the
+/// file, columns and weights to side files in a scratch directory, copied
+/// behind it (in the kernel) once the number of nonzeros is known.
+pub struct CsrWriter {
+    file: AtomicFile,
+    row_ptr: std::io::BufWriter<std::fs::File>,
+    cols: (TempPath, std::io::BufWriter<std::fs::File>),
+    weights: (TempPath, std::io::BufWriter<std::fs::File>),
+    rows: usize,
+    rows_done: usize,
+    nnz: u64,
+}
+
+impl CsrWriter {
+    pub fn create(dest: &Path, rows: usize, scratch: &Path) -> Result<CsrWriter, StoreError> {
+        use std::io::{Seek, SeekFrom, Write};
+        let file = AtomicFile::create(dest)?;
+        let tmp = file.tmp_path().to_path_buf();
+        let mut clone = file.file.try_clone().map_err(|e| StoreError::io(&tmp, e))?;
+        clone
+            .seek(SeekFrom::Start(HEADER_LEN as u64))
+            .map_err(|e| StoreError::io(&tmp, e))?;
+        let mut row_ptr = std::io::BufWriter::with_capacity(WRITE_BUF, clone);
+        row_ptr
+            .write_all(&0u64.to_le_bytes())
+            .map_err(|e| StoreError::io(&tmp, e))?;
+        let side = |name: &str| -> Result<_, StoreError> {
+            let t = TempPath::new(scratch.join(format!("csr-{name}-{}", std::process::id())));
+            let f = create_rw(&t.path)?;
+            Ok((t, std::io::BufWriter::with_capacity(WRITE_BUF, f)))
+        };
+        Ok(CsrWriter {
+            file,
+            row_ptr,
+            cols: side("cols")?,
+            weights: side("weights")?,
+            rows,
+            rows_done: 0,
+            nnz: 0,
+        })
+    }
+
+    /// Appends the next row.
+    pub fn push_row(&mut self, cols: &[u32], weights: &[f64]) -> Result<(), StoreError> {
+        use std::io::Write;
+        debug_assert_eq!(cols.len(), weights.len());
+        self.cols
+            .1
+            .write_all(bytemuck::cast_slice(cols))
+            .map_err(|e| StoreError::io(&self.cols.0.path, e))?;
+        self.weights
+            .1
+            .write_all(bytemuck::cast_slice(weights))
+            .map_err(|e| StoreError::io(&self.weights.0.path, e))?;
+        self.nnz += cols.len() as u64;
+        self.rows_done += 1;
+        self.row_ptr
+            .write_all(&self.nnz.to_le_bytes())
+            .map_err(|e| StoreError::io(self.file.tmp_path(), e))?;
+        Ok(())
+    }
+
+    pub fn nonzeros(&self) -> u64 {
+        self.nnz
+    }
+
+    /// Assembles the file, syncs and renames it into place; returns nnz.
+    pub fn commit(self) -> Result<u64, StoreError> {
+        use std::io::{Seek, SeekFrom, Write};
+        let CsrWriter {
+            file,
+            row_ptr,
+            cols,
+            weights,
+            rows,
+            rows_done,
+            nnz,
+        } = self;
+        let tmp = file.tmp_path().to_path_buf();
+        let io = |p: &Path, e| StoreError::io(p, e);
+        if rows_done != rows {
+            let msg = format!("internal error: {rows_done} of {rows} rows written");
+            return Err(StoreError::corrupt(&tmp, msg));
+        }
+        let mut out = row_ptr.into_inner().map_err(|e| io(&tmp, e.into_error()))?;
+        let n = nnz as usize;
+        let (off, _) = section_offsets(&[8 * (rows + 1), 4 * n, 8 * n]);
+        let mut at = HEADER_LEN + 8 * (rows + 1);
+        for ((side, w), (k, size)) in [cols, weights].into_iter().zip([(1, 4), (2, 8)]) {
+            let mut f = w.into_inner().map_err(|e| io(&side.path, e.into_error()))?;
+            out.write_all(&vec![0u8; off[k] - at])
+                .map_err(|e| io(&tmp, e))?;
+            f.seek(SeekFrom::Start(0)).map_err(|e| io(&side.path, e))?;
+            let copied = std::io::copy(&mut f, &mut out).map_err(|e| io(&tmp, e))?;
+            if copied != (size * n) as u64 {
+                let msg = format!("internal error: side file of {copied} bytes");
+                return Err(StoreError::corrupt(&side.path, msg));
+            }
+            at = off[k] + size * n;
+        }
+        let h = Header::new(MAGIC_CSR, 0, [rows as u64, nnz, 0, 0, 0]);
+        out.seek(SeekFrom::Start(0)).map_err(|e| io(&tmp, e))?;
+        out.write_all(&h.encode()).map_err(|e| io(&tmp, e))?;
+        drop(out);
+        file.commit()?;
+        Ok(nnz)
+    }
+}
+
+#[cfg(test)]
+mod streaming_writer_tests {
+    use super::*;
+    use crate::mesh::FaceBuf;
+
+    fn faces_of(lists: &[&[u32]]) -> FaceBuf {
+        let mut f = FaceBuf::new();
+        for l in lists {
+            f.push(l);
+        }
+        f
+    }
+
+    #[test]
+    fn streaming_writers_write_the_in_memory_writers_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        // CSR, including empty rows and no nonzeros at all.
+        for (row_ptr, cols, weights) in [
+            (vec![0u64, 2, 2, 3], vec![1u32, 2, 0], vec![0.5, 0.5, 1.0]),
+            (vec![0, 0, 0], vec![], vec![]),
+        ] {
+            write_csr(
+                &d.join("a.mb"),
+                &CsrParts {
+                    row_ptr: &row_ptr,
+                    cols: &cols,
+                    weights: &weights,
+                },
+            )
+            .unwrap();
+            let rows = row_ptr.len() - 1;
+            let mut w = CsrWriter::create(&d.join("b.mb"), rows, d).unwrap();
+            for r in 0..rows {
+                let (s, e) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
+                w.push_row(&cols[s..e], &weights[s..e]).unwrap();
+            }
+            assert_eq!(w.commit().unwrap(), cols.len() as u64);
+            assert_eq!(
+                std::fs::read(d.join("a.mb")).unwrap(),
+                std::fs::read(d.join("b.mb")).unwrap()
+            );
+        }
+        // Faces: triangles only, and polygons appearing after triangles.
+        for lists in [
+            vec![&[0u32, 1, 2][..], &[2, 1, 3]],
+            vec![&[0, 1, 2][..], &[2, 1, 3], &[0, 3, 4, 5], &[1, 2, 3]],
+        ] {
+            let f = faces_of(&lists);
+            write_faces(&d.join("fa.mb"), f.view()).unwrap();
+            let mut w = FacesWriter::create(&d.join("fb.mb"), d).unwrap();
+            for l in &lists {
+                w.push(&[0, l.len() as u64], l).unwrap();
+            }
+            w.commit().unwrap();
+            assert_eq!(
+                std::fs::read(d.join("fa.mb")).unwrap(),
+                std::fs::read(d.join("fb.mb")).unwrap()
+            );
+            let back = FacesFile::open(&d.join("fb.mb")).unwrap();
+            let v = back.view();
+            assert_eq!(v.len(), lists.len());
+            for (k, l) in lists.iter().enumerate() {
+                assert_eq!(v.face(k), *l);
+            }
+        }
+        // Values, geometry and order, front to back and mapped.
+        let vals = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        write_values(&d.join("va.mb"), 3, 0, &vals).unwrap();
+        let mut w = values_writer(&d.join("vb.mb"), 2, 3, 0).unwrap();
+        w.write_pod(&vals[..1]).unwrap();
+        w.write_pod(&vals[1..]).unwrap();
+        w.commit().unwrap();
+        assert_eq!(
+            std::fs::read(d.join("va.mb")).unwrap(),
+            std::fs::read(d.join("vb.mb")).unwrap()
+        );
+        let short = values_writer(&d.join("vc.mb"), 2, 3, 0).unwrap();
+        assert!(short.commit().is_err());
+        assert!(!d.join("vc.mb").exists());
+        write_geom(&d.join("ga.mb"), &[1.0, 2.0, 3.0], &[4.0, 5.0, 6.0]).unwrap();
+        let mut g = geom_mapped(&d.join("gb.mb"), 3).unwrap();
+        {
+            let [a, s]: [&mut [f64]; 2] = g.sections_mut::<f64>().try_into().unwrap();
+            a.copy_from_slice(&[1.0, 2.0, 3.0]);
+            s.copy_from_slice(&[4.0, 5.0, 6.0]);
+        }
+        g.commit().unwrap();
+        assert_eq!(
+            std::fs::read(d.join("ga.mb")).unwrap(),
+            std::fs::read(d.join("gb.mb")).unwrap()
+        );
+        write_order(&d.join("oa.mb"), &[2, 0, 1], &[1, 2, 0]).unwrap();
+        let mut o = order_mapped(&d.join("ob.mb"), 3).unwrap();
+        {
+            let [s2i, i2s]: [&mut [u32]; 2] = o.sections_mut::<u32>().try_into().unwrap();
+            s2i.copy_from_slice(&[2, 0, 1]);
+            i2s.copy_from_slice(&[1, 2, 0]);
+        }
+        o.commit().unwrap();
+        assert_eq!(
+            std::fs::read(d.join("oa.mb")).unwrap(),
+            std::fs::read(d.join("ob.mb")).unwrap()
+        );
+        assert_eq!(
+            open_order(&d.join("ob.mb"), 3).unwrap().section::<u32>(1),
+            &[1, 2, 0]
+        );
+        // Nothing temporary is left.
+        let left: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
     }
 }
