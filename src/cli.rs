@@ -60,6 +60,15 @@ pub struct ImportOpts {
     /// Weld exactly coincident vertices (always done for STL).
     #[arg(long)]
     pub weld: bool,
+    /// Memory for import's sorts, e.g. 512M, 4G, 1.5G or bytes (default: half the machine's RAM, at most 16G); larger meshes are sorted through temporary files.
+    #[arg(long, value_name = "SIZE", value_parser = import::parse_size)]
+    pub memory: Option<u64>,
+    /// Vertex order inside the store: hilbert (a space-filling curve, for locality) or input. Outputs are in input order either way.
+    #[arg(long, value_name = "input|hilbert", default_value = "hilbert", value_parser = import::parse_order)]
+    pub order: meshbands::store::VertexOrder,
+    /// Directory for import's temporary files (default: beside the store).
+    #[arg(long, value_name = "DIR")]
+    pub tmp: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -193,6 +202,9 @@ impl ImportOpts {
             },
             weld: if self.weld { Weld::Always } else { Weld::Auto },
             force,
+            memory: self.memory,
+            order: self.order,
+            tmp: self.tmp.clone(),
         }
     }
 }

@@ -1,15 +1,39 @@
-//! `import`: read a mesh, build the operator, write a store under a temporary
-//! name and rename it into place.
+//! `import`: a mesh file (or a mesh in memory) streamed into a store, within
+//! a memory budget, under a temporary name renamed into place at the end.
+//!
+//! The passes, each reading the previous one's files (mapped) and writing
+//! its own front to back:
+//!
+//! 1. read: the reader's vertices go to a scratch file (input order), its
+//!    faces to `faces.mb` (input numbering), checked on the way;
+//! 2. weld (STL, or `--weld`): coincident vertices merged by an external
+//!    sort ([`super::weld`]);
+//! 3. order: the bounding box, the vertex order (input, or Hilbert by an
+//!    external sort), `order.mb`, and `values.mb` (+ `positions.mb`) in
+//!    store order relative to the box centre;
+//! 4. weights and operator: half-edge records bucketed by row range, each
+//!    bucket sorted and reduced into `csr.mb` and `geom.mb`
+//!    ([`super::operator`]).
+//!
+//! Every array is written in one way whatever the budget; the budget only
+//! decides how many buckets and sort runs there are, which does not change
+//! a byte of the store.
 
 use std::path::{Path, PathBuf};
 
-use super::read::{ReadOptions, Weld, read_mesh};
-use super::weights::{build_operator, half_edges, sort_half_edges};
-use super::{ImportError, Place};
+use rayon::prelude::*;
+
+use super::budget::{Budget, human};
+use super::hilbert::Quantiser;
+use super::read::{Input, MAX_VERTICES, ReadOptions, Weld};
+use super::scratch::{ExternalSorter, Scratch, SpillWriter, Spilled};
+use super::sink::{Emit, MeshSink};
+use super::{ImportError, Place, operator, weld};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::store::{
-    self, BoundaryPolicy, Field, Manifest, MeshStats, StorePaths, VertexOrder, WeightScheme,
+    self, BoundaryPolicy, FacesFile, FacesWriter, Field, Manifest, MeshStats, StorePaths,
+    VertexOrder, WeightScheme,
 };
 
 #[derive(Debug, Clone, Default)]
@@ -21,6 +45,119 @@ pub struct ImportConfig {
     pub weld: Weld,
     /// Replace an existing store (only once the new one is complete).
     pub force: bool,
+    /// Bytes import's sort buffers may take (`--memory`); `None`: half the
+    /// machine's memory, see [`super::budget::default_memory`].
+    pub memory: Option<u64>,
+    /// The store's vertex order. The library's default keeps the input's
+    /// order (store arrays index like the input); the CLI defaults to
+    /// [`VertexOrder::Hilbert`].
+    pub order: VertexOrder,
+    /// Where temporary files go; `None`: beside the store.
+    pub tmp: Option<PathBuf>,
+}
+
+/// Reads `mesh_path` and writes a store at `store_path`.
+pub fn import(
+    mesh_path: &Path,
+    store_path: &Path,
+    cfg: &ImportConfig,
+    progress: &dyn Progress,
+) -> Result<Manifest, ImportError> {
+    if store_path.exists() && !cfg.force {
+        return Err(ImportError::StoreExists {
+            path: store_path.to_path_buf(),
+        });
+    }
+    progress.stage("read");
+    let input = Input::open(mesh_path)?;
+    let weld = cfg.weld == Weld::Always || (cfg.weld == Weld::Auto && input.is_stl());
+    let building = Building::begin(store_path, cfg)?;
+    let opts = ReadOptions {
+        field: cfg.field.clone(),
+        weld: cfg.weld,
+    };
+    let mut sink = StoreSink::new(&building, mesh_path, cfg.field.as_deref(), weld)?;
+    input.parse(mesh_path, &opts, &mut sink)?;
+    drop(input);
+    let read = sink.finish()?;
+    let source_bytes = std::fs::metadata(mesh_path).map(|m| m.len()).unwrap_or(0);
+    let format = mesh_path
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    let field = cfg.field.clone().map_or(Field::Xyz, Field::Scalar);
+    let source = Source {
+        path: mesh_path,
+        format: &format,
+        bytes: source_bytes,
+    };
+    building.finish(read, weld, field, &source, cfg, progress)
+}
+
+/// Writes a store for an already-read mesh (as it is: no welding).
+pub fn import_mesh(
+    mesh: &Mesh,
+    source: &Path,
+    source_format: &str,
+    source_bytes: u64,
+    store_path: &Path,
+    cfg: &ImportConfig,
+    progress: &dyn Progress,
+) -> Result<Manifest, ImportError> {
+    let field = match (&cfg.field, &mesh.field) {
+        (None, _) => Field::Xyz,
+        (Some(name), Some((got, _))) if got == name => Field::Scalar(name.clone()),
+        (Some(name), _) => {
+            return Err(ImportError::invalid(
+                source,
+                Place::File,
+                format!("no vertex property `{name}`"),
+            ));
+        }
+    };
+    if let (Field::Scalar(name), Some((_, values))) = (&field, &mesh.field)
+        && values.len() != mesh.positions.len()
+    {
+        let msg = format!(
+            "field `{name}` has {} values for {} vertices",
+            values.len(),
+            mesh.positions.len()
+        );
+        return Err(ImportError::invalid(source, Place::File, msg));
+    }
+    let building = Building::begin(store_path, cfg)?;
+    let name = match &field {
+        Field::Scalar(name) => Some(name.as_str()),
+        Field::Xyz => None,
+    };
+    let mut sink = StoreSink::new(&building, source, name, false)?;
+    {
+        let mut out = Emit::new(&mut sink, name.is_some());
+        let values = mesh.field.as_ref().map_or(&[][..], |(_, v)| v.as_slice());
+        for (k, chunk) in mesh.positions.chunks(1 << 16).enumerate() {
+            let f = values.get(k << 16..(k << 16) + chunk.len()).unwrap_or(&[]);
+            out.vertex_batch(chunk, f)?;
+        }
+        let view = mesh.faces.view();
+        for f in 0..view.len() {
+            out.face(view.face(f))?;
+        }
+        out.finish()?;
+    }
+    let read = sink.finish()?;
+    let src = Source {
+        path: source,
+        format: source_format,
+        bytes: source_bytes,
+    };
+    building.finish(read, false, field, &src, cfg, progress)
+}
+
+/// What the manifest says about the input file.
+struct Source<'a> {
+    path: &'a Path,
+    format: &'a str,
+    bytes: u64,
 }
 
 /// Removes a directory being built unless it was committed.
@@ -37,165 +174,407 @@ impl Drop for TempDir {
     }
 }
 
-/// Reads `mesh_path` and writes a store at `store_path`.
-pub fn import(
-    mesh_path: &Path,
-    store_path: &Path,
-    cfg: &ImportConfig,
-    progress: &dyn Progress,
-) -> Result<Manifest, ImportError> {
-    if store_path.exists() && !cfg.force {
-        return Err(ImportError::StoreExists {
-            path: store_path.to_path_buf(),
-        });
-    }
-    progress.stage("read");
-    let opts = ReadOptions {
-        field: cfg.field.clone(),
-        weld: cfg.weld,
-    };
-    let mesh = read_mesh(mesh_path, &opts)?;
-    let source_bytes = std::fs::metadata(mesh_path).map(|m| m.len()).unwrap_or(0);
-    let format = mesh_path
-        .extension()
-        .map(|e| e.to_string_lossy().to_lowercase())
-        .unwrap_or_default();
-    import_mesh(
-        &mesh,
-        mesh_path,
-        &format,
-        source_bytes,
-        store_path,
-        cfg,
-        progress,
-    )
+/// A store being built: its temporary directory (renamed into place when
+/// complete), the scratch directory, the budget. Both directories are removed
+/// on drop unless the store was committed.
+struct Building {
+    store_path: PathBuf,
+    name: String,
+    tmp: TempDir,
+    paths: StorePaths,
+    scratch: Scratch,
+    budget: Budget,
 }
 
-/// Writes a store for an already-read mesh.
-pub fn import_mesh(
-    mesh: &Mesh,
-    source: &Path,
-    source_format: &str,
-    source_bytes: u64,
-    store_path: &Path,
-    cfg: &ImportConfig,
-    progress: &dyn Progress,
-) -> Result<Manifest, ImportError> {
-    let n = mesh.positions.len();
-    if n > u32::MAX as usize {
-        return Err(ImportError::invalid(
-            source,
-            Place::File,
-            format!("{n} vertices: more than the 2^32 - 1 a store indexes"),
-        ));
+impl Building {
+    fn begin(store_path: &Path, cfg: &ImportConfig) -> Result<Building, ImportError> {
+        let name = store_path
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "store".into());
+        let tmp = TempDir {
+            path: store_path.with_file_name(format!(".{name}.tmp-{}", std::process::id())),
+            keep: false,
+        };
+        let _ = std::fs::remove_dir_all(&tmp.path);
+        std::fs::create_dir_all(tmp.path.join("levels"))
+            .map_err(|e| ImportError::io(&tmp.path, e))?;
+        let beside = store_path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let scratch = Scratch::create(cfg.tmp.as_deref().unwrap_or(beside), &name)?;
+        Ok(Building {
+            paths: StorePaths::new(&tmp.path),
+            store_path: store_path.to_path_buf(),
+            name,
+            tmp,
+            scratch,
+            budget: Budget::new(cfg.memory),
+        })
     }
-    let field = match (&cfg.field, &mesh.field) {
-        (None, _) => Field::Xyz,
-        (Some(name), Some((got, _))) if got == name => Field::Scalar(name.clone()),
-        (Some(name), _) => {
+
+    /// Passes 2–4 and the commit.
+    fn finish(
+        self,
+        read: ReadOut,
+        weld: bool,
+        field: Field,
+        source: &Source,
+        cfg: &ImportConfig,
+        progress: &dyn Progress,
+    ) -> Result<Manifest, ImportError> {
+        let (face_count, triangle_count) = (read.faces, read.triangles);
+        let (positions, values, n) = if weld {
+            progress.stage("weld");
+            let w = weld::weld(
+                source.path,
+                read.positions,
+                read.field,
+                &self.scratch.path("faces-input.mb"),
+                &self.paths.faces(),
+                &self.scratch,
+                &self.budget,
+            )?;
+            (w.positions, w.field, w.n)
+        } else {
+            (read.positions, read.field, read.n)
+        };
+        if n > u64::from(u32::MAX) {
             return Err(ImportError::invalid(
-                source,
+                source.path,
                 Place::File,
-                format!("no vertex property `{name}`"),
+                format!("{n} vertices: more than the 2^32 - 1 a store indexes"),
             ));
         }
-    };
+        let n = n as usize;
 
-    progress.stage("weights");
-    let mut stats = MeshStats {
-        bbox_min: [f64::INFINITY; 3],
-        bbox_max: [f64::NEG_INFINITY; 3],
-        ..Default::default()
-    };
-    for p in &mesh.positions {
-        for (k, &c) in p.iter().enumerate() {
-            stats.bbox_min[k] = stats.bbox_min[k].min(c);
-            stats.bbox_max[k] = stats.bbox_max[k].max(c);
+        progress.stage("order");
+        let mut stats = MeshStats::default();
+        let origin = self.order(positions, values, n, cfg.order, &mut stats)?;
+
+        progress.stage("weights");
+        let faces = FacesFile::open(&self.paths.faces())?;
+        let order = store::open_order(&self.paths.order(), n)?;
+        let values = store::ValuesFile::open(&match field {
+            Field::Xyz => self.paths.values(),
+            Field::Scalar(_) => self.paths.positions(),
+        })?;
+        let rel: &[[f64; 3]] = bytemuck::cast_slice(values.values());
+        let plan = operator::build(
+            &operator::Input {
+                source: source.path,
+                faces: faces.view(),
+                input_to_store: order.section(1),
+                positions: rel,
+                weights: cfg.weights,
+                boundary: cfg.boundary,
+            },
+            &self.paths,
+            &self.scratch,
+            &self.budget,
+            &mut stats,
+            progress,
+        )?;
+        if plan.buckets > 1 {
+            progress.note(&format!(
+                "memory budget {}: half-edges sorted in {} buckets ({} passes over the faces) in {}",
+                human(self.budget.bytes),
+                plan.buckets,
+                plan.passes,
+                self.scratch.dir().display()
+            ));
         }
+        drop((faces, order, values));
+
+        progress.stage("write store");
+        let manifest = Manifest {
+            tool_version: env!("CARGO_PKG_VERSION").to_string(),
+            source_path: source.path.to_string_lossy().into_owned(),
+            source_format: source.format.to_string(),
+            source_bytes: source.bytes,
+            vertex_count: n as u64,
+            face_count,
+            triangle_count,
+            field,
+            origin,
+            weights: cfg.weights,
+            boundary: cfg.boundary,
+            order: cfg.order,
+            stats,
+        };
+        self.commit(&manifest)?;
+        Ok(manifest)
     }
-    let origin: [f64; 3] = std::array::from_fn(|k| 0.5 * (stats.bbox_min[k] + stats.bbox_max[k]));
-    // Store order is the input order for now; the order file already maps
-    // between them so a locality order can slot in without a format change.
-    let store_to_input: Vec<u32> = (0..n as u32).collect();
-    let input_to_store = store_to_input.clone();
-    let rel: Vec<[f64; 3]> = store_to_input
-        .iter()
-        .map(|&i| {
-            let p = mesh.positions[i as usize];
-            [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
+
+    /// Pass 3: bounding box, vertex order, `order.mb`, `values.mb` (and
+    /// `positions.mb`) in store order. Returns the origin.
+    fn order(
+        &self,
+        positions: Spilled<[f64; 3]>,
+        field: Option<Spilled<f64>>,
+        n: usize,
+        order: VertexOrder,
+        stats: &mut MeshStats,
+    ) -> Result<[f64; 3], ImportError> {
+        let pos_map = positions.map()?;
+        let pos = pos_map.as_slice();
+        stats.bbox_min = [f64::INFINITY; 3];
+        stats.bbox_max = [f64::NEG_INFINITY; 3];
+        for p in pos {
+            for (k, &c) in p.iter().enumerate() {
+                stats.bbox_min[k] = stats.bbox_min[k].min(c);
+                stats.bbox_max[k] = stats.bbox_max[k].max(c);
+            }
+        }
+        let origin: [f64; 3] =
+            std::array::from_fn(|k| 0.5 * (stats.bbox_min[k] + stats.bbox_max[k]));
+
+        let mut order_file = store::order_mapped(&self.paths.order(), n)?;
+        {
+            let [s2i, i2s]: [&mut [u32]; 2] = order_file
+                .sections_mut::<u32>()
+                .try_into()
+                .expect("two sections");
+            match order {
+                VertexOrder::Input => {
+                    for (i, (a, b)) in s2i.iter_mut().zip(i2s.iter_mut()).enumerate() {
+                        (*a, *b) = (i as u32, i as u32);
+                    }
+                }
+                VertexOrder::Hilbert => {
+                    let q = Quantiser::new(stats.bbox_min, stats.bbox_max);
+                    let mut sorter = ExternalSorter::new(&self.scratch, "order", &self.budget, n);
+                    let mut keys = Vec::new();
+                    for (c, chunk) in pos.chunks(1 << 16).enumerate() {
+                        chunk
+                            .par_iter()
+                            .enumerate()
+                            .map(|(k, &p)| OrderKey {
+                                key: q.key(p),
+                                vertex: ((c << 16) + k) as u32,
+                                pad: 0,
+                            })
+                            .collect_into_vec(&mut keys);
+                        for &k in &keys {
+                            sorter.push(k)?;
+                        }
+                    }
+                    let mut s = 0usize;
+                    sorter.for_each(|k| {
+                        s2i[s] = k.vertex;
+                        i2s[k.vertex as usize] = s as u32;
+                        s += 1;
+                        Ok(())
+                    })?;
+                }
+            }
+        }
+        order_file.commit()?;
+        let order_map = store::open_order(&self.paths.order(), n)?;
+        let s2i: &[u32] = order_map.section(0);
+
+        // Gathered in store order, chunk by chunk (in parallel), written front to back.
+        const CHUNK: usize = 1 << 16;
+        let mut rel = Vec::with_capacity(CHUNK);
+        let (values_path, positions_path) = match &field {
+            None => (self.paths.values(), None),
+            Some(_) => (self.paths.positions(), Some(())),
+        };
+        let mut w = store::values_writer(&values_path, n, 3, 0)?;
+        for chunk in s2i.chunks(CHUNK) {
+            chunk
+                .par_iter()
+                .map(|&i| {
+                    let p = pos[i as usize];
+                    [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
+                })
+                .collect_into_vec(&mut rel);
+            w.write_pod(&rel)?;
+        }
+        w.commit()?;
+        drop(pos_map);
+        positions.remove();
+        if let (Some(field), Some(())) = (field, positions_path) {
+            let map = field.map()?;
+            let f = map.as_slice();
+            let mut w = store::values_writer(&self.paths.values(), n, 1, 0)?;
+            let mut vals = Vec::with_capacity(CHUNK);
+            for chunk in s2i.chunks(CHUNK) {
+                chunk
+                    .par_iter()
+                    .map(|&i| f[i as usize])
+                    .collect_into_vec(&mut vals);
+                w.write_pod(&vals)?;
+            }
+            w.commit()?;
+            drop(map);
+            field.remove();
+        }
+        Ok(origin)
+    }
+
+    /// Writes the manifest (last: a directory without one is not a store)
+    /// and renames the store into place, replacing an old one (`--force`)
+    /// only now that the new one is complete.
+    fn commit(mut self, manifest: &Manifest) -> Result<(), ImportError> {
+        store::write_manifest(&self.paths.manifest(), manifest)?;
+        let store_path = &self.store_path;
+        if store_path.exists() {
+            let old =
+                store_path.with_file_name(format!(".{}.old-{}", self.name, std::process::id()));
+            std::fs::rename(store_path, &old).map_err(|e| ImportError::io(store_path, e))?;
+            std::fs::rename(&self.tmp.path, store_path)
+                .map_err(|e| ImportError::io(store_path, e))?;
+            let _ = std::fs::remove_dir_all(&old).or_else(|_| std::fs::remove_file(&old));
+        } else {
+            std::fs::rename(&self.tmp.path, store_path)
+                .map_err(|e| ImportError::io(store_path, e))?;
+        }
+        self.tmp.keep = true;
+        store::sync_dir(store_path);
+        Ok(())
+    }
+}
+
+/// A vertex's place along the Hilbert curve (ties by input number).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+struct OrderKey {
+    key: u64,
+    vertex: u32,
+    pad: u32,
+}
+
+/// What pass 1 leaves: the vertices (input order, absolute), the field,
+/// and counts of the faces already in their file.
+struct ReadOut {
+    positions: Spilled<[f64; 3]>,
+    field: Option<Spilled<f64>>,
+    n: u64,
+    faces: u64,
+    triangles: u64,
+}
+
+/// Pass 1: takes the reader's output and writes it to disk as it comes,
+/// noting what validation must report (in the order `read_mesh` reports it,
+/// once the whole file is read).
+struct StoreSink<'b> {
+    source: &'b Path,
+    field_name: Option<String>,
+    positions: SpillWriter<[f64; 3]>,
+    field: Option<SpillWriter<f64>>,
+    faces: FacesWriter,
+    bad_vertex: Option<(u64, [f64; 3])>,
+    bad_field: Option<(u64, f64)>,
+    short_face: Option<(u64, u64)>,
+    triangles: u64,
+}
+
+impl<'b> StoreSink<'b> {
+    /// `weld`: the faces are renumbered later, so they go to scratch.
+    fn new(
+        b: &Building,
+        source: &'b Path,
+        field: Option<&str>,
+        weld: bool,
+    ) -> Result<StoreSink<'b>, ImportError> {
+        let buffer = b.budget.file_buffer(3);
+        let faces_path = if weld {
+            b.scratch.path("faces-input.mb")
+        } else {
+            b.paths.faces()
+        };
+        Ok(StoreSink {
+            source,
+            field_name: field.map(String::from),
+            positions: SpillWriter::create(b.scratch.path("positions-input"), buffer)?,
+            field: match field {
+                Some(_) => Some(SpillWriter::create(b.scratch.path("field-input"), buffer)?),
+                None => None,
+            },
+            faces: FacesWriter::create(&faces_path, b.scratch.dir())?,
+            bad_vertex: None,
+            bad_field: None,
+            short_face: None,
+            triangles: 0,
         })
-        .collect();
-    let faces = mesh.faces.view();
-    let mut triangles = Vec::with_capacity(faces.corner_count().saturating_sub(2 * faces.len()));
-    faces.for_each_triangle(|_, t| triangles.push(t.map(|v| input_to_store[v as usize])));
-    let mut area = vec![0.0; n];
-    let (mut records, degenerate) = half_edges(&rel, &triangles, &mut area);
-    stats.degenerate_faces = degenerate;
-    sort_half_edges(&mut records);
-    let op = build_operator(&rel, &records, area, cfg.weights, cfg.boundary, &mut stats);
-    drop(records);
+    }
 
-    progress.stage("write store");
-    let name = store_path
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "store".into());
-    let tmp = TempDir {
-        path: store_path.with_file_name(format!(".{name}.tmp-{}", std::process::id())),
-        keep: false,
-    };
-    let _ = std::fs::remove_dir_all(&tmp.path);
-    std::fs::create_dir_all(tmp.path.join("levels")).map_err(|e| ImportError::io(&tmp.path, e))?;
-    let paths = StorePaths::new(&tmp.path);
-    store::write_csr(
-        &paths.csr(),
-        &store::CsrParts {
-            row_ptr: &op.row_ptr,
-            cols: &op.cols,
-            weights: &op.weights,
-        },
-    )?;
-    store::write_geom(&paths.geom(), &op.vertex_area, &op.cot_row_sum)?;
-    let flat_positions: &[f64] = bytemuck::cast_slice(&rel);
-    match &mesh.field {
-        Some((_, vals)) if matches!(field, Field::Scalar(_)) => {
-            let v: Vec<f64> = store_to_input.iter().map(|&i| vals[i as usize]).collect();
-            store::write_values(&paths.values(), 1, 0, &v)?;
-            store::write_values(&paths.positions(), 3, 0, flat_positions)?;
+    /// The checks of `read.rs`'s `validate` that need the whole file, in its
+    /// order; the index range is checked when faces are next read (weld or
+    /// weights), where the vertex count is known.
+    fn finish(self) -> Result<ReadOut, ImportError> {
+        let path = self.source;
+        let bad = |place, msg: String| ImportError::invalid(path, place, msg);
+        let nv = self.positions.len();
+        if nv == 0 {
+            return Err(bad(Place::File, "no vertices".into()));
         }
-        _ => store::write_values(&paths.values(), 3, 0, flat_positions)?,
+        if nv > MAX_VERTICES {
+            return Err(bad(
+                Place::File,
+                format!("{nv} vertices, at most {MAX_VERTICES} are supported"),
+            ));
+        }
+        if self.faces.face_count() == 0 {
+            return Err(bad(Place::File, "no faces".into()));
+        }
+        if let Some((i, p)) = self.bad_vertex {
+            let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
+            return Err(bad(Place::Vertex(i), msg));
+        }
+        if let (Some((i, v)), Some(name)) = (self.bad_field, &self.field_name) {
+            let msg = format!("field `{name}` is {v}, not a finite number");
+            return Err(bad(Place::Vertex(i), msg));
+        }
+        if let Some((f, n)) = self.short_face {
+            let msg = format!("{n} corners, a face needs at least 3");
+            return Err(bad(Place::Face(f), msg));
+        }
+        let faces = self.faces.face_count();
+        self.faces.commit()?;
+        Ok(ReadOut {
+            positions: self.positions.finish()?,
+            field: self.field.map(SpillWriter::finish).transpose()?,
+            n: nv,
+            faces,
+            triangles: self.triangles,
+        })
     }
-    store::write_order(&paths.order(), &store_to_input, &input_to_store)?;
-    store::write_faces(&paths.faces(), faces)?;
-    let manifest = Manifest {
-        tool_version: env!("CARGO_PKG_VERSION").to_string(),
-        source_path: source.to_string_lossy().into_owned(),
-        source_format: source_format.to_string(),
-        source_bytes,
-        vertex_count: n as u64,
-        face_count: faces.len() as u64,
-        triangle_count: triangles.len() as u64,
-        field,
-        origin,
-        weights: cfg.weights,
-        boundary: cfg.boundary,
-        order: VertexOrder::Input,
-        stats,
-    };
-    // The manifest is written last: a directory without one is not a store.
-    store::write_manifest(&paths.manifest(), &manifest)?;
-    if store_path.exists() {
-        // --force: the new store is complete; only now does the old one move
-        // aside, and it is removed once the new one is in place.
-        let old = store_path.with_file_name(format!(".{name}.old-{}", std::process::id()));
-        std::fs::rename(store_path, &old).map_err(|e| ImportError::io(store_path, e))?;
-        std::fs::rename(&tmp.path, store_path).map_err(|e| ImportError::io(store_path, e))?;
-        let _ = std::fs::remove_dir_all(&old).or_else(|_| std::fs::remove_file(&old));
-    } else {
-        std::fs::rename(&tmp.path, store_path).map_err(|e| ImportError::io(store_path, e))?;
+}
+
+impl MeshSink for StoreSink<'_> {
+    fn vertices(&mut self, positions: &[[f64; 3]], field: &[f64]) -> Result<(), ImportError> {
+        let first = self.positions.len();
+        if self.bad_vertex.is_none() {
+            let finite = |p: &[f64; 3]| p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
+            if let Some(k) = positions.iter().position(|p| !finite(p)) {
+                self.bad_vertex = Some((first + k as u64, positions[k]));
+            }
+        }
+        self.positions.push_slice(positions)?;
+        if let Some(w) = &mut self.field {
+            if self.bad_field.is_none()
+                && let Some(k) = field.iter().position(|v| !v.is_finite())
+            {
+                self.bad_field = Some((first + k as u64, field[k]));
+            }
+            w.push_slice(field)?;
+        }
+        Ok(())
     }
-    let mut tmp = tmp;
-    tmp.keep = true;
-    store::sync_dir(store_path);
-    Ok(manifest)
+
+    fn faces(&mut self, offsets: &[u64], indices: &[u32]) -> Result<(), ImportError> {
+        let first = self.faces.face_count();
+        for (k, w) in offsets.windows(2).enumerate() {
+            let corners = w[1] - w[0];
+            if corners < 3 && self.short_face.is_none() {
+                self.short_face = Some((first + k as u64, corners));
+            }
+            self.triangles += corners.saturating_sub(2);
+        }
+        self.faces.push(offsets, indices)?;
+        Ok(())
+    }
 }

@@ -52,6 +52,37 @@ pub fn read_mesh(path: &Path, opts: &ReadOptions) -> Result<Mesh, ImportError> {
     read_bytes(path, &bytes, opts)
 }
 
+/// An input file mapped and its format detected, ready to be parsed into a
+/// [`MeshSink`] by the streaming import.
+pub(super) struct Input {
+    bytes: FileBytes,
+    format: Format,
+}
+
+impl Input {
+    pub(super) fn open(path: &Path) -> Result<Input, ImportError> {
+        let bytes = load(path)?;
+        let format = detect(path, &bytes)?;
+        Ok(Input { bytes, format })
+    }
+
+    /// STL repeats vertices per facet: welded unless told otherwise.
+    pub(super) fn is_stl(&self) -> bool {
+        matches!(self.format, Format::StlBinary | Format::StlAscii)
+    }
+
+    /// Parses the file into `sink` in file order, without validating or
+    /// welding (the streaming import does both).
+    pub(super) fn parse(
+        &self,
+        path: &Path,
+        opts: &ReadOptions,
+        sink: &mut dyn MeshSink,
+    ) -> Result<(), ImportError> {
+        parse_as(self.format, path, &self.bytes, opts, sink)
+    }
+}
+
 /// The formats [`read_mesh`] tells apart.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Format {
@@ -80,7 +111,8 @@ pub(super) fn read_bytes(
     opts: &ReadOptions,
 ) -> Result<Mesh, ImportError> {
     let mut builder = MeshBuilder::new(opts.field.as_deref());
-    let format = parse_into(path, data, opts, &mut builder)?;
+    let format = detect(path, data)?;
+    parse_as(format, path, data, opts, &mut builder)?;
     let mut mesh = builder.into_mesh();
     validate(path, &mesh)?;
     let is_stl = matches!(format, Format::StlBinary | Format::StlAscii);
@@ -90,14 +122,14 @@ pub(super) fn read_bytes(
     Ok(mesh)
 }
 
-/// Detects the format and runs its reader into `sink`.
-fn parse_into(
+/// Runs the reader of `format` into `sink`.
+fn parse_as(
+    format: Format,
     path: &Path,
     data: &[u8],
     opts: &ReadOptions,
     sink: &mut dyn MeshSink,
-) -> Result<Format, ImportError> {
-    let format = detect(path, data)?;
+) -> Result<(), ImportError> {
     if let Some(name) = &opts.field
         && format != Format::Ply
     {
@@ -115,8 +147,7 @@ fn parse_into(
         Format::Obj => obj::read(path, data, &mut out)?,
         Format::Off => off::read(path, data, &mut out)?,
     }
-    out.finish()?;
-    Ok(format)
+    out.finish()
 }
 
 /// Content first, then extension.

@@ -3,7 +3,11 @@
 //!
 //! Built from half-edge records sorted by (row, column), so that the same code
 //! serves an in-memory sort and a bucketed external one: every record of a row
-//! is reduced together, in a fixed order, whatever produced them.
+//! is reduced together, in a fixed order, whatever produced them. The
+//! reduction runs over row ranges ([`RowReducer`]); a bucket of the external
+//! sort is one range, an in-memory import one range of all rows.
+
+use std::ops::Range;
 
 use rayon::prelude::*;
 
@@ -11,7 +15,10 @@ use crate::store::{BoundaryPolicy, MeshStats, WeightScheme};
 
 /// One directed edge (i → j) seen in one triangle, carrying the cotangent of
 /// the triangle's angle opposite the edge (0 for a degenerate triangle).
-#[derive(Debug, Clone, Copy)]
+/// Laid out as two little-endian words so that buckets of them can be
+/// spilled to disk as they are.
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub struct HalfEdge {
     pub key: u64,
     pub cot: f64,
@@ -85,6 +92,57 @@ pub fn triangle_cotangents(pa: [f64; 3], pb: [f64; 3], pc: [f64; 3]) -> Option<(
     Some(([cot_a, cot_b, cot_c], 0.5 * twice_area))
 }
 
+/// What one triangle contributes to the operator.
+#[derive(Debug, Clone, Copy)]
+pub enum TriangleEdges {
+    /// A repeated corner: nothing (counted as degenerate).
+    Repeated,
+    /// Zero area: its edges (adjacency) with zero cotangents, no area
+    /// (counted as degenerate).
+    Degenerate([HalfEdge; 6]),
+    /// Its six half-edges and its area.
+    Proper([HalfEdge; 6], f64),
+}
+
+/// The half-edges of triangle `[a, b, c]` (two per edge, one each way; rows
+/// a, b and c get two each) and its area.
+pub fn triangle_edges(positions: &[[f64; 3]], [a, b, c]: [u32; 3]) -> TriangleEdges {
+    if a == b || b == c || a == c {
+        return TriangleEdges::Repeated;
+    }
+    let (pa, pb, pc) = (
+        positions[a as usize],
+        positions[b as usize],
+        positions[c as usize],
+    );
+    let (cots, area) = match triangle_cotangents(pa, pb, pc) {
+        Some((cots, area)) => (cots, Some(area)),
+        None => ([0.0; 3], None),
+    };
+    // The angle at a is opposite edge (b, c), and so on.
+    let e = [(b, c, cots[0]), (c, a, cots[1]), (a, b, cots[2])];
+    let out = [
+        HalfEdge::new(e[0].0, e[0].1, e[0].2),
+        HalfEdge::new(e[0].1, e[0].0, e[0].2),
+        HalfEdge::new(e[1].0, e[1].1, e[1].2),
+        HalfEdge::new(e[1].1, e[1].0, e[1].2),
+        HalfEdge::new(e[2].0, e[2].1, e[2].2),
+        HalfEdge::new(e[2].1, e[2].0, e[2].2),
+    ];
+    match area {
+        Some(area) => TriangleEdges::Proper(out, area),
+        None => TriangleEdges::Degenerate(out),
+    }
+}
+
+/// Adds a triangle's area to its corners' vertex areas (a third each).
+#[inline]
+pub fn add_area(vertex_area: &mut [f64], [a, b, c]: [u32; 3], area: f64) {
+    for v in [a, b, c] {
+        vertex_area[v as usize] += area / 3.0;
+    }
+}
+
 /// Emits the half-edges of every triangle and accumulates vertex areas.
 /// Triangles with a repeated corner add nothing but count as degenerate;
 /// zero-area triangles keep their edges (adjacency) with zero cotangents.
@@ -95,32 +153,17 @@ pub fn half_edges(
 ) -> (Vec<HalfEdge>, u64) {
     let mut out = Vec::with_capacity(triangles.len() * 6);
     let mut degenerate = 0u64;
-    for &[a, b, c] in triangles {
-        if a == b || b == c || a == c {
-            degenerate += 1;
-            continue;
-        }
-        let (pa, pb, pc) = (
-            positions[a as usize],
-            positions[b as usize],
-            positions[c as usize],
-        );
-        let cots = match triangle_cotangents(pa, pb, pc) {
-            Some((cots, area)) => {
-                for v in [a, b, c] {
-                    vertex_area[v as usize] += area / 3.0;
-                }
-                cots
-            }
-            None => {
+    for &t in triangles {
+        match triangle_edges(positions, t) {
+            TriangleEdges::Repeated => degenerate += 1,
+            TriangleEdges::Degenerate(e) => {
                 degenerate += 1;
-                [0.0; 3]
+                out.extend_from_slice(&e);
             }
-        };
-        // The angle at a is opposite edge (b, c), and so on.
-        for (i, j, cot) in [(b, c, cots[0]), (c, a, cots[1]), (a, b, cots[2])] {
-            out.push(HalfEdge::new(i, j, cot));
-            out.push(HalfEdge::new(j, i, cot));
+            TriangleEdges::Proper(e, area) => {
+                add_area(vertex_area, t, area);
+                out.extend_from_slice(&e);
+            }
         }
     }
     (out, degenerate)
@@ -132,7 +175,7 @@ pub fn sort_half_edges(records: &mut [HalfEdge]) {
     records.par_sort_unstable_by_key(|r| (r.key, r.cot.to_bits()));
 }
 
-/// Reduces sorted half-edges into the operator's rows.
+/// Reduces sorted half-edges into the operator's rows (all rows in one range).
 pub fn build_operator(
     positions: &[[f64; 3]],
     sorted: &[HalfEdge],
@@ -142,159 +185,345 @@ pub fn build_operator(
     stats: &mut MeshStats,
 ) -> Operator {
     let n = positions.len();
-    // Unique neighbours of each row with summed cotangent and face count.
-    struct Entry {
-        col: u32,
-        cot: f64,
-        faces: u32,
-    }
-    let mut row_ptr = Vec::with_capacity(n + 1);
-    let mut cols = Vec::with_capacity(sorted.len() / 2);
-    let mut weights = Vec::with_capacity(sorted.len() / 2);
-    let mut cot_row_sum = vec![0.0; n];
-    row_ptr.push(0u64);
-    let mut at = 0usize;
-    let mut entries: Vec<Entry> = Vec::new();
-    let mut edge_len_sum = 0.0;
-    for (i, row_sum_out) in cot_row_sum.iter_mut().enumerate() {
-        entries.clear();
-        while at < sorted.len() && sorted[at].row() as usize == i {
-            let col = sorted[at].col();
-            let mut e = Entry {
-                col,
-                cot: 0.0,
-                faces: 0,
-            };
-            while at < sorted.len() && sorted[at].row() as usize == i && sorted[at].col() == col {
-                e.cot += sorted[at].cot;
-                e.faces += 1;
-                at += 1;
-            }
-            entries.push(e);
-        }
-        let pi = positions[i];
-        for e in &entries {
-            if (e.col as usize) > i {
-                stats.edges += 1;
-                edge_len_sum += norm(sub(positions[e.col as usize], pi));
-                if e.faces == 1 {
-                    stats.boundary_edges += 1;
-                }
-                if e.faces > 2 {
-                    stats.nonmanifold_edges += 1;
-                }
-                if scheme == WeightScheme::Cotan && e.cot < 0.0 {
-                    stats.clamped_weights += 1;
-                }
-            }
-        }
-        if entries.is_empty() {
-            stats.isolated_vertices += 1;
-            row_ptr.push(cols.len() as u64);
-            continue;
-        }
-        let on_boundary = entries.iter().any(|e| e.faces == 1);
-        if on_boundary {
-            stats.boundary_vertices += 1;
-        }
-        let start = cols.len();
-        match (on_boundary, boundary) {
-            (true, BoundaryPolicy::Fixed) => {}
-            (true, BoundaryPolicy::Rim) => {
-                for e in entries.iter().filter(|e| e.faces == 1) {
-                    let len = norm(sub(positions[e.col as usize], pi));
-                    cols.push(e.col);
-                    weights.push(if len > 0.0 { 1.0 / len } else { 0.0 });
-                }
-            }
-            _ => {
-                for e in &entries {
-                    let w = match scheme {
-                        WeightScheme::Cotan => e.cot.max(0.0),
-                        WeightScheme::Uniform => 1.0,
-                    };
-                    cols.push(e.col);
-                    weights.push(w);
-                }
-            }
-        }
-        let row = &mut weights[start..];
-        let sum: f64 = row.iter().sum();
-        if !row.is_empty() {
-            if sum < MIN_ROW_SUM {
-                stats.fallback_rows += 1;
-                let u = 1.0 / row.len() as f64;
-                row.iter_mut().for_each(|w| *w = u);
-            } else {
-                if scheme == WeightScheme::Cotan
-                    && !(on_boundary && boundary == BoundaryPolicy::Rim)
-                {
-                    *row_sum_out = sum;
-                }
-                row.iter_mut().for_each(|w| *w /= sum);
-            }
-        }
-        // Entries with zero weight change nothing; dropping them saves
-        // bandwidth on every level (grid diagonals have cot 90° = 0).
-        let mut keep = start;
-        for k in start..cols.len() {
-            if weights[k] != 0.0 {
-                cols[keep] = cols[k];
-                weights[keep] = weights[k];
-                keep += 1;
-            }
-        }
-        cols.truncate(keep);
-        weights.truncate(keep);
-        row_ptr.push(cols.len() as u64);
-    }
-    stats.nonzeros = cols.len() as u64;
-    stats.mean_edge_length = if stats.edges > 0 {
-        edge_len_sum / stats.edges as f64
-    } else {
-        0.0
-    };
-    stats.boundary_loops = count_boundary_loops(n, sorted);
-    Operator {
-        row_ptr,
-        cols,
-        weights,
+    let mut parent = vec![0u32; n];
+    let mut op = Operator {
+        row_ptr: Vec::with_capacity(n + 1),
+        cols: Vec::with_capacity(sorted.len() / 2),
+        weights: Vec::with_capacity(sorted.len() / 2),
         vertex_area,
-        cot_row_sum,
+        cot_row_sum: Vec::with_capacity(n),
+    };
+    op.row_ptr.push(0);
+    let mut r = RowReducer::new(positions, scheme, boundary, &mut parent);
+    let done: Result<(), std::convert::Infallible> = r.reduce(0..n, sorted, |row| {
+        op.cols.extend_from_slice(row.cols);
+        op.weights.extend_from_slice(row.weights);
+        op.row_ptr.push(op.cols.len() as u64);
+        op.cot_row_sum.push(row.cot_row_sum);
+        Ok(())
+    });
+    let Ok(()) = done;
+    r.finish(stats);
+    op
+}
+
+/// One reduced row of the operator.
+pub struct Row<'r> {
+    pub index: usize,
+    pub cols: &'r [u32],
+    pub weights: &'r [f64],
+    /// See [`Operator::cot_row_sum`].
+    pub cot_row_sum: f64,
+}
+
+/// Unique neighbours of a row with summed cotangent and face count.
+struct Entry {
+    col: u32,
+    cot: f64,
+    faces: u32,
+}
+
+/// Reduces sorted half-edges row range after row range, in row order, into
+/// rows of the operator, keeping the statistics (and their summation order)
+/// as one pass over all rows would.
+pub struct RowReducer<'a> {
+    positions: &'a [[f64; 3]],
+    scheme: WeightScheme,
+    boundary: BoundaryPolicy,
+    loops: BoundaryLoops<'a>,
+    next_row: usize,
+    counts: MeshStats,
+    edge_len_sum: f64,
+    entries: Vec<Entry>,
+    cols: Vec<u32>,
+    weights: Vec<f64>,
+}
+
+impl<'a> RowReducer<'a> {
+    /// `parent`: `n` zeroed words for the boundary-loop union-find (in
+    /// memory or a mapped scratch file; only boundary vertices are touched).
+    pub fn new(
+        positions: &'a [[f64; 3]],
+        scheme: WeightScheme,
+        boundary: BoundaryPolicy,
+        parent: &'a mut [u32],
+    ) -> RowReducer<'a> {
+        RowReducer {
+            positions,
+            scheme,
+            boundary,
+            loops: BoundaryLoops { parent, loops: 0 },
+            next_row: 0,
+            counts: MeshStats::default(),
+            edge_len_sum: 0.0,
+            entries: Vec::new(),
+            cols: Vec::new(),
+            weights: Vec::new(),
+        }
+    }
+
+    /// Reduces rows `rows` (the next ones: ranges come in order and cover
+    /// all rows) from `sorted`, which holds exactly these rows' records
+    /// sorted by [`sort_half_edges`]; calls `out` with each row in order.
+    pub fn reduce<E>(
+        &mut self,
+        rows: Range<usize>,
+        sorted: &[HalfEdge],
+        mut out: impl FnMut(Row<'_>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        assert_eq!(rows.start, self.next_row, "row ranges out of order");
+        debug_assert!(sorted.iter().all(|r| rows.contains(&(r.row() as usize))));
+        let positions = self.positions;
+        let (scheme, boundary) = (self.scheme, self.boundary);
+        let stats = &mut self.counts;
+        let mut at = 0usize;
+        for i in rows.clone() {
+            let entries = &mut self.entries;
+            entries.clear();
+            while at < sorted.len() && sorted[at].row() as usize == i {
+                let col = sorted[at].col();
+                let mut e = Entry {
+                    col,
+                    cot: 0.0,
+                    faces: 0,
+                };
+                while at < sorted.len() && sorted[at].row() as usize == i && sorted[at].col() == col
+                {
+                    e.cot += sorted[at].cot;
+                    e.faces += 1;
+                    at += 1;
+                }
+                entries.push(e);
+            }
+            let pi = positions[i];
+            for e in entries.iter() {
+                if (e.col as usize) > i {
+                    stats.edges += 1;
+                    self.edge_len_sum += norm(sub(positions[e.col as usize], pi));
+                    if e.faces == 1 {
+                        stats.boundary_edges += 1;
+                        self.loops.add_edge(i as u32, e.col);
+                    }
+                    if e.faces > 2 {
+                        stats.nonmanifold_edges += 1;
+                    }
+                    if scheme == WeightScheme::Cotan && e.cot < 0.0 {
+                        stats.clamped_weights += 1;
+                    }
+                }
+            }
+            let (cols, weights) = (&mut self.cols, &mut self.weights);
+            cols.clear();
+            weights.clear();
+            if entries.is_empty() {
+                stats.isolated_vertices += 1;
+                out(Row {
+                    index: i,
+                    cols,
+                    weights,
+                    cot_row_sum: 0.0,
+                })?;
+                continue;
+            }
+            let on_boundary = entries.iter().any(|e| e.faces == 1);
+            if on_boundary {
+                stats.boundary_vertices += 1;
+            }
+            match (on_boundary, boundary) {
+                (true, BoundaryPolicy::Fixed) => {}
+                (true, BoundaryPolicy::Rim) => {
+                    for e in entries.iter().filter(|e| e.faces == 1) {
+                        let len = norm(sub(positions[e.col as usize], pi));
+                        cols.push(e.col);
+                        weights.push(if len > 0.0 { 1.0 / len } else { 0.0 });
+                    }
+                }
+                _ => {
+                    for e in entries.iter() {
+                        let w = match scheme {
+                            WeightScheme::Cotan => e.cot.max(0.0),
+                            WeightScheme::Uniform => 1.0,
+                        };
+                        cols.push(e.col);
+                        weights.push(w);
+                    }
+                }
+            }
+            let mut cot_row_sum = 0.0;
+            let sum: f64 = weights.iter().sum();
+            if !weights.is_empty() {
+                if sum < MIN_ROW_SUM {
+                    stats.fallback_rows += 1;
+                    let u = 1.0 / weights.len() as f64;
+                    weights.iter_mut().for_each(|w| *w = u);
+                } else {
+                    if scheme == WeightScheme::Cotan
+                        && !(on_boundary && boundary == BoundaryPolicy::Rim)
+                    {
+                        cot_row_sum = sum;
+                    }
+                    weights.iter_mut().for_each(|w| *w /= sum);
+                }
+            }
+            // Entries with zero weight change nothing; dropping them saves
+            // bandwidth on every level (grid diagonals have cot 90° = 0).
+            let mut keep = 0;
+            for k in 0..cols.len() {
+                if weights[k] != 0.0 {
+                    cols[keep] = cols[k];
+                    weights[keep] = weights[k];
+                    keep += 1;
+                }
+            }
+            cols.truncate(keep);
+            weights.truncate(keep);
+            stats.nonzeros += keep as u64;
+            out(Row {
+                index: i,
+                cols,
+                weights,
+                cot_row_sum,
+            })?;
+        }
+        self.next_row = rows.end;
+        Ok(())
+    }
+
+    /// Adds the counts of all rows to `stats` (after the last range).
+    pub fn finish(self, stats: &mut MeshStats) {
+        let c = &self.counts;
+        stats.edges += c.edges;
+        stats.boundary_edges += c.boundary_edges;
+        stats.boundary_vertices += c.boundary_vertices;
+        stats.nonmanifold_edges += c.nonmanifold_edges;
+        stats.isolated_vertices += c.isolated_vertices;
+        stats.clamped_weights += c.clamped_weights;
+        stats.fallback_rows += c.fallback_rows;
+        stats.nonzeros += c.nonzeros;
+        stats.mean_edge_length = if c.edges > 0 {
+            self.edge_len_sum / c.edges as f64
+        } else {
+            0.0
+        };
+        stats.boundary_loops = self.loops.loops;
     }
 }
 
 /// Connected components of the boundary-edge graph (a pinch vertex joins the
-/// loops through it into one).
-fn count_boundary_loops(n: usize, sorted: &[HalfEdge]) -> u64 {
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
+/// loops through it into one), by union-find over one word per vertex:
+/// 0 for a vertex on no boundary edge yet, else its parent + 1.
+struct BoundaryLoops<'a> {
+    parent: &'a mut [u32],
+    loops: u64,
+}
+
+impl BoundaryLoops<'_> {
+    fn add_edge(&mut self, i: u32, j: u32) {
+        let (ri, rj) = (self.enter(i), self.enter(j));
+        if ri != rj {
+            self.parent[ri as usize] = rj + 1;
+            self.loops -= 1;
+        }
+    }
+
+    /// The root of `x`'s component, making `x` a component of its own if it
+    /// is new.
+    fn enter(&mut self, x: u32) -> u32 {
+        let p = &mut *self.parent;
+        if p[x as usize] == 0 {
+            p[x as usize] = x + 1;
+            self.loops += 1;
+            return x;
+        }
+        // Path halving.
+        let mut x = x;
+        while p[x as usize] - 1 != x {
+            let up = p[x as usize] - 1;
+            p[x as usize] = p[up as usize];
+            x = p[x as usize] - 1;
         }
         x
     }
-    let mut on_boundary = vec![false; n];
-    let mut at = 0;
-    while at < sorted.len() {
-        let key = sorted[at].key;
-        let mut count = 0;
-        while at < sorted.len() && sorted[at].key == key {
-            count += 1;
-            at += 1;
-        }
-        let (i, j) = ((key >> 32) as u32, key as u32);
-        if count == 1 && i < j {
-            on_boundary[i as usize] = true;
-            on_boundary[j as usize] = true;
-            let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
-            if ri != rj {
-                parent[ri as usize] = rj;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 5×5 grid with a hole and a pinched second loop, cut into row
+    /// ranges in every way: the same rows and statistics as one range.
+    #[test]
+    fn ranges_reduce_like_one_pass() {
+        let side = 6u32;
+        let mut positions = Vec::new();
+        for j in 0..side {
+            for i in 0..side {
+                let (x, y) = (i as f64, j as f64);
+                positions.push([x + 0.1 * (y * 1.3).sin(), y, 0.2 * (x * y).cos()]);
             }
         }
+        let v = |i: u32, j: u32| j * side + i;
+        let mut triangles = Vec::new();
+        for j in 0..side - 1 {
+            for i in 0..side - 1 {
+                if (i, j) == (2, 2) {
+                    continue; // a hole
+                }
+                triangles.push([v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+                triangles.push([v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+            }
+        }
+        // A separate triangle touching the rim at a corner (a pinch).
+        let n0 = positions.len() as u32;
+        positions.extend([[-1.0, -1.0, 0.0], [-1.0, 0.0, 0.0]]);
+        triangles.push([0, n0 + 1, n0]);
+        let n = positions.len();
+        let mut area = vec![0.0; n];
+        let (mut records, _) = half_edges(&positions, &triangles, &mut area);
+        sort_half_edges(&mut records);
+        let mut whole = MeshStats::default();
+        let op = build_operator(
+            &positions,
+            &records,
+            area,
+            WeightScheme::Cotan,
+            BoundaryPolicy::Free,
+            &mut whole,
+        );
+        assert_eq!(whole.boundary_loops, 2, "{whole:?}");
+        for cut in [1, 2, 5, 17, n] {
+            let mut parent = vec![0u32; n];
+            let mut r = RowReducer::new(
+                &positions,
+                WeightScheme::Cotan,
+                BoundaryPolicy::Free,
+                &mut parent,
+            );
+            let (mut cols, mut weights, mut ptr) = (Vec::new(), Vec::new(), vec![0u64]);
+            let mut start = 0;
+            while start < n {
+                let end = (start + cut).min(n);
+                let lo = records.partition_point(|h| (h.row() as usize) < start);
+                let hi = records.partition_point(|h| (h.row() as usize) < end);
+                r.reduce(start..end, &records[lo..hi], |row| {
+                    cols.extend_from_slice(row.cols);
+                    weights.extend_from_slice(row.weights);
+                    ptr.push(cols.len() as u64);
+                    Ok::<(), ()>(())
+                })
+                .unwrap();
+                start = end;
+            }
+            let mut stats = MeshStats::default();
+            r.finish(&mut stats);
+            assert_eq!(stats, whole, "cut {cut}");
+            assert_eq!((ptr, cols), (op.row_ptr.clone(), op.cols.clone()));
+            assert!(
+                weights
+                    .iter()
+                    .zip(&op.weights)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
     }
-    (0..n as u32)
-        .filter(|&v| on_boundary[v as usize] && find(&mut parent, v) == v)
-        .count() as u64
 }

@@ -1,0 +1,130 @@
+//! The locality order: vertices along a 3-D Hilbert curve over their
+//! positions, quantised to 21 bits per axis in the bounding box (one scale for
+//! all axes, so that cells stay cubes and a flat scan uses a flat curve).
+
+/// Bits per axis; three axes give a 63-bit key.
+pub const BITS: u32 = 21;
+
+/// Maps positions in a bounding box to Hilbert keys.
+#[derive(Debug, Clone, Copy)]
+pub struct Quantiser {
+    min: [f64; 3],
+    scale: f64,
+}
+
+impl Quantiser {
+    pub fn new(bbox_min: [f64; 3], bbox_max: [f64; 3]) -> Quantiser {
+        let extent = (0..3)
+            .map(|k| bbox_max[k] - bbox_min[k])
+            .fold(0.0, f64::max);
+        let top = ((1u32 << BITS) - 1) as f64;
+        let scale = if extent > 0.0 && extent.is_finite() {
+            top / extent
+        } else {
+            0.0
+        };
+        Quantiser {
+            min: bbox_min,
+            scale,
+        }
+    }
+
+    /// The key of a position inside the box.
+    pub fn key(&self, p: [f64; 3]) -> u64 {
+        let top = (1u32 << BITS) - 1;
+        // `as` saturates (and maps NaN to 0); min() keeps rounding in range.
+        let q = |k: usize| (((p[k] - self.min[k]) * self.scale) as u32).min(top);
+        hilbert_key([q(0), q(1), q(2)])
+    }
+}
+
+/// The index along the Hilbert curve of a point with `BITS`-bit coordinates
+/// (J. Skilling, "Programming the Hilbert curve", AIP Conf. Proc. 707, 2004:
+/// axes to transpose, then the transpose's bits interleaved).
+pub fn hilbert_key(axes: [u32; 3]) -> u64 {
+    let mut x = axes;
+    let m = 1u32 << (BITS - 1);
+    // Inverse undo.
+    let mut q = m;
+    while q > 1 {
+        let p = q - 1;
+        for i in 0..3 {
+            if x[i] & q != 0 {
+                x[0] ^= p;
+            } else {
+                let t = (x[0] ^ x[i]) & p;
+                x[0] ^= t;
+                x[i] ^= t;
+            }
+        }
+        q >>= 1;
+    }
+    // Gray encode.
+    x[1] ^= x[0];
+    x[2] ^= x[1];
+    let mut t = 0;
+    let mut q = m;
+    while q > 1 {
+        if x[2] & q != 0 {
+            t ^= q - 1;
+        }
+        q >>= 1;
+    }
+    for c in &mut x {
+        *c ^= t;
+    }
+    (spread(x[0]) << 2) | (spread(x[1]) << 1) | spread(x[2])
+}
+
+/// The low 21 bits of `v` moved to every third bit.
+fn spread(v: u32) -> u64 {
+    let mut x = u64::from(v) & 0x1f_ffff;
+    x = (x | (x << 32)) & 0x001f_0000_0000_ffff;
+    x = (x | (x << 16)) & 0x001f_0000_ff00_00ff;
+    x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
+    x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
+    x = (x | (x << 2)) & 0x1249_2492_4924_9249;
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Coordinates of the `BITS`-bit grid point with key `h`, by brute force
+    /// over a small cube.
+    #[test]
+    fn consecutive_keys_are_grid_neighbours() {
+        // On the 2^k cube in the corner, keys 0..8^k are the cube's points,
+        // each one unit step from the previous (the defining property).
+        let k = 3;
+        let side = 1u32 << k;
+        let shift = BITS - k;
+        let mut by_key = vec![None; (side * side * side) as usize];
+        for x in 0..side {
+            for y in 0..side {
+                for z in 0..side {
+                    // Scale the small cube up to the full grid's top level.
+                    let h = hilbert_key([x << shift, y << shift, z << shift]) >> (3 * shift);
+                    assert!(by_key[h as usize].is_none(), "key {h} twice");
+                    by_key[h as usize] = Some([x, y, z]);
+                }
+            }
+        }
+        for w in by_key.windows(2) {
+            let (a, b) = (w[0].unwrap(), w[1].unwrap());
+            let d: u32 = (0..3).map(|i| a[i].abs_diff(b[i])).sum();
+            assert_eq!(d, 1, "{a:?} -> {b:?}");
+        }
+        assert_eq!(spread(0x1f_ffff), 0x1249_2492_4924_9249);
+    }
+
+    #[test]
+    fn quantiser_covers_the_box_and_flat_boxes() {
+        let q = Quantiser::new([0.0, 0.0, 5.0], [2.0, 1.0, 5.0]);
+        assert_eq!(q.key([0.0, 0.0, 5.0]), 0);
+        assert!(q.key([2.0, 1.0, 5.0]) > 0);
+        let point = Quantiser::new([1.0; 3], [1.0; 3]);
+        assert_eq!(point.key([1.0; 3]), 0);
+    }
+}
