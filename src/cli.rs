@@ -164,6 +164,9 @@ pub struct SynthArgs {
     /// Jitter the vertices and re-triangulate (Delaunay).
     #[arg(long)]
     pub irregular: bool,
+    /// Write x y z only, without the true components (for benchmark meshes).
+    #[arg(long)]
+    pub positions_only: bool,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -280,7 +283,11 @@ pub fn run(cli: Cli) -> Result<()> {
             cfg.irregular = a.irregular;
             cfg.validate().map_err(|e| UsageError(e.to_string()))?;
             let s = synth::generate(&cfg);
-            synth::write(&s, &a.out)?;
+            if a.positions_only {
+                synth::write_positions_only(&s, &a.out)?;
+            } else {
+                synth::write(&s, &a.out)?;
+            }
             ui.line(&format!(
                 "wrote {} ({} vertices, {} faces)",
                 a.out.display(),

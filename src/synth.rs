@@ -316,6 +316,12 @@ pub fn write(synth: &Synth, path: &Path) -> Result<(), ExportError> {
     out.finish()
 }
 
+/// Writes only x, y, z and the faces: the benchmark meshes, where the true
+/// components would multiply the file size by five.
+pub fn write_positions_only(synth: &Synth, path: &Path) -> Result<(), ExportError> {
+    crate::export::write_mesh_ply(path, &synth.mesh.positions, &[], synth.mesh.faces.view())
+}
+
 /// An untextured surface: form points, unit normals, texture coordinates, triangles.
 struct Base {
     form: Vec<[f64; 3]>,
