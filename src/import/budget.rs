@@ -111,10 +111,11 @@ impl Budget {
         }
     }
 
-    /// Bytes one sort buffer may hold: three quarters of the budget (the
-    /// rest is for the buffers that feed and drain it).
+    /// Bytes one sort buffer may hold: half the budget (the rest is for up
+    /// to two arrays indexed by vertex, see [`Budget::holds`], and the write
+    /// buffers, see [`Budget::file_buffer`]).
     pub(super) fn sort_bytes(&self) -> u64 {
-        self.bytes / 4 * 3
+        self.bytes / 2
     }
 
     /// Items of `item_bytes` one sort buffer may hold (at least 16).
@@ -124,10 +125,10 @@ impl Budget {
             .max(16)
     }
 
-    /// Whether an array of `bytes` may be held in memory next to one sort
-    /// buffer's worth of other data (else it is a mapped scratch file).
+    /// Whether an array of `bytes` may be held in memory next to a sort
+    /// buffer and one other such array (else it is a mapped scratch file).
     pub(super) fn holds(&self, bytes: u64) -> bool {
-        bytes <= self.bytes / 4
+        bytes <= self.bytes / 8
     }
 
     /// The write buffer of each of `files` files written at once.

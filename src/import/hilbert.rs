@@ -44,18 +44,17 @@ impl Quantiser {
 pub fn hilbert_key(axes: [u32; 3]) -> u64 {
     let mut x = axes;
     let m = 1u32 << (BITS - 1);
-    // Inverse undo.
+    // Inverse undo: per bit from the top, invert the low bits of x[0] where
+    // x[i] has the bit, else exchange them between x[0] and x[i]; written
+    // without branches (the bits are data, the branches unpredictable).
     let mut q = m;
     while q > 1 {
         let p = q - 1;
         for i in 0..3 {
-            if x[i] & q != 0 {
-                x[0] ^= p;
-            } else {
-                let t = (x[0] ^ x[i]) & p;
-                x[0] ^= t;
-                x[i] ^= t;
-            }
+            let set = 0u32.wrapping_sub((x[i] >> q.trailing_zeros()) & 1);
+            let t = (x[0] ^ x[i]) & p & !set;
+            x[0] ^= (p & set) | t;
+            x[i] ^= t;
         }
         q >>= 1;
     }
@@ -65,9 +64,7 @@ pub fn hilbert_key(axes: [u32; 3]) -> u64 {
     let mut t = 0;
     let mut q = m;
     while q > 1 {
-        if x[2] & q != 0 {
-            t ^= q - 1;
-        }
+        t ^= (q - 1) & 0u32.wrapping_sub((x[2] >> q.trailing_zeros()) & 1);
         q >>= 1;
     }
     for c in &mut x {
@@ -117,6 +114,56 @@ mod tests {
             assert_eq!(d, 1, "{a:?} -> {b:?}");
         }
         assert_eq!(spread(0x1f_ffff), 0x1249_2492_4924_9249);
+    }
+
+    /// Skilling's algorithm as published (with branches).
+    fn reference(axes: [u32; 3]) -> u64 {
+        let mut x = axes;
+        let m = 1u32 << (BITS - 1);
+        let mut q = m;
+        while q > 1 {
+            let p = q - 1;
+            for i in 0..3 {
+                if x[i] & q != 0 {
+                    x[0] ^= p;
+                } else {
+                    let t = (x[0] ^ x[i]) & p;
+                    x[0] ^= t;
+                    x[i] ^= t;
+                }
+            }
+            q >>= 1;
+        }
+        for i in 1..3 {
+            x[i] ^= x[i - 1];
+        }
+        let mut t = 0;
+        let mut q = m;
+        while q > 1 {
+            if x[2] & q != 0 {
+                t ^= q - 1;
+            }
+            q >>= 1;
+        }
+        let mut h = 0u64;
+        for b in (0..BITS).rev() {
+            for c in x {
+                h = (h << 1) | u64::from(((c ^ t) >> b) & 1);
+            }
+        }
+        h
+    }
+
+    #[test]
+    fn branchless_key_equals_the_published_algorithm() {
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..100_000 {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let a = [s as u32, (s >> 21) as u32, (s >> 42) as u32].map(|v| v & 0x1f_ffff);
+            assert_eq!(hilbert_key(a), reference(a), "{a:?}");
+        }
     }
 
     #[test]

@@ -1,33 +1,41 @@
 //! The operator within a memory budget: the half-edge records of every
-//! triangle go to buckets by row range (each small enough to sort in the
-//! budget), then bucket after bucket is sorted and reduced into `csr.mb`
+//! triangle are grouped by row range into buckets (each small enough for the
+//! budget), then bucket after bucket is ordered and reduced into `csr.mb`
 //! and `geom.mb`.
 //!
-//! With a budget that holds all records there is one bucket, in memory.
-//! Otherwise a first pass over the faces counts records per block of rows
-//! to cut the rows into buckets; records are appended to one scratch file
-//! per bucket (at most [`OPEN_BUCKETS`] at a time: more buckets take more
-//! passes over the faces). The store is the same bytes either way: a row's
-//! records are all in one bucket and are sorted by (column, cotangent bits)
-//! before they are summed, and the statistics are summed in row order.
+//! A first pass over the faces counts each row's records; the counts cut the
+//! rows into buckets and give every row its slots inside its bucket. With a
+//! budget that holds all records there is one bucket, in memory, and the
+//! triangles' records go straight to their slots. Otherwise they are
+//! appended to one scratch file per bucket (at most [`OPEN_BUCKETS`] at a
+//! time: more buckets take more passes over the faces) and put into their
+//! slots when the bucket is loaded. Each row's few slots are then sorted by
+//! (column, cotangent bits), which orders the bucket exactly as
+//! [`super::weights::sort_half_edges`] would. The store is the same bytes
+//! whatever the budget: a row's records are all in one bucket, summed in
+//! one order, and the statistics are summed in row order.
 
+use std::io::Read;
 use std::path::Path;
 
-use super::ImportError;
+use bytemuck::Zeroable;
+use rayon::prelude::*;
+
 use super::budget::Budget;
 use super::read::index_out_of_range;
 use super::scratch::{Scratch, ScratchArray, SpillWriter, Spilled};
-use super::weights::{
-    HalfEdge, RowReducer, TriangleEdges, add_area, sort_half_edges, triangle_edges,
-};
+use super::weights::{HalfEdge, RowReducer, TriangleEdges, add_area, triangle_edges};
+use super::{ImportError, Place};
 use crate::mesh::FaceView;
 use crate::progress::Progress;
 use crate::store::{self, BoundaryPolicy, CsrWriter, MeshStats, StorePaths, WeightScheme};
 
 /// Bucket files written at once.
 pub(super) const OPEN_BUCKETS: usize = 256;
-/// Blocks of rows counted to place the bucket boundaries (at most).
+/// Blocks of rows that bucket boundaries fall between (at most).
 const MAX_BLOCKS: usize = 1 << 20;
+/// Faces whose triangles are computed in parallel before they are placed.
+const FACE_BATCH: usize = 1 << 15;
 
 /// What the operator is built from; all arrays mapped from the store being
 /// built.
@@ -50,108 +58,186 @@ pub(super) struct BucketPlan {
     pub(super) passes: usize,
 }
 
-/// Rows cut into buckets: bucket `b` has rows `starts[b]..starts[b + 1]`.
+/// Rows cut into buckets: bucket `b` has rows `starts[b]..starts[b + 1]`
+/// and `sizes[b]` records.
 struct Buckets {
     starts: Vec<usize>,
+    sizes: Vec<usize>,
     /// Rows per block is `1 << block_shift`; `of_block[k]` is block `k`'s bucket.
     block_shift: u32,
     of_block: Vec<u32>,
 }
 
 impl Buckets {
-    fn single(n: usize) -> Buckets {
-        Buckets {
-            starts: vec![0, n],
-            block_shift: 63,
-            of_block: vec![0],
-        }
-    }
-
     fn len(&self) -> usize {
-        self.starts.len() - 1
+        self.sizes.len()
     }
 
     #[inline]
     fn of_row(&self, row: u32) -> usize {
-        self.of_block[(u64::from(row) >> self.block_shift) as usize] as usize
+        self.of_block[(row >> self.block_shift) as usize] as usize
     }
 }
 
-/// Calls `f(face, [a, b, c])` with every triangle of the fan triangulation
-/// in store numbering; a corner outside `0..n` is an error naming the face
-/// (the first such face, its first such corner, as `read.rs`'s validation).
-fn for_each_triangle(
+/// Calls `f(face, triangles)` for batches of faces with the triangles of
+/// their fan triangulations in store numbering, in face order. A corner
+/// outside `0..n` is an error naming the face (the first such face, its first
+/// such corner, as `read.rs`'s validation).
+fn for_each_batch(
     inp: &Input,
-    mut f: impl FnMut([u32; 3]) -> Result<(), ImportError>,
+    mut f: impl FnMut(&[[u32; 3]]) -> Result<(), ImportError>,
 ) -> Result<(), ImportError> {
     let i2s = inp.input_to_store;
     let n = i2s.len();
     let faces = inp.faces;
-    for fi in 0..faces.len() {
-        let c = faces.face(fi);
-        if let Some(&bad) = c.iter().find(|&&v| v as usize >= n) {
-            return Err(index_out_of_range(
-                inp.source,
-                fi as u64,
-                bad.into(),
-                n as u64,
-            ));
+    let mut tris = Vec::with_capacity(2 * FACE_BATCH);
+    for batch in (0..faces.len()).step_by(FACE_BATCH) {
+        tris.clear();
+        for fi in batch..(batch + FACE_BATCH).min(faces.len()) {
+            let c = faces.face(fi);
+            if let Some(&bad) = c.iter().find(|&&v| v as usize >= n) {
+                return Err(index_out_of_range(
+                    inp.source,
+                    fi as u64,
+                    bad.into(),
+                    n as u64,
+                ));
+            }
+            let c0 = i2s[c[0] as usize];
+            for k in 1..c.len().saturating_sub(1) {
+                tris.push([c0, i2s[c[k] as usize], i2s[c[k + 1] as usize]]);
+            }
         }
-        let c0 = i2s[c[0] as usize];
-        for k in 1..c.len().saturating_sub(1) {
-            f([c0, i2s[c[k] as usize], i2s[c[k + 1] as usize]])?;
-        }
+        f(&tris)?;
     }
     Ok(())
 }
 
-/// Cuts the rows into buckets of at most `cap` records (a block of rows with
-/// more is a bucket of its own) by counting records per block of rows.
-fn plan(inp: &Input, cap: usize) -> Result<Buckets, ImportError> {
+/// Counts each row's records into `slot` and cuts the rows into buckets of
+/// at most `cap` records (a block of rows with more is a bucket of its own);
+/// then turns each row's count into its first slot within its bucket.
+fn plan(inp: &Input, cap: usize, slot: &mut [u32]) -> Result<Buckets, ImportError> {
     let n = inp.input_to_store.len();
-    let mut block_shift = 0;
-    while (n >> block_shift) >= MAX_BLOCKS {
-        block_shift += 1;
-    }
-    let blocks = (n >> block_shift) + 1;
-    let mut counts = vec![0u64; blocks];
-    for_each_triangle(inp, |[a, b, c]| {
-        if a != b && b != c && a != c {
-            for v in [a, b, c] {
-                counts[(v >> block_shift) as usize] += 2;
+    let mut overflow = None;
+    for_each_batch(inp, |tris| {
+        for &[a, b, c] in tris {
+            if a != b && b != c && a != c {
+                for v in [a, b, c] {
+                    let s = &mut slot[v as usize];
+                    match s.checked_add(2) {
+                        Some(x) => *s = x,
+                        None => overflow = overflow.or(Some(v)),
+                    }
+                }
             }
         }
         Ok(())
     })?;
-    let mut starts = vec![0];
-    let mut of_block = Vec::with_capacity(blocks);
+    let too_many = |what: String| {
+        let msg = format!("{what}: more than 2^32 - 1 half-edges to sort at once");
+        ImportError::invalid(inp.source, Place::File, msg)
+    };
+    if let Some(v) = overflow {
+        return Err(too_many(format!("store vertex {v}")));
+    }
+    let mut block_shift = 0;
+    while (n >> block_shift) >= MAX_BLOCKS {
+        block_shift += 1;
+    }
+    let cap = cap.min(u32::MAX as usize) as u64;
+    let (mut starts, mut sizes) = (vec![0], Vec::new());
+    let mut of_block = Vec::with_capacity((n >> block_shift) + 1);
     let mut held = 0u64;
-    for (k, &c) in counts.iter().enumerate() {
-        if held > 0 && held + c > cap as u64 {
-            starts.push((k << block_shift).min(n));
+    for (k, rows) in slot.chunks(1 << block_shift).enumerate() {
+        let c: u64 = rows.iter().map(|&x| u64::from(x)).sum();
+        if held > 0 && held + c > cap {
+            starts.push(k << block_shift);
+            sizes.push(held as usize);
             held = 0;
         }
         held += c;
-        of_block.push((starts.len() - 1) as u32);
+        if held > u64::from(u32::MAX) {
+            return Err(too_many(format!(
+                "store vertices from {}",
+                k << block_shift
+            )));
+        }
+        of_block.push(sizes.len() as u32);
     }
     starts.push(n);
+    sizes.push(held as usize);
+    for b in 0..sizes.len() {
+        let mut at = 0u32;
+        for s in &mut slot[starts[b]..starts[b + 1]] {
+            (*s, at) = (at, at + *s);
+        }
+    }
     Ok(Buckets {
         starts,
+        sizes,
         block_shift,
         of_block,
     })
 }
 
+/// `len` zeroed records, as words: `vec![[0; 2]; len]` is `calloc` (fresh
+/// zero pages, no pass writing zeros), viewed as records with [`as_records`].
+fn zeroed_records(len: usize) -> Vec<[u64; 2]> {
+    vec![[0u64; 2]; len]
+}
+
+fn as_records(words: &mut [[u64; 2]]) -> &mut [HalfEdge] {
+    bytemuck::cast_slice_mut(words)
+}
+
 /// Where one bucket's records go.
 enum Sink {
-    Memory(Vec<HalfEdge>),
+    /// Straight into their slots (the one bucket of an in-memory import).
+    Slots(Vec<[u64; 2]>),
     File(SpillWriter<HalfEdge>),
 }
 
-/// A filled bucket.
+/// A filled bucket: records in their slots, or in a file in face order.
 enum Filled {
-    Memory(Vec<HalfEdge>),
+    Slots(Vec<[u64; 2]>),
     File(Spilled<HalfEdge>),
+}
+
+/// Puts `h` in its row's next slot of `slots` (the row's bucket).
+#[inline]
+fn place(slots: &mut [HalfEdge], slot: &mut [u32], h: HalfEdge) {
+    let s = &mut slot[h.row() as usize];
+    slots[*s as usize] = h;
+    *s += 1;
+}
+
+/// Sorts every row's records of a bucket (rows `rows`, whose records end at
+/// `ends[r]` within `slots`) by (column, cotangent bits), in parallel.
+fn sort_rows(slots: &mut [HalfEdge], ends: &[u32]) {
+    // Chunks of rows with about this many records each.
+    const CHUNK: usize = 1 << 14;
+    let mut pieces = Vec::new();
+    let (mut rest, mut done, mut first_row) = (slots, 0usize, 0usize);
+    while first_row < ends.len() {
+        let mut last = first_row;
+        while last + 1 < ends.len() && (ends[last] as usize) < done + CHUNK {
+            last += 1;
+        }
+        let end = ends[last] as usize;
+        let (piece, tail) = std::mem::take(&mut rest).split_at_mut(end - done);
+        pieces.push((piece, done, &ends[first_row..=last]));
+        rest = tail;
+        done = end;
+        first_row = last + 1;
+    }
+    pieces.into_par_iter().for_each(|(piece, base, ends)| {
+        let mut start = 0;
+        for &e in ends {
+            let e = e as usize - base;
+            piece[start..e].sort_unstable_by_key(|r| (r.col(), r.cot.to_bits()));
+            start = e;
+        }
+    });
 }
 
 /// Builds `csr.mb` and `geom.mb` of the store at `paths`; adds to `stats`.
@@ -164,16 +250,11 @@ pub(super) fn build(
     progress: &dyn Progress,
 ) -> Result<BucketPlan, ImportError> {
     let n = inp.input_to_store.len();
-    let faces = inp.faces;
-    let triangles = faces.corner_count() as u64 - 2 * faces.len() as u64;
     let cap = budget.sort_items(std::mem::size_of::<HalfEdge>());
-    let most = 6 * triangles;
-    let buckets = if most <= cap as u64 {
-        Buckets::single(n)
-    } else {
-        plan(inp, cap)?
-    };
-    let in_memory = buckets.len() == 1 && most <= cap as u64;
+    let mut slot_array = ScratchArray::<u32>::zeroed(n, budget, scratch, "row-slots")?;
+    let slot = slot_array.as_mut_slice();
+    let buckets = plan(inp, cap, slot)?;
+    let in_memory = buckets.len() == 1;
 
     // Pass 2: triangles → records into buckets, areas into geom.mb; a group
     // of at most OPEN_BUCKETS buckets per pass over the faces.
@@ -183,57 +264,65 @@ pub(super) fn build(
     let mut filled: Vec<Filled> = Vec::with_capacity(buckets.len());
     let mut degenerate = 0u64;
     let passes = buckets.len().div_ceil(OPEN_BUCKETS);
+    let mut edges = Vec::new();
     for pass in 0..passes {
         let group = pass * OPEN_BUCKETS..((pass + 1) * OPEN_BUCKETS).min(buckets.len());
         let buffer = budget.file_buffer(group.len());
         let mut sinks: Vec<Sink> = Vec::with_capacity(group.len());
         for b in group.clone() {
             sinks.push(if in_memory {
-                Sink::Memory(Vec::with_capacity(most as usize))
+                Sink::Slots(zeroed_records(buckets.sizes[0]))
             } else {
                 let path = scratch.path(&format!("half-edges-{b}"));
                 Sink::File(SpillWriter::create(path, buffer)?)
             });
         }
         let first = pass == 0;
-        let mut push = |e: &[HalfEdge; 6]| -> Result<(), ImportError> {
-            for h in e {
-                let b = buckets.of_row(h.row());
-                if group.contains(&b) {
+        for_each_batch(inp, |tris| {
+            tris.par_iter()
+                .map(|&t| triangle_edges(inp.positions, t))
+                .collect_into_vec(&mut edges);
+            for (&t, e) in tris.iter().zip(&edges) {
+                let records = match *e {
+                    TriangleEdges::Repeated => {
+                        degenerate += u64::from(first);
+                        continue;
+                    }
+                    TriangleEdges::Degenerate(records) => {
+                        degenerate += u64::from(first);
+                        records
+                    }
+                    TriangleEdges::Proper(records, area) => {
+                        if first {
+                            add_area(vertex_area, t, area);
+                        }
+                        records
+                    }
+                };
+                for h in records {
+                    let b = buckets.of_row(h.row());
+                    if !group.contains(&b) {
+                        continue;
+                    }
                     match &mut sinks[b - group.start] {
-                        Sink::Memory(v) => v.push(*h),
-                        Sink::File(w) => w.push(h)?,
+                        Sink::Slots(slots) => place(as_records(slots), slot, h),
+                        Sink::File(w) => w.push(&h)?,
                     }
-                }
-            }
-            Ok(())
-        };
-        for_each_triangle(inp, |t| {
-            match triangle_edges(inp.positions, t) {
-                TriangleEdges::Repeated => degenerate += u64::from(first),
-                TriangleEdges::Degenerate(e) => {
-                    degenerate += u64::from(first);
-                    push(&e)?;
-                }
-                TriangleEdges::Proper(e, area) => {
-                    if first {
-                        add_area(vertex_area, t, area);
-                    }
-                    push(&e)?;
                 }
             }
             Ok(())
         })?;
         for s in sinks {
             filled.push(match s {
-                Sink::Memory(v) => Filled::Memory(v),
+                Sink::Slots(v) => Filled::Slots(v),
                 Sink::File(w) => Filled::File(w.finish()?),
             });
         }
     }
+    drop(edges);
     stats.degenerate_faces = degenerate;
 
-    // Pass 3: bucket after bucket, sorted and reduced in row order.
+    // Pass 3: bucket after bucket, ordered and reduced in row order.
     progress.stage("operator");
     let mut parent = ScratchArray::<u32>::zeroed(n, budget, scratch, "boundary-loops")?;
     let mut reducer = RowReducer::new(
@@ -242,29 +331,60 @@ pub(super) fn build(
         inp.boundary,
         parent.as_mut_slice(),
     );
-    let mut csr = CsrWriter::create(&paths.csr(), n, scratch.dir())?;
+    // Columns and weights wait in memory for their place in the file when
+    // the budget holds them (at most 12 bytes per record), else on disk.
+    let most = buckets.sizes.iter().sum::<usize>() as u64;
+    let side = (!budget.holds(12 * most)).then(|| scratch.dir());
+    let mut csr = CsrWriter::create(&paths.csr(), n, side)?;
     for (b, bucket) in filled.into_iter().enumerate() {
-        let mut records = match bucket {
-            Filled::Memory(v) => v,
+        let rows = buckets.starts[b]..buckets.starts[b + 1];
+        let mut words = match bucket {
+            Filled::Slots(v) => v,
             Filled::File(f) => {
-                let v = f.read()?;
+                let mut v = zeroed_records(buckets.sizes[b]);
+                load(&f, as_records(&mut v), slot)?;
                 f.remove();
                 v
             }
         };
-        sort_half_edges(&mut records);
-        let rows = buckets.starts[b]..buckets.starts[b + 1];
-        reducer.reduce(rows, &records, |row| {
+        let records = as_records(&mut words);
+        sort_rows(records, &slot[rows.clone()]);
+        reducer.reduce(rows, records, |row| {
             cot_row_sum[row.index] = row.cot_row_sum;
             csr.push_row(row.cols, row.weights)
         })?;
     }
     reducer.finish(stats);
-    drop(parent);
+    drop((parent, slot_array));
     csr.commit()?;
     geom.commit()?;
     Ok(BucketPlan {
         buckets: buckets.len(),
         passes,
     })
+}
+
+/// Reads a bucket file (records in face order) into the records' slots.
+fn load(
+    f: &Spilled<HalfEdge>,
+    slots: &mut [HalfEdge],
+    slot: &mut [u32],
+) -> Result<(), ImportError> {
+    let mut file = f.open()?;
+    let mut buf = vec![HalfEdge::zeroed(); 1 << 14];
+    let mut left = f.len() as usize;
+    while left > 0 {
+        let k = left.min(buf.len());
+        file.read_exact(bytemuck::cast_slice_mut(&mut buf[..k]))
+            .map_err(|e| ImportError::io(f.path(), e))?;
+        for &h in &buf[..k] {
+            place(slots, slot, h);
+        }
+        left -= k;
+    }
+    if slots.len() != f.len() as usize {
+        let msg = "internal error: bucket size differs from its count";
+        return Err(ImportError::invalid(f.path(), Place::File, msg));
+    }
+    Ok(())
 }

@@ -134,13 +134,13 @@ impl<T: Pod> Spilled<T> {
         })
     }
 
-    /// The array, read into memory.
-    pub(super) fn read(&self) -> Result<Vec<T>, ImportError> {
-        let mut v = vec![T::zeroed(); self.len as usize];
-        let mut f = File::open(&self.path).map_err(|e| ImportError::io(&self.path, e))?;
-        f.read_exact(bytemuck::cast_slice_mut(&mut v))
-            .map_err(|e| ImportError::io(&self.path, e))?;
-        Ok(v)
+    pub(super) fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The file, for reading front to back.
+    pub(super) fn open(&self) -> Result<File, ImportError> {
+        File::open(&self.path).map_err(|e| ImportError::io(&self.path, e))
     }
 
     /// Deletes the file (the scratch directory's guard would, later).
@@ -165,10 +165,12 @@ impl<T: Pod> MappedArray<T> {
     }
 }
 
-/// A zeroed array of `T`: in memory when the budget holds it, else a mapped
-/// scratch file (sparse: only the pages written take space).
+/// A zeroed array of `T` (alignment at most 8): in memory when the budget
+/// holds it, else a mapped scratch file (sparse: only the pages written take
+/// space).
 pub(super) enum ScratchArray<T> {
-    Memory(Vec<T>),
+    /// Words (zeroed by the allocator, not written) viewed as `len` of `T`.
+    Memory(Vec<u64>, usize, PhantomData<T>),
     Mapped(MappedMut, usize),
 }
 
@@ -181,7 +183,9 @@ impl<T: Pod> ScratchArray<T> {
     ) -> Result<ScratchArray<T>, ImportError> {
         let bytes = len * std::mem::size_of::<T>();
         if budget.holds(bytes as u64) || len == 0 {
-            return Ok(ScratchArray::Memory(vec![T::zeroed(); len]));
+            // `vec![0; k]` of a primitive is `calloc`: fresh zero pages.
+            let words = vec![0u64; bytes.div_ceil(8)];
+            return Ok(ScratchArray::Memory(words, len, PhantomData));
         }
         let path = scratch.path(name);
         let map = MappedMut::create(&path, bytes)?;
@@ -192,13 +196,11 @@ impl<T: Pod> ScratchArray<T> {
     }
 
     pub(super) fn as_mut_slice(&mut self) -> &mut [T] {
-        match self {
-            ScratchArray::Memory(v) => v,
-            ScratchArray::Mapped(m, len) => {
-                let bytes = *len * std::mem::size_of::<T>();
-                bytemuck::cast_slice_mut(&mut m.bytes_mut()[..bytes])
-            }
-        }
+        let (bytes, len): (&mut [u8], usize) = match self {
+            ScratchArray::Memory(v, len, _) => (bytemuck::cast_slice_mut(v), *len),
+            ScratchArray::Mapped(m, len) => (m.bytes_mut(), *len),
+        };
+        bytemuck::cast_slice_mut(&mut bytes[..len * std::mem::size_of::<T>()])
     }
 }
 

@@ -1102,20 +1102,32 @@ impl FacesWriter {
 }
 
 /// Writes `csr.mb` row by row: `row_ptr` goes straight to its place in the
-/// file, columns and weights to side files in a scratch directory, copied
-/// behind it (in the kernel) once the number of nonzeros is known.
+/// file; columns and weights, whose place depends on the number of nonzeros,
+/// are held in memory or in side files in a scratch directory until the end,
+/// then written (copied in the kernel) behind it.
 pub struct CsrWriter {
     file: AtomicFile,
     row_ptr: std::io::BufWriter<std::fs::File>,
-    cols: (TempPath, std::io::BufWriter<std::fs::File>),
-    weights: (TempPath, std::io::BufWriter<std::fs::File>),
+    side: CsrSide,
     rows: usize,
     rows_done: usize,
     nnz: u64,
 }
 
+/// Where [`CsrWriter`] keeps columns and weights until the end.
+enum CsrSide {
+    Memory(Vec<u32>, Vec<f64>),
+    Files([(TempPath, std::io::BufWriter<std::fs::File>); 2]),
+}
+
 impl CsrWriter {
-    pub fn create(dest: &Path, rows: usize, scratch: &Path) -> Result<CsrWriter, StoreError> {
+    /// `scratch`: the directory for the side files; `None` holds columns
+    /// and weights in memory (12 bytes per nonzero).
+    pub fn create(
+        dest: &Path,
+        rows: usize,
+        scratch: Option<&Path>,
+    ) -> Result<CsrWriter, StoreError> {
         use std::io::{Seek, SeekFrom, Write};
         let file = AtomicFile::create(dest)?;
         let tmp = file.tmp_path().to_path_buf();
@@ -1127,16 +1139,21 @@ impl CsrWriter {
         row_ptr
             .write_all(&0u64.to_le_bytes())
             .map_err(|e| StoreError::io(&tmp, e))?;
-        let side = |name: &str| -> Result<_, StoreError> {
-            let t = TempPath::new(scratch.join(format!("csr-{name}-{}", std::process::id())));
-            let f = create_rw(&t.path)?;
-            Ok((t, std::io::BufWriter::with_capacity(WRITE_BUF, f)))
+        let side = match scratch {
+            None => CsrSide::Memory(Vec::new(), Vec::new()),
+            Some(dir) => {
+                let side = |name: &str| -> Result<_, StoreError> {
+                    let t = TempPath::new(dir.join(format!("csr-{name}-{}", std::process::id())));
+                    let f = create_rw(&t.path)?;
+                    Ok((t, std::io::BufWriter::with_capacity(WRITE_BUF, f)))
+                };
+                CsrSide::Files([side("cols")?, side("weights")?])
+            }
         };
         Ok(CsrWriter {
             file,
             row_ptr,
-            cols: side("cols")?,
-            weights: side("weights")?,
+            side,
             rows,
             rows_done: 0,
             nnz: 0,
@@ -1147,14 +1164,18 @@ impl CsrWriter {
     pub fn push_row(&mut self, cols: &[u32], weights: &[f64]) -> Result<(), StoreError> {
         use std::io::Write;
         debug_assert_eq!(cols.len(), weights.len());
-        self.cols
-            .1
-            .write_all(bytemuck::cast_slice(cols))
-            .map_err(|e| StoreError::io(&self.cols.0.path, e))?;
-        self.weights
-            .1
-            .write_all(bytemuck::cast_slice(weights))
-            .map_err(|e| StoreError::io(&self.weights.0.path, e))?;
+        match &mut self.side {
+            CsrSide::Memory(c, w) => {
+                c.extend_from_slice(cols);
+                w.extend_from_slice(weights);
+            }
+            CsrSide::Files([c, w]) => {
+                c.1.write_all(bytemuck::cast_slice(cols))
+                    .map_err(|e| StoreError::io(&c.0.path, e))?;
+                w.1.write_all(bytemuck::cast_slice(weights))
+                    .map_err(|e| StoreError::io(&w.0.path, e))?;
+            }
+        }
         self.nnz += cols.len() as u64;
         self.rows_done += 1;
         self.row_ptr
@@ -1173,8 +1194,7 @@ impl CsrWriter {
         let CsrWriter {
             file,
             row_ptr,
-            cols,
-            weights,
+            side,
             rows,
             rows_done,
             nnz,
@@ -1188,18 +1208,35 @@ impl CsrWriter {
         let mut out = row_ptr.into_inner().map_err(|e| io(&tmp, e.into_error()))?;
         let n = nnz as usize;
         let (off, _) = section_offsets(&[8 * (rows + 1), 4 * n, 8 * n]);
-        let mut at = HEADER_LEN + 8 * (rows + 1);
-        for ((side, w), (k, size)) in [cols, weights].into_iter().zip([(1, 4), (2, 8)]) {
-            let mut f = w.into_inner().map_err(|e| io(&side.path, e.into_error()))?;
-            out.write_all(&vec![0u8; off[k] - at])
-                .map_err(|e| io(&tmp, e))?;
-            f.seek(SeekFrom::Start(0)).map_err(|e| io(&side.path, e))?;
-            let copied = std::io::copy(&mut f, &mut out).map_err(|e| io(&tmp, e))?;
-            if copied != (size * n) as u64 {
-                let msg = format!("internal error: side file of {copied} bytes");
-                return Err(StoreError::corrupt(&side.path, msg));
+        let pad = |out: &mut std::fs::File, from: usize, to: usize| {
+            out.write_all(&vec![0u8; to - from])
+                .map_err(|e| io(&tmp, e))
+        };
+        let at = HEADER_LEN + 8 * (rows + 1);
+        match side {
+            CsrSide::Memory(c, w) => {
+                let mut bw = std::io::BufWriter::with_capacity(WRITE_BUF, &mut out);
+                bw.write_all(&vec![0u8; off[1] - at])
+                    .and_then(|_| bw.write_all(bytemuck::cast_slice(&c)))
+                    .and_then(|_| bw.write_all(&vec![0u8; off[2] - off[1] - 4 * n]))
+                    .and_then(|_| bw.write_all(bytemuck::cast_slice(&w)))
+                    .and_then(|_| bw.flush())
+                    .map_err(|e| io(&tmp, e))?;
             }
-            at = off[k] + size * n;
+            CsrSide::Files(files) => {
+                let mut at = at;
+                for ((side, w), (k, size)) in files.into_iter().zip([(1, 4), (2, 8)]) {
+                    let mut f = w.into_inner().map_err(|e| io(&side.path, e.into_error()))?;
+                    pad(&mut out, at, off[k])?;
+                    f.seek(SeekFrom::Start(0)).map_err(|e| io(&side.path, e))?;
+                    let copied = std::io::copy(&mut f, &mut out).map_err(|e| io(&tmp, e))?;
+                    if copied != (size * n) as u64 {
+                        let msg = format!("internal error: side file of {copied} bytes");
+                        return Err(StoreError::corrupt(&side.path, msg));
+                    }
+                    at = off[k] + size * n;
+                }
+            }
         }
         let h = Header::new(MAGIC_CSR, 0, [rows as u64, nnz, 0, 0, 0]);
         out.seek(SeekFrom::Start(0)).map_err(|e| io(&tmp, e))?;
@@ -1242,16 +1279,18 @@ mod streaming_writer_tests {
             )
             .unwrap();
             let rows = row_ptr.len() - 1;
-            let mut w = CsrWriter::create(&d.join("b.mb"), rows, d).unwrap();
-            for r in 0..rows {
-                let (s, e) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
-                w.push_row(&cols[s..e], &weights[s..e]).unwrap();
+            for side in [Some(d), None] {
+                let mut w = CsrWriter::create(&d.join("b.mb"), rows, side).unwrap();
+                for r in 0..rows {
+                    let (s, e) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
+                    w.push_row(&cols[s..e], &weights[s..e]).unwrap();
+                }
+                assert_eq!(w.commit().unwrap(), cols.len() as u64);
+                assert_eq!(
+                    std::fs::read(d.join("a.mb")).unwrap(),
+                    std::fs::read(d.join("b.mb")).unwrap()
+                );
             }
-            assert_eq!(w.commit().unwrap(), cols.len() as u64);
-            assert_eq!(
-                std::fs::read(d.join("a.mb")).unwrap(),
-                std::fs::read(d.join("b.mb")).unwrap()
-            );
         }
         // Faces: triangles only, and polygons appearing after triangles.
         for lists in [
