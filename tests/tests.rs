@@ -3,6 +3,7 @@
 mod util;
 
 mod import_cli;
+mod import_scale;
 mod pipeline;
 mod realdata;
 mod reference;

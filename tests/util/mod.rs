@@ -224,3 +224,72 @@ pub fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out.sort();
     out
 }
+
+/// `mesh` with its vertices renumbered by a pseudo-random permutation of
+/// `seed`; returns the shuffled mesh and `new_of[old]` (faces keep their order).
+pub fn shuffled(mesh: &Mesh, seed: u64) -> (Mesh, Vec<u32>) {
+    let n = mesh.positions.len();
+    let mut old_of: Vec<u32> = (0..n as u32).collect();
+    let mut state = seed | 1;
+    for i in (1..n).rev() {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        old_of.swap(i, (state % (i as u64 + 1)) as usize);
+    }
+    let mut new_of = vec![0u32; n];
+    for (new, &old) in old_of.iter().enumerate() {
+        new_of[old as usize] = new as u32;
+    }
+    let positions = old_of.iter().map(|&o| mesh.positions[o as usize]).collect();
+    let field = mesh.field.as_ref().map(|(name, v)| {
+        (
+            name.clone(),
+            old_of.iter().map(|&o| v[o as usize]).collect(),
+        )
+    });
+    let view = mesh.faces.view();
+    let mut faces = FaceBuf::new();
+    for f in 0..view.len() {
+        let c: Vec<u32> = view.face(f).iter().map(|&v| new_of[v as usize]).collect();
+        faces.push(&c);
+    }
+    (
+        Mesh {
+            positions,
+            faces,
+            field,
+        },
+        new_of,
+    )
+}
+
+/// The files of a store that hold its arrays, by name (those present).
+pub fn store_arrays(store: &Path) -> Vec<(String, Vec<u8>)> {
+    [
+        "csr.mb",
+        "geom.mb",
+        "values.mb",
+        "positions.mb",
+        "faces.mb",
+        "order.mb",
+    ]
+    .iter()
+    .filter_map(|f| Some((f.to_string(), std::fs::read(store.join(f)).ok()?)))
+    .collect()
+}
+
+/// Names in `dir` (recursively) that look temporary: dot-files and
+/// directories (`.NAME.tmp-PID`, `.NAME.scratch-PID`, ...).
+pub fn temporaries(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if e.file_name().to_string_lossy().starts_with('.') {
+            out.push(p);
+        } else if p.is_dir() {
+            out.extend(temporaries(&p));
+        }
+    }
+    out
+}
