@@ -330,6 +330,30 @@ impl Building {
         let origin: [f64; 3] =
             std::array::from_fn(|k| 0.5 * (stats.bbox_min[k] + stats.bbox_max[k]));
 
+        // Store order: the permutation into order.mb, and the values written
+        // front to back as they come in store order (the external sort
+        // carries each vertex's position and field value, so nothing is
+        // gathered from random places).
+        let field_map = field.as_ref().map(|f| f.map()).transpose()?;
+        let fvals: &[f64] = field_map.as_ref().map_or(&[], |m| m.as_slice());
+        let mut out = StoreOrderValues {
+            positions: store::values_writer(
+                &match field {
+                    None => self.paths.values(),
+                    Some(_) => self.paths.positions(),
+                },
+                n,
+                3,
+                0,
+            )?,
+            field: match field {
+                None => None,
+                Some(_) => Some(store::values_writer(&self.paths.values(), n, 1, 0)?),
+            },
+            origin,
+            rel: Vec::with_capacity(1 << 16),
+            vals: Vec::with_capacity(1 << 16),
+        };
         let mut order_file = store::order_mapped(&self.paths.order(), n)?;
         {
             let [s2i, i2s]: [&mut [u32]; 2] = order_file
@@ -340,6 +364,7 @@ impl Building {
                 VertexOrder::Input => {
                     for (i, (a, b)) in s2i.iter_mut().zip(i2s.iter_mut()).enumerate() {
                         (*a, *b) = (i as u32, i as u32);
+                        out.push(pos[i], fvals.get(i).copied().unwrap_or(0.0))?;
                     }
                 }
                 VertexOrder::Hilbert => {
@@ -350,10 +375,15 @@ impl Building {
                         chunk
                             .par_iter()
                             .enumerate()
-                            .map(|(k, &p)| OrderKey {
-                                key: q.key(p),
-                                vertex: ((c << 16) + k) as u32,
-                                pad: 0,
+                            .map(|(k, &p)| {
+                                let vertex = (c << 16) + k;
+                                OrderKey {
+                                    key: q.key(p),
+                                    vertex: vertex as u32,
+                                    pad: 0,
+                                    position: p,
+                                    field: fvals.get(vertex).copied().unwrap_or(0.0),
+                                }
                             })
                             .collect_into_vec(&mut keys);
                         for &k in &keys {
@@ -365,51 +395,17 @@ impl Building {
                         s2i[s] = k.vertex;
                         i2s[k.vertex as usize] = s as u32;
                         s += 1;
-                        Ok(())
+                        out.push(k.position, k.field)
                     })?;
                 }
             }
         }
+        out.finish()?;
         order_file.commit()?;
-        let order_map = store::open_order(&self.paths.order(), n)?;
-        let s2i: &[u32] = order_map.section(0);
-
-        // Gathered in store order, chunk by chunk (in parallel), written front to back.
-        const CHUNK: usize = 1 << 16;
-        let mut rel = Vec::with_capacity(CHUNK);
-        let (values_path, positions_path) = match &field {
-            None => (self.paths.values(), None),
-            Some(_) => (self.paths.positions(), Some(())),
-        };
-        let mut w = store::values_writer(&values_path, n, 3, 0)?;
-        for chunk in s2i.chunks(CHUNK) {
-            chunk
-                .par_iter()
-                .map(|&i| {
-                    let p = pos[i as usize];
-                    [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
-                })
-                .collect_into_vec(&mut rel);
-            w.write_pod(&rel)?;
-        }
-        w.commit()?;
-        drop(pos_map);
+        drop((pos_map, field_map));
         positions.remove();
-        if let (Some(field), Some(())) = (field, positions_path) {
-            let map = field.map()?;
-            let f = map.as_slice();
-            let mut w = store::values_writer(&self.paths.values(), n, 1, 0)?;
-            let mut vals = Vec::with_capacity(CHUNK);
-            for chunk in s2i.chunks(CHUNK) {
-                chunk
-                    .par_iter()
-                    .map(|&i| f[i as usize])
-                    .collect_into_vec(&mut vals);
-                w.write_pod(&vals)?;
-            }
-            w.commit()?;
-            drop(map);
-            field.remove();
+        if let Some(f) = field {
+            f.remove();
         }
         Ok(origin)
     }
@@ -437,13 +433,83 @@ impl Building {
     }
 }
 
-/// A vertex's place along the Hilbert curve (ties by input number).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, bytemuck::Pod, bytemuck::Zeroable)]
+/// A vertex's place along the Hilbert curve (ties by input number), with
+/// its position and field value (ordered by `key`, `vertex` only).
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 struct OrderKey {
     key: u64,
     vertex: u32,
     pad: u32,
+    position: [f64; 3],
+    field: f64,
+}
+
+impl OrderKey {
+    fn rank(&self) -> (u64, u32) {
+        (self.key, self.vertex)
+    }
+}
+
+impl PartialEq for OrderKey {
+    fn eq(&self, other: &Self) -> bool {
+        self.rank() == other.rank()
+    }
+}
+
+impl Eq for OrderKey {}
+
+impl PartialOrd for OrderKey {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for OrderKey {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.rank().cmp(&other.rank())
+    }
+}
+
+/// `values.mb` (and `positions.mb`) written in store order: positions
+/// relative to the origin, the field's values as they are.
+struct StoreOrderValues {
+    positions: store::SectionWriter,
+    field: Option<store::SectionWriter>,
+    origin: [f64; 3],
+    rel: Vec<[f64; 3]>,
+    vals: Vec<f64>,
+}
+
+impl StoreOrderValues {
+    fn push(&mut self, p: [f64; 3], field: f64) -> Result<(), ImportError> {
+        let o = self.origin;
+        self.rel.push([p[0] - o[0], p[1] - o[1], p[2] - o[2]]);
+        self.vals.push(field);
+        if self.rel.len() == self.rel.capacity() {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), ImportError> {
+        self.positions.write_pod(&self.rel)?;
+        if let Some(w) = &mut self.field {
+            w.write_pod(&self.vals)?;
+        }
+        self.rel.clear();
+        self.vals.clear();
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<(), ImportError> {
+        self.flush()?;
+        self.positions.commit()?;
+        if let Some(w) = self.field {
+            w.commit()?;
+        }
+        Ok(())
+    }
 }
 
 /// What pass 1 leaves: the vertices (input order, absolute), the field,

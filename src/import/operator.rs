@@ -6,19 +6,20 @@
 //! A first pass over the faces counts each row's records; the counts cut the
 //! rows into buckets and give every row its slots inside its bucket. With a
 //! budget that holds all records there is one bucket, in memory, and the
-//! triangles' records go straight to their slots. Otherwise they are
-//! appended to one scratch file per bucket (at most [`OPEN_BUCKETS`] at a
-//! time: more buckets take more passes over the faces) and put into their
-//! slots when the bucket is loaded. Each row's few slots are then sorted by
-//! (column, cotangent bits), which orders the bucket exactly as
-//! [`super::weights::sort_half_edges`] would. The store is the same bytes
-//! whatever the budget: a row's records are all in one bucket, summed in
-//! one order, and the statistics are summed in row order.
+//! triangles' records go straight to their slots. Otherwise each triangle is
+//! appended (12 bytes, in store numbering) to the scratch file of every
+//! bucket holding one of its rows (at most [`OPEN_BUCKETS`] files at a time:
+//! more buckets take more passes over the faces), and when a bucket is
+//! loaded its triangles' records are computed again, by the same function
+//! on the same positions, and put into their slots. Each row's few slots
+//! are then sorted by (column, cotangent bits), which orders the bucket
+//! exactly as [`super::weights::sort_half_edges`] would. The store is the
+//! same bytes whatever the budget: a row's records are all in one bucket,
+//! summed in one order, and the statistics are summed in row order.
 
 use std::io::Read;
 use std::path::Path;
 
-use bytemuck::Zeroable;
 use rayon::prelude::*;
 
 use super::budget::Budget;
@@ -194,13 +195,15 @@ fn as_records(words: &mut [[u64; 2]]) -> &mut [HalfEdge] {
 enum Sink {
     /// Straight into their slots (the one bucket of an in-memory import).
     Slots(Vec<[u64; 2]>),
-    File(SpillWriter<HalfEdge>),
+    /// The triangles with a row in the bucket (12 bytes, not their 96 bytes
+    /// of records: those are computed again when the bucket is loaded).
+    File(SpillWriter<[u32; 3]>),
 }
 
-/// A filled bucket: records in their slots, or in a file in face order.
+/// A filled bucket: records in their slots, or its triangles in a file.
 enum Filled {
     Slots(Vec<[u64; 2]>),
-    File(Spilled<HalfEdge>),
+    File(Spilled<[u32; 3]>),
 }
 
 /// Puts `h` in its row's next slot of `slots` (the row's bucket).
@@ -211,33 +214,25 @@ fn place(slots: &mut [HalfEdge], slot: &mut [u32], h: HalfEdge) {
     *s += 1;
 }
 
-/// Sorts every row's records of a bucket (rows `rows`, whose records end at
-/// `ends[r]` within `slots`) by (column, cotangent bits), in parallel.
-fn sort_rows(slots: &mut [HalfEdge], ends: &[u32]) {
-    // Chunks of rows with about this many records each.
-    const CHUNK: usize = 1 << 14;
-    let mut pieces = Vec::new();
-    let (mut rest, mut done, mut first_row) = (slots, 0usize, 0usize);
-    while first_row < ends.len() {
-        let mut last = first_row;
-        while last + 1 < ends.len() && (ends[last] as usize) < done + CHUNK {
-            last += 1;
-        }
-        let end = ends[last] as usize;
-        let (piece, tail) = std::mem::take(&mut rest).split_at_mut(end - done);
-        pieces.push((piece, done, &ends[first_row..=last]));
-        rest = tail;
-        done = end;
-        first_row = last + 1;
+/// Sorts one row's records by (key, cotangent bits): an insertion sort on
+/// 128-bit keys (rows have a dozen records; larger ones use the library sort).
+#[inline]
+fn sort_row(row: &mut [HalfEdge]) {
+    let key = |r: &HalfEdge| (u128::from(r.key) << 64) | u128::from(r.cot.to_bits());
+    if row.len() > 32 {
+        row.sort_unstable_by_key(key);
+        return;
     }
-    pieces.into_par_iter().for_each(|(piece, base, ends)| {
-        let mut start = 0;
-        for &e in ends {
-            let e = e as usize - base;
-            piece[start..e].sort_unstable_by_key(|r| (r.col(), r.cot.to_bits()));
-            start = e;
+    for i in 1..row.len() {
+        let x = row[i];
+        let kx = key(&x);
+        let mut j = i;
+        while j > 0 && key(&row[j - 1]) > kx {
+            row[j] = row[j - 1];
+            j -= 1;
         }
-    });
+        row[j] = x;
+    }
 }
 
 /// Builds `csr.mb` and `geom.mb` of the store at `paths`; adds to `stats`.
@@ -273,40 +268,47 @@ pub(super) fn build(
             sinks.push(if in_memory {
                 Sink::Slots(zeroed_records(buckets.sizes[0]))
             } else {
-                let path = scratch.path(&format!("half-edges-{b}"));
+                let path = scratch.path(&format!("triangles-{b}"));
                 Sink::File(SpillWriter::create(path, buffer)?)
             });
         }
         let first = pass == 0;
         for_each_batch(inp, |tris| {
-            tris.par_iter()
-                .map(|&t| triangle_edges(inp.positions, t))
-                .collect_into_vec(&mut edges);
-            for (&t, e) in tris.iter().zip(&edges) {
-                let records = match *e {
-                    TriangleEdges::Repeated => {
-                        degenerate += u64::from(first);
-                        continue;
-                    }
-                    TriangleEdges::Degenerate(records) => {
-                        degenerate += u64::from(first);
-                        records
-                    }
-                    TriangleEdges::Proper(records, area) => {
-                        if first {
-                            add_area(vertex_area, t, area);
+            if in_memory || first {
+                tris.par_iter()
+                    .map(|&t| triangle_edges(inp.positions, t))
+                    .collect_into_vec(&mut edges);
+            }
+            for (k, &t) in tris.iter().enumerate() {
+                let [a, b, c] = t;
+                if a == b || b == c || a == c {
+                    degenerate += u64::from(first);
+                    continue;
+                }
+                if in_memory || first {
+                    let records = match edges[k] {
+                        TriangleEdges::Repeated => continue,
+                        TriangleEdges::Degenerate(records) => {
+                            degenerate += 1;
+                            records
                         }
-                        records
+                        TriangleEdges::Proper(records, area) => {
+                            add_area(vertex_area, t, area);
+                            records
+                        }
+                    };
+                    if let [Sink::Slots(slots)] = &mut sinks[..] {
+                        let slots = as_records(slots);
+                        records.into_iter().for_each(|h| place(slots, slot, h));
                     }
-                };
-                for h in records {
-                    let b = buckets.of_row(h.row());
-                    if !group.contains(&b) {
-                        continue;
-                    }
-                    match &mut sinks[b - group.start] {
-                        Sink::Slots(slots) => place(as_records(slots), slot, h),
-                        Sink::File(w) => w.push(&h)?,
+                }
+                // A triangle goes once to each bucket holding one of its rows.
+                let bs = [buckets.of_row(a), buckets.of_row(b), buckets.of_row(c)];
+                for (i, &bk) in bs.iter().enumerate() {
+                    if group.contains(&bk) && !bs[..i].contains(&bk) {
+                        if let Sink::File(w) = &mut sinks[bk - group.start] {
+                            w.push(&t)?;
+                        }
                     }
                 }
             }
@@ -335,21 +337,21 @@ pub(super) fn build(
     // the budget holds them (at most 12 bytes per record), else on disk.
     let most = buckets.sizes.iter().sum::<usize>() as u64;
     let side = (!budget.holds(12 * most)).then(|| scratch.dir());
-    let mut csr = CsrWriter::create(&paths.csr(), n, side)?;
+    let mut csr = CsrWriter::create(&paths.csr(), n, side, most as usize)?;
     for (b, bucket) in filled.into_iter().enumerate() {
         let rows = buckets.starts[b]..buckets.starts[b + 1];
         let mut words = match bucket {
             Filled::Slots(v) => v,
             Filled::File(f) => {
                 let mut v = zeroed_records(buckets.sizes[b]);
-                load(&f, as_records(&mut v), slot)?;
+                load(&f, inp.positions, rows.clone(), as_records(&mut v), slot)?;
                 f.remove();
                 v
             }
         };
         let records = as_records(&mut words);
-        sort_rows(records, &slot[rows.clone()]);
-        reducer.reduce(rows, records, |row| {
+        let ends = &slot[rows.clone()];
+        reducer.reduce_grouped(rows, records, ends, sort_row, |row| {
             cot_row_sum[row.index] = row.cot_row_sum;
             csr.push_row(row.cols, row.weights)
         })?;
@@ -364,25 +366,43 @@ pub(super) fn build(
     })
 }
 
-/// Reads a bucket file (records in face order) into the records' slots.
+/// Loads a bucket: its triangles' records with a row in `rows` into their
+/// slots (the records computed as in pass 2, so with the same bits).
 fn load(
-    f: &Spilled<HalfEdge>,
+    f: &Spilled<[u32; 3]>,
+    positions: &[[f64; 3]],
+    rows: std::ops::Range<usize>,
     slots: &mut [HalfEdge],
     slot: &mut [u32],
 ) -> Result<(), ImportError> {
     let mut file = f.open()?;
-    let mut buf = vec![HalfEdge::zeroed(); 1 << 14];
+    let mut tris = vec![[0u32; 3]; 1 << 14];
+    let mut edges = Vec::new();
     let mut left = f.len() as usize;
+    let mut placed = 0usize;
     while left > 0 {
-        let k = left.min(buf.len());
-        file.read_exact(bytemuck::cast_slice_mut(&mut buf[..k]))
+        let k = left.min(tris.len());
+        file.read_exact(bytemuck::cast_slice_mut(&mut tris[..k]))
             .map_err(|e| ImportError::io(f.path(), e))?;
-        for &h in &buf[..k] {
-            place(slots, slot, h);
+        tris[..k]
+            .par_iter()
+            .map(|&t| triangle_edges(positions, t))
+            .collect_into_vec(&mut edges);
+        for e in &edges {
+            let (TriangleEdges::Degenerate(records) | TriangleEdges::Proper(records, _)) = *e
+            else {
+                continue;
+            };
+            for h in records {
+                if rows.contains(&(h.row() as usize)) {
+                    place(slots, slot, h);
+                    placed += 1;
+                }
+            }
         }
         left -= k;
     }
-    if slots.len() != f.len() as usize {
+    if placed != slots.len() {
         let msg = "internal error: bucket size differs from its count";
         return Err(ImportError::invalid(f.path(), Place::File, msg));
     }

@@ -223,9 +223,142 @@ struct Entry {
     faces: u32,
 }
 
+/// What a run of rows reduces to, before it is merged in row order: the
+/// rows, their counts, and the order-sensitive parts of the statistics (edge
+/// lengths in the order they are summed, boundary edges).
+#[derive(Default)]
+struct Reduced {
+    first_row: usize,
+    lens: Vec<u32>,
+    cols: Vec<u32>,
+    weights: Vec<f64>,
+    cot_row_sum: Vec<f64>,
+    counts: MeshStats,
+    edge_lengths: Vec<f64>,
+    boundary_edges: Vec<(u32, u32)>,
+}
+
+/// The rule of the operator: reduces rows `rows` from `sorted` (exactly
+/// these rows' records, sorted by [`sort_half_edges`]) into `out`.
+fn reduce_rows(
+    positions: &[[f64; 3]],
+    scheme: WeightScheme,
+    boundary: BoundaryPolicy,
+    rows: Range<usize>,
+    sorted: &[HalfEdge],
+    out: &mut Reduced,
+) {
+    debug_assert!(sorted.iter().all(|r| rows.contains(&(r.row() as usize))));
+    out.first_row = rows.start;
+    let stats = &mut out.counts;
+    let mut entries: Vec<Entry> = Vec::new();
+    let mut at = 0usize;
+    for i in rows {
+        entries.clear();
+        while at < sorted.len() && sorted[at].row() as usize == i {
+            let col = sorted[at].col();
+            let mut e = Entry {
+                col,
+                cot: 0.0,
+                faces: 0,
+            };
+            while at < sorted.len() && sorted[at].row() as usize == i && sorted[at].col() == col {
+                e.cot += sorted[at].cot;
+                e.faces += 1;
+                at += 1;
+            }
+            entries.push(e);
+        }
+        let pi = positions[i];
+        for e in entries.iter() {
+            if (e.col as usize) > i {
+                stats.edges += 1;
+                out.edge_lengths
+                    .push(norm(sub(positions[e.col as usize], pi)));
+                if e.faces == 1 {
+                    stats.boundary_edges += 1;
+                    out.boundary_edges.push((i as u32, e.col));
+                }
+                if e.faces > 2 {
+                    stats.nonmanifold_edges += 1;
+                }
+                if scheme == WeightScheme::Cotan && e.cot < 0.0 {
+                    stats.clamped_weights += 1;
+                }
+            }
+        }
+        let start = out.cols.len();
+        let (cols, weights) = (&mut out.cols, &mut out.weights);
+        if entries.is_empty() {
+            stats.isolated_vertices += 1;
+            out.lens.push(0);
+            out.cot_row_sum.push(0.0);
+            continue;
+        }
+        let on_boundary = entries.iter().any(|e| e.faces == 1);
+        if on_boundary {
+            stats.boundary_vertices += 1;
+        }
+        match (on_boundary, boundary) {
+            (true, BoundaryPolicy::Fixed) => {}
+            (true, BoundaryPolicy::Rim) => {
+                for e in entries.iter().filter(|e| e.faces == 1) {
+                    let len = norm(sub(positions[e.col as usize], pi));
+                    cols.push(e.col);
+                    weights.push(if len > 0.0 { 1.0 / len } else { 0.0 });
+                }
+            }
+            _ => {
+                for e in entries.iter() {
+                    let w = match scheme {
+                        WeightScheme::Cotan => e.cot.max(0.0),
+                        WeightScheme::Uniform => 1.0,
+                    };
+                    cols.push(e.col);
+                    weights.push(w);
+                }
+            }
+        }
+        let mut cot_row_sum = 0.0;
+        let row = &mut weights[start..];
+        let sum: f64 = row.iter().sum();
+        if !row.is_empty() {
+            if sum < MIN_ROW_SUM {
+                stats.fallback_rows += 1;
+                let u = 1.0 / row.len() as f64;
+                row.iter_mut().for_each(|w| *w = u);
+            } else {
+                if scheme == WeightScheme::Cotan
+                    && !(on_boundary && boundary == BoundaryPolicy::Rim)
+                {
+                    cot_row_sum = sum;
+                }
+                row.iter_mut().for_each(|w| *w /= sum);
+            }
+        }
+        // Entries with zero weight change nothing; dropping them saves
+        // bandwidth on every level (grid diagonals have cot 90° = 0).
+        let mut keep = start;
+        for k in start..cols.len() {
+            if weights[k] != 0.0 {
+                cols[keep] = cols[k];
+                weights[keep] = weights[k];
+                keep += 1;
+            }
+        }
+        cols.truncate(keep);
+        weights.truncate(keep);
+        stats.nonzeros += (keep - start) as u64;
+        out.lens.push((keep - start) as u32);
+        out.cot_row_sum.push(cot_row_sum);
+    }
+}
+
 /// Reduces sorted half-edges row range after row range, in row order, into
 /// rows of the operator, keeping the statistics (and their summation order)
-/// as one pass over all rows would.
+/// as one pass over all rows would. Rows are reduced in parallel runs whose
+/// results are merged in row order, so the result does not depend on the
+/// threads or on how the rows were cut into ranges.
 pub struct RowReducer<'a> {
     positions: &'a [[f64; 3]],
     scheme: WeightScheme,
@@ -234,10 +367,10 @@ pub struct RowReducer<'a> {
     next_row: usize,
     counts: MeshStats,
     edge_len_sum: f64,
-    entries: Vec<Entry>,
-    cols: Vec<u32>,
-    weights: Vec<f64>,
 }
+
+/// Records per run of rows reduced by one task.
+const RUN_RECORDS: usize = 1 << 14;
 
 impl<'a> RowReducer<'a> {
     /// `parent`: `n` zeroed words for the boundary-loop union-find (in
@@ -256,136 +389,120 @@ impl<'a> RowReducer<'a> {
             next_row: 0,
             counts: MeshStats::default(),
             edge_len_sum: 0.0,
-            entries: Vec::new(),
-            cols: Vec::new(),
-            weights: Vec::new(),
         }
     }
 
     /// Reduces rows `rows` (the next ones: ranges come in order and cover
     /// all rows) from `sorted`, which holds exactly these rows' records
-    /// sorted by [`sort_half_edges`]; calls `out` with each row in order.
+    /// sorted by [`sort_half_edges`] (at most 2^32 - 1 of them); calls `out`
+    /// with each row in order.
     pub fn reduce<E>(
         &mut self,
         rows: Range<usize>,
         sorted: &[HalfEdge],
+        out: impl FnMut(Row<'_>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let mut ends = Vec::with_capacity(rows.len());
+        let mut at = 0;
+        for i in rows.clone() {
+            at += sorted[at..].partition_point(|r| r.row() as usize == i);
+            ends.push(at as u32);
+        }
+        // A copy (this entry point serves in-memory callers and tests).
+        let mut records = sorted.to_vec();
+        self.reduce_grouped(rows, &mut records, &ends, |_| {}, out)
+    }
+
+    /// As [`RowReducer::reduce`], from records grouped by row, row `r`'s
+    /// ending at `ends[r - rows.start]`, each row put in order by `order_row`
+    /// first (in parallel, with the reduction).
+    pub fn reduce_grouped<E>(
+        &mut self,
+        rows: Range<usize>,
+        grouped: &mut [HalfEdge],
+        ends: &[u32],
+        order_row: impl Fn(&mut [HalfEdge]) + Sync,
         mut out: impl FnMut(Row<'_>) -> Result<(), E>,
     ) -> Result<(), E> {
         assert_eq!(rows.start, self.next_row, "row ranges out of order");
-        debug_assert!(sorted.iter().all(|r| rows.contains(&(r.row() as usize))));
-        let positions = self.positions;
-        let (scheme, boundary) = (self.scheme, self.boundary);
-        let stats = &mut self.counts;
-        let mut at = 0usize;
-        for i in rows.clone() {
-            let entries = &mut self.entries;
-            entries.clear();
-            while at < sorted.len() && sorted[at].row() as usize == i {
-                let col = sorted[at].col();
-                let mut e = Entry {
-                    col,
-                    cot: 0.0,
-                    faces: 0,
-                };
-                while at < sorted.len() && sorted[at].row() as usize == i && sorted[at].col() == col
-                {
-                    e.cot += sorted[at].cot;
-                    e.faces += 1;
-                    at += 1;
-                }
-                entries.push(e);
+        assert_eq!(ends.len(), rows.len());
+        // Runs of rows with about RUN_RECORDS records, a window of them at a
+        // time in parallel.
+        let mut runs = Vec::new();
+        let (mut rest, mut done, mut r) = (grouped, 0usize, 0usize);
+        while r < ends.len() {
+            let mut last = r;
+            while last + 1 < ends.len() && (ends[last] as usize) < done + RUN_RECORDS {
+                last += 1;
             }
-            let pi = positions[i];
-            for e in entries.iter() {
-                if (e.col as usize) > i {
-                    stats.edges += 1;
-                    self.edge_len_sum += norm(sub(positions[e.col as usize], pi));
-                    if e.faces == 1 {
-                        stats.boundary_edges += 1;
-                        self.loops.add_edge(i as u32, e.col);
+            let end = ends[last] as usize;
+            let (run, tail) = std::mem::take(&mut rest).split_at_mut(end - done);
+            runs.push((rows.start + r..rows.start + last + 1, run, done));
+            rest = tail;
+            done = end;
+            r = last + 1;
+        }
+        let window = 8 * rayon::current_num_threads().max(1);
+        let (positions, scheme, boundary) = (self.positions, self.scheme, self.boundary);
+        let mut results: Vec<Reduced> = Vec::new();
+        let mut runs = runs.into_iter().peekable();
+        while runs.peek().is_some() {
+            let batch: Vec<_> = runs.by_ref().take(window).collect();
+            batch
+                .into_par_iter()
+                .map(|(range, run, base)| {
+                    let mut start = 0;
+                    for &e in &ends[range.start - rows.start..range.end - rows.start] {
+                        let e = e as usize - base;
+                        order_row(&mut run[start..e]);
+                        start = e;
                     }
-                    if e.faces > 2 {
-                        stats.nonmanifold_edges += 1;
-                    }
-                    if scheme == WeightScheme::Cotan && e.cot < 0.0 {
-                        stats.clamped_weights += 1;
-                    }
-                }
+                    let mut red = Reduced::default();
+                    reduce_rows(positions, scheme, boundary, range, run, &mut red);
+                    red
+                })
+                .collect_into_vec(&mut results);
+            for red in &results {
+                self.merge(red, &mut out)?;
             }
-            let (cols, weights) = (&mut self.cols, &mut self.weights);
-            cols.clear();
-            weights.clear();
-            if entries.is_empty() {
-                stats.isolated_vertices += 1;
-                out(Row {
-                    index: i,
-                    cols,
-                    weights,
-                    cot_row_sum: 0.0,
-                })?;
-                continue;
-            }
-            let on_boundary = entries.iter().any(|e| e.faces == 1);
-            if on_boundary {
-                stats.boundary_vertices += 1;
-            }
-            match (on_boundary, boundary) {
-                (true, BoundaryPolicy::Fixed) => {}
-                (true, BoundaryPolicy::Rim) => {
-                    for e in entries.iter().filter(|e| e.faces == 1) {
-                        let len = norm(sub(positions[e.col as usize], pi));
-                        cols.push(e.col);
-                        weights.push(if len > 0.0 { 1.0 / len } else { 0.0 });
-                    }
-                }
-                _ => {
-                    for e in entries.iter() {
-                        let w = match scheme {
-                            WeightScheme::Cotan => e.cot.max(0.0),
-                            WeightScheme::Uniform => 1.0,
-                        };
-                        cols.push(e.col);
-                        weights.push(w);
-                    }
-                }
-            }
-            let mut cot_row_sum = 0.0;
-            let sum: f64 = weights.iter().sum();
-            if !weights.is_empty() {
-                if sum < MIN_ROW_SUM {
-                    stats.fallback_rows += 1;
-                    let u = 1.0 / weights.len() as f64;
-                    weights.iter_mut().for_each(|w| *w = u);
-                } else {
-                    if scheme == WeightScheme::Cotan
-                        && !(on_boundary && boundary == BoundaryPolicy::Rim)
-                    {
-                        cot_row_sum = sum;
-                    }
-                    weights.iter_mut().for_each(|w| *w /= sum);
-                }
-            }
-            // Entries with zero weight change nothing; dropping them saves
-            // bandwidth on every level (grid diagonals have cot 90° = 0).
-            let mut keep = 0;
-            for k in 0..cols.len() {
-                if weights[k] != 0.0 {
-                    cols[keep] = cols[k];
-                    weights[keep] = weights[k];
-                    keep += 1;
-                }
-            }
-            cols.truncate(keep);
-            weights.truncate(keep);
-            stats.nonzeros += keep as u64;
-            out(Row {
-                index: i,
-                cols,
-                weights,
-                cot_row_sum,
-            })?;
         }
         self.next_row = rows.end;
+        Ok(())
+    }
+
+    /// Adds a run's rows and statistics, in row order.
+    fn merge<E>(
+        &mut self,
+        red: &Reduced,
+        out: &mut impl FnMut(Row<'_>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let c = &red.counts;
+        let s = &mut self.counts;
+        s.edges += c.edges;
+        s.boundary_edges += c.boundary_edges;
+        s.boundary_vertices += c.boundary_vertices;
+        s.nonmanifold_edges += c.nonmanifold_edges;
+        s.isolated_vertices += c.isolated_vertices;
+        s.clamped_weights += c.clamped_weights;
+        s.fallback_rows += c.fallback_rows;
+        s.nonzeros += c.nonzeros;
+        for &l in &red.edge_lengths {
+            self.edge_len_sum += l;
+        }
+        for &(i, j) in &red.boundary_edges {
+            self.loops.add_edge(i, j);
+        }
+        let mut at = 0;
+        for (k, (&len, &cot_row_sum)) in red.lens.iter().zip(&red.cot_row_sum).enumerate() {
+            let end = at + len as usize;
+            out(Row {
+                index: red.first_row + k,
+                cols: &red.cols[at..end],
+                weights: &red.weights[at..end],
+                cot_row_sum,
+            })?;
+            at = end;
+        }
         Ok(())
     }
 

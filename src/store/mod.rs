@@ -1122,11 +1122,13 @@ enum CsrSide {
 
 impl CsrWriter {
     /// `scratch`: the directory for the side files; `None` holds columns
-    /// and weights in memory (12 bytes per nonzero).
+    /// and weights in memory (12 bytes per nonzero), reserving room for
+    /// `most` nonzeros (address space only: pages are used as written).
     pub fn create(
         dest: &Path,
         rows: usize,
         scratch: Option<&Path>,
+        most: usize,
     ) -> Result<CsrWriter, StoreError> {
         use std::io::{Seek, SeekFrom, Write};
         let file = AtomicFile::create(dest)?;
@@ -1140,7 +1142,7 @@ impl CsrWriter {
             .write_all(&0u64.to_le_bytes())
             .map_err(|e| StoreError::io(&tmp, e))?;
         let side = match scratch {
-            None => CsrSide::Memory(Vec::new(), Vec::new()),
+            None => CsrSide::Memory(Vec::with_capacity(most), Vec::with_capacity(most)),
             Some(dir) => {
                 let side = |name: &str| -> Result<_, StoreError> {
                     let t = TempPath::new(dir.join(format!("csr-{name}-{}", std::process::id())));
@@ -1280,7 +1282,7 @@ mod streaming_writer_tests {
             .unwrap();
             let rows = row_ptr.len() - 1;
             for side in [Some(d), None] {
-                let mut w = CsrWriter::create(&d.join("b.mb"), rows, side).unwrap();
+                let mut w = CsrWriter::create(&d.join("b.mb"), rows, side, 0).unwrap();
                 for r in 0..rows {
                     let (s, e) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
                     w.push_row(&cols[s..e], &weights[s..e]).unwrap();
