@@ -305,10 +305,11 @@ pub(super) fn build(
                 // A triangle goes once to each bucket holding one of its rows.
                 let bs = [buckets.of_row(a), buckets.of_row(b), buckets.of_row(c)];
                 for (i, &bk) in bs.iter().enumerate() {
-                    if group.contains(&bk) && !bs[..i].contains(&bk) {
-                        if let Sink::File(w) = &mut sinks[bk - group.start] {
-                            w.push(&t)?;
-                        }
+                    if group.contains(&bk)
+                        && !bs[..i].contains(&bk)
+                        && let Sink::File(w) = &mut sinks[bk - group.start]
+                    {
+                        w.push(&t)?;
                     }
                 }
             }
