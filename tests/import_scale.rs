@@ -466,3 +466,42 @@ fn memory_sizes_are_checked_as_usage_errors() {
         assert_eq!(code, 0, "--memory {good}: {err}");
     }
 }
+
+#[test]
+fn a_killed_import_leaves_temporaries_that_the_next_import_removes() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mesh = d.join("big.ply");
+    write_mesh(&mesh, &mixed_mesh(301));
+    let store = d.join("s.store");
+    let tmp = d.join("tmp");
+    // Killed while it works (a budget this small makes it slow).
+    let mut child = bin()
+        .args(["-q", "import", p(&mesh), "-o", p(&store), "--memory", "4K"])
+        .args(["--tmp", p(&tmp)])
+        .spawn()
+        .unwrap();
+    let scratch = tmp.join(format!(".s.store.scratch-{}", child.id()));
+    let t0 = std::time::Instant::now();
+    while !scratch.join(".owner").exists() {
+        assert!(t0.elapsed().as_secs() < 60, "import never started");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let building = d.join(format!(".s.store.tmp-{}", child.id()));
+    assert!(building.exists() && scratch.exists());
+    // Leftovers of another host (a shared file system) or without an owner
+    // are not this import's to judge.
+    let foreign = d.join(".s.store.tmp-12345");
+    std::fs::create_dir(&foreign).unwrap();
+    std::fs::write(foreign.join(".owner"), "some-other-host 12345").unwrap();
+    let unowned = d.join(".s.store.scratch-23456");
+    std::fs::create_dir(&unowned).unwrap();
+    let err = import_cli(&mesh, &store, &["--tmp", p(&tmp)]);
+    assert!(err.contains("left by a killed import"), "{err}");
+    assert!(!building.exists() && !scratch.exists());
+    assert!(foreign.exists() && unowned.exists());
+    assert!(Store::open(&store).is_ok());
+    assert!(!store.join(".owner").exists());
+}

@@ -71,7 +71,7 @@ pub fn import(
     progress.stage("read");
     let input = Input::open(mesh_path)?;
     let weld = cfg.weld == Weld::Always || (cfg.weld == Weld::Auto && input.is_stl());
-    let building = Building::begin(store_path, cfg)?;
+    let building = Building::begin(store_path, cfg, progress)?;
     let opts = ReadOptions {
         field: cfg.field.clone(),
         weld: cfg.weld,
@@ -125,7 +125,7 @@ pub fn import_mesh(
         );
         return Err(ImportError::invalid(source, Place::File, msg));
     }
-    let building = Building::begin(store_path, cfg)?;
+    let building = Building::begin(store_path, cfg, progress)?;
     let name = match &field {
         Field::Scalar(name) => Some(name.as_str()),
         Field::Xyz => None,
@@ -187,7 +187,11 @@ struct Building {
 }
 
 impl Building {
-    fn begin(store_path: &Path, cfg: &ImportConfig) -> Result<Building, ImportError> {
+    fn begin(
+        store_path: &Path,
+        cfg: &ImportConfig,
+        progress: &dyn Progress,
+    ) -> Result<Building, ImportError> {
         let name = store_path
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
@@ -196,14 +200,29 @@ impl Building {
             path: store_path.with_file_name(format!(".{name}.tmp-{}", std::process::id())),
             keep: false,
         };
-        let _ = std::fs::remove_dir_all(&tmp.path);
-        std::fs::create_dir_all(tmp.path.join("levels"))
-            .map_err(|e| ImportError::io(&tmp.path, e))?;
         let beside = store_path
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
-        let scratch = Scratch::create(cfg.tmp.as_deref().unwrap_or(beside), &name)?;
+        let scratch_parent = cfg.tmp.as_deref().unwrap_or(beside);
+        for dir in [beside, scratch_parent] {
+            for stale in remove_stale(dir, &name) {
+                progress.note(&format!(
+                    "removed {}, left by a killed import",
+                    stale.display()
+                ));
+            }
+        }
+        let _ = std::fs::remove_dir_all(&tmp.path);
+        std::fs::create_dir_all(tmp.path.join("levels"))
+            .map_err(|e| ImportError::io(&tmp.path, e))?;
+        let scratch = Scratch::create(scratch_parent, &name)?;
+        if let Some(tag) = owner_tag() {
+            for dir in [tmp.path.as_path(), scratch.dir()] {
+                let p = dir.join(OWNER);
+                std::fs::write(&p, &tag).map_err(|e| ImportError::io(&p, e))?;
+            }
+        }
         Ok(Building {
             paths: StorePaths::new(&tmp.path),
             store_path: store_path.to_path_buf(),
@@ -414,6 +433,7 @@ impl Building {
     /// and renames the store into place, replacing an old one (`--force`)
     /// only now that the new one is complete.
     fn commit(mut self, manifest: &Manifest) -> Result<(), ImportError> {
+        let _ = std::fs::remove_file(self.tmp.path.join(OWNER));
         store::write_manifest(&self.paths.manifest(), manifest)?;
         let store_path = &self.store_path;
         if store_path.exists() {
@@ -431,6 +451,52 @@ impl Building {
         store::sync_dir(store_path);
         Ok(())
     }
+}
+
+/// The file in a directory being built that says who builds it.
+const OWNER: &str = ".owner";
+
+/// `HOST PID` of this process (Linux; `None` elsewhere).
+fn owner_tag() -> Option<String> {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").ok()?;
+    Some(format!("{} {}", host.trim(), std::process::id()))
+}
+
+/// Removes the temporary directories of imports into a store named `name`
+/// (`.NAME.tmp-PID`, `.NAME.scratch-PID` in `dir`) left by a process that
+/// died without cleaning up (killed, out of memory, out of time): those
+/// whose owner file names this host and a process that no longer runs.
+/// Directories of live imports, of other hosts (shared file systems), or
+/// without an owner file are left alone. Returns what was removed.
+fn remove_stale(dir: &Path, name: &str) -> Vec<PathBuf> {
+    let Some(me) = owner_tag() else {
+        return Vec::new();
+    };
+    let host = me.rsplit_once(' ').map_or("", |(h, _)| h);
+    let prefixes = [format!(".{name}.tmp-"), format!(".{name}.scratch-")];
+    let mut removed = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return removed;
+    };
+    for e in entries.flatten() {
+        let file_name = e.file_name().to_string_lossy().into_owned();
+        if !prefixes.iter().any(|p| file_name.starts_with(p.as_str())) {
+            continue;
+        }
+        let Ok(tag) = std::fs::read_to_string(e.path().join(OWNER)) else {
+            continue;
+        };
+        let Some((h, pid)) = tag.trim().rsplit_once(' ') else {
+            continue;
+        };
+        let dead = pid.parse::<u32>().is_ok_and(|pid| {
+            pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()
+        });
+        if h == host && dead && std::fs::remove_dir_all(e.path()).is_ok() {
+            removed.push(e.path());
+        }
+    }
+    removed
 }
 
 /// A vertex's place along the Hilbert curve (ties by input number), with
