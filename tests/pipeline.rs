@@ -204,7 +204,7 @@ fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
     assert_eq!(code, 0, "{err}");
     let strip = |v: Vec<(String, Vec<u8>)>| {
         v.into_iter()
-            .filter(|(n, _)| n != "work-0.mb" && n != "work-1.mb")
+            .filter(|(n, _)| !n.starts_with("work-"))
             .collect::<Vec<_>>()
     };
     let (a, b) = (

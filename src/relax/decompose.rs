@@ -215,10 +215,13 @@ fn run(
 
     let data_len = n * width;
     let file_len = HEADER_LEN + 8 * data_len;
-    let mut bufs = [
-        MappedMut::create(&paths.work(0), file_len)?,
-        MappedMut::create(&paths.work(1), file_len)?,
-    ];
+    // Three work buffers in rotation: the previous level, the current one,
+    // and the one being written. With quantised details a level's buffer may
+    // only be overwritten once the level after it is durable, and the third
+    // buffer lets that fsync overlap the next level's computation.
+    let mut bufs = (0..WORK_BUFFERS)
+        .map(|w| MappedMut::create(&paths.work(w), file_len))
+        .collect::<Result<Vec<_>, _>>()?;
     store.advise_sequential();
     let csr = store.csr();
     let Scheme::Relax { step } = decomp.scheme;
@@ -227,12 +230,15 @@ fn run(
     // names a level with its detail file present and whose checksum holds
     // (a buffer is valid after a kill; after a power loss it fails the
     // checksum and is not used).
+    let mut held: Vec<Option<u32>> = bufs
+        .iter()
+        .map(|b| valid_work_level(b, n, width).filter(|&l| l <= have))
+        .collect();
     let mut cur: Option<usize> = None;
     let mut start = approx_level;
-    for (w, buf) in bufs.iter().enumerate() {
-        if let Some(level) = valid_work_level(buf, n, width)
+    for (w, level) in held.iter().enumerate() {
+        if let Some(level) = *level
             && level > start
-            && level <= have
         {
             start = level;
             cur = Some(w);
@@ -253,7 +259,7 @@ fn run(
         let mut detail = vec![0.0; frame_len];
         for level in start + 1..=have.min(cfg.levels) {
             let lf = LevelFile::open(&paths.level(level))?;
-            let nxt = cur.map_or(0, |c| 1 - c);
+            let nxt = next_buffer(&held, cur);
             let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
             for f in 0..lf.shape.frame_count() {
                 let (r0, r1) = lf.shape.frame_range(f);
@@ -267,6 +273,7 @@ fn run(
             }
             let crc = crc32fast::hash(bytemuck::cast_slice(&next[..]));
             mark_work_level(&mut bufs[nxt], n, width, level, crc);
+            held[nxt] = Some(level);
             cur = Some(nxt);
             report.replayed += 1;
         }
@@ -307,9 +314,10 @@ fn run(
         };
         for level in start + 1..=cfg.levels {
             // With quantised details the exact approximations exist only in
-            // the work buffers: never overwrite M_{k-1} before d_k is durable,
-            // so a resume always finds the buffer of its last level intact.
-            while decomp.tolerance.is_some() && committed + 1 < level {
+            // the work buffers: the buffer about to be overwritten holds
+            // M_{level-3}, so levels up to level-2 must be durable first; a
+            // resume then always finds the buffer of its last durable level.
+            while decomp.tolerance.is_some() && committed + 2 < level {
                 match done_rx.recv() {
                     Ok((l, bytes)) => {
                         committed = l;
@@ -321,7 +329,7 @@ fn run(
             let t0 = Instant::now();
             let sh = shape(level);
             progress.level_start(level, cfg.levels, sh.frame_count());
-            let nxt = cur.map_or(0, |c| 1 - c);
+            let nxt = next_buffer(&held, cur);
             let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
             let lw = match LevelWriter::create(&paths.level(level), sh) {
                 Ok(w) => w,
@@ -352,6 +360,7 @@ fn run(
                 break;
             }
             mark_work_level(&mut bufs[nxt], n, width, level, crc);
+            held[nxt] = Some(level);
             cur = Some(nxt);
             secs.push((level, t0.elapsed().as_secs_f64()));
             for (l, bytes) in done_rx.try_iter() {
@@ -389,36 +398,47 @@ fn run(
     // The buffer keeps its work header (level, checksum), which also reads as
     // a values file of that level: sync it, then rename it to approx.mb.
     bufs[last].sync()?;
-    let [b0, b1] = bufs;
-    drop((b0, b1));
+    drop(bufs);
     std::fs::rename(paths.work(last), paths.approx())
         .map_err(|e| StoreError::io(paths.approx(), e))?;
     sync_dir(&paths.approx());
-    let _ = std::fs::remove_file(paths.work(1 - last));
+    for w in (0..WORK_BUFFERS).filter(|&w| w != last) {
+        let _ = std::fs::remove_file(paths.work(w));
+    }
     report.levels = cfg.levels;
     Ok(report)
+}
+
+const WORK_BUFFERS: usize = 3;
+
+/// The buffer to write next: not the current one, and of the others the one
+/// holding the oldest level (or none).
+fn next_buffer(held: &[Option<u32>], cur: Option<usize>) -> usize {
+    (0..held.len())
+        .filter(|&w| Some(w) != cur)
+        .min_by_key(|&w| held[w].map_or(-1, |l| l as i64))
+        .expect("at least two work buffers")
 }
 
 /// The previous level (`cur`, or `base` while no level is in a buffer) and
 /// the buffer `nxt` to write.
 fn split_bufs<'a>(
-    bufs: &'a mut [MappedMut; 2],
+    bufs: &'a mut [MappedMut],
     cur: Option<usize>,
     nxt: usize,
     base: &'a [f64],
     data_len: usize,
 ) -> (&'a [f64], &'a mut [f64]) {
-    let (a, b) = bufs.split_at_mut(1);
-    let (src, dst) = if nxt == 0 {
-        (&b[0], &mut a[0])
-    } else {
-        (&a[0], &mut b[0])
-    };
-    let prev = match cur {
-        Some(_) => src.f64s(HEADER_LEN, data_len),
-        None => base,
-    };
-    (prev, dst.f64s_mut(HEADER_LEN, data_len))
+    match cur {
+        Some(c) => {
+            let [src, dst] = bufs.get_disjoint_mut([c, nxt]).expect("distinct buffers");
+            (
+                src.f64s(HEADER_LEN, data_len),
+                dst.f64s_mut(HEADER_LEN, data_len),
+            )
+        }
+        None => (base, bufs[nxt].f64s_mut(HEADER_LEN, data_len)),
+    }
 }
 
 /// Flags bit of a work buffer header: p2 holds a finished level, p3 the
