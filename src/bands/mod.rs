@@ -233,7 +233,8 @@ pub fn bands(
                 let i = needed.binary_search(l).expect("every band level is opened");
                 levels[i].shape.codec.max_error()
             })
-            .sum();
+            // An empty f64 sum is -0.0; the bound of no levels is plainly 0.
+            .fold(0.0, |a, e| a + e);
         summary.bands.push(BandSummary {
             max_error_bound,
             name: b.name.clone(),
