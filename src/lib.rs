@@ -11,3 +11,16 @@ pub mod progress;
 pub mod relax;
 pub mod store;
 pub mod synth;
+
+/// A rayon pool of `threads` workers (all cores when `None`); each command
+/// runs in its own pool so `--threads` means what it says.
+pub(crate) fn thread_pool(
+    threads: Option<usize>,
+) -> Result<(usize, rayon::ThreadPool), rayon::ThreadPoolBuildError> {
+    let threads =
+        threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map(|p| (threads, p))
+}

@@ -46,17 +46,7 @@ fn detail_bytes(store: &Path) -> u64 {
 fn check(dir: &Path, name: &str, mesh: &Mesh, rel_tolerance: f64) -> (f64, f64) {
     let a = import_into(dir, &format!("{name}-a"), mesh, BoundaryPolicy::Free);
     let b = dir.join(format!("{name}-b.store"));
-    std::fs::create_dir_all(b.join("levels")).unwrap();
-    for f in [
-        "manifest.mb",
-        "csr.mb",
-        "geom.mb",
-        "values.mb",
-        "order.mb",
-        "faces.mb",
-    ] {
-        std::fs::copy(a.join(f), b.join(f)).unwrap();
-    }
+    copy_imported_store(&a, &b);
     let t = rel_tolerance * Store::open(&a).unwrap().manifest.stats.bbox_diagonal();
     decompose_with(&a, None);
     decompose_with(&b, Some(t));
@@ -157,17 +147,7 @@ fn a_killed_quantised_decompose_resumes_to_the_same_bits() {
     let base = import_into(dir.path(), "base", &mesh, BoundaryPolicy::Free);
     let (clean, killed) = (dir.path().join("clean"), dir.path().join("killed"));
     for d in [&clean, &killed] {
-        std::fs::create_dir_all(d.join("levels")).unwrap();
-        for f in [
-            "manifest.mb",
-            "csr.mb",
-            "geom.mb",
-            "values.mb",
-            "order.mb",
-            "faces.mb",
-        ] {
-            std::fs::copy(base.join(f), d.join(f)).unwrap();
-        }
+        copy_imported_store(&base, d);
     }
     let args = |s: &Path| {
         vec![

@@ -114,12 +114,7 @@ pub fn bands(
     }
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
 
-    let threads = cfg
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
+    let (threads, pool) = crate::thread_pool(cfg.threads)
         .map_err(|e| StoreError::io(out, std::io::Error::other(e.to_string())))?;
 
     progress.stage("form normals");

@@ -117,17 +117,11 @@ pub fn decompose(
 ) -> Result<DecomposeReport, DecomposeError> {
     let store = Store::open(root)?;
     let _lock = lock_store(&store)?;
-    let threads = cfg
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| DecomposeError::Threads {
-            path: root.to_path_buf(),
-            threads,
-            msg: e.to_string(),
-        })?;
+    let (_, pool) = crate::thread_pool(cfg.threads).map_err(|e| DecomposeError::Threads {
+        path: root.to_path_buf(),
+        threads: cfg.threads.unwrap_or(0),
+        msg: e.to_string(),
+    })?;
     pool.install(|| run(&store, cfg, progress))
 }
 

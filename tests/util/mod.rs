@@ -293,3 +293,18 @@ pub fn temporaries(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// Copies a store's imported files (not its levels) to a new store `to`.
+pub fn copy_imported_store(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to.join("levels")).unwrap();
+    for f in [
+        "manifest.mb",
+        "csr.mb",
+        "geom.mb",
+        "values.mb",
+        "order.mb",
+        "faces.mb",
+    ] {
+        std::fs::copy(from.join(f), to.join(f)).unwrap();
+    }
+}
