@@ -88,12 +88,21 @@ fn cgroup_limit() -> Option<u64> {
         // "max" (v2) or a huge number (v1) mean no limit.
         t.trim().parse().ok().filter(|&v: &u64| v < (1 << 60))
     };
-    let own = std::fs::read_to_string("/proc/self/cgroup").ok();
-    let v2 = own
-        .as_deref()
-        .and_then(|t| t.lines().find_map(|l| l.strip_prefix("0::")))
-        .map(|p| format!("/sys/fs/cgroup{}/memory.max", p.trim_end_matches('/')));
+    // Lines `ID:CONTROLLERS:PATH`; v2 has ID 0 and no controllers.
+    let own = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    let path_of = |pred: &dyn Fn(&str, &str) -> bool| {
+        own.lines().find_map(|l| {
+            let mut parts = l.splitn(3, ':');
+            let (id, ctl, path) = (parts.next()?, parts.next()?, parts.next()?);
+            pred(id, ctl).then(|| path.trim_end_matches('/').to_string())
+        })
+    };
+    let v2 = path_of(&|id, ctl| id == "0" && ctl.is_empty())
+        .map(|p| format!("/sys/fs/cgroup{p}/memory.max"));
+    let v1 = path_of(&|_, ctl| ctl.split(',').any(|c| c == "memory"))
+        .map(|p| format!("/sys/fs/cgroup/memory{p}/memory.limit_in_bytes"));
     v2.and_then(|p| read(&p))
+        .or_else(|| v1.and_then(|p| read(&p)))
         .or_else(|| read("/sys/fs/cgroup/memory.max"))
         .or_else(|| read("/sys/fs/cgroup/memory/memory.limit_in_bytes"))
 }
