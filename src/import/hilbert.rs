@@ -38,10 +38,86 @@ impl Quantiser {
     }
 }
 
+/// The index along the Hilbert curve of a point with `BITS`-bit coordinates:
+/// [`skilling_key`], computed one level (3 bits) at a time by a state
+/// machine whose table is derived from it once.
+pub fn hilbert_key(axes: [u32; 3]) -> u64 {
+    let t = table();
+    let mut state = 0usize;
+    let mut h = 0u64;
+    for level in (0..BITS).rev() {
+        let o = (((axes[0] >> level) & 1) << 2)
+            | (((axes[1] >> level) & 1) << 1)
+            | ((axes[2] >> level) & 1);
+        let (digit, next) = t[state][o as usize];
+        h = (h << 3) | u64::from(digit);
+        state = next as usize;
+    }
+    h
+}
+
+/// Per state and octant: the index digit and the next state.
+type Table = Vec<[(u8, u16); 8]>;
+
+fn table() -> &'static Table {
+    static TABLE: std::sync::OnceLock<Table> = std::sync::OnceLock::new();
+    TABLE.get_or_init(derive_table)
+}
+
+/// Derives the state machine of [`skilling_key`]: a state is what a prefix
+/// of levels leaves for the levels below, told apart by the digits it gives
+/// to every point of the next three levels (tests check the machine against
+/// the algorithm on random points).
+fn derive_table() -> Table {
+    const PROBE: u32 = 3;
+    let with = |prefix: [u32; 3], level: u32, o: u32| -> [u32; 3] {
+        [
+            prefix[0] | (((o >> 2) & 1) << level),
+            prefix[1] | (((o >> 1) & 1) << level),
+            prefix[2] | ((o & 1) << level),
+        ]
+    };
+    // Digits of levels k..k + PROBE below a prefix of k levels.
+    let fingerprint = |prefix: [u32; 3], k: u32| -> Vec<u64> {
+        let mut out = Vec::with_capacity(1 << (3 * PROBE));
+        for code in 0..1u32 << (3 * PROBE) {
+            let mut p = prefix;
+            for j in 0..PROBE {
+                p = with(p, BITS - 1 - k - j, (code >> (3 * (PROBE - 1 - j))) & 7);
+            }
+            let shift = 3 * (BITS - k - PROBE);
+            out.push((skilling_key(p) >> shift) & ((1 << (3 * PROBE)) - 1));
+        }
+        out
+    };
+    let mut ids: std::collections::HashMap<Vec<u64>, u16> = Default::default();
+    let mut states: Vec<([u32; 3], u32)> = vec![([0; 3], 0)];
+    ids.insert(fingerprint([0; 3], 0), 0);
+    let mut table = Table::new();
+    let mut at = 0;
+    while at < states.len() {
+        let (prefix, k) = states[at];
+        let mut row = [(0u8, 0u16); 8];
+        for (o, slot) in row.iter_mut().enumerate() {
+            let child = with(prefix, BITS - 1 - k, o as u32);
+            let digit = ((skilling_key(child) >> (3 * (BITS - 1 - k))) & 7) as u8;
+            let f = fingerprint(child, k + 1);
+            let next = *ids.entry(f).or_insert_with(|| {
+                states.push((child, k + 1));
+                (states.len() - 1) as u16
+            });
+            *slot = (digit, next);
+        }
+        table.push(row);
+        at += 1;
+    }
+    table
+}
+
 /// The index along the Hilbert curve of a point with `BITS`-bit coordinates
 /// (J. Skilling, "Programming the Hilbert curve", AIP Conf. Proc. 707, 2004:
 /// axes to transpose, then the transpose's bits interleaved).
-pub fn hilbert_key(axes: [u32; 3]) -> u64 {
+pub fn skilling_key(axes: [u32; 3]) -> u64 {
     let mut x = axes;
     let m = 1u32 << (BITS - 1);
     // Inverse undo: per bit from the top, invert the low bits of x[0] where
@@ -155,13 +231,26 @@ mod tests {
     }
 
     #[test]
-    fn branchless_key_equals_the_published_algorithm() {
+    fn keys_equal_the_published_algorithm() {
+        // The 24 orientations of the 3-D Hilbert curve's sub-cubes.
+        assert_eq!(table().len(), 24);
+        // The corners of the cube and points with long runs of equal bits,
+        // then random points.
+        for a in [
+            [0u32; 3],
+            [0x1f_ffff; 3],
+            [0x1f_ffff, 0, 0],
+            [0, 0x1f_ffff, 0x15_5555],
+        ] {
+            assert_eq!(hilbert_key(a), reference(a), "{a:?}");
+        }
         let mut s = 0x9e37_79b9_7f4a_7c15u64;
         for _ in 0..100_000 {
             s ^= s << 13;
             s ^= s >> 7;
             s ^= s << 17;
             let a = [s as u32, (s >> 21) as u32, (s >> 42) as u32].map(|v| v & 0x1f_ffff);
+            assert_eq!(skilling_key(a), reference(a), "{a:?}");
             assert_eq!(hilbert_key(a), reference(a), "{a:?}");
         }
     }
