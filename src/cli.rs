@@ -60,7 +60,7 @@ pub struct ImportOpts {
     /// Weld exactly coincident vertices (always done for STL).
     #[arg(long)]
     pub weld: bool,
-    /// Memory for import's sorts, e.g. 512M, 4G, 1.5G or bytes (default: half the machine's RAM, at most 16G); larger meshes are sorted through temporary files.
+    /// Memory for import's sorts, e.g. 512M, 4G, 1.5G or bytes (default: half the RAM or cgroup limit, 256M to 16G); larger meshes are sorted through temporary files.
     #[arg(long, value_name = "SIZE", value_parser = import::parse_size)]
     pub memory: Option<u64>,
     /// Vertex order inside the store: hilbert (a space-filling curve, for locality) or input. Outputs are in input order either way.
