@@ -315,6 +315,25 @@ fn a_second_decompose_on_a_locked_store_refuses() {
     let (code, _, err) = run(&["decompose", p(&s), "--levels", "4"]);
     assert_eq!(code, 1);
     assert!(err.contains("locked"), "{err}");
+    // Nor does import --force replace the store under a running decompose.
+    let ply = dir.path().join("s.ply");
+    let before = std::fs::read(s.join("csr.mb")).unwrap();
+    let (code, _, err) = run(&[
+        "import",
+        p(&ply),
+        "-o",
+        p(&s),
+        "--force",
+        "--boundary",
+        "fixed",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("locked"), "{err}");
+    assert_eq!(
+        std::fs::read(s.join("csr.mb")).unwrap(),
+        before,
+        "store untouched"
+    );
     drop(lock);
     let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--levels", "4"]);
     assert_eq!(code, 0, "{err}");

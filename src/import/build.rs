@@ -437,6 +437,10 @@ impl Building {
         store::write_manifest(&self.paths.manifest(), manifest)?;
         let store_path = &self.store_path;
         if store_path.exists() {
+            // A store that a decompose is working on is not replaced under
+            // it: hold its lock across the swap (the lock file moves aside
+            // with the old store).
+            let _held = lock_existing(store_path)?;
             let old =
                 store_path.with_file_name(format!(".{}.old-{}", self.name, std::process::id()));
             std::fs::rename(store_path, &old).map_err(|e| ImportError::io(store_path, e))?;
@@ -450,6 +454,24 @@ impl Building {
         self.tmp.keep = true;
         store::sync_dir(store_path);
         Ok(())
+    }
+}
+
+/// Takes the lock of an existing store directory, if it has a lock file;
+/// refuses if another process (a running decompose) holds it.
+fn lock_existing(store_path: &Path) -> Result<Option<std::fs::File>, ImportError> {
+    let lock = store_path.join("lock");
+    let Ok(file) = std::fs::File::options().read(true).write(true).open(&lock) else {
+        return Ok(None);
+    };
+    match file.try_lock() {
+        Ok(()) => Ok(Some(file)),
+        Err(std::fs::TryLockError::WouldBlock) => {
+            Err(ImportError::Store(store::StoreError::Locked {
+                path: store_path.to_path_buf(),
+            }))
+        }
+        Err(std::fs::TryLockError::Error(e)) => Err(ImportError::io(&lock, e)),
     }
 }
 
