@@ -2,7 +2,6 @@
 //! faults and the errors users see.
 
 use std::path::Path;
-use std::time::Duration;
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
@@ -166,36 +165,16 @@ fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
     copy_dir(&base, &killed);
     decompose_store(&clean, 120, 2, 8192);
 
-    let mut killed_at = 0;
-    for attempt in 0..3 {
-        let mut child = bin()
-            .args([
-                "--quiet",
-                "decompose",
-                p(&killed),
-                "--levels",
-                "120",
-                "--threads",
-                "2",
-            ])
-            .spawn()
-            .unwrap();
-        // Wait until a few more levels exist, then SIGKILL mid-run.
-        let target = 5 + 30 * attempt;
-        let t0 = std::time::Instant::now();
-        while !killed
-            .join("levels")
-            .join(format!("detail-{target:04}.mbl"))
-            .exists()
-            && t0.elapsed() < Duration::from_secs(60)
-        {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        child.kill().unwrap();
-        child.wait().unwrap();
-        killed_at = target;
-    }
-    assert!(killed_at > 0);
+    let args = [
+        "--quiet",
+        "decompose",
+        p(&killed),
+        "--levels",
+        "120",
+        "--threads",
+        "2",
+    ];
+    kill_decompose_at(&args, &killed, &[5, 35, 65]);
     // On a fast machine the last kill may land after the run finished; the
     // earlier kills still exercised resumption, and the comparison holds.
     if killed.join("levels").join("approx.mb").exists() {
@@ -203,15 +182,7 @@ fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
     }
     let (code, _, err) = run(&["--quiet", "decompose", p(&killed), "--levels", "120"]);
     assert_eq!(code, 0, "{err}");
-    let strip = |v: Vec<(String, Vec<u8>)>| {
-        v.into_iter()
-            .filter(|(n, _)| !n.starts_with("work-"))
-            .collect::<Vec<_>>()
-    };
-    let (a, b) = (
-        strip(files_of(&clean.join("levels"))),
-        strip(files_of(&killed.join("levels"))),
-    );
+    let (a, b) = (level_files(&clean), level_files(&killed));
     assert_eq!(
         a.iter().map(|x| &x.0).collect::<Vec<_>>(),
         b.iter().map(|x| &x.0).collect::<Vec<_>>(),

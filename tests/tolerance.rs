@@ -3,7 +3,6 @@
 //! same bits.
 
 use std::path::Path;
-use std::time::Duration;
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::mesh::Mesh;
@@ -164,29 +163,13 @@ fn a_killed_quantised_decompose_resumes_to_the_same_bits() {
         run(&args(&clean).iter().map(|s| s.as_str()).collect::<Vec<_>>()).0,
         0
     );
-    for target in [7, 40, 90] {
-        let mut child = bin().args(args(&killed)).spawn().unwrap();
-        let t0 = std::time::Instant::now();
-        while !killed
-            .join("levels")
-            .join(format!("detail-{target:04}.mbl"))
-            .exists()
-            && t0.elapsed() < Duration::from_secs(60)
-        {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        child.kill().unwrap();
-        child.wait().unwrap();
-    }
+    let killed_args = args(&killed);
+    let killed_args: Vec<&str> = killed_args.iter().map(|s| s.as_str()).collect();
+    kill_decompose_at(&killed_args, &killed, &[7, 40, 90]);
     let (code, _, err) = run(&args(&killed).iter().map(|s| s.as_str()).collect::<Vec<_>>());
     assert_eq!(code, 0, "{err}");
-    let strip = |v: Vec<(String, Vec<u8>)>| {
-        v.into_iter()
-            .filter(|(n, _)| !n.starts_with("work-"))
-            .collect::<Vec<_>>()
-    };
     assert!(
-        strip(files_of(&clean.join("levels"))) == strip(files_of(&killed.join("levels"))),
+        level_files(&clean) == level_files(&killed),
         "resumed quantised store differs"
     );
     // A different tolerance on the same store is refused.

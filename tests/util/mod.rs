@@ -308,3 +308,26 @@ pub fn copy_imported_store(from: &Path, to: &Path) {
         std::fs::copy(from.join(f), to.join(f)).unwrap();
     }
 }
+
+/// Runs `meshbands ARGS` (a decompose of `store`) once per level in
+/// `targets`, SIGKILLing it as soon as that level's detail file exists.
+pub fn kill_decompose_at(args: &[&str], store: &Path, targets: &[u32]) {
+    for target in targets {
+        let mut child = bin().args(args).spawn().unwrap();
+        let level = store.join("levels").join(format!("detail-{target:04}.mbl"));
+        let t0 = std::time::Instant::now();
+        while !level.exists() && t0.elapsed() < std::time::Duration::from_secs(60) {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+}
+
+/// The files of a store's `levels/`, without decompose's work buffers.
+pub fn level_files(store: &Path) -> Vec<(String, Vec<u8>)> {
+    files_of(&store.join("levels"))
+        .into_iter()
+        .filter(|(n, _)| !n.starts_with("work-"))
+        .collect()
+}
