@@ -478,27 +478,10 @@ fn value(ty: Ty, order: Order, b: &[u8]) -> Option<f64> {
 }
 
 /// Reads an integer `ty` value from the start of `b` (float types: truncated).
+/// Every integer type of PLY is exact in an f64, so this is `value` cast.
 #[inline(always)]
 fn integer(ty: Ty, order: Order, b: &[u8]) -> Option<i64> {
-    macro_rules! get {
-        ($t:ty, $n:literal) => {{
-            let a = *b.first_chunk::<$n>()?;
-            match order {
-                Order::Little => <$t>::from_le_bytes(a) as i64,
-                Order::Big => <$t>::from_be_bytes(a) as i64,
-            }
-        }};
-    }
-    Some(match ty {
-        Ty::I8 => get!(i8, 1),
-        Ty::U8 => get!(u8, 1),
-        Ty::I16 => get!(i16, 2),
-        Ty::U16 => get!(u16, 2),
-        Ty::I32 => get!(i32, 4),
-        Ty::U32 => get!(u32, 4),
-        Ty::F32 => get!(f32, 4),
-        Ty::F64 => get!(f64, 8),
-    })
+    value(ty, order, b).map(|v| v as i64)
 }
 
 /// A read position in binary data; every read is bounds-checked.
