@@ -117,6 +117,10 @@ pub struct DecomposeArgs {
     /// units, per component) of the lossless result. Default: lossless.
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
+    /// 1 is the paper's eq. (5), s <= 2/3 has a monotone transmission.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub step: f64,
 }
 
 #[derive(Args, Debug)]
@@ -237,6 +241,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.threads,
                 a.chunk_rows,
                 a.tolerance,
+                a.step,
                 &ui,
             )?;
         }
@@ -327,6 +332,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.threads,
                 DEFAULT_CHUNK_ROWS,
                 a.tolerance,
+                1.0,
                 &ui,
             )?;
             let s = run_bands(&store, &a.out, &a.bands, a.threads, &ui)?;
@@ -343,8 +349,12 @@ fn decompose(
     threads: Option<usize>,
     chunk_rows: usize,
     tolerance: Option<f64>,
+    step: f64,
     ui: &Ui,
 ) -> Result<()> {
+    if !(step > 0.0 && step <= 1.0) {
+        return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
+    }
     if let Some(t) = tolerance
         && !(t.is_finite() && t > 0.0)
     {
@@ -360,7 +370,7 @@ fn decompose(
         levels,
         threads,
         chunk_rows,
-        scheme: Scheme::Relax { step: 1.0 },
+        scheme: Scheme::Relax { step },
         tolerance,
     };
     let t0 = Instant::now();

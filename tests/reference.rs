@@ -171,13 +171,22 @@ fn store_levels(store: &Store, levels: u32) -> Vec<Vec<f64>> {
 fn every_level_equals_dense_iteration_of_the_reference_matrix() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = awkward_mesh();
-    for policy in [
-        BoundaryPolicy::Free,
-        BoundaryPolicy::Fixed,
-        BoundaryPolicy::Rim,
+    // step 1 is eq. (5); step 0.5 the damped operator (1 - s) I + s R.
+    for (policy, step) in [
+        (BoundaryPolicy::Free, 1.0),
+        (BoundaryPolicy::Fixed, 1.0),
+        (BoundaryPolicy::Rim, 1.0),
+        (BoundaryPolicy::Free, 0.5),
     ] {
-        let store_path = import_into(dir.path(), &format!("lv{policy:?}"), &mesh, policy);
-        decompose_store(&store_path, 12, 2, 7);
+        let store_path = import_into(dir.path(), &format!("lv{policy:?}{step}"), &mesh, policy);
+        let cfg = meshbands::relax::DecomposeConfig {
+            levels: 12,
+            threads: Some(2),
+            chunk_rows: 7,
+            scheme: meshbands::store::Scheme::Relax { step },
+            tolerance: None,
+        };
+        meshbands::relax::decompose(&store_path, &cfg, &meshbands::progress::Silent).unwrap();
         let store = Store::open(&store_path).unwrap();
         let w = dense_reference(&mesh, store.manifest.origin, policy);
         let n = store.vertex_count();
@@ -189,11 +198,12 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
             for i in 0..n {
                 let row_sum: f64 = w[i].iter().sum();
                 for c in 0..3 {
-                    next[3 * i + c] = if row_sum == 0.0 {
+                    let relaxed: f64 = if row_sum == 0.0 {
                         m[3 * i + c]
                     } else {
                         (0..n).map(|j| w[i][j] * m[3 * j + c]).sum()
                     };
+                    next[3 * i + c] = (1.0 - step) * m[3 * i + c] + step * relaxed;
                 }
             }
             let worst = next
@@ -201,7 +211,10 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
                 .zip(level)
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max);
-            assert!(worst < 1e-12 * scale, "{policy:?} level {k}: {worst:e}");
+            assert!(
+                worst < 1e-12 * scale,
+                "{policy:?} step {step} level {k}: {worst:e}"
+            );
             m = next;
         }
     }
