@@ -197,8 +197,10 @@ pub fn decode(
                 return Err(format!("{nbytes} byte planes per value (at most 8)"));
             }
             decompress(&bytes[1..], nbytes * n, scratch)?;
-            out.fill(0.0);
-            let mut words = vec![0u64; n];
+            // The words are assembled in `out` itself (f64 and u64 have the
+            // same size), then turned into values in place: no buffer per frame.
+            let words: &mut [u64] = bytemuck::cast_slice_mut(out);
+            words.fill(0);
             for c in 0..width {
                 for b in 0..nbytes {
                     let plane = &scratch[(c * nbytes + b) * rows..(c * nbytes + b + 1) * rows];
@@ -207,8 +209,8 @@ pub fn decode(
                     }
                 }
             }
-            for (o, w) in out.iter_mut().zip(&words) {
-                *o = unzigzag(*w) as f64 * step;
+            for w in words.iter_mut() {
+                *w = (unzigzag(*w) as f64 * step).to_bits();
             }
         }
     }
