@@ -1,9 +1,7 @@
 //! Vertex normals and vertex areas of a surface: the form surface's geometry
 //! that bands project onto and weight by.
 
-use crate::store::{
-    HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Store, StoreError, ValuesFile, sync_dir,
-};
+use crate::store::{Header, MAGIC_VALUES, MappedSections, Store, StoreError, ValuesFile};
 
 /// Values per vertex in `levels/form.mb`: nx, ny, nz, area.
 pub const FORM_WIDTH: usize = 4;
@@ -63,31 +61,15 @@ pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
 /// with the mesh.
 pub fn write_form_geometry(store: &Store, approx: &[f64], level: u32) -> Result<(), StoreError> {
     let n = store.vertex_count();
-    let dest = store.paths.form();
-    let tmp = dest.with_file_name(format!(".form.mb.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut map = MappedMut::create(&tmp, HEADER_LEN + 8 * FORM_WIDTH * n)?;
-        vertex_normals_and_areas(
-            store,
-            form_surface(store, approx),
-            map.f64s_mut(HEADER_LEN, FORM_WIDTH * n),
-        );
-        let h = Header::new(
-            MAGIC_VALUES,
-            0,
-            [n as u64, FORM_WIDTH as u64, level as u64, 0, 0],
-        );
-        map.bytes_mut()[..HEADER_LEN].copy_from_slice(&h.encode());
-        map.sync()?;
-        drop(map);
-        std::fs::rename(&tmp, &dest).map_err(|e| StoreError::io(&dest, e))?;
-        sync_dir(&dest);
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let h = Header::new(
+        MAGIC_VALUES,
+        0,
+        [n as u64, FORM_WIDTH as u64, level as u64, 0, 0],
+    );
+    let mut file = MappedSections::create(&store.paths.form(), h, &[8 * FORM_WIDTH * n])?;
+    let mut sections = file.sections_mut::<f64>();
+    vertex_normals_and_areas(store, form_surface(store, approx), sections[0]);
+    file.commit()
 }
 
 /// `levels/form.mb` if it describes level `level` of this store.

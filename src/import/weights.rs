@@ -476,16 +476,7 @@ impl<'a> RowReducer<'a> {
         red: &Reduced,
         out: &mut impl FnMut(Row<'_>) -> Result<(), E>,
     ) -> Result<(), E> {
-        let c = &red.counts;
-        let s = &mut self.counts;
-        s.edges += c.edges;
-        s.boundary_edges += c.boundary_edges;
-        s.boundary_vertices += c.boundary_vertices;
-        s.nonmanifold_edges += c.nonmanifold_edges;
-        s.isolated_vertices += c.isolated_vertices;
-        s.clamped_weights += c.clamped_weights;
-        s.fallback_rows += c.fallback_rows;
-        s.nonzeros += c.nonzeros;
+        self.counts.add_counts(&red.counts);
         for &l in &red.edge_lengths {
             self.edge_len_sum += l;
         }
@@ -509,14 +500,7 @@ impl<'a> RowReducer<'a> {
     /// Adds the counts of all rows to `stats` (after the last range).
     pub fn finish(self, stats: &mut MeshStats) {
         let c = &self.counts;
-        stats.edges += c.edges;
-        stats.boundary_edges += c.boundary_edges;
-        stats.boundary_vertices += c.boundary_vertices;
-        stats.nonmanifold_edges += c.nonmanifold_edges;
-        stats.isolated_vertices += c.isolated_vertices;
-        stats.clamped_weights += c.clamped_weights;
-        stats.fallback_rows += c.fallback_rows;
-        stats.nonzeros += c.nonzeros;
+        stats.add_counts(c);
         stats.mean_edge_length = if c.edges > 0 {
             self.edge_len_sum / c.edges as f64
         } else {

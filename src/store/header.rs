@@ -131,11 +131,7 @@ pub struct AtomicFile {
 
 impl AtomicFile {
     pub fn create(dest: &Path) -> Result<AtomicFile, StoreError> {
-        let name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = dest.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+        let tmp = temp_name(dest, "tmp");
         let file = File::options()
             .read(true)
             .write(true)
@@ -174,6 +170,16 @@ impl Drop for AtomicFile {
             let _ = std::fs::remove_file(&self.tmp);
         }
     }
+}
+
+/// The temporary name of `dest` beside it, `.NAME.WHAT-PID`: hidden, and
+/// recognisable as this process's for cleanup.
+pub fn temp_name(dest: &Path, what: &str) -> PathBuf {
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    dest.with_file_name(format!(".{name}.{what}-{}", std::process::id()))
 }
 
 /// Makes a rename durable. Errors are ignored: some file systems refuse to

@@ -162,11 +162,6 @@ impl LevelWriter {
         self.shape.level
     }
 
-    /// Bytes written so far (header and frames).
-    pub fn bytes_written(&self) -> u64 {
-        self.at
-    }
-
     /// Writes the index and trailer and makes the file durable under its
     /// final name. Returns the file's size.
     pub fn finish(self) -> Result<u64, StoreError> {

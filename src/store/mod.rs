@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 
 pub use header::{
     AtomicFile, FORMAT_VERSION, HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_META,
-    MAGIC_ORDER, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up, sync_dir, write_atomic,
+    MAGIC_ORDER, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up, sync_dir, temp_name,
+    write_atomic,
 };
 pub use mapped::{MappedFile, MappedMut, section_offsets};
 
@@ -129,6 +130,18 @@ pub struct MeshStats {
 }
 
 impl MeshStats {
+    /// Adds the counters (not the bounding box or edge length) of `other`.
+    pub fn add_counts(&mut self, other: &MeshStats) {
+        self.edges += other.edges;
+        self.boundary_edges += other.boundary_edges;
+        self.boundary_vertices += other.boundary_vertices;
+        self.nonmanifold_edges += other.nonmanifold_edges;
+        self.isolated_vertices += other.isolated_vertices;
+        self.clamped_weights += other.clamped_weights;
+        self.fallback_rows += other.fallback_rows;
+        self.nonzeros += other.nonzeros;
+    }
+
     pub fn bbox_diagonal(&self) -> f64 {
         let d: f64 = (0..3)
             .map(|i| (self.bbox_max[i] - self.bbox_min[i]).powi(2))
@@ -304,6 +317,7 @@ pub fn read_decomposition(path: &Path) -> Result<Decomposition, StoreError> {
     decode_meta(path, META_DECOMPOSITION)
 }
 
+#[cfg(test)]
 /// Writes a file made of a header and the given sections, atomically.
 fn write_sections(dest: &Path, header: Header, sections: &[&[u8]]) -> Result<(), StoreError> {
     use std::io::Write;
@@ -334,6 +348,7 @@ pub struct CsrParts<'a> {
     pub weights: &'a [f64],
 }
 
+#[cfg(test)]
 pub fn write_csr(path: &Path, csr: &CsrParts<'_>) -> Result<(), StoreError> {
     let rows = csr.row_ptr.len() - 1;
     let h = Header::new(MAGIC_CSR, 0, [rows as u64, csr.cols.len() as u64, 0, 0, 0]);
@@ -348,6 +363,7 @@ pub fn write_csr(path: &Path, csr: &CsrParts<'_>) -> Result<(), StoreError> {
     )
 }
 
+#[cfg(test)]
 /// Writes a values file: `rows` × `width` f64 at `level`.
 pub fn write_values(
     path: &Path,
@@ -364,6 +380,7 @@ pub fn write_values(
     write_sections(path, h, &[bytemuck::cast_slice(values)])
 }
 
+#[cfg(test)]
 /// Per-vertex geometry of the input: vertex area (a third of the incident
 /// triangle areas) and the row sum of the clamped cotangent weights.
 pub fn write_geom(path: &Path, area: &[f64], cot_row_sum: &[f64]) -> Result<(), StoreError> {
@@ -378,6 +395,7 @@ pub fn write_geom(path: &Path, area: &[f64], cot_row_sum: &[f64]) -> Result<(), 
     )
 }
 
+#[cfg(test)]
 pub fn write_order(
     path: &Path,
     store_to_input: &[u32],
@@ -394,6 +412,7 @@ pub fn write_order(
     )
 }
 
+#[cfg(test)]
 pub fn write_faces(path: &Path, faces: FaceView<'_>) -> Result<(), StoreError> {
     match faces {
         FaceView::Triangles(ix) => {
@@ -680,15 +699,6 @@ impl Drop for TempPath {
             let _ = std::fs::remove_file(&self.path);
         }
     }
-}
-
-/// The temporary name of `dest` (beside it), with a suffix.
-fn temp_name(dest: &Path, what: &str) -> PathBuf {
-    let name = dest
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    dest.with_file_name(format!(".{name}.{what}-{}", std::process::id()))
 }
 
 fn create_rw(path: &Path) -> Result<std::fs::File, StoreError> {
