@@ -11,10 +11,11 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use meshbands::bands::{self, BandsConfig, Summary};
+use meshbands::cutoff;
 use meshbands::import::{self, ImportConfig, Weld};
 use meshbands::progress::Progress;
 use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
-use meshbands::store::{BoundaryPolicy, Scheme, WeightScheme};
+use meshbands::store::{BoundaryPolicy, LengthUnit, Scheme, WeightScheme};
 use meshbands::synth;
 
 #[derive(Parser, Debug)]
@@ -77,8 +78,9 @@ pub struct RunArgs {
     /// Output directory: the store goes to OUT/store, bands beside it.
     #[arg(short, long, default_value = "meshbands-out")]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 32)]
-    pub levels: u32,
+    /// Levels (relax; default 32). gaussian has one level per cut-off.
+    #[arg(long)]
+    pub levels: Option<u32>,
     /// NAME=SPEC, e.g. roughness=1-2 (repeatable; default the paper's split).
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
@@ -87,6 +89,8 @@ pub struct RunArgs {
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    #[command(flatten)]
+    pub scheme: SchemeOpts,
     #[command(flatten)]
     pub import: ImportOpts,
 }
@@ -103,11 +107,44 @@ pub struct ImportArgs {
     pub import: ImportOpts,
 }
 
+/// The level operator and its schedule.
+#[derive(Args, Debug)]
+pub struct SchemeOpts {
+    /// relax: the paper's eq. (5)-(6), one pass per level; gaussian: each
+    /// level a heat-kernel Gaussian of the Laplace-Beltrami operator with a
+    /// cut-off in length units (see --cutoffs).
+    #[arg(long, value_enum, default_value_t = SchemeArg::Relax)]
+    pub scheme: SchemeArg,
+    /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
+    /// 1 is the paper's eq. (5), s <= 2/3 has a monotone transmission.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub step: f64,
+    /// gaussian: the levels' 50% cut-off wavelengths in millimetres,
+    /// increasing, e.g. 0.025,0.08,0.25,0.8,2.5,8 (default: the ISO series
+    /// from ten edge lengths up to the mesh size).
+    #[arg(long, value_name = "MM,...", value_delimiter = ',')]
+    pub cutoffs: Vec<f64>,
+    /// What one mesh unit is: m, mm or um.
+    #[arg(long, value_name = "m|mm|um", default_value = "mm", value_parser = parse_units)]
+    pub units: LengthUnit,
+}
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SchemeArg {
+    Relax,
+    Gaussian,
+}
+
+fn parse_units(s: &str) -> Result<LengthUnit, String> {
+    LengthUnit::parse(s).ok_or_else(|| format!("unknown unit `{s}`: use m, mm or um"))
+}
+
 #[derive(Args, Debug)]
 pub struct DecomposeArgs {
     pub store: PathBuf,
-    #[arg(long, default_value_t = 32)]
-    pub levels: u32,
+    /// Levels (relax; default 32). gaussian has one level per cut-off.
+    #[arg(long)]
+    pub levels: Option<u32>,
     #[arg(long)]
     pub threads: Option<usize>,
     /// Rows per parallel task (results do not depend on it).
@@ -117,10 +154,8 @@ pub struct DecomposeArgs {
     /// units, per component) of the lossless result. Default: lossless.
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
-    /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
-    /// 1 is the paper's eq. (5), s <= 2/3 has a monotone transmission.
-    #[arg(long, value_name = "S", default_value_t = 1.0)]
-    pub step: f64,
+    #[command(flatten)]
+    pub scheme: SchemeOpts,
 }
 
 #[derive(Args, Debug)]
@@ -241,7 +276,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.threads,
                 a.chunk_rows,
                 a.tolerance,
-                a.step,
+                &a.scheme,
                 &ui,
             )?;
         }
@@ -332,7 +367,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.threads,
                 DEFAULT_CHUNK_ROWS,
                 a.tolerance,
-                1.0,
+                &a.scheme,
                 &ui,
             )?;
             let s = run_bands(&store, &a.out, &a.bands, a.threads, &ui)?;
@@ -343,18 +378,78 @@ pub fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-fn decompose(
-    store: &Path,
-    levels: u32,
-    threads: Option<usize>,
-    chunk_rows: usize,
-    tolerance: Option<f64>,
-    step: f64,
-    ui: &Ui,
-) -> Result<()> {
+/// The scheme and level count the options ask for on this store.
+fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(Scheme, u32)> {
+    let step = opts.step;
     if !(step > 0.0 && step <= 1.0) {
         return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
     }
+    match opts.scheme {
+        SchemeArg::Relax => {
+            if !opts.cutoffs.is_empty() {
+                return Err(UsageError("--cutoffs needs --scheme gaussian".into()).into());
+            }
+            Ok((Scheme::Relax { step }, levels.unwrap_or(32)))
+        }
+        SchemeArg::Gaussian => {
+            if step != 1.0 {
+                return Err(UsageError("--step applies to --scheme relax only".into()).into());
+            }
+            let units = opts.units;
+            let cutoffs: Vec<f64> = if opts.cutoffs.is_empty() {
+                let m = meshbands::store::read_manifest(&store.join("manifest.mb"))?;
+                let c = cutoff::default_cutoffs(&m.stats, units);
+                if c.is_empty() {
+                    return Err(UsageError(format!(
+                        "{}: no ISO cut-off fits between {} edge lengths ({:.4} mm) and the mesh size ({:.4} mm) with --units {}; give --cutoffs",
+                        store.display(),
+                        cutoff::MIN_CUTOFF_EDGES,
+                        cutoff::to_mm(cutoff::MIN_CUTOFF_EDGES * m.stats.mean_edge_length, units),
+                        cutoff::to_mm(m.stats.bbox_diagonal(), units),
+                        units.symbol()
+                    ))
+                    .into());
+                }
+                c
+            } else {
+                if !opts.cutoffs.iter().all(|c| c.is_finite() && *c > 0.0)
+                    || opts.cutoffs.windows(2).any(|w| w[1] <= w[0])
+                {
+                    return Err(UsageError(format!(
+                        "--cutoffs must be positive and increasing, got {:?}",
+                        opts.cutoffs
+                    ))
+                    .into());
+                }
+                opts.cutoffs
+                    .iter()
+                    .map(|&mm| cutoff::from_mm(mm, units))
+                    .collect()
+            };
+            let n = cutoffs.len() as u32;
+            if let Some(l) = levels
+                && l != n
+            {
+                return Err(UsageError(format!(
+                    "--levels {l} but {n} cut-offs: gaussian has one level per cut-off"
+                ))
+                .into());
+            }
+            Ok((Scheme::Gaussian { cutoffs, units }, n))
+        }
+    }
+}
+
+fn decompose(
+    store: &Path,
+    levels: Option<u32>,
+    threads: Option<usize>,
+    chunk_rows: usize,
+    tolerance: Option<f64>,
+    scheme: &SchemeOpts,
+    ui: &Ui,
+) -> Result<()> {
+    let (scheme, levels) = scheme_for(store, levels, scheme)?;
     if let Some(t) = tolerance
         && !(t.is_finite() && t > 0.0)
     {
@@ -370,7 +465,7 @@ fn decompose(
         levels,
         threads,
         chunk_rows,
-        scheme: Scheme::Relax { step },
+        scheme,
         tolerance,
     };
     let t0 = Instant::now();

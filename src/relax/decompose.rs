@@ -14,6 +14,7 @@ use std::time::Instant;
 use crossbeam_channel::bounded;
 use rayon::prelude::*;
 
+use super::gauss;
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::level::{
@@ -135,7 +136,25 @@ fn run(
     remove_stale_temporaries(&paths.levels());
     let dpath = paths.decomposition();
     let decomp = if dpath.exists() {
-        let existing = read_decomposition(&dpath)?;
+        let mut existing = read_decomposition(&dpath)?;
+        // A Gaussian schedule may be extended by longer cut-offs.
+        if let (
+            Scheme::Gaussian {
+                cutoffs: have,
+                units: hu,
+            },
+            Scheme::Gaussian {
+                cutoffs: want,
+                units: wu,
+            },
+        ) = (&existing.scheme, &cfg.scheme)
+            && hu == wu
+            && want.len() > have.len()
+            && want.starts_with(have)
+        {
+            existing.scheme = cfg.scheme.clone();
+            write_decomposition(&dpath, &existing)?;
+        }
         if existing.scheme != cfg.scheme {
             return Err(DecomposeError::Conflict {
                 path: dpath,
@@ -156,8 +175,9 @@ fn run(
         }
         existing
     } else {
+        check_scheme(store, &cfg.scheme, cfg.levels)?;
         let d = Decomposition {
-            scheme: cfg.scheme,
+            scheme: cfg.scheme.clone(),
             frame_rows: FRAME_ROWS,
             tolerance: cfg.tolerance,
         };
@@ -218,7 +238,14 @@ fn run(
         .collect::<Result<Vec<_>, _>>()?;
     store.advise_sequential();
     let csr = store.csr();
-    let Scheme::Relax { step } = decomp.scheme;
+    let op = LevelOp::new(store, &decomp.scheme)?;
+    // The Chebyshev terms of a Gaussian level live in two scratch buffers.
+    let mut terms = match op {
+        LevelOp::Relax { .. } => Vec::new(),
+        LevelOp::Gaussian { .. } => (0..2)
+            .map(|w| MappedMut::create(&paths.chebyshev(w), file_len))
+            .collect::<Result<Vec<_>, _>>()?,
+    };
 
     // Where to start: the newest of approx.mb and a work buffer whose header
     // names a level with its detail file present and whose checksum holds
@@ -322,7 +349,6 @@ fn run(
             }
             let t0 = Instant::now();
             let sh = shape(level);
-            progress.level_start(level, cfg.levels, sh.frame_count());
             let nxt = next_buffer(&held, cur);
             let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
             let lw = match LevelWriter::create(&paths.level(level), sh) {
@@ -336,18 +362,58 @@ fn run(
             if tx.send(ToWriter::Begin(lw)).is_err() {
                 break;
             }
-            let Some(crc) = stream_level(
-                &csr,
-                prev,
-                next,
-                width,
-                step,
-                sh,
-                cfg.chunk_rows,
-                &tx,
-                &recycle_rx,
-                progress,
-            ) else {
+            let streamed = match &op {
+                LevelOp::Relax { step } => {
+                    progress.level_start(level, cfg.levels, sh.frame_count());
+                    let step = *step;
+                    stream_level(
+                        prev,
+                        next,
+                        width,
+                        sh,
+                        cfg.chunk_rows,
+                        &tx,
+                        &recycle_rx,
+                        progress,
+                        &|r0, o, d| match width {
+                            3 => relax_rows::<3>(&csr, prev, step, r0, o, d),
+                            _ => relax_rows::<1>(&csr, prev, step, r0, o, d),
+                        },
+                    )
+                }
+                LevelOp::Gaussian {
+                    scale,
+                    bound,
+                    cutoffs,
+                } => {
+                    let from = if level == 1 {
+                        0.0
+                    } else {
+                        cutoffs[level as usize - 2]
+                    };
+                    let beta = (gauss::heat_time(cutoffs[level as usize - 1])
+                        - gauss::heat_time(from))
+                        * bound
+                        / 2.0;
+                    let coeffs = gauss::chebyshev_coefficients(beta);
+                    progress.level_start(level, cfg.levels, sh.frame_count() * (coeffs.len() - 1));
+                    gaussian_level(
+                        scale,
+                        *bound,
+                        &coeffs,
+                        prev,
+                        next,
+                        &mut terms,
+                        width,
+                        sh,
+                        cfg.chunk_rows,
+                        &tx,
+                        &recycle_rx,
+                        progress,
+                    )
+                }
+            };
+            let Some(crc) = streamed else {
                 break;
             };
             if tx.send(ToWriter::End).is_err() {
@@ -398,6 +464,10 @@ fn run(
     sync_dir(&paths.approx());
     for w in (0..WORK_BUFFERS).filter(|&w| w != last) {
         let _ = std::fs::remove_file(paths.work(w));
+    }
+    drop(terms);
+    for w in 0..2 {
+        let _ = std::fs::remove_file(paths.chebyshev(w));
     }
     report.levels = cfg.levels;
     Ok(report)
@@ -584,21 +654,23 @@ fn write_levels(
 /// Computes one level: rayon computes and compresses a window of frames at
 /// a time and hands it to the writer thread, which appends it while the next
 /// window computes. The bounded channel keeps at most two windows in flight,
-/// so memory is a few frames whatever the mesh size. Returns the CRC-32 of
-/// the new approximation, or `None` if the writer stopped (it reports why).
+/// so memory is a few frames whatever the mesh size. `rows(r0, next, detail)`
+/// fills the rows from `r0` of the new level and their detail. Returns the
+/// CRC-32 of the new approximation, or `None` if the writer stopped (it
+/// reports why).
 #[allow(clippy::too_many_arguments)]
 fn stream_level(
-    csr: &crate::store::CsrParts<'_>,
     prev: &[f64],
     next: &mut [f64],
     width: usize,
-    step: f64,
     shape: LevelShape,
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
     recycled: &crossbeam_channel::Receiver<Vec<u8>>,
     progress: &dyn Progress,
+    rows: &(dyn Fn(usize, &mut [f64], &mut [f64]) + Sync),
 ) -> Option<u32> {
+    debug_assert_eq!(prev.len(), next.len());
     let frame_len = shape.frame_rows as usize * width;
     let window = 8 * rayon::current_num_threads().max(1);
     let chunk_rows = chunk_rows.max(1);
@@ -618,13 +690,7 @@ fn stream_level(
                     out.par_chunks_mut(chunk_len)
                         .zip(det.par_chunks_mut(chunk_len))
                         .enumerate()
-                        .for_each(|(c, (o, d))| {
-                            let rr = r0 + c * chunk_rows;
-                            match width {
-                                3 => relax_rows::<3>(csr, prev, step, rr, o, d),
-                                _ => relax_rows::<1>(csr, prev, step, rr, o, d),
-                            }
-                        });
+                        .for_each(|(c, (o, d))| rows(r0 + c * chunk_rows, o, d));
                     let mut h = crc32fast::Hasher::new();
                     h.update(bytemuck::cast_slice(&out[..]));
                     (
@@ -651,4 +717,195 @@ fn stream_level(
         }
     }
     Some(crc.finalize())
+}
+
+/// How each level is computed from the one before.
+enum LevelOp<'a> {
+    Relax {
+        step: f64,
+    },
+    Gaussian {
+        scale: gauss::RowScale<'a>,
+        bound: f64,
+        cutoffs: Vec<f64>,
+    },
+}
+
+impl<'a> LevelOp<'a> {
+    fn new(store: &'a Store, scheme: &Scheme) -> Result<LevelOp<'a>, DecomposeError> {
+        Ok(match scheme {
+            Scheme::Relax { step } => LevelOp::Relax { step: *step },
+            Scheme::Gaussian { cutoffs, .. } => {
+                let scale = gauss::RowScale {
+                    csr: store.csr(),
+                    area: store.vertex_area(),
+                    cot_row_sum: store.cot_row_sum(),
+                };
+                let bound = scale.spectral_bound();
+                LevelOp::Gaussian {
+                    scale,
+                    bound,
+                    cutoffs: cutoffs.clone(),
+                }
+            }
+        })
+    }
+}
+
+/// Refuses a scheme this store cannot run, before anything is written.
+fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), DecomposeError> {
+    let conflict = |msg: String| DecomposeError::Conflict {
+        path: store.paths.root.clone(),
+        msg,
+    };
+    match scheme {
+        Scheme::Relax { step } if !(*step > 0.0 && *step <= 1.0) => {
+            Err(conflict(format!("--step must be in (0, 1], got {step}")))
+        }
+        Scheme::Relax { .. } => Ok(()),
+        Scheme::Gaussian { cutoffs, .. } => {
+            if store.manifest.weights != crate::store::WeightScheme::Cotan {
+                return Err(conflict(
+                    "the gaussian scheme needs cotangent weights; this store was imported with --weights uniform".into(),
+                ));
+            }
+            if cutoffs.len() != levels as usize {
+                return Err(conflict(format!(
+                    "{} cut-offs for {levels} levels",
+                    cutoffs.len()
+                )));
+            }
+            if !cutoffs.iter().all(|c| c.is_finite() && *c > 0.0)
+                || cutoffs.windows(2).any(|w| w[1] <= w[0])
+            {
+                return Err(conflict(format!(
+                    "cut-offs must be positive and increasing, got {cutoffs:?}"
+                )));
+            }
+            Ok(())
+        }
+    }
+}
+
+/// One Gaussian level: the Chebyshev passes of `coeffs` over `prev`, the
+/// running sum kept in `next`, the terms alternating between the two
+/// scratch buffers; the last pass is streamed to the writer like a relax
+/// level.
+#[allow(clippy::too_many_arguments)]
+fn gaussian_level(
+    scale: &gauss::RowScale<'_>,
+    bound: f64,
+    coeffs: &[f64],
+    prev: &[f64],
+    next: &mut [f64],
+    terms: &mut [MappedMut],
+    width: usize,
+    shape: LevelShape,
+    chunk_rows: usize,
+    tx: &crossbeam_channel::Sender<ToWriter>,
+    recycled: &crossbeam_channel::Receiver<Vec<u8>>,
+    progress: &dyn Progress,
+) -> Option<u32> {
+    use gauss::{Older, chebyshev_pass};
+    let inv = if bound > 0.0 { 1.0 / bound } else { 0.0 };
+    let m = coeffs.len() - 1;
+    let data_len = prev.len();
+    let chunk_len = chunk_rows.max(1) * width;
+    let [ta, tb] = terms else {
+        unreachable!("two scratch buffers")
+    };
+    // T_j is in `a` for odd j and in `b` for even j ≥ 2; T_0 is `prev`.
+    let frames = shape.frame_count();
+    for j in 0..m - 1 {
+        // This pass makes T_{j+1} from T_j and T_{j−1}.
+        let (src, dst): (&[f64], &mut [f64]) = if j % 2 == 0 {
+            let src = if j == 0 {
+                prev
+            } else {
+                tb.f64s(HEADER_LEN, data_len)
+            };
+            (src, ta.f64s_mut(HEADER_LEN, data_len))
+        } else {
+            (
+                ta.f64s(HEADER_LEN, data_len),
+                tb.f64s_mut(HEADER_LEN, data_len),
+            )
+        };
+        let coeff = coeffs[j + 1];
+        next.par_chunks_mut(chunk_len)
+            .zip(dst.par_chunks_mut(chunk_len))
+            .enumerate()
+            .for_each(|(c, (sum, t))| {
+                let r0 = c * chunk_len / width;
+                let rows = r0 * width..r0 * width + sum.len();
+                let (older, first) = match j {
+                    0 => (Older::None, Some((&prev[rows], coeffs[0]))),
+                    1 => (Older::Rows(&prev[rows]), None),
+                    _ => (Older::InPlace, None),
+                };
+                chebyshev_pass(
+                    width,
+                    scale,
+                    inv,
+                    src,
+                    older,
+                    first,
+                    coeff,
+                    r0,
+                    Some(t),
+                    sum,
+                );
+            });
+        (0..frames).for_each(|_| progress.frame_done());
+    }
+    // The last pass: T_m from T_{m−1} and T_{m−2}, added to the sum, then
+    // settled against prev into the level and its detail.
+    let (x, older): (&[f64], &[f64]) = match m {
+        1 => (prev, &[]),
+        2 => (ta.f64s(HEADER_LEN, data_len), prev),
+        _ if m % 2 == 0 => (ta.f64s(HEADER_LEN, data_len), tb.f64s(HEADER_LEN, data_len)),
+        _ => (tb.f64s(HEADER_LEN, data_len), ta.f64s(HEADER_LEN, data_len)),
+    };
+    let last = coeffs[m];
+    stream_level(
+        prev,
+        next,
+        width,
+        shape,
+        chunk_rows,
+        tx,
+        recycled,
+        progress,
+        &|r0, o, d| {
+            let rows = r0 * width..r0 * width + o.len();
+            if m == 1 {
+                chebyshev_pass(
+                    width,
+                    scale,
+                    inv,
+                    x,
+                    Older::None,
+                    Some((&prev[rows.clone()], coeffs[0])),
+                    last,
+                    r0,
+                    None,
+                    o,
+                );
+            } else {
+                chebyshev_pass(
+                    width,
+                    scale,
+                    inv,
+                    x,
+                    Older::Rows(&older[rows.clone()]),
+                    None,
+                    last,
+                    r0,
+                    None,
+                    o,
+                );
+            }
+            gauss::settle_rows(&prev[rows], o, d);
+        },
+    )
 }

@@ -2,6 +2,7 @@
 //! relax/ never parses meshes or writes PLY; it reads and writes the store.
 
 mod decompose;
+pub mod gauss;
 pub mod pass;
 
 pub use decompose::{

@@ -182,10 +182,63 @@ pub struct Decomposition {
 }
 
 /// The level operator.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Scheme {
     /// `M_k = M_{k-1} + step · (R M_{k-1} − M_{k-1})`; step 1 is eq. (5).
     Relax { step: f64 },
+    /// `M_k = G(λ_k) M_0`: the heat kernel of the Laplace–Beltrami operator
+    /// (cotangent weights over vertex areas) whose 50% amplitude cut-off is
+    /// `cutoffs[k-1]` (mesh units, increasing), applied to `M_{k-1}` as the
+    /// Chebyshev polynomial of `G(λ_k)·G(λ_{k-1})⁻¹`.
+    Gaussian {
+        cutoffs: Vec<f64>,
+        /// What one mesh unit is; cut-offs are shown and band limits read in it.
+        units: LengthUnit,
+    },
+}
+
+impl Scheme {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Scheme::Relax { .. } => "relax",
+            Scheme::Gaussian { .. } => "gaussian",
+        }
+    }
+}
+
+/// A length unit for cut-off wavelengths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum LengthUnit {
+    M,
+    #[default]
+    Mm,
+    Um,
+}
+
+impl LengthUnit {
+    /// Millimetres in one unit.
+    pub fn millimetres(self) -> f64 {
+        match self {
+            LengthUnit::M => 1000.0,
+            LengthUnit::Mm => 1.0,
+            LengthUnit::Um => 0.001,
+        }
+    }
+    pub fn symbol(self) -> &'static str {
+        match self {
+            LengthUnit::M => "m",
+            LengthUnit::Mm => "mm",
+            LengthUnit::Um => "um",
+        }
+    }
+    pub fn parse(s: &str) -> Option<LengthUnit> {
+        match s {
+            "m" => Some(LengthUnit::M),
+            "mm" => Some(LengthUnit::Mm),
+            "um" | "µm" => Some(LengthUnit::Um),
+            _ => None,
+        }
+    }
 }
 
 const META_MANIFEST: u32 = 1;
@@ -292,6 +345,10 @@ impl StorePaths {
     }
     pub fn work(&self, which: usize) -> PathBuf {
         self.levels().join(format!("work-{which}.mb"))
+    }
+    /// Scratch buffers of a Gaussian level's Chebyshev terms.
+    pub fn chebyshev(&self, which: usize) -> PathBuf {
+        self.levels().join(format!("cheb-{which}.mb"))
     }
     pub fn level(&self, level: u32) -> PathBuf {
         level::level_path(&self.levels(), level)
@@ -604,6 +661,14 @@ impl Store {
         let n = self.csr_rows;
         let (off, _) = section_offsets(&[8 * n, 8 * n]);
         self.geom.section(off[0], n).expect("checked on open")
+    }
+
+    /// Row sums of the clamped cotangent weights (cot α + cot β summed over
+    /// the row, before normalisation); 0 where the row has none.
+    pub fn cot_row_sum(&self) -> &[f64] {
+        let n = self.csr_rows;
+        let (off, _) = section_offsets(&[8 * n, 8 * n]);
+        self.geom.section(off[1], n).expect("checked on open")
     }
 
     /// Positions of the input, store order, relative to `manifest.origin`.
