@@ -11,7 +11,19 @@ use crate::util::*;
 
 /// Dense row-normalised weight matrix per the contract, from angles.
 fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec<Vec<f64>> {
+    dense_geometry(mesh, origin, policy).0
+}
+
+/// The weight matrix, the cotangent sums (cot α + cot β per edge, before
+/// clamping) and the barycentric vertex areas, from angles.
+#[allow(clippy::type_complexity)]
+fn dense_geometry(
+    mesh: &Mesh,
+    origin: [f64; 3],
+    policy: BoundaryPolicy,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<f64>) {
     let n = mesh.positions.len();
+    let mut area = vec![0.0f64; n];
     let pos: Vec<[f64; 3]> = mesh
         .positions
         .iter()
@@ -36,6 +48,11 @@ fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec
                 u[0] * v[1] - u[1] * v[0],
             ];
             let degenerate = len(cr) <= 1e-14 * len(u) * len(v);
+            if !degenerate {
+                for &v in &t {
+                    area[v] += len(cr) / 6.0;
+                }
+            }
             for corner in 0..3 {
                 let (a, b, o) = (t[(corner + 1) % 3], t[(corner + 2) % 3], t[corner]);
                 faces_on[a][b] += 1;
@@ -95,7 +112,7 @@ fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec
             w[i].iter_mut().for_each(|x| *x /= s);
         }
     }
-    w
+    (w, cot, area)
 }
 
 fn dense_from_store(store: &Store) -> Vec<Vec<f64>> {
@@ -216,6 +233,162 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
                 "{policy:?} step {step} level {k}: {worst:e}"
             );
             m = next;
+        }
+    }
+}
+
+/// The Laplace–Beltrami matrix of the `gaussian` scheme, densely:
+/// `L = D (I − W)` with `D_i = Σ_j max(cot_ij, 0) / (2 A_i)`, and rows
+/// without a usable cotangent sum (fallback, rim, zero area) scaled by the
+/// mean `D` of their neighbours that have one.
+fn dense_laplacian(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec<Vec<f64>> {
+    let (w, cot, area) = dense_geometry(mesh, origin, policy);
+    let n = w.len();
+    let own: Vec<Option<f64>> = (0..n)
+        .map(|i| {
+            let row_has = w[i].iter().any(|&x| x != 0.0);
+            let s: f64 = cot[i].iter().map(|c| c.max(0.0)).sum();
+            // A row whose weights came from cotangents: its normalised weights
+            // are the clamped cotangents over their sum.
+            let from_cot = row_has
+                && s >= 1e-12
+                && (0..n).all(|j| (w[i][j] - cot[i][j].max(0.0) / s).abs() < 1e-12);
+            (from_cot && area[i] > 0.0).then(|| s / (2.0 * area[i]))
+        })
+        .collect();
+    let mut l = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        if !w[i].iter().any(|&x| x != 0.0) {
+            continue;
+        }
+        let d = own[i].unwrap_or_else(|| {
+            let v: Vec<f64> = (0..n)
+                .filter(|&j| w[i][j] != 0.0)
+                .filter_map(|j| own[j])
+                .collect();
+            if v.is_empty() {
+                0.0
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        });
+        for j in 0..n {
+            l[i][j] = -d * w[i][j];
+        }
+        l[i][i] += d;
+    }
+    l
+}
+
+fn matmul(a: &[Vec<f64>], b: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let n = a.len();
+    let mut c = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for k in 0..n {
+            let aik = a[i][k];
+            if aik != 0.0 {
+                for j in 0..n {
+                    c[i][j] += aik * b[k][j];
+                }
+            }
+        }
+    }
+    c
+}
+
+/// exp(−τ L) by scaling and squaring a Taylor series: independent of the
+/// library's Chebyshev series and of its spectral bound.
+fn dense_heat_kernel(l: &[Vec<f64>], tau: f64) -> Vec<Vec<f64>> {
+    let n = l.len();
+    let norm = l
+        .iter()
+        .map(|r| r.iter().map(|x| x.abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+        * tau;
+    let squarings = (norm / 0.25).log2().ceil().max(0.0) as u32;
+    let h = -tau / 2f64.powi(squarings as i32);
+    let a: Vec<Vec<f64>> = l
+        .iter()
+        .map(|r| r.iter().map(|x| x * h).collect())
+        .collect();
+    let mut e: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+        .collect();
+    let mut term = e.clone();
+    for k in 1..=24 {
+        term = matmul(&term, &a);
+        term.iter_mut().flatten().for_each(|x| *x /= k as f64);
+        e.iter_mut()
+            .flatten()
+            .zip(term.iter().flatten())
+            .for_each(|(x, t)| *x += t);
+    }
+    for _ in 0..squarings {
+        e = matmul(&e, &e);
+    }
+    e
+}
+
+#[test]
+fn gaussian_levels_equal_the_dense_heat_kernel() {
+    use meshbands::relax::gauss::heat_time;
+    use meshbands::store::{LengthUnit, Scheme};
+    let dir = tempfile::tempdir().unwrap();
+    let irregular = synth_mesh(meshbands::synth::Surface::Saddle, |c| {
+        c.grid = 13;
+        c.irregular = true;
+    })
+    .mesh;
+    for (name, mesh, policy) in [
+        ("awkfree", awkward_mesh(), BoundaryPolicy::Free),
+        ("awkfixed", awkward_mesh(), BoundaryPolicy::Fixed),
+        ("awkrim", awkward_mesh(), BoundaryPolicy::Rim),
+        ("saddle", irregular, BoundaryPolicy::Free),
+    ] {
+        let store_path = import_into(dir.path(), &format!("g{name}"), &mesh, policy);
+        let h = Store::open(&store_path)
+            .unwrap()
+            .manifest
+            .stats
+            .mean_edge_length;
+        // Cut-offs from below an edge (one pass) to many edges (many passes).
+        let cutoffs: Vec<f64> = [0.3, 1.0, 2.5, 6.0].iter().map(|k| k * h).collect();
+        let cfg = meshbands::relax::DecomposeConfig {
+            levels: cutoffs.len() as u32,
+            threads: Some(2),
+            chunk_rows: 5,
+            scheme: Scheme::Gaussian {
+                cutoffs: cutoffs.clone(),
+                units: LengthUnit::Mm,
+            },
+            tolerance: None,
+        };
+        meshbands::relax::decompose(&store_path, &cfg, &meshbands::progress::Silent).unwrap();
+        let store = Store::open(&store_path).unwrap();
+        assert_eq!(
+            store.store_to_input(),
+            (0..store.vertex_count() as u32).collect::<Vec<_>>(),
+            "the test compares in input order"
+        );
+        let l = dense_laplacian(&mesh, store.manifest.origin, policy);
+        let n = store.vertex_count();
+        let got = store_levels(&store, cutoffs.len() as u32);
+        let scale = store.manifest.stats.bbox_diagonal();
+        for (k, level) in got.iter().enumerate().skip(1) {
+            // Straight from the input: the chain of levels is a semigroup.
+            let g = dense_heat_kernel(&l, heat_time(cutoffs[k - 1]));
+            let mut worst = 0.0f64;
+            for i in 0..n {
+                for c in 0..3 {
+                    let want: f64 = (0..n).map(|j| g[i][j] * got[0][3 * j + c]).sum();
+                    worst = worst.max((want - level[3 * i + c]).abs());
+                }
+            }
+            assert!(
+                worst < 1e-12 * scale,
+                "{name} level {k} (cut-off {:.3} h): {worst:e}",
+                cutoffs[k - 1] / h
+            );
         }
     }
 }

@@ -2,6 +2,7 @@
 
 mod util;
 
+mod gaussian;
 mod import_cli;
 mod import_scale;
 mod pipeline;

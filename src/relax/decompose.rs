@@ -668,7 +668,7 @@ fn stream_level(
     tx: &crossbeam_channel::Sender<ToWriter>,
     recycled: &crossbeam_channel::Receiver<Vec<u8>>,
     progress: &dyn Progress,
-    rows: &(dyn Fn(usize, &mut [f64], &mut [f64]) + Sync),
+    rows: &RowsFn<'_>,
 ) -> Option<u32> {
     debug_assert_eq!(prev.len(), next.len());
     let frame_len = shape.frame_rows as usize * width;
@@ -718,6 +718,9 @@ fn stream_level(
     }
     Some(crc.finalize())
 }
+
+/// Fills rows `r0..` of a new level (`next`) and their detail.
+type RowsFn<'a> = dyn Fn(usize, &mut [f64], &mut [f64]) + Sync + 'a;
 
 /// How each level is computed from the one before.
 enum LevelOp<'a> {
@@ -863,7 +866,7 @@ fn gaussian_level(
     let (x, older): (&[f64], &[f64]) = match m {
         1 => (prev, &[]),
         2 => (ta.f64s(HEADER_LEN, data_len), prev),
-        _ if m % 2 == 0 => (ta.f64s(HEADER_LEN, data_len), tb.f64s(HEADER_LEN, data_len)),
+        _ if m.is_multiple_of(2) => (ta.f64s(HEADER_LEN, data_len), tb.f64s(HEADER_LEN, data_len)),
         _ => (tb.f64s(HEADER_LEN, data_len), ta.f64s(HEADER_LEN, data_len)),
     };
     let last = coeffs[m];

@@ -1,0 +1,351 @@
+//! `decompose --scheme gaussian`: the pipeline's guarantees hold for the
+//! heat-kernel levels too — reconstruction, bitwise determinism, resuming,
+//! extension of the schedule, translation, quantised details — and its
+//! options are checked before anything is written.
+
+use std::path::Path;
+
+use meshbands::bands::{BandsConfig, bands};
+use meshbands::progress::Silent;
+use meshbands::relax::{DecomposeConfig, decompose};
+use meshbands::store::{BoundaryPolicy, LengthUnit, Scheme, Store};
+use meshbands::synth::Surface;
+
+use crate::util::*;
+
+/// Cut-offs at these multiples of the mean edge length.
+fn schedule(store: &Path, edges: &[f64]) -> Vec<f64> {
+    let h = Store::open(store).unwrap().manifest.stats.mean_edge_length;
+    edges.iter().map(|k| k * h).collect()
+}
+
+fn decompose_gaussian(
+    store: &Path,
+    cutoffs: &[f64],
+    threads: usize,
+    chunk_rows: usize,
+    tolerance: Option<f64>,
+) {
+    let cfg = DecomposeConfig {
+        levels: cutoffs.len() as u32,
+        threads: Some(threads),
+        chunk_rows,
+        scheme: Scheme::Gaussian {
+            cutoffs: cutoffs.to_vec(),
+            units: LengthUnit::Mm,
+        },
+        tolerance,
+    };
+    decompose(store, &cfg, &Silent).expect("decompose");
+}
+
+fn bands_of(store: &Path, out: &Path, specs: &[&str]) -> meshbands::bands::Summary {
+    let cfg = BandsConfig {
+        bands: specs.iter().map(|s| s.to_string()).collect(),
+        threads: Some(2),
+    };
+    bands(store, out, &cfg, &Silent).expect("bands")
+}
+
+#[test]
+fn all_gaussian_levels_plus_approximation_give_the_input_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("saddle", synth_mesh(Surface::Saddle, |_| {}).mesh),
+        ("sphere", synth_mesh(Surface::Sphere, |_| {}).mesh),
+        (
+            "irregular",
+            synth_mesh(Surface::Plane, |c| c.irregular = true).mesh,
+        ),
+        ("awkward", awkward_mesh()),
+    ];
+    for (name, mesh) in cases {
+        let store = import_into(dir.path(), name, &mesh, BoundaryPolicy::Free);
+        let cutoffs = schedule(&store, &[2.0, 5.0, 12.0, 30.0]);
+        decompose_gaussian(&store, &cutoffs, 2, 4096, None);
+        let out = dir.path().join(format!("{name}-out"));
+        bands_of(&store, &out, &["all=1-4+approx"]);
+        let got = read_ply_table(&out.join("all.ply")).vec3("x", "y", "z");
+        let diag = Store::open(&store).unwrap().manifest.stats.bbox_diagonal();
+        let worst = got
+            .iter()
+            .zip(&mesh.positions)
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 1e-12 * diag,
+            "{name}: reconstruction error {worst:e} (diagonal {diag})"
+        );
+    }
+}
+
+#[test]
+fn gaussian_results_are_bitwise_identical_for_any_threads_and_chunk_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    // 400² vertices: three frames, with the Chebyshev passes chunked too.
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 400).mesh;
+    let base = import_into(dir.path(), "base", &mesh, BoundaryPolicy::Free);
+    let cutoffs = schedule(&base, &[3.0, 8.0]);
+    let mut seen = Vec::new();
+    for (k, (threads, chunk)) in [(1usize, 8192usize), (2, 1000), (3, 777)]
+        .into_iter()
+        .enumerate()
+    {
+        let store = dir.path().join(format!("s{k}"));
+        copy_imported_store(&base, &store);
+        decompose_gaussian(&store, &cutoffs, threads, chunk, None);
+        seen.push(((threads, chunk), level_files(&store)));
+    }
+    for (run, files) in &seen[1..] {
+        assert!(files == &seen[0].1, "level files differ for {run:?}");
+    }
+}
+
+#[test]
+fn a_killed_gaussian_decompose_resumes_to_the_same_bits() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 300).mesh;
+    let base = import_into(dir.path(), "base", &mesh, BoundaryPolicy::Free);
+    // The saddle spans 2 mm with edges of about 0.0067 mm.
+    let mm = "0.02,0.03,0.045,0.07,0.1,0.15,0.22,0.33";
+    for tolerance in [None, Some("1e-6")] {
+        let tag = tolerance.unwrap_or("lossless");
+        let clean = dir.path().join(format!("clean-{tag}"));
+        let killed = dir.path().join(format!("killed-{tag}"));
+        copy_imported_store(&base, &clean);
+        copy_imported_store(&base, &killed);
+        let mut args = vec![
+            "--quiet",
+            "decompose",
+            "--scheme",
+            "gaussian",
+            "--cutoffs",
+            mm,
+        ];
+        if let Some(t) = tolerance {
+            args.extend(["--tolerance", t]);
+        }
+        let with = |s: &Path| {
+            let mut a = args.clone();
+            a.push(p(s));
+            run(&a.iter().map(|s| &**s).collect::<Vec<_>>())
+        };
+        let (code, _, err) = with(&clean);
+        assert_eq!(code, 0, "{err}");
+        let mut kill_args = args.clone();
+        kill_args.push(p(&killed));
+        kill_decompose_at(&kill_args, &killed, &[2, 5, 7]);
+        let (code, _, err) = with(&killed);
+        assert_eq!(code, 0, "{err}");
+        let (a, b) = (level_files(&clean), level_files(&killed));
+        assert_eq!(
+            a.iter().map(|x| &x.0).collect::<Vec<_>>(),
+            b.iter().map(|x| &x.0).collect::<Vec<_>>(),
+            "{tag}: same files, no temporaries or scratch buffers left"
+        );
+        assert!(a == b, "{tag}: resumed store differs from a clean run");
+    }
+}
+
+#[test]
+fn a_longer_schedule_extends_bitwise_and_a_different_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Sphere, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let t = dir.path().join("t");
+    copy_imported_store(&s, &t);
+    let cutoffs = schedule(&s, &[2.0, 4.0, 8.0, 16.0]);
+    decompose_gaussian(&s, &cutoffs[..2], 2, 8192, None);
+    decompose_gaussian(&s, &cutoffs, 1, 100, None);
+    decompose_gaussian(&t, &cutoffs, 2, 8192, None);
+    assert!(level_files(&s) == level_files(&t));
+    // Another schedule, or relax, on the same store: refused, store untouched.
+    let before = level_files(&s);
+    let mut other = cutoffs.clone();
+    other[1] *= 1.5;
+    other.push(other[3] * 2.0);
+    for scheme in [
+        Scheme::Gaussian {
+            cutoffs: other,
+            units: LengthUnit::Mm,
+        },
+        Scheme::Relax { step: 1.0 },
+    ] {
+        let cfg = DecomposeConfig {
+            levels: 5,
+            scheme,
+            ..Default::default()
+        };
+        let err = decompose(&s, &cfg, &Silent).unwrap_err().to_string();
+        assert!(
+            err.contains("decomp.mb") && err.contains("import again"),
+            "{err}"
+        );
+    }
+    assert!(level_files(&s) == before);
+}
+
+#[test]
+fn translating_by_1000_changes_no_gaussian_band_by_more_than_1e9_edge() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let mut moved = mesh.clone();
+    moved
+        .positions
+        .iter_mut()
+        .for_each(|p| p.iter_mut().for_each(|c| *c += 1000.0));
+    let a = import_into(dir.path(), "a", &mesh, BoundaryPolicy::Free);
+    let b = import_into(dir.path(), "b", &moved, BoundaryPolicy::Free);
+    let edge = Store::open(&a).unwrap().manifest.stats.mean_edge_length;
+    let cutoffs = schedule(&a, &[3.0, 10.0, 40.0]);
+    for s in [&a, &b] {
+        decompose_gaussian(s, &cutoffs, 2, 8192, None);
+    }
+    let (oa, ob) = (dir.path().join("oa"), dir.path().join("ob"));
+    let specs = ["r=1", "w=2-3", "f=approx"];
+    bands_of(&a, &oa, &specs);
+    bands_of(&b, &ob, &specs);
+    for (band, cols, shift) in [
+        ("r", &["dx", "dy", "dz", "height"][..], 0.0),
+        ("w", &["dx", "dy", "dz", "height"][..], 0.0),
+        ("f", &["x", "y", "z"][..], 1000.0),
+    ] {
+        let (ta, tb) = (
+            read_ply_table(&oa.join(format!("{band}.ply"))),
+            read_ply_table(&ob.join(format!("{band}.ply"))),
+        );
+        for c in cols {
+            let worst = ta
+                .col(c)
+                .iter()
+                .zip(tb.col(c))
+                .map(|(x, y)| (x + shift - y).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= 1e-9 * edge,
+                "{band}.{c}: moved by {worst:e}, mean edge {edge:e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn quantised_gaussian_bands_stay_within_the_tolerance() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Eggbox, |_| {}).mesh;
+    let a = import_into(dir.path(), "a", &mesh, BoundaryPolicy::Free);
+    let b = dir.path().join("b.store");
+    copy_imported_store(&a, &b);
+    let cutoffs = schedule(&a, &[2.0, 4.0, 8.0, 16.0, 32.0]);
+    let tol = 1e-5 * Store::open(&a).unwrap().manifest.stats.bbox_diagonal();
+    decompose_gaussian(&a, &cutoffs, 2, 8192, None);
+    decompose_gaussian(&b, &cutoffs, 2, 8192, Some(tol));
+    let specs = ["r=1-2", "w=3-4", "f=approx", "all=1-5+approx", "alt=1+3+5"];
+    let (oa, ob) = (dir.path().join("oa"), dir.path().join("ob"));
+    bands_of(&a, &oa, &specs);
+    bands_of(&b, &ob, &specs);
+    let mut worst = 0.0f64;
+    for (band, cols) in [
+        ("r", &["dx", "dy", "dz"][..]),
+        ("w", &["dx", "dy", "dz"][..]),
+        ("alt", &["dx", "dy", "dz"][..]),
+        ("f", &["x", "y", "z"][..]),
+        ("all", &["x", "y", "z"][..]),
+    ] {
+        let (ta, tb) = (
+            read_ply_table(&oa.join(format!("{band}.ply"))),
+            read_ply_table(&ob.join(format!("{band}.ply"))),
+        );
+        for c in cols {
+            for (x, y) in ta.col(c).iter().zip(tb.col(c)) {
+                worst = worst.max((x - y).abs() / tol);
+            }
+        }
+    }
+    assert!(worst <= 1.0, "worst error {worst} T");
+    assert!(worst > 0.01, "details were quantised ({worst} T)");
+}
+
+#[test]
+fn gaussian_options_are_checked_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 41).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    for (args, code_want, msg) in [
+        (&["--cutoffs", "0.1,0.2"][..], 2, "needs --scheme gaussian"),
+        (
+            &["--scheme", "gaussian", "--cutoffs", "0.2,0.1"],
+            2,
+            "positive and increasing",
+        ),
+        (
+            &[
+                "--scheme",
+                "gaussian",
+                "--cutoffs",
+                "0.1,0.2",
+                "--levels",
+                "3",
+            ],
+            2,
+            "one level per cut-off",
+        ),
+        (&["--scheme", "gaussian", "--step", "0.5"], 2, "relax only"),
+        (
+            &["--scheme", "gaussian", "--units", "ft"],
+            2,
+            "unknown unit",
+        ),
+    ] {
+        let mut a = vec!["decompose", p(&s)];
+        a.extend(args);
+        let (code, _, err) = run(&a);
+        assert_eq!(code, code_want, "{args:?}: {err}");
+        assert!(err.contains(msg), "{args:?}: {err}");
+        assert!(!s.join("levels").join("decomp.mb").exists(), "{args:?}");
+    }
+    // The default schedule: the ISO series from ten edges (~0.5 mm here) to
+    // the mesh's size (2.8 mm).
+    let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--scheme", "gaussian"]);
+    assert_eq!(code, 0, "{err}");
+    let d = meshbands::store::read_decomposition(&s.join("levels").join("decomp.mb")).unwrap();
+    assert_eq!(
+        d.scheme,
+        Scheme::Gaussian {
+            cutoffs: vec![0.8, 2.5],
+            units: LengthUnit::Mm
+        }
+    );
+    // A mesh of fewer than ten edges across has no default schedule.
+    let coarse = synth_mesh(Surface::Saddle, |c| c.grid = 7).mesh;
+    let c = import_into(dir.path(), "c", &coarse, BoundaryPolicy::Free);
+    let (code, _, err) = run(&["decompose", p(&c), "--scheme", "gaussian", "--units", "um"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("no ISO cut-off fits") && err.contains("give --cutoffs"),
+        "{err}"
+    );
+    // Uniform weights have no metric: refused.
+    let ply = dir.path().join("s.ply");
+    let u = dir.path().join("u");
+    let (code, _, err) = run(&[
+        "--quiet",
+        "import",
+        p(&ply),
+        "-o",
+        p(&u),
+        "--weights",
+        "uniform",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = run(&[
+        "decompose",
+        p(&u),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.5",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("cotangent weights"), "{err}");
+}
