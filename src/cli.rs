@@ -506,10 +506,15 @@ fn run_bands(
         bands: specs.to_vec(),
         threads,
     };
+    use bands::SpecError;
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
-        bands::BandsError::Spec(s) if !matches!(s, bands::SpecError::NotDecomposed { .. }) => {
-            anyhow::Error::new(UsageError(s.to_string()))
-        }
+        // Specs that do not fit this store: an error about the store.
+        bands::BandsError::Spec(
+            s @ (SpecError::NotDecomposed { .. }
+            | SpecError::NotACutoff { .. }
+            | SpecError::NoSchedule { .. }),
+        ) => anyhow::anyhow!("{}: {s}", store.display()),
+        bands::BandsError::Spec(s) => anyhow::Error::new(UsageError(s.to_string())),
         other => other.into(),
     })?;
     ui.finish();
@@ -535,17 +540,36 @@ fn print_table(s: &Summary, quiet: bool) {
     if quiet {
         return;
     }
+    // On a store with a cut-off schedule each band also shows the
+    // wavelengths its levels pass.
+    let wl = s.bands.iter().any(|b| b.wavelengths_mm.is_some());
+    let wavelengths = |b: &bands::BandSummary| match b.wavelengths_mm {
+        Some((lo, None)) => format!(">{lo}"),
+        Some((0.0, Some(hi))) => format!("<{hi}"),
+        Some((lo, Some(hi))) => format!("{lo}-{hi}"),
+        None => "-".into(),
+    };
+    let head = if wl {
+        format!(" {:<14}", "mm")
+    } else {
+        String::new()
+    };
     println!(
-        "{:<12} {:<14} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}",
+        "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}",
         "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku"
     );
     for b in &s.bands {
+        let mm = if wl {
+            format!(" {:<14}", wavelengths(b))
+        } else {
+            String::new()
+        };
         match &b.parameters {
             Some(p) => println!(
-                "{:<12} {:<14} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3}",
+                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3}",
                 b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku
             ),
-            None => println!("{:<12} {:<14} {:>12}", b.name, b.spec, "(surface)"),
+            None => println!("{:<12} {:<14}{mm} {:>12}", b.name, b.spec, "(surface)"),
         }
     }
 }

@@ -349,3 +349,79 @@ fn gaussian_options_are_checked_before_anything_is_written() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("cotangent weights"), "{err}");
 }
+
+#[test]
+fn wavelength_bands_are_the_levels_of_their_cut_offs() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let (code, _, err) = run(&[
+        "--quiet",
+        "decompose",
+        p(&s),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.08,0.25,0.8,2.5",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (by_mm, by_level) = (dir.path().join("mm"), dir.path().join("lv"));
+    let mm = bands_of(&s, &by_mm, &["r=<0.25", "w=250um-0.8mm", "f=>0.8"]);
+    bands_of(&s, &by_level, &["r=1-2", "w=3", "f=4+approx"]);
+    for f in ["r.ply", "w.ply", "f.ply"] {
+        assert!(
+            read_ply_table(&by_mm.join(f)).rows == read_ply_table(&by_level.join(f)).rows,
+            "{f}"
+        );
+    }
+    let passbands: Vec<_> = mm.bands.iter().map(|b| b.wavelengths_mm).collect();
+    assert_eq!(
+        passbands,
+        [
+            Some((0.0, Some(0.25))),
+            Some((0.25, Some(0.8))),
+            Some((0.8, None))
+        ]
+    );
+    // The table shows the mapping; unknown limits list the schedule.
+    let (code, out, err) = run(&["bands", p(&s), "--band", "w=0.25-0.8", "-o", p(&by_mm)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("0.25-0.8") && out.contains(" 3 "), "{out}");
+    for (spec, code_want, msg) in [
+        (
+            "w=0.3-0.8",
+            1,
+            "0.3 mm is not a cut-off of this store; its levels' cut-offs are 0.08, 0.25, 0.8, 2.5 mm",
+        ),
+        ("w=0.8-0.25", 2, "empty or backwards"),
+        ("w=0.8-x", 2, "not a wavelength"),
+    ] {
+        let (code, _, err) = run(&[
+            "bands",
+            p(&s),
+            "--band",
+            spec,
+            "-o",
+            p(&dir.path().join("x")),
+        ]);
+        assert_eq!(code, code_want, "{spec}: {err}");
+        assert!(
+            err.contains(msg) && (code == 2 || err.contains(p(&s))),
+            "{spec}: {err}"
+        );
+    }
+    assert!(!dir.path().join("x").exists(), "nothing written");
+    // A relax store has no schedule to map onto.
+    let r = import_into(dir.path(), "r", &mesh, BoundaryPolicy::Free);
+    decompose_store(&r, 8, 2, 8192);
+    let (code, _, err) = run(&[
+        "bands",
+        p(&r),
+        "--band",
+        "r=<0.8",
+        "-o",
+        p(&dir.path().join("y")),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("--scheme gaussian"), "{err}");
+}

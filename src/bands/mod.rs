@@ -10,13 +10,18 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use params::{ArealParams, Moments};
-pub use spec::{Band, SpecError, default_bands, parse_band, resolve_bands};
+pub use spec::{
+    Band, Schedule, SpecError, default_bands, parse_band, parse_band_with, resolve_bands,
+};
 
 use crate::export::{ExportError, PlyOut};
 use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
-use crate::store::{Field, HEADER_LEN, MappedMut, Store, StoreError, ValuesFile, write_atomic};
+use crate::store::{
+    Field, HEADER_LEN, MappedMut, Scheme, Store, StoreError, ValuesFile, read_decomposition,
+    write_atomic,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BandsError {
@@ -65,6 +70,9 @@ pub struct BandSummary {
     /// against lossless details: the sum of its levels' quantisation
     /// errors (0 for lossless stores).
     pub max_error_bound: f64,
+    /// The wavelengths the band passes, in mm, on a store with a cut-off
+    /// schedule (`null` upper limit: everything longer, with the form).
+    pub wavelengths_mm: Option<(f64, Option<f64>)>,
 }
 
 /// Per-band output of one frame, in store order.
@@ -89,7 +97,17 @@ pub fn bands(
     }
     let approx = ValuesFile::open(&paths.approx())?;
     let have = approx.level;
-    let (bands, unused) = resolve_bands(&cfg.bands, have)?;
+    let decomp = read_decomposition(&paths.decomposition())?;
+    let schedule = match &decomp.scheme {
+        Scheme::Gaussian { cutoffs, units } => Some(Schedule {
+            cutoffs_mm: cutoffs[..have as usize]
+                .iter()
+                .map(|&c| crate::cutoff::to_mm(c, *units))
+                .collect(),
+        }),
+        Scheme::Relax { .. } => None,
+    };
+    let (bands, unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
     // Open (and so check) every selected level before writing anything.
     let mut needed: Vec<u32> = bands
         .iter()
@@ -232,6 +250,10 @@ pub fn bands(
             .fold(0.0, |a, e| a + e);
         summary.bands.push(BandSummary {
             max_error_bound,
+            wavelengths_mm: schedule
+                .as_ref()
+                .and_then(|s| s.passband(b))
+                .map(|(lo, hi)| (lo, hi.is_finite().then_some(hi))),
             name: b.name.clone(),
             spec: b.spec(),
             levels: b.levels.clone(),

@@ -1,5 +1,9 @@
 //! Band specs: `NAME=SPEC` where SPEC is `1-2`, `3-30`, `5`, `approx`, or a
-//! `+`-joined list of those (`31-32+approx`).
+//! `+`-joined list of those (`31-32+approx`); on a store with a cut-off
+//! schedule (`gaussian`) also wavelength limits: `<0.8` (below 0.8 mm),
+//! `0.8-8`, `>8` (above 8 mm, with the approximation), in millimetres or
+//! with a unit (`2.5um`, `0.8mm`, `0.008m`). A range of two plain integers
+//! (`8-25`) is levels; write `8.0-25` or `8mm-25mm` for wavelengths.
 
 use std::fmt;
 
@@ -54,10 +58,110 @@ pub enum SpecError {
         "band `{arg}`: level {level} is not decomposed (the store has levels 1..={have}); run decompose with --levels {level} or more"
     )]
     NotDecomposed { arg: String, level: u32, have: u32 },
+    #[error(
+        "band `{arg}`: {limit} mm is not a cut-off of this store; its levels' cut-offs are {listed} mm"
+    )]
+    NotACutoff {
+        arg: String,
+        limit: String,
+        listed: String,
+    },
+    #[error(
+        "band `{arg}`: wavelength limits need a store decomposed with --scheme gaussian (this one has no cut-off schedule); use level numbers"
+    )]
+    NoSchedule { arg: String },
 }
 
-/// Parses one `NAME=SPEC` argument; levels are checked against `have` later.
+/// The cut-off wavelength of each decomposed level (level k at index k−1),
+/// in millimetres, increasing: wavelength limits map onto it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule {
+    pub cutoffs_mm: Vec<f64>,
+}
+
+impl Schedule {
+    /// The level whose cut-off is `mm` (0 for a limit of 0).
+    fn level_of(&self, mm: f64, arg: &str) -> Result<u32, SpecError> {
+        if mm == 0.0 {
+            return Ok(0);
+        }
+        self.cutoffs_mm
+            .iter()
+            .position(|&c| (c - mm).abs() <= 1e-9 * c.abs().max(mm.abs()))
+            .map(|k| k as u32 + 1)
+            .ok_or_else(|| SpecError::NotACutoff {
+                arg: arg.to_string(),
+                limit: format!("{mm}"),
+                listed: self
+                    .cutoffs_mm
+                    .iter()
+                    .map(|c| format!("{c}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+
+    /// The wavelengths a band passes, in mm (`f64::INFINITY` above, with
+    /// the approximation), when its levels are one contiguous run.
+    pub fn passband(&self, band: &Band) -> Option<(f64, f64)> {
+        let (lo, hi) = match (band.levels.first(), band.levels.last()) {
+            (Some(&a), Some(&b)) => (a, b),
+            _ => return band.approx.then_some((self.last_cutoff(), f64::INFINITY)),
+        };
+        if band.levels.len() as u32 != hi - lo + 1
+            || (band.approx && hi as usize != self.cutoffs_mm.len())
+        {
+            return None;
+        }
+        let at = |k: u32| {
+            if k == 0 {
+                0.0
+            } else {
+                self.cutoffs_mm[k as usize - 1]
+            }
+        };
+        Some((at(lo - 1), if band.approx { f64::INFINITY } else { at(hi) }))
+    }
+
+    fn last_cutoff(&self) -> f64 {
+        self.cutoffs_mm.last().copied().unwrap_or(0.0)
+    }
+}
+
+/// A wavelength in mm from `0.8`, `0.8mm`, `800um` or `0.0008m`.
+fn parse_wavelength(s: &str) -> Option<f64> {
+    let s = s.trim();
+    let (num, scale) = if let Some(v) = s.strip_suffix("um").or_else(|| s.strip_suffix("µm")) {
+        (v, 0.001)
+    } else if let Some(v) = s.strip_suffix("mm") {
+        (v, 1.0)
+    } else if let Some(v) = s.strip_suffix('m') {
+        (v, 1000.0)
+    } else {
+        (s, 1.0)
+    };
+    let v: f64 = num.trim().parse().ok()?;
+    (v.is_finite() && v >= 0.0).then_some(v * scale)
+}
+
+/// Whether a part of a spec names wavelengths rather than levels.
+fn is_wavelength_part(part: &str) -> bool {
+    part.starts_with('<')
+        || part.starts_with('>')
+        || part.contains('.')
+        || part.ends_with('m')
+        || part.contains("m-")
+}
+
+/// Parses one `NAME=SPEC` argument of level numbers; levels are checked
+/// against the store later.
 pub fn parse_band(arg: &str) -> Result<Band, SpecError> {
+    parse_band_with(arg, None)
+}
+
+/// Parses one `NAME=SPEC` argument, mapping wavelength limits onto
+/// `schedule`'s levels.
+pub fn parse_band_with(arg: &str, schedule: Option<&Schedule>) -> Result<Band, SpecError> {
     let bad = |msg: &str| SpecError::Malformed {
         arg: arg.to_string(),
         msg: msg.to_string(),
@@ -95,6 +199,58 @@ pub fn parse_band(arg: &str) -> Result<Band, SpecError> {
                 return Err(bad("`approx` appears twice"));
             }
             approx = true;
+            continue;
+        }
+        if is_wavelength_part(part) {
+            let Some(schedule) = schedule else {
+                return Err(SpecError::NoSchedule {
+                    arg: arg.to_string(),
+                });
+            };
+            let wl = |s: &str| {
+                parse_wavelength(s).ok_or_else(|| {
+                    bad(&format!(
+                        "`{s}` is not a wavelength (millimetres, or with um, mm or m)"
+                    ))
+                })
+            };
+            let n = schedule.cutoffs_mm.len() as u32;
+            let (first, last, with_approx) = if let Some(v) = part.strip_prefix('<') {
+                (1, schedule.level_of(wl(v)?, arg)?, false)
+            } else if let Some(v) = part.strip_prefix('>') {
+                (schedule.level_of(wl(v)?, arg)? + 1, n, true)
+            } else {
+                let (a, b) = part
+                    .split_once('-')
+                    .ok_or_else(|| bad(&format!("`{part}`: expected <L, L1-L2 or >L")))?;
+                let (a, b) = (wl(a)?, wl(b)?);
+                if b <= a {
+                    return Err(bad(&format!(
+                        "wavelength range `{part}` is empty or backwards"
+                    )));
+                }
+                (
+                    schedule.level_of(a, arg)? + 1,
+                    schedule.level_of(b, arg)?,
+                    false,
+                )
+            };
+            if with_approx {
+                if approx {
+                    return Err(bad("`approx` appears twice"));
+                }
+                approx = true;
+            } else if last < first {
+                return Err(bad(&format!("`{part}` selects no level")));
+            }
+            for l in first..=last {
+                if levels.contains(&l) {
+                    return Err(bad(&format!(
+                        "level {l} appears twice in this band (parts overlap)"
+                    )));
+                }
+                levels.push(l);
+            }
             continue;
         }
         let (a, b) = match part.split_once('-') {
@@ -163,12 +319,16 @@ pub fn default_bands(n: u32) -> Vec<Band> {
 
 /// Parses all arguments (or the defaults when none), rejects duplicates and
 /// levels beyond `have`, and returns the bands and the levels no band uses.
-pub fn resolve_bands(args: &[String], have: u32) -> Result<(Vec<Band>, Vec<u32>), SpecError> {
+pub fn resolve_bands(
+    args: &[String],
+    have: u32,
+    schedule: Option<&Schedule>,
+) -> Result<(Vec<Band>, Vec<u32>), SpecError> {
     let bands = if args.is_empty() {
         default_bands(have)
     } else {
         args.iter()
-            .map(|a| parse_band(a))
+            .map(|a| parse_band_with(a, schedule))
             .collect::<Result<Vec<_>, _>>()?
     };
     for (i, b) in bands.iter().enumerate() {
@@ -219,21 +379,63 @@ mod tests {
         ] {
             assert!(parse_band(bad).is_err(), "{bad} accepted");
         }
-        let e = resolve_bands(&["a=1".into(), "a=2".into()], 4).unwrap_err();
+        let e = resolve_bands(&["a=1".into(), "a=2".into()], 4, None).unwrap_err();
         assert_eq!(e, SpecError::Duplicate("a".into()));
-        let e = resolve_bands(&["a=1-9".into()], 4).unwrap_err().to_string();
+        let e = resolve_bands(&["a=1-9".into()], 4, None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("level 5 is not decomposed"), "{e}");
     }
 
     #[test]
     fn default_split_is_the_papers_and_reports_unused_levels() {
-        let (b, unused) = resolve_bands(&[], 32).unwrap();
+        let (b, unused) = resolve_bands(&[], 32, None).unwrap();
         assert_eq!(
             b.iter().map(|b| b.to_string()).collect::<Vec<_>>(),
             ["roughness=1-2", "waviness=3-30", "form=approx"]
         );
         assert_eq!(unused, vec![31, 32]);
-        let (_, unused) = resolve_bands(&["a=1-2".into(), "b=2-3".into()], 4).unwrap();
+        let (_, unused) = resolve_bands(&["a=1-2".into(), "b=2-3".into()], 4, None).unwrap();
         assert_eq!(unused, vec![4]);
+    }
+
+    fn iso() -> Schedule {
+        Schedule {
+            cutoffs_mm: vec![0.025, 0.08, 0.25, 0.8, 2.5, 8.0],
+        }
+    }
+
+    #[test]
+    fn wavelength_limits_map_onto_the_schedule() {
+        let s = iso();
+        let get = |a: &str| parse_band_with(a, Some(&s)).unwrap();
+        assert_eq!(get("r=<0.8").levels, vec![1, 2, 3, 4]);
+        assert!(!get("r=<0.8").approx);
+        assert_eq!(get("w=0.8-8").levels, vec![5, 6]);
+        let f = get("f=>8");
+        assert_eq!((f.levels.clone(), f.approx), (vec![], true));
+        assert_eq!(get("f=>2.5").spec(), "6+approx");
+        assert_eq!(get("w=800um-8mm").levels, vec![5, 6]);
+        assert_eq!(get("w=0.0008m-0.008m").levels, vec![5, 6]);
+        // Level numbers still mean levels, and mix with wavelengths.
+        assert_eq!(get("x=1-2").levels, vec![1, 2]);
+        assert_eq!(get("x=<0.08+6").levels, vec![1, 2, 6]);
+        assert_eq!(s.passband(&get("w=0.8-8")), Some((0.8, 8.0)));
+        assert_eq!(s.passband(&get("r=1-2")), Some((0.0, 0.08)));
+        assert_eq!(s.passband(&get("f=>2.5")), Some((2.5, f64::INFINITY)));
+        assert_eq!(s.passband(&get("x=1+3")), None);
+    }
+
+    #[test]
+    fn wavelength_limits_outside_the_schedule_are_refused_with_the_list() {
+        let s = iso();
+        let e = parse_band_with("r=<0.7", Some(&s)).unwrap_err().to_string();
+        assert!(e.contains("0.7 mm is not a cut-off"), "{e}");
+        assert!(e.contains("0.025, 0.08, 0.25, 0.8, 2.5, 8 mm"), "{e}");
+        for bad in ["w=8-0.8", "w=0.8-0.8", "w=0.8-x", "r=<", "r=<0.8+1"] {
+            assert!(parse_band_with(bad, Some(&s)).is_err(), "{bad} accepted");
+        }
+        let e = parse_band("r=<0.8").unwrap_err().to_string();
+        assert!(e.contains("--scheme gaussian"), "{e}");
     }
 }
