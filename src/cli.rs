@@ -491,6 +491,13 @@ fn decompose(
             vl / secs / 1e6,
             bytes as f64 / vl.max(1.0)
         ));
+        if r.passes != r.computed.len() as u64 {
+            ui.line(&format!(
+                "{} passes over the operator: {:.1} M vertex-passes/s",
+                r.passes,
+                r.passes as f64 * r.vertices as f64 / secs / 1e6
+            ));
+        }
     }
     Ok(())
 }

@@ -50,8 +50,8 @@ pub fn info(root: &Path) -> Result<Info, StoreError> {
     let scheme = read_decomposition(&paths.decomposition())
         .ok()
         .map(|d| match d.tolerance {
-            Some(t) => format!("{:?}, details quantised within {t:e} per band", d.scheme),
-            None => format!("{:?}, lossless details", d.scheme),
+            Some(t) => format!("{}, details quantised within {t:e} per band", d.scheme),
+            None => format!("{}, lossless details", d.scheme),
         });
     let n = store.vertex_count() as f64;
     Ok(Info {

@@ -69,6 +69,9 @@ pub struct DecomposeReport {
     pub computed: Vec<(u32, f64, u64)>,
     pub vertices: u64,
     pub width: u32,
+    /// Streamed passes over the operator this run made (one per relax
+    /// level; a Gaussian level makes one per Chebyshev term).
+    pub passes: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -159,7 +162,7 @@ fn run(
             return Err(DecomposeError::Conflict {
                 path: dpath,
                 msg: format!(
-                    "store was decomposed with {:?}, not {:?}; import again to decompose differently",
+                    "store was decomposed with {}, not {}; import again to decompose differently",
                     existing.scheme, cfg.scheme
                 ),
             });
@@ -326,6 +329,7 @@ fn run(
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
     let (recycle_tx, recycle_rx) = bounded::<Vec<u8>>(64);
+    let mut passes = 0u64;
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
         let mut secs: Vec<(u32, f64)> = Vec::new();
@@ -364,6 +368,7 @@ fn run(
             }
             let streamed = match &op {
                 LevelOp::Relax { step } => {
+                    passes += 1;
                     progress.level_start(level, cfg.levels, sh.frame_count());
                     let step = *step;
                     stream_level(
@@ -396,6 +401,12 @@ fn run(
                         * bound
                         / 2.0;
                     let coeffs = gauss::chebyshev_coefficients(beta);
+                    passes += coeffs.len() as u64 - 1;
+                    progress.note(&format!(
+                        "level {level}: cut-off {:.4e}, {} passes (spectral bound {bound:.4e})",
+                        cutoffs[level as usize - 1],
+                        coeffs.len() - 1
+                    ));
                     progress.level_start(level, cfg.levels, sh.frame_count() * (coeffs.len() - 1));
                     gaussian_level(
                         scale,
@@ -438,6 +449,7 @@ fn run(
         Ok(secs)
     });
     let computed = computed?;
+    report.passes = passes;
     let sizes: Vec<u64> = computed
         .iter()
         .map(|(l, _)| std::fs::metadata(paths.level(*l)).map_or(0, |m| m.len()))

@@ -197,6 +197,26 @@ pub enum Scheme {
     },
 }
 
+impl std::fmt::Display for Scheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Scheme::Relax { step } => write!(f, "relax (step {step})"),
+            Scheme::Gaussian { cutoffs, units } => {
+                let mm: Vec<String> = cutoffs
+                    .iter()
+                    .map(|c| format!("{}", c * units.millimetres()))
+                    .collect();
+                write!(
+                    f,
+                    "gaussian (cut-offs {} mm; one mesh unit is 1 {})",
+                    mm.join(", "),
+                    units.symbol()
+                )
+            }
+        }
+    }
+}
+
 impl Scheme {
     pub fn name(&self) -> &'static str {
         match self {
