@@ -14,6 +14,7 @@ use meshbands::bands::{self, BandsConfig, Summary};
 use meshbands::cutoff;
 use meshbands::import::{self, ImportConfig, Weld};
 use meshbands::progress::Progress;
+use meshbands::reference::ReferenceKind;
 use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
 use meshbands::store::{BoundaryPolicy, LengthUnit, Scheme, WeightScheme};
 use meshbands::synth;
@@ -44,7 +45,7 @@ pub enum Command {
     Bands(BandsArgs),
     /// Describe a store.
     Info(InfoArgs),
-    /// Write one of the paper's test surfaces (section 6.1) as PLY.
+    /// Write one of the paper's test surfaces (section 6.1), a plane or a cylinder as PLY.
     Synth(SynthArgs),
 }
 
@@ -53,6 +54,11 @@ pub struct ImportOpts {
     /// Value relaxed per vertex: `xyz` (positions) or the name of a vertex property.
     #[arg(long, default_value = "xyz")]
     pub field: String,
+    /// Fit a nominal form (least squares, orthogonal distances) and relax each
+    /// vertex's height over it instead of its position, so the form does not
+    /// shrink: plane, sphere, cylinder or quadric.
+    #[arg(long, value_name = "SURFACE", value_parser = parse_reference, conflicts_with = "field")]
+    pub reference: Option<ReferenceKind>,
     /// Boundary vertices: free (eq. 6 as written), fixed, or rim (relaxed along the boundary curve).
     #[arg(long, value_enum, default_value_t = BoundaryArg::Free)]
     pub boundary: BoundaryArg,
@@ -135,6 +141,11 @@ pub enum SchemeArg {
     Gaussian,
 }
 
+fn parse_reference(s: &str) -> Result<ReferenceKind, String> {
+    ReferenceKind::parse(s)
+        .ok_or_else(|| format!("`{s}`: expected plane, sphere, cylinder or quadric"))
+}
+
 fn parse_units(s: &str) -> Result<LengthUnit, String> {
     LengthUnit::parse(s).ok_or_else(|| format!("unknown unit `{s}`: use m, mm or um"))
 }
@@ -187,10 +198,10 @@ pub struct SynthArgs {
     /// Grid side (saddle, egg-box, plane).
     #[arg(long)]
     pub grid: Option<usize>,
-    /// Sphere segments around the axis.
+    /// Sphere and cylinder: segments around the axis.
     #[arg(long)]
     pub segments: Option<usize>,
-    /// Sphere latitude bands.
+    /// Sphere: latitude bands; cylinder: bands along the axis.
     #[arg(long)]
     pub rings: Option<usize>,
     /// Standard deviation of the Gaussian roughness.
@@ -227,12 +238,14 @@ pub enum SurfaceArg {
     Sphere,
     Eggbox,
     Plane,
+    Cylinder,
 }
 
 impl ImportOpts {
     fn config(&self, force: bool) -> ImportConfig {
         ImportConfig {
             field: (self.field != "xyz").then(|| self.field.clone()),
+            reference: self.reference,
             weights: match self.weights {
                 WeightsArg::Cotan => WeightScheme::Cotan,
                 WeightsArg::Uniform => WeightScheme::Uniform,
@@ -298,6 +311,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 SurfaceArg::Sphere => synth::Surface::Sphere,
                 SurfaceArg::Eggbox => synth::Surface::Eggbox,
                 SurfaceArg::Plane => synth::Surface::Plane,
+                SurfaceArg::Cylinder => synth::Surface::Cylinder,
             });
             if let Some(v) = a.seed {
                 cfg.seed = v;

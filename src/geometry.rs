@@ -48,11 +48,14 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
 }
 
 /// The surface the bands' heights refer to: M_L for position stores, the
-/// input positions for scalar fields.
+/// input positions for scalar fields, the foot points on the reference
+/// surface for residual stores (the nominal surface the heights stand on,
+/// whose areas do not depend on the heights).
 pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
     match store.manifest.field {
         crate::store::Field::Xyz => approx,
         crate::store::Field::Scalar(_) => store.positions(),
+        crate::store::Field::Residual(_) => store.reference().expect("opened with the store").0,
     }
 }
 

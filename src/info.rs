@@ -98,7 +98,24 @@ impl Info {
             "weights          {:?}, boundary {:?}: {} clamped edge weights, {} fallback rows, {} nonzeros",
             m.weights, m.boundary, s.clamped_weights, s.fallback_rows, s.nonzeros
         );
-        let _ = writeln!(o, "field            {:?}", m.field);
+        match &m.field {
+            crate::store::Field::Residual(r) => {
+                let f = &r.fit;
+                let _ = writeln!(
+                    o,
+                    "field            height over the reference {}",
+                    r.surface.describe(m.origin)
+                );
+                let _ = writeln!(
+                    o,
+                    "reference fit    orthogonal distances: rms {:.6e}, max {:.6e} (algebraic start rms {:.6e}), {} passes",
+                    f.rms, f.max_abs, f.algebraic_rms, f.iterations
+                );
+            }
+            field => {
+                let _ = writeln!(o, "field            {field:?}");
+            }
+        }
         let _ = writeln!(
             o,
             "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}] (diagonal {:.6e})",

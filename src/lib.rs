@@ -9,6 +9,7 @@ pub mod import;
 pub mod info;
 pub mod mesh;
 pub mod progress;
+pub mod reference;
 pub mod relax;
 pub mod store;
 pub mod synth;

@@ -1,12 +1,13 @@
 //! The paper's test surfaces (section 6.1, Table 1): saddle, sphere and egg-box
-//! forms, plus a plane, textured with a sinusoidal waviness and Gaussian roughness
+//! forms, plus a plane and a cylinder, textured with a sinusoidal waviness and Gaussian roughness
 //! along the form's normal, with the true components kept for measuring separation.
 //!
 //! Every surface is `form + wave + rough`, where `wave` and `rough` are vectors
 //! along the form's analytic unit normal:
 //!
 //! - waviness `wave_amplitude · sin(2π u/L) · sin(2π v/L)` with `L = wave_length`
-//!   and `(u, v) = (x, y)` on the grid surfaces, `(R·φ, R·θ)` on the sphere;
+//!   and `(u, v) = (x, y)` on the grid surfaces, `(R·φ, R·θ)` on the sphere,
+//!   `(R·φ, z)` on the cylinder;
 //! - roughness `N(0, rough_sigma²)`, independent per vertex.
 //!
 //! Random numbers come from a PRNG defined here (splitmix64 seeding xoshiro256**,
@@ -32,23 +33,29 @@ pub enum Surface {
     Eggbox,
     /// `z = 0` on `[-1, 1]²`: the texture alone.
     Plane,
+    /// Open tube of radius 1 about the z axis, `z ∈ [-1, 1]`: curved in one
+    /// direction, with two rims.
+    Cylinder,
 }
 
 impl Surface {
-    pub const ALL: [Surface; 4] = [
+    pub const ALL: [Surface; 5] = [
         Surface::Saddle,
         Surface::Sphere,
         Surface::Eggbox,
         Surface::Plane,
+        Surface::Cylinder,
     ];
 
-    /// The name used on the command line: `saddle`, `sphere`, `eggbox`, `plane`.
+    /// The name used on the command line: `saddle`, `sphere`, `eggbox`,
+    /// `plane`, `cylinder`.
     pub fn name(self) -> &'static str {
         match self {
             Surface::Saddle => "saddle",
             Surface::Sphere => "sphere",
             Surface::Eggbox => "eggbox",
             Surface::Plane => "plane",
+            Surface::Cylinder => "cylinder",
         }
     }
 
@@ -65,22 +72,26 @@ pub struct SynthConfig {
     /// Grid surfaces: vertices per side of the `grid × grid` grid on `[-1, 1]²`
     /// (spacing `h = 2/(grid − 1)`). Default 121: 14641 vertices, 28800 faces.
     pub grid: usize,
-    /// Sphere: vertices around each latitude circle. Default 48.
+    /// Sphere and cylinder: vertices around each circle. Default 48.
     pub segments: usize,
     /// Sphere: latitude bands from pole to pole, so `rings − 1` latitude circles.
     /// Default 49: with 48 segments, the paper's 2306 vertices and 4608 faces.
+    /// Cylinder: bands along the axis, so `rings + 1` circles. Default 31
+    /// (spacing 2/31 along the axis, about the sphere's latitude spacing).
     pub rings: usize,
     /// Standard deviation of the roughness, along the normal.
     pub rough_sigma: f64,
     /// Peak of the waviness, along the normal.
     pub wave_amplitude: f64,
-    /// Period of the waviness in `u` and in `v`. On the sphere it is rounded to
-    /// the nearest `2πR/k`, `k` a whole number of periods around the equator.
+    /// Period of the waviness in `u` and in `v`. On the sphere and the cylinder
+    /// it is rounded to the nearest `2πR/k`, `k` a whole number of periods
+    /// around.
     pub wave_length: f64,
     pub seed: u64,
     /// Grid surfaces: move interior grid points uniformly within a disc of radius
     /// `0.3·h` and Delaunay-triangulate, for an irregular mesh with the same
-    /// vertex count. Boundary points stay on the square's edge. Ignored on the sphere.
+    /// vertex count. Boundary points stay on the square's edge. Ignored on the
+    /// sphere and the cylinder.
     pub irregular: bool,
 }
 
@@ -93,6 +104,10 @@ pub enum SynthError {
         "sphere needs at least 3 segments and 2 rings, and at most 2^31 - 1 vertices, got {segments} segments and {rings} rings"
     )]
     Sphere { segments: usize, rings: usize },
+    #[error(
+        "cylinder needs at least 3 segments and 1 ring, and at most 2^31 - 1 vertices, got {segments} segments and {rings} rings"
+    )]
+    Cylinder { segments: usize, rings: usize },
     #[error("{name} must be finite and {rule}, got {value}")]
     Texture {
         name: &'static str,
@@ -122,10 +137,11 @@ impl SynthConfig {
     /// - sphere: 48 segments, 49 rings, `wave_length` `2π/7` (14 latitude spacings,
     ///   7 periods around), and amplitude and sigma in the grids' ratio to the wave
     ///   length (`0.04·L ≈ 0.036`, `0.008·L ≈ 0.0072`);
+    /// - cylinder: as the sphere, with 31 rings;
     /// - seed 1, regular mesh.
     pub fn new(surface: Surface) -> Self {
         let (wave_length, wave_amplitude, rough_sigma) = match surface {
-            Surface::Sphere => {
+            Surface::Sphere | Surface::Cylinder => {
                 let l = 2.0 * PI * RADIUS / SPHERE_WAVES;
                 (l, 0.04 * l, 0.008 * l)
             }
@@ -135,7 +151,7 @@ impl SynthConfig {
             surface,
             grid: 121,
             segments: 48,
-            rings: 49,
+            rings: if surface == Surface::Cylinder { 31 } else { 49 },
             rough_sigma,
             wave_amplitude,
             wave_length,
@@ -155,6 +171,19 @@ impl SynthConfig {
                 let fits = vertices.is_some_and(|n| n <= i32::MAX as usize);
                 if self.segments < 3 || self.rings < 2 || !fits {
                     return Err(SynthError::Sphere {
+                        segments: self.segments,
+                        rings: self.rings,
+                    });
+                }
+            }
+            Surface::Cylinder => {
+                let vertices = self
+                    .rings
+                    .checked_add(1)
+                    .and_then(|r| r.checked_mul(self.segments));
+                let fits = vertices.is_some_and(|n| n <= i32::MAX as usize);
+                if self.segments < 3 || self.rings < 1 || !fits {
+                    return Err(SynthError::Cylinder {
                         segments: self.segments,
                         rings: self.rings,
                     });
@@ -206,7 +235,8 @@ pub struct Synth {
 ///
 /// Vertex order: grid surfaces row by row, `x` fastest (vertex `j·grid + i` at
 /// grid point `(i, j)`), also when irregular; the sphere from the north pole
-/// (`+z`) down circle by circle, `φ` fastest, then the south pole. Triangles are
+/// (`+z`) down circle by circle, `φ` fastest, then the south pole; the cylinder
+/// circle by circle from `z = −1` up, `φ` fastest. Triangles are
 /// counter-clockwise seen from the side the normal points to.
 ///
 /// # Panics
@@ -218,10 +248,11 @@ pub fn generate(cfg: &SynthConfig) -> Synth {
     }
     let base = match cfg.surface {
         Surface::Sphere => sphere(cfg.segments, cfg.rings),
+        Surface::Cylinder => cylinder(cfg.segments, cfg.rings),
         surface => grid_surface(surface, cfg.grid, cfg.irregular, cfg.seed),
     };
     let wave_length = match cfg.surface {
-        Surface::Sphere => {
+        Surface::Sphere | Surface::Cylinder => {
             let around = 2.0 * PI * RADIUS;
             around / (around / cfg.wave_length).round().max(1.0)
         }
@@ -340,7 +371,7 @@ fn height(surface: Surface, x: f64, y: f64) -> (f64, f64, f64) {
             let a = EGGBOX_HEIGHT;
             (a * sx * sy, a * PI * cx * sy, a * PI * sx * cy)
         }
-        Surface::Plane | Surface::Sphere => (0.0, 0.0, 0.0),
+        Surface::Plane | Surface::Sphere | Surface::Cylinder => (0.0, 0.0, 0.0),
     }
 }
 
@@ -483,6 +514,46 @@ fn sphere(segments: usize, rings: usize) -> Base {
     }
     for s in 0..segments {
         t.extend_from_slice(&[id(rings - 1, s), south, id(rings - 1, s + 1)]);
+    }
+    Base {
+        form,
+        normals,
+        uv,
+        triangles: t,
+    }
+}
+
+/// Open cylinder of radius [`RADIUS`] about the z axis, `z ∈ [−1, 1]`:
+/// `rings + 1` circles of `segments` vertices, `2·segments·rings` triangles
+/// (diagonals alternating as on the sphere). Texture coordinates `(R·φ, z)`.
+fn cylinder(segments: usize, rings: usize) -> Base {
+    let count = segments * (rings + 1);
+    let mut form = Vec::with_capacity(count);
+    let mut normals = Vec::with_capacity(count);
+    let mut uv = Vec::with_capacity(count);
+    for r in 0..=rings {
+        // (2r − rings)/rings is exact at both ends and symmetric about 0.
+        let z = (2.0 * r as f64 - rings as f64) / rings as f64;
+        for s in 0..segments {
+            let phi = 2.0 * PI * s as f64 / segments as f64;
+            let (sp, cp) = phi.sin_cos();
+            normals.push([cp, sp, 0.0]);
+            form.push([RADIUS * cp, RADIUS * sp, z]);
+            uv.push([RADIUS * phi, z]);
+        }
+    }
+    let id = |r: usize, s: usize| (r * segments + s % segments) as u32;
+    let mut t = Vec::with_capacity(6 * segments * rings);
+    // Along φ then up z is counter-clockwise seen from outside.
+    for r in 0..rings {
+        for s in 0..segments {
+            let (a, b, c, d) = (id(r, s), id(r, s + 1), id(r + 1, s + 1), id(r + 1, s));
+            if (r + s) % 2 == 0 {
+                t.extend_from_slice(&[a, b, c, a, c, d]);
+            } else {
+                t.extend_from_slice(&[a, b, d, b, c, d]);
+            }
+        }
     }
     Base {
         form,
@@ -666,6 +737,25 @@ mod tests {
     }
 
     #[test]
+    fn cylinder_is_an_open_tube_of_radius_one() {
+        let cfg = SynthConfig::new(Surface::Cylinder);
+        let s = generate(&cfg);
+        assert_eq!(s.mesh.positions.len(), 48 * 32);
+        assert_eq!(s.mesh.faces.len(), 2 * 48 * 31);
+        assert_eq!(check_mesh(&s), 0, "a tube has Euler characteristic 0");
+        for (p, n) in s.form.iter().zip(&s.normals) {
+            assert!((p[0].hypot(p[1]) - RADIUS).abs() < 1e-15);
+            assert!(p[2].abs() <= 1.0);
+            assert!(norm(sub(*n, [p[0], p[1], 0.0])) < 1e-15);
+        }
+        assert_eq!(s.form[0][2], -1.0);
+        assert_eq!(s.form.last().unwrap()[2], 1.0);
+        // A whole number of periods around: the wave matches across the seam.
+        let k = 2.0 * PI / SynthConfig::new(Surface::Cylinder).wave_length;
+        assert!(((k * 2.0 * PI * RADIUS).sin()).abs() < 1e-12);
+    }
+
+    #[test]
     fn small_sizes_follow_the_formulas() {
         for surface in Surface::ALL {
             for irregular in [false, true] {
@@ -673,6 +763,7 @@ mod tests {
                 let s = generate(&cfg);
                 let (nv, nf) = match surface {
                     Surface::Sphere => (8 * 5 + 2, 2 * 8 * 5),
+                    Surface::Cylinder => (8 * 7, 2 * 8 * 6),
                     _ => (81, 2 * 64),
                 };
                 assert_eq!((s.mesh.positions.len(), s.mesh.faces.len()), (nv, nf));
@@ -869,6 +960,14 @@ mod tests {
             SynthConfig {
                 rings: 1,
                 ..SynthConfig::new(Surface::Sphere)
+            },
+            SynthConfig {
+                segments: 2,
+                ..SynthConfig::new(Surface::Cylinder)
+            },
+            SynthConfig {
+                rings: 0,
+                ..SynthConfig::new(Surface::Cylinder)
             },
             SynthConfig {
                 rough_sigma: -1.0,

@@ -2,6 +2,7 @@
 //! selects, and the area-weighted areal parameters of its height.
 
 pub mod params;
+mod residual;
 pub mod spec;
 
 use std::path::{Path, PathBuf};
@@ -139,11 +140,16 @@ pub fn bands(
     let form = FormGeometry::build(&store, &approx, out)?;
 
     let xyz = store.manifest.field == Field::Xyz;
+    let reference = store.reference();
     let field_name = match &store.manifest.field {
         Field::Xyz => "xyz".to_string(),
         Field::Scalar(s) => s.clone(),
+        Field::Residual(_) => "height".to_string(),
     };
     let props_of = |b: &Band| -> Vec<String> {
+        if reference.is_some() {
+            return residual::props(b.approx);
+        }
         let mut p: Vec<String> = vec!["x".into(), "y".into(), "z".into()];
         match (xyz, b.approx) {
             (true, false) => p.extend(["dx", "dy", "dz", "height"].map(String::from)),
@@ -198,7 +204,7 @@ pub fn bands(
                     let r1 = (r0 + frame_rows).min(n);
                     band_frame(
                         &bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions,
-                        approx_v, form_g,
+                        approx_v, form_g, reference,
                     )
                 })
                 .collect()
@@ -236,7 +242,11 @@ pub fn bands(
         o.finish()?;
         let height_of = match (b.levels.is_empty(), b.approx) {
             (true, _) => None,
-            (false, false) => Some(if xyz { "height".into() } else { b.name.clone() }),
+            (false, false) => Some(if xyz || reference.is_some() {
+                "height".into()
+            } else {
+                b.name.clone()
+            }),
             (false, true) => Some("detail part over the form".into()),
         };
         let max_error_bound = b
@@ -285,6 +295,7 @@ fn band_frame(
     positions: &[f64],
     approx: &[f64],
     form: &[f64],
+    reference: Option<(&[f64], &[f64])>,
 ) -> Result<FrameOut, StoreError> {
     let m = r1 - r0;
     let mut acc = vec![0.0; bands.len() * m * width];
@@ -325,6 +336,9 @@ fn band_frame(
                     rows.extend_from_slice(d);
                     rows.push(height);
                 }
+            } else if let Some((foot, normal)) = reference {
+                let at = [&foot[3 * i..3 * i + 3], &normal[3 * i..3 * i + 3]];
+                residual::push_row(&mut rows, b.approx, at, approx[i], d[0], origin);
             } else {
                 rows.extend((0..3).map(|c| positions[i * 3 + c] + origin[c]));
                 rows.push(if b.approx { approx[i] + d[0] } else { d[0] });

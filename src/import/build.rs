@@ -10,10 +10,11 @@
 //!    sort ([`super::weld`]);
 //! 3. order: the bounding box, the vertex order (input, or Hilbert by an
 //!    external sort), `order.mb`, and `values.mb` (+ `positions.mb`) in
-//!    store order relative to the box centre;
+//!    store order relative to the box centre; with a reference, the fit and
+//!    the heights and foot points ([`super::residual`]);
 //! 4. weights and operator: half-edge records bucketed by row range, each
 //!    bucket sorted and reduced into `csr.mb` and `geom.mb`
-//!    ([`super::operator`]).
+//!    ([`super::operator`]), on the foot points for a reference.
 //!
 //! Every array is written in one way whatever the budget; the budget only
 //! decides how many buckets and sort runs there are, which does not change
@@ -28,9 +29,10 @@ use super::hilbert::Quantiser;
 use super::read::{Input, MAX_VERTICES, ReadOptions, Weld};
 use super::scratch::{ExternalSorter, Scratch, SpillWriter, Spilled};
 use super::sink::{Emit, MeshSink};
-use super::{ImportError, Place, operator, weld};
+use super::{ImportError, Place, operator, residual, weld};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::reference::ReferenceKind;
 use crate::store::{
     self, BoundaryPolicy, FacesFile, FacesWriter, Field, Manifest, MeshStats, StorePaths,
     VertexOrder, WeightScheme,
@@ -40,6 +42,9 @@ use crate::store::{
 pub struct ImportConfig {
     /// `None` relaxes positions; `Some(name)` relaxes that vertex property.
     pub field: Option<String>,
+    /// Fit this nominal form and relax the vertices' heights over it
+    /// (`import --reference`); not with `field`.
+    pub reference: Option<ReferenceKind>,
     pub weights: WeightScheme,
     pub boundary: BoundaryPolicy,
     pub weld: Weld,
@@ -68,6 +73,7 @@ pub fn import(
             path: store_path.to_path_buf(),
         });
     }
+    check_options(mesh_path, cfg)?;
     progress.stage("read");
     let input = Input::open(mesh_path)?;
     let weld = cfg.weld == Weld::Always || (cfg.weld == Weld::Auto && input.is_stl());
@@ -104,6 +110,7 @@ pub fn import_mesh(
     cfg: &ImportConfig,
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
+    check_options(source, cfg)?;
     let field = match (&cfg.field, &mesh.field) {
         (None, _) => Field::Xyz,
         (Some(name), Some((got, _))) if got == name => Field::Scalar(name.clone()),
@@ -128,7 +135,7 @@ pub fn import_mesh(
     let building = Building::begin(store_path, cfg, progress)?;
     let name = match &field {
         Field::Scalar(name) => Some(name.as_str()),
-        Field::Xyz => None,
+        Field::Xyz | Field::Residual(_) => None,
     };
     let mut sink = StoreSink::new(&building, source, name, false)?;
     {
@@ -151,6 +158,20 @@ pub fn import_mesh(
         bytes: source_bytes,
     };
     building.finish(read, false, field, &src, cfg, progress)
+}
+
+/// Refuses a field together with a reference: the reference's heights are
+/// the field.
+fn check_options(source: &Path, cfg: &ImportConfig) -> Result<(), ImportError> {
+    match (&cfg.field, cfg.reference) {
+        (Some(name), Some(kind)) => Err(ImportError::Options {
+            path: source.to_path_buf(),
+            msg: format!(
+                "--field {name} and --reference {kind} cannot be combined: with a reference, the heights over it are the field"
+            ),
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// What the manifest says about the input file.
@@ -270,22 +291,39 @@ impl Building {
 
         progress.stage("order");
         let mut stats = MeshStats::default();
-        let origin = self.order(positions, values, n, cfg.order, &mut stats)?;
+        let separate = field != Field::Xyz || cfg.reference.is_some();
+        let origin = self.order(positions, values, n, cfg.order, separate, &mut stats)?;
+
+        let order = store::open_order(&self.paths.order(), n)?;
+        let values = store::ValuesFile::open(&if separate {
+            self.paths.positions()
+        } else {
+            self.paths.values()
+        })?;
+        let rel: &[[f64; 3]] = bytemuck::cast_slice(values.values());
+        let residual = match cfg.reference {
+            Some(kind) => {
+                progress.stage("reference");
+                Some(residual::Residual::build(
+                    &self.paths,
+                    source.path,
+                    kind,
+                    rel,
+                    order.section(0),
+                )?)
+            }
+            None => None,
+        };
 
         progress.stage("weights");
         let faces = FacesFile::open(&self.paths.faces())?;
-        let order = store::open_order(&self.paths.order(), n)?;
-        let values = store::ValuesFile::open(&match field {
-            Field::Xyz => self.paths.values(),
-            Field::Scalar(_) => self.paths.positions(),
-        })?;
-        let rel: &[[f64; 3]] = bytemuck::cast_slice(values.values());
         let plan = operator::build(
             &operator::Input {
                 source: source.path,
                 faces: faces.view(),
                 input_to_store: order.section(1),
-                positions: rel,
+                // A residual store filters heights on the nominal surface.
+                positions: residual.as_ref().map_or(rel, |r| r.foot()),
                 weights: cfg.weights,
                 boundary: cfg.boundary,
             },
@@ -304,6 +342,10 @@ impl Building {
                 self.scratch.dir().display()
             ));
         }
+        let field = match residual {
+            Some(r) => Field::Residual(r.orient_and_commit(faces.view(), order.section(1), rel)?),
+            None => field,
+        };
         drop((faces, order, values));
 
         progress.stage("write store");
@@ -326,14 +368,16 @@ impl Building {
         Ok(manifest)
     }
 
-    /// Pass 3: bounding box, vertex order, `order.mb`, `values.mb` (and
-    /// `positions.mb`) in store order. Returns the origin.
+    /// Pass 3: bounding box, vertex order, `order.mb`, and the positions in
+    /// store order: to `positions.mb` if `separate` (then the field's values,
+    /// if any, to `values.mb`), else to `values.mb`. Returns the origin.
     fn order(
         &self,
         positions: Spilled<[f64; 3]>,
         field: Option<Spilled<f64>>,
         n: usize,
         order: VertexOrder,
+        separate: bool,
         stats: &mut MeshStats,
     ) -> Result<[f64; 3], ImportError> {
         let pos_map = positions.map()?;
@@ -357,9 +401,10 @@ impl Building {
         let fvals: &[f64] = field_map.as_ref().map_or(&[], |m| m.as_slice());
         let mut out = StoreOrderValues {
             positions: store::values_writer(
-                &match field {
-                    None => self.paths.values(),
-                    Some(_) => self.paths.positions(),
+                &if separate {
+                    self.paths.positions()
+                } else {
+                    self.paths.values()
                 },
                 n,
                 3,

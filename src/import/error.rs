@@ -45,6 +45,18 @@ pub enum ImportError {
         place: Place,
         msg: String,
     },
+    /// The reference surface cannot be fitted, or a vertex has no foot point on it.
+    // The fit's error is part of the message, not a source, so that error
+    // chains do not print it twice.
+    #[error("{}: {place}: {error}", path.display())]
+    Reference {
+        path: PathBuf,
+        place: Place,
+        error: crate::reference::FitError,
+    },
+    /// Options that cannot go together for this input.
+    #[error("{}: {msg}", path.display())]
+    Options { path: PathBuf, msg: String },
     #[error("{}: store already exists (use --force to replace it)", path.display())]
     StoreExists { path: PathBuf },
     #[error(transparent)]

@@ -11,6 +11,7 @@ mod off;
 mod operator;
 mod ply;
 pub mod read;
+mod residual;
 mod scratch;
 mod sink;
 mod stl;

@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 pub use header::{
     AtomicFile, FORMAT_VERSION, HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_META,
-    MAGIC_ORDER, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up, sync_dir, temp_name,
-    write_atomic,
+    MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up, sync_dir,
+    temp_name, write_atomic,
 };
 pub use mapped::{MappedFile, MappedMut, section_offsets};
 
@@ -62,19 +62,30 @@ impl StoreError {
 }
 
 /// What value is relaxed per vertex.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Field {
     /// The vertex position (3 values).
     Xyz,
     /// A per-vertex scalar property of the input, by name.
     Scalar(String),
+    /// The signed height of each vertex over a reference surface fitted at
+    /// import (foot points and normals in `reference.mb`).
+    Residual(crate::reference::Reference),
 }
 
 impl Field {
     pub fn width(&self) -> usize {
         match self {
             Field::Xyz => 3,
-            Field::Scalar(_) => 1,
+            Field::Scalar(_) | Field::Residual(_) => 1,
+        }
+    }
+
+    /// The fitted reference of a residual store.
+    pub fn reference(&self) -> Option<&crate::reference::Reference> {
+        match self {
+            Field::Residual(r) => Some(r),
+            _ => None,
         }
     }
 }
@@ -347,6 +358,10 @@ impl StorePaths {
     pub fn order(&self) -> PathBuf {
         self.root.join("order.mb")
     }
+    /// Foot points and normals on the reference surface (residual stores).
+    pub fn reference(&self) -> PathBuf {
+        self.root.join("reference.mb")
+    }
     pub fn faces(&self) -> PathBuf {
         self.root.join("faces.mb")
     }
@@ -561,6 +576,7 @@ pub struct Store {
     geom: MappedFile,
     pub values: ValuesFile,
     positions: Option<ValuesFile>,
+    reference: Option<SectionsFile>,
     order: MappedFile,
     faces: MappedFile,
     faces_triangles: bool,
@@ -614,7 +630,11 @@ impl Store {
         }
         let positions = match manifest.field {
             Field::Xyz => None,
-            Field::Scalar(_) => Some(ValuesFile::open(&paths.positions())?),
+            Field::Scalar(_) | Field::Residual(_) => Some(ValuesFile::open(&paths.positions())?),
+        };
+        let reference = match manifest.field {
+            Field::Residual(_) => Some(open_reference(&paths.reference(), n)?),
+            _ => None,
         };
 
         let order = MappedFile::open(&paths.order())?;
@@ -636,6 +656,7 @@ impl Store {
             geom,
             values,
             positions,
+            reference,
             order,
             faces,
             faces_triangles,
@@ -697,6 +718,15 @@ impl Store {
             Some(p) => p.values(),
             None => self.values.values(),
         }
+    }
+
+    /// Foot points on the reference surface (n × 3, store order, relative to
+    /// `manifest.origin`) and the unit normals there (n × 3), for residual
+    /// stores.
+    pub fn reference(&self) -> Option<(&[f64], &[f64])> {
+        self.reference
+            .as_ref()
+            .map(|r| (r.section::<f64>(0), r.section::<f64>(1)))
     }
 
     /// `store_to_input[s]` is the input vertex number of store vertex `s`.
@@ -954,6 +984,15 @@ impl MappedSections {
         out
     }
 
+    /// Every section as a slice of `T`.
+    pub fn sections<T: bytemuck::Pod>(&self) -> Vec<&[T]> {
+        self.offsets
+            .iter()
+            .zip(&self.lengths)
+            .map(|(&off, &len)| bytemuck::cast_slice(&self.map.bytes()[off..off + len]))
+            .collect()
+    }
+
     pub fn commit(mut self) -> Result<(), StoreError> {
         self.map.sync()?;
         drop(self.map);
@@ -1019,6 +1058,34 @@ impl SectionsFile {
     pub fn advise_sequential(&self) {
         self.map.advise_sequential();
     }
+}
+
+/// `reference.mb` mapped for writing: sections `foot`, `normal` (n × 3 f64 each).
+pub fn reference_mapped(path: &Path, n: usize) -> Result<MappedSections, StoreError> {
+    let h = Header::new(MAGIC_REFERENCE, 0, [n as u64, 3, 0, 0, 0]);
+    MappedSections::create(path, h, &[24 * n, 24 * n])
+}
+
+/// A values file (`MBVALS`, level 0) mapped for writing in any order.
+pub fn values_mapped(path: &Path, rows: usize, width: usize) -> Result<MappedSections, StoreError> {
+    let h = Header::new(MAGIC_VALUES, 0, [rows as u64, width as u64, 0, 0, 0]);
+    MappedSections::create(path, h, &[8 * rows * width])
+}
+
+/// `reference.mb` opened for reading, its vertex count checked.
+pub fn open_reference(path: &Path, n: usize) -> Result<SectionsFile, StoreError> {
+    let f = SectionsFile::open(path, MAGIC_REFERENCE, &[24 * n, 24 * n])?;
+    let h = f.map.header(MAGIC_REFERENCE)?;
+    if h.params[0] as usize != n || h.params[1] != 3 {
+        return Err(StoreError::corrupt(
+            path,
+            format!(
+                "byte 16: {} rows of width {}, the store has {n} vertices of width 3",
+                h.params[0], h.params[1]
+            ),
+        ));
+    }
+    Ok(f)
 }
 
 /// `order.mb` opened while a store is being built.

@@ -271,6 +271,7 @@ pub fn store_arrays(store: &Path) -> Vec<(String, Vec<u8>)> {
         "geom.mb",
         "values.mb",
         "positions.mb",
+        "reference.mb",
         "faces.mb",
         "order.mb",
     ]
