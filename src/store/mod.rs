@@ -80,14 +80,6 @@ impl Field {
             Field::Scalar(_) | Field::Residual(_) => 1,
         }
     }
-
-    /// The fitted reference of a residual store.
-    pub fn reference(&self) -> Option<&crate::reference::Reference> {
-        match self {
-            Field::Residual(r) => Some(r),
-            _ => None,
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
