@@ -320,6 +320,74 @@ fn reference_bands_move_with_the_mesh() {
     }
 }
 
+/// A cone `z = −r` below its apex (vertex 0), `rings` circles of 32.
+fn cone(rings: usize) -> Mesh {
+    let segments = 32;
+    let mut positions = vec![[0.0, 0.0, 0.0]];
+    for k in 1..=rings {
+        let r = k as f64 / rings as f64;
+        for s in 0..segments {
+            let phi = 2.0 * std::f64::consts::PI * s as f64 / segments as f64;
+            positions.push([r * phi.cos(), r * phi.sin(), -r]);
+        }
+    }
+    let id = |k: usize, s: usize| (1 + (k - 1) * segments + s % segments) as u32;
+    let mut faces = FaceBuf::new();
+    for s in 0..segments {
+        faces.push(&[0, id(1, s), id(1, s + 1)]);
+    }
+    for k in 1..rings {
+        for s in 0..segments {
+            faces.push(&[id(k, s), id(k + 1, s), id(k + 1, s + 1)]);
+            faces.push(&[id(k, s), id(k + 1, s + 1), id(k, s + 1)]);
+        }
+    }
+    Mesh {
+        positions,
+        faces,
+        field: None,
+    }
+}
+
+#[test]
+fn a_cone_apex_stands_on_the_quadric_with_its_neighbours_normal() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = cone(12);
+    let store = import_as(
+        dir.path(),
+        "cone",
+        &mesh,
+        Some(ReferenceKind::Quadric),
+        VertexOrder::Input,
+    );
+    let s = Store::open(&store).unwrap();
+    let Field::Residual(r) = &s.manifest.field else {
+        panic!()
+    };
+    assert!(r.fit.max_abs < 1e-10, "{r:?}");
+    let (foot, normal) = s.reference().unwrap();
+    let o = s.manifest.origin;
+    // The apex is its own foot point; its normal, the mean of its
+    // neighbours', is the axis, away from the cone.
+    for k in 0..3 {
+        assert!((foot[k] + o[k] - mesh.positions[0][k]).abs() < 1e-12);
+    }
+    assert!(
+        (normal[2] - 1.0).abs() < 1e-9 && normal[0].abs() < 1e-9 && normal[1].abs() < 1e-9,
+        "{:?}",
+        &normal[..3]
+    );
+    decompose_store(&store, 8, 2, 4096);
+    let out = dir.path().join("out");
+    run_bands(&store, &out, &["all=1-8+approx"]);
+    let all = read_ply_table(&out.join("all.ply")).vec3("x", "y", "z");
+    for (a, b) in all.iter().zip(&mesh.positions) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() < 1e-12, "{a:?} {b:?}");
+        }
+    }
+}
+
 #[test]
 fn a_tiny_memory_budget_gives_the_same_reference_store() {
     let dir = tempfile::tempdir().unwrap();

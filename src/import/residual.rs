@@ -6,7 +6,9 @@
 //! The normals' side is settled after the operator pass (which checks every
 //! face's indices): the reference is turned over if its normals disagree with
 //! the faces' orientation over the whole mesh, so heights are positive on the
-//! same side as the form normals of a position store.
+//! same side as the form normals of a position store. A vertex at a singular
+//! point of a quadric (a cone's apex) gets the mean normal of its neighbours
+//! there.
 
 use std::path::Path;
 
@@ -14,12 +16,16 @@ use rayon::prelude::*;
 
 use super::{ImportError, Place};
 use crate::mesh::FaceView;
-use crate::reference::linalg::{cross, dot, sub};
+use crate::reference::linalg::{add, cross, dot, sub, unit};
 use crate::reference::{FitError, FitReport, Reference, ReferenceKind, Surface, fit};
 use crate::store::{self, MappedSections, StorePaths};
 
 /// Rows per parallel task of the projection.
 const CHUNK: usize = 1 << 14;
+/// Vertices at singular points of the reference that are tolerated (a
+/// cone's apex, a few on a ridge): beyond this share the quadric is taken
+/// for degenerate.
+const MAX_SINGULAR_SHARE: f64 = 1e-3;
 
 /// The fitted reference and its files, not yet committed.
 pub(super) struct Residual {
@@ -28,6 +34,8 @@ pub(super) struct Residual {
     report: FitReport,
     reference: MappedSections,
     values: MappedSections,
+    /// Store numbers of the vertices without a normal, ascending.
+    singular: Vec<u32>,
 }
 
 impl Residual {
@@ -51,7 +59,7 @@ impl Residual {
         let mut reference = store::reference_mapped(&paths.reference(), n)?;
         let mut values = store::values_mapped(&paths.values(), n, 1)?;
         let surface = fitted.surface.clone();
-        let parts: Vec<(f64, f64, Option<usize>)> = {
+        let parts: Vec<(f64, f64, Option<usize>, Vec<u32>)> = {
             let [foot, normal]: [&mut [f64]; 2] = reference
                 .sections_mut::<f64>()
                 .try_into()
@@ -68,29 +76,42 @@ impl Residual {
                 .enumerate()
                 .map(|(c, (((p, f), nr), h))| {
                     let (mut sq, mut max, mut bad) = (0.0, 0.0f64, None);
+                    let mut singular = Vec::new();
                     for (k, q) in p.iter().enumerate() {
                         let Some(pr) = surface.project(*q) else {
                             bad.get_or_insert(c * CHUNK + k);
                             continue;
                         };
+                        if pr.normal == [0.0; 3] {
+                            singular.push((c * CHUNK + k) as u32);
+                        }
                         f[3 * k..3 * k + 3].copy_from_slice(&pr.foot);
                         nr[3 * k..3 * k + 3].copy_from_slice(&pr.normal);
                         h[k] = pr.height;
                         sq += pr.height * pr.height;
                         max = max.max(pr.height.abs());
                     }
-                    (sq, max, bad)
+                    (sq, max, bad, singular)
                 })
                 .collect()
         };
         let (mut sq, mut max) = (0.0, 0.0f64);
-        for (s, m, bad) in parts {
+        let mut singular = Vec::new();
+        for (s, m, bad, sing) in parts {
             if let Some(v) = bad {
                 let vertex = u64::from(store_to_input[v]);
                 return Err(err(Place::Vertex(vertex), FitError::NoFootPoint { kind }));
             }
             sq += s;
             max = max.max(m);
+            singular.extend(sing);
+        }
+        if singular.len() as f64 > MAX_SINGULAR_SHARE * n as f64 + 8.0 {
+            let why = format!(
+                "the fitted {kind} has no normal at {} vertices (singular: two planes?)",
+                singular.len()
+            );
+            return Err(err(Place::File, FitError::Degenerate { kind, why }));
         }
         Ok(Residual {
             kind,
@@ -104,6 +125,7 @@ impl Residual {
             },
             reference,
             values,
+            singular,
         })
     }
 
@@ -122,6 +144,9 @@ impl Residual {
         input_to_store: &[u32],
         positions: &[[f64; 3]],
     ) -> Result<Reference, ImportError> {
+        if !self.singular.is_empty() {
+            self.fill_singular_normals(faces, input_to_store);
+        }
         let agreement = {
             let normal: &[[f64; 3]] = bytemuck::cast_slice(self.reference.sections::<f64>()[1]);
             let mut sum = 0.0;
@@ -150,5 +175,33 @@ impl Residual {
             surface: self.surface,
             fit: self.report,
         })
+    }
+
+    /// Gives each singular vertex the unit sum of the normals of the
+    /// vertices it shares a triangle with (left zero if they have none).
+    fn fill_singular_normals(&mut self, faces: FaceView<'_>, input_to_store: &[u32]) {
+        let mut sums = vec![[0.0; 3]; self.singular.len()];
+        {
+            let normal: &[[f64; 3]] = bytemuck::cast_slice(self.reference.sections::<f64>()[1]);
+            faces.for_each_triangle(|_, t| {
+                let t = t.map(|v| input_to_store[v as usize]);
+                for (k, &v) in t.iter().enumerate() {
+                    let Ok(i) = self.singular.binary_search(&v) else {
+                        continue;
+                    };
+                    for (j, &w) in t.iter().enumerate() {
+                        if j != k {
+                            sums[i] = add(sums[i], normal[w as usize]);
+                        }
+                    }
+                }
+            });
+        }
+        let mut sections = self.reference.sections_mut::<f64>();
+        for (&v, s) in self.singular.iter().zip(&sums) {
+            if let Some(u) = unit(*s) {
+                sections[1][3 * v as usize..3 * v as usize + 3].copy_from_slice(&u);
+            }
+        }
     }
 }

@@ -789,6 +789,23 @@ mod tests {
     }
 
     #[test]
+    fn a_cone_with_its_apex_is_a_quadric() {
+        // x² + y² − z² = 0 below the apex, apex included: the gradient
+        // vanishes there, yet every vertex has a foot point.
+        let mut pts = vec![[0.0, 0.0, 0.0]];
+        for k in 1..=12 {
+            let r = k as f64 / 12.0;
+            for s in 0..32 {
+                let phi = 2.0 * std::f64::consts::PI * s as f64 / 32.0;
+                pts.push([r * phi.cos(), r * phi.sin(), -r]);
+            }
+        }
+        let f = fit(&pts, ReferenceKind::Quadric).unwrap();
+        let rms = rms_height(&f.surface, &pts);
+        assert!(rms < 1e-8, "{rms} {f:?}");
+    }
+
+    #[test]
     fn orthogonal_refinement_beats_the_algebraic_start_on_noisy_caps() {
         let mut rng = Lcg(11);
         let sphere = Surface::Sphere {

@@ -96,6 +96,8 @@ pub enum Surface {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Projection {
     pub foot: [f64; 3],
+    /// Unit, or zero at a singular point of a quadric (a cone's apex), where
+    /// the surface has no normal: the point is its own foot, height 0.
     pub normal: [f64; 3],
     pub height: f64,
 }
@@ -172,7 +174,9 @@ impl Surface {
                     height: s * (norm(q) - radius),
                 })
             }
-            Surface::Quadric { coefficients } => quadric_foot(&coefficients, p),
+            Surface::Quadric { coefficients } => {
+                quadric_foot(&coefficients, p).or_else(|| singular_point(&coefficients, p))
+            }
         }
     }
 
@@ -242,8 +246,8 @@ impl Surface {
                 side(*outward)
             ),
             Surface::Quadric { coefficients } => format!(
-                "quadric (store coordinates) {:?}",
-                coefficients.map(|c| format!("{c:.6e}"))
+                "quadric, coefficients of x² y² z² xy xz yz x y z 1 in store coordinates: {}",
+                coefficients.map(|c| format!("{c:.6e}")).join(" ")
             ),
         }
     }
@@ -265,6 +269,22 @@ fn quadric_value_gradient(k: &[f64; 10], x: [f64; 3]) -> (f64, [f64; 3]) {
         2.0 * k[2] * c + k[4] * a + k[5] * b + k[8],
     ];
     (v, g)
+}
+
+/// `p` itself if it is a singular point of the quadric (on it, gradient
+/// zero): a cone's apex, or a point of the line where two planes meet.
+fn singular_point(k: &[f64; 10], p: [f64; 3]) -> Option<Projection> {
+    let (v, g) = quadric_value_gradient(k, p);
+    // Within δ of a singular point |∇Q| ≈ 2|A|δ and |Q| ≲ |A|δ²: both
+    // bounds hold for δ below about 1e-7 of the point's scale (Q's own
+    // rounding is about 1e-16 |A| s²).
+    let a = (k[..6].iter().map(|c| c * c).sum::<f64>()).sqrt();
+    let s = 1.0 + norm(p);
+    (a > 0.0 && norm(g) <= 1e-9 * a * s && v.abs() <= 1e-14 * a * s * s).then_some(Projection {
+        foot: p,
+        normal: [0.0; 3],
+        height: 0.0,
+    })
 }
 
 /// The nearest point of the quadric to `p`: a few Newton steps along the
@@ -371,6 +391,7 @@ mod tests {
         for s in &surfaces {
             for p in [[0.3, -0.2, 0.9], [1.5, 0.4, -0.3], [-0.2, 0.8, 0.1]] {
                 let pr = s.project(p).unwrap_or_else(|| panic!("{s:?} {p:?}"));
+                assert!(pr.height != 0.0, "not a singular point");
                 assert!((norm(pr.normal) - 1.0).abs() < 1e-14);
                 let back = add(pr.foot, scale(pr.normal, pr.height));
                 assert!(close(back, p, 1e-13), "{s:?}: {back:?} vs {p:?}");
@@ -400,10 +421,19 @@ mod tests {
             assert!(close(a.foot, b.foot, 1e-13), "{a:?} {b:?}");
             assert!((a.height - b.height).abs() < 1e-13);
         }
-        // A point where ∇Q vanishes and stays so has no foot point.
+        // A cone's apex is its own foot point, without a normal; a point off
+        // the surface where ∇Q vanishes has none.
         let cone = Surface::Quadric {
             coefficients: [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         };
-        assert!(cone.project([0.0, 0.0, 0.0]).is_none());
+        let apex = cone.project([0.0, 0.0, 0.0]).unwrap();
+        assert_eq!(
+            (apex.foot, apex.normal, apex.height),
+            ([0.0; 3], [0.0; 3], 0.0)
+        );
+        let shifted = Surface::Quadric {
+            coefficients: [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5],
+        };
+        assert!(shifted.project([0.0, 0.0, 0.0]).is_none());
     }
 }
