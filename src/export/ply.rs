@@ -10,9 +10,10 @@
 //! | a "comment pad" line of spaces makes its    |
 //! | length a multiple of 8                      |
 //! +--------------------------------------------+ header_len (≡ 0 mod 8)
-//! | vertex table: N rows × P `double`, LE,      |
+//! | vertex table: N rows of the properties,     |
+//! | `double` (8 bytes) or `uchar` (1), LE,      |
 //! | row-major (the mapped part)                 |
-//! +--------------------------------------------+ header_len + 8·N·P
+//! +--------------------------------------------+ header_len + N·(row bytes)
 //! | faces: per face a `uchar` corner count,     |
 //! | then that many `int` (i32 LE) indices       |
 //! +--------------------------------------------+ end of file
@@ -50,6 +51,33 @@ pub struct PlyOut {
     path: PathBuf,
     /// Byte range of the vertex table in `map`.
     vertex_range: Range<usize>,
+    /// Bytes per vertex row.
+    row_bytes: usize,
+    /// Whether the table can be handed out as `f64`s.
+    all_double: bool,
+}
+
+/// The type of a vertex property in a [`PlyOut`] file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlyType {
+    Double,
+    /// One byte, for flags (0/1).
+    UChar,
+}
+
+impl PlyType {
+    fn bytes(self) -> usize {
+        match self {
+            PlyType::Double => 8,
+            PlyType::UChar => 1,
+        }
+    }
+    fn name(self) -> &'static str {
+        match self {
+            PlyType::Double => "double",
+            PlyType::UChar => "uchar",
+        }
+    }
 }
 
 impl PlyOut {
@@ -66,22 +94,38 @@ impl PlyOut {
         faces: FaceView<'_>,
         comments: &[String],
     ) -> Result<PlyOut, ExportError> {
+        let typed: Vec<(&str, PlyType)> =
+            vertex_props.iter().map(|&p| (p, PlyType::Double)).collect();
+        PlyOut::create_typed(path, vertex_count, &typed, faces, comments)
+    }
+
+    /// [`PlyOut::create`] with a type per property; rows are then filled
+    /// through [`PlyOut::vertex_bytes_mut`] (a `uchar` after `double`s
+    /// leaves the doubles unaligned).
+    pub fn create_typed(
+        path: &Path,
+        vertex_count: usize,
+        typed_props: &[(&str, PlyType)],
+        faces: FaceView<'_>,
+        comments: &[String],
+    ) -> Result<PlyOut, ExportError> {
+        let vertex_props: Vec<&str> = typed_props.iter().map(|p| p.0).collect();
+        let vertex_props = &vertex_props[..];
+        let row_bytes: usize = typed_props.iter().map(|p| p.1.bytes()).sum();
         let io_err = |source| ExportError::Io {
             path: path.to_path_buf(),
             source,
         };
         check_props(path, vertex_props)?;
         check_faces(path, vertex_count, faces)?;
-        let header =
-            header(vertex_count, vertex_props, faces.len(), comments).map_err(|index| {
-                ExportError::Comment {
-                    path: path.to_path_buf(),
-                    index,
-                }
-            })?;
+        let header = header(vertex_count, typed_props, faces.len(), comments).map_err(|index| {
+            ExportError::Comment {
+                path: path.to_path_buf(),
+                index,
+            }
+        })?;
         let vertex_bytes = vertex_count
-            .checked_mul(vertex_props.len())
-            .and_then(|n| n.checked_mul(8))
+            .checked_mul(row_bytes)
             .ok_or_else(|| io_err(std::io::ErrorKind::FileTooLarge.into()))?;
 
         let temp = TempPath::for_target(path).map_err(io_err)?;
@@ -109,15 +153,32 @@ impl PlyOut {
             temp,
             path: path.to_path_buf(),
             vertex_range: start..start + vertex_bytes,
+            row_bytes,
+            all_double: typed_props.iter().all(|p| p.1 == PlyType::Double),
         })
     }
 
     /// The vertex table: `vertex_count` rows of `vertex_props.len()` f64, row-major,
     /// in the order the properties were given.
+    ///
+    /// # Panics
+    ///
+    /// If a property is not a `double` (use [`PlyOut::vertex_bytes_mut`]).
     pub fn vertices_mut(&mut self) -> &mut [f64] {
+        assert!(self.all_double, "vertices_mut needs double properties only");
         // The map base is page-aligned and the header length is a multiple of 8,
         // so this cast cannot fail on alignment.
         bytemuck::cast_slice_mut(&mut self.map[self.vertex_range.clone()])
+    }
+
+    /// The vertex table as bytes: `vertex_count` rows of
+    /// [`PlyOut::row_bytes`], each property little-endian in the order given.
+    pub fn vertex_bytes_mut(&mut self) -> &mut [u8] {
+        &mut self.map[self.vertex_range.clone()]
+    }
+
+    pub fn row_bytes(&self) -> usize {
+        self.row_bytes
     }
 
     /// Flushes the map, syncs the file and renames it to its final path.
@@ -251,7 +312,7 @@ fn check_faces(path: &Path, vertex_count: usize, faces: FaceView<'_>) -> Result<
 /// contains a line break.
 fn header(
     vertex_count: usize,
-    props: &[&str],
+    props: &[(&str, PlyType)],
     face_count: usize,
     comments: &[String],
 ) -> Result<String, usize> {
@@ -263,8 +324,8 @@ fn header(
         h.push_str(&format!("comment {c}\n"));
     }
     let mut tail = format!("element vertex {vertex_count}\n");
-    for p in props {
-        tail.push_str(&format!("property double {p}\n"));
+    for (p, t) in props {
+        tail.push_str(&format!("property {} {p}\n", t.name()));
     }
     tail.push_str(&format!("element face {face_count}\n"));
     tail.push_str("property list uchar int vertex_indices\nend_header\n");
@@ -446,6 +507,52 @@ mod tests {
         assert_eq!(got.vertices, want);
         assert_eq!(got.faces, vec![vec![0, 1, 2, 3], vec![1, 4, 2]]);
         assert!(no_temp_files(dir.path()));
+    }
+
+    #[test]
+    fn typed_rows_put_a_uchar_after_the_doubles() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.ply");
+        let tri = [0u32, 1, 2];
+        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let mut out =
+            PlyOut::create_typed(&path, 3, &props, FaceView::Triangles(&tri), &[]).unwrap();
+        assert_eq!(out.row_bytes(), 9);
+        for (v, row) in out.vertex_bytes_mut().chunks_exact_mut(9).enumerate() {
+            row[..8].copy_from_slice(&(v as f64 + 0.5).to_le_bytes());
+            row[8] = (v % 2) as u8;
+        }
+        out.finish().unwrap();
+        let bytes = fs::read(&path).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(text.contains("property double x\nproperty uchar edge\nelement face 1\n"));
+        let start = text.find("end_header\n").unwrap() + "end_header\n".len();
+        assert_eq!(start % 8, 0);
+        for v in 0..3 {
+            let at = start + 9 * v;
+            let x = f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+            assert_eq!((x, bytes[at + 8]), (v as f64 + 0.5, (v % 2) as u8));
+        }
+        // Then the face: count 3 and three little-endian ints.
+        assert_eq!(bytes[start + 27], 3);
+        assert_eq!(bytes.len(), start + 27 + 1 + 12);
+    }
+
+    #[test]
+    #[should_panic(expected = "double properties only")]
+    fn a_mixed_table_is_not_handed_out_as_doubles() {
+        let dir = tempfile::tempdir().unwrap();
+        let tri = [0u32, 1, 2];
+        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let mut out = PlyOut::create_typed(
+            &dir.path().join("m.ply"),
+            3,
+            &props,
+            FaceView::Triangles(&tri),
+            &[],
+        )
+        .unwrap();
+        out.vertices_mut();
     }
 
     #[test]
