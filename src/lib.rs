@@ -10,6 +10,7 @@ pub mod info;
 pub mod mesh;
 pub mod progress;
 pub mod relax;
+pub mod rim;
 pub mod store;
 pub mod synth;
 

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::import::{ImportConfig, import};
 use meshbands::progress::Silent;
-use meshbands::store::Store;
+use meshbands::store::{RimFile, Store};
 
 use crate::util::*;
 
@@ -51,6 +51,15 @@ fn real_scans_import_with_the_documented_counts_and_reconstruct() {
             (loops, isolated),
             "{file}"
         );
+        // Open scans carry their rim distances, with import's rim.
+        match RimFile::open(&s.paths.rim(), v as usize) {
+            Ok(rim) => {
+                assert!(loops > 0, "{file}: rim.mb for a closed surface");
+                assert_eq!(rim.rim_vertices, m.stats.boundary_vertices, "{file}");
+                assert_eq!(rim.unreachable, isolated, "{file}: pieces without a rim");
+            }
+            Err(e) => assert_eq!(loops, 0, "{file}: {e}"),
+        }
         decompose_store(&store, 8, 2, 8192);
         let out = dir.path().join(format!("{file}.out"));
         let cfg = BandsConfig {

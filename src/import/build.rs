@@ -13,7 +13,9 @@
 //!    store order relative to the box centre;
 //! 4. weights and operator: half-edge records bucketed by row range, each
 //!    bucket sorted and reduced into `csr.mb` and `geom.mb`
-//!    ([`super::operator`]).
+//!    ([`super::operator`]);
+//! 5. open surfaces: every vertex's distance to the rim, `rim.mb`
+//!    ([`crate::rim`]).
 //!
 //! Every array is written in one way whatever the budget; the budget only
 //! decides how many buckets and sort runs there are, which does not change
@@ -303,6 +305,20 @@ impl Building {
                 plan.passes,
                 self.scratch.dir().display()
             ));
+        }
+        if stats.boundary_edges > 0 {
+            progress.stage("rim distance");
+            crate::rim::write_rim_file(
+                &crate::rim::Surface {
+                    faces: faces.view(),
+                    faces_path: &self.paths.faces(),
+                    input_to_store: order.section(1),
+                    store_to_input: order.section(0),
+                    positions: rel,
+                },
+                self.scratch.dir(),
+                &self.paths.rim(),
+            )?;
         }
         drop((faces, order, values));
 

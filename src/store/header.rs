@@ -22,6 +22,7 @@ pub const MAGIC_VALUES: [u8; 8] = *b"MBVALS\0\0";
 pub const MAGIC_ORDER: [u8; 8] = *b"MBORDER\0";
 pub const MAGIC_FACES: [u8; 8] = *b"MBFACES\0";
 pub const MAGIC_LEVEL: [u8; 8] = *b"MBLEVEL\0";
+pub const MAGIC_RIM: [u8; 8] = *b"MBRIM\0\0\0";
 
 /// The fixed header: magic, version, flags, five kind-specific u64 parameters,
 /// and a CRC-32 of the first 60 bytes.
@@ -111,6 +112,7 @@ fn kind_name(magic: [u8; 8]) -> &'static str {
         MAGIC_ORDER => "vertex order",
         MAGIC_FACES => "faces",
         MAGIC_LEVEL => "detail level",
+        MAGIC_RIM => "rim distance",
         _ => "store",
     }
 }

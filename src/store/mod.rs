@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 pub use header::{
     AtomicFile, FORMAT_VERSION, HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_META,
-    MAGIC_ORDER, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up, sync_dir, temp_name,
+    MAGIC_ORDER, MAGIC_RIM, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up, sync_dir, temp_name,
     write_atomic,
 };
 pub use mapped::{MappedFile, MappedMut, section_offsets};
@@ -349,6 +349,10 @@ impl StorePaths {
     }
     pub fn faces(&self) -> PathBuf {
         self.root.join("faces.mb")
+    }
+    /// Per-vertex distance to the rim (`rim.mb`; open surfaces only).
+    pub fn rim(&self) -> PathBuf {
+        self.root.join("rim.mb")
     }
     pub fn levels(&self) -> PathBuf {
         self.root.join("levels")
@@ -954,6 +958,12 @@ impl MappedSections {
         out
     }
 
+    /// Replaces the header (for counts known only once the sections are
+    /// filled).
+    pub fn set_header(&mut self, header: Header) {
+        self.map.bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
+    }
+
     pub fn commit(mut self) -> Result<(), StoreError> {
         self.map.sync()?;
         drop(self.map);
@@ -1024,6 +1034,50 @@ impl SectionsFile {
 /// `order.mb` opened while a store is being built.
 pub fn open_order(path: &Path, n: usize) -> Result<SectionsFile, StoreError> {
     SectionsFile::open(path, MAGIC_ORDER, &[4 * n, 4 * n])
+}
+
+/// `rim.mb` mapped for writing: one section, `distance` f64 × n. The
+/// counts go into the header with [`MappedSections::set_header`] once known.
+pub fn rim_mapped(path: &Path, n: usize) -> Result<MappedSections, StoreError> {
+    MappedSections::create(path, rim_header(n, 0, 0), &[8 * n])
+}
+
+/// The header of `rim.mb`: n, rim vertices, vertices with no path to a rim.
+pub fn rim_header(n: usize, rim_vertices: u64, unreachable: u64) -> Header {
+    Header::new(MAGIC_RIM, 0, [n as u64, rim_vertices, unreachable, 0, 0])
+}
+
+/// `rim.mb`: every vertex's distance along the surface to the nearest rim
+/// vertex (store order, mesh units, `+inf` where no rim is reachable).
+pub struct RimFile {
+    file: SectionsFile,
+    /// Vertices on the rim (distance 0).
+    pub rim_vertices: u64,
+    /// Vertices with no path to the rim.
+    pub unreachable: u64,
+}
+
+impl RimFile {
+    /// Opens `path` for a store of `n` vertices; a file of another vertex
+    /// count is an error naming it.
+    pub fn open(path: &Path, n: usize) -> Result<RimFile, StoreError> {
+        let h = MappedFile::open(path)?.header(MAGIC_RIM)?;
+        if h.params[0] != n as u64 {
+            return Err(StoreError::corrupt(
+                path,
+                format!("byte 16: {} vertices, the store has {n}", h.params[0]),
+            ));
+        }
+        Ok(RimFile {
+            file: SectionsFile::open(path, MAGIC_RIM, &[8 * n])?,
+            rim_vertices: h.params[1],
+            unreachable: h.params[2],
+        })
+    }
+
+    pub fn distances(&self) -> &[f64] {
+        self.file.section(0)
+    }
 }
 
 /// `faces.mb` opened while a store is being built (or any time).
