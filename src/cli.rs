@@ -86,6 +86,9 @@ pub struct RunArgs {
     pub bands: Vec<String>,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Edge vertices in the areal parameters: exclude or include (see `bands`).
+    #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
+    pub end_effects: EndEffectsArg,
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
@@ -167,6 +170,11 @@ pub struct BandsArgs {
     pub out: PathBuf,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Vertices closer to the rim than a band's end-effect distance (half
+    /// the cut-off of its longest level), flagged `edge` in its PLY: left out
+    /// of its areal parameters (exclude, as ISO does with end effects) or kept.
+    #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
+    pub end_effects: EndEffectsArg,
 }
 
 #[derive(Args, Debug)]
@@ -213,6 +221,21 @@ pub enum BoundaryArg {
     Free,
     Fixed,
     Rim,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum EndEffectsArg {
+    Exclude,
+    Include,
+}
+
+impl EndEffectsArg {
+    fn policy(self) -> bands::EndEffects {
+        match self {
+            EndEffectsArg::Exclude => bands::EndEffects::Exclude,
+            EndEffectsArg::Include => bands::EndEffects::Include,
+        }
+    }
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -281,7 +304,14 @@ pub fn run(cli: Cli) -> Result<()> {
             )?;
         }
         Command::Bands(a) => {
-            let s = run_bands(&a.store, &a.out, &a.bands, a.threads, &ui)?;
+            let s = run_bands(
+                &a.store,
+                &a.out,
+                &a.bands,
+                a.threads,
+                a.end_effects.policy(),
+                &ui,
+            )?;
             print_table(&s, cli.quiet);
         }
         Command::Info(a) => {
@@ -370,7 +400,14 @@ pub fn run(cli: Cli) -> Result<()> {
                 &a.scheme,
                 &ui,
             )?;
-            let s = run_bands(&store, &a.out, &a.bands, a.threads, &ui)?;
+            let s = run_bands(
+                &store,
+                &a.out,
+                &a.bands,
+                a.threads,
+                a.end_effects.policy(),
+                &ui,
+            )?;
             print_table(&s, false);
             ui.line(&format!("bands and summary.json in {}", a.out.display()));
         }
@@ -507,11 +544,13 @@ fn run_bands(
     out: &Path,
     specs: &[String],
     threads: Option<usize>,
+    end_effects: bands::EndEffects,
     ui: &Ui,
 ) -> Result<Summary> {
     let cfg = BandsConfig {
         bands: specs.to_vec(),
         threads,
+        end_effects,
     };
     use bands::SpecError;
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
@@ -562,8 +601,8 @@ fn print_table(s: &Summary, quiet: bool) {
         String::new()
     };
     println!(
-        "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}",
-        "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku"
+        "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8} {:>10}",
+        "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku", "edge"
     );
     for b in &s.bands {
         let mm = if wl {
@@ -571,13 +610,35 @@ fn print_table(s: &Summary, quiet: bool) {
         } else {
             String::new()
         };
+        let edge = b.end_effects.edge_vertices;
         match &b.parameters {
             Some(p) => println!(
-                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3}",
-                b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku
+                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3} {:>10}",
+                b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku, edge
             ),
-            None => println!("{:<12} {:<14}{mm} {:>12}", b.name, b.spec, "(surface)"),
+            None => {
+                let what = if b.levels.is_empty() {
+                    "(surface)"
+                } else {
+                    "(no vertex)"
+                };
+                println!(
+                    "{:<12} {:<14}{mm} {:>12} {:>67}",
+                    b.name, b.spec, what, edge
+                )
+            }
         }
+    }
+    if s.bands.iter().any(|b| b.end_effects.edge_vertices > 0) {
+        println!(
+            "edge: vertices closer to the rim than the band's end-effect distance; {}",
+            match s.end_effects {
+                bands::EndEffects::Exclude => {
+                    "left out of its parameters (--end-effects include keeps them)"
+                }
+                bands::EndEffects::Include => "kept in its parameters (--end-effects include)",
+            }
+        );
     }
 }
 

@@ -43,6 +43,7 @@ fn bands_of(store: &Path, out: &Path, specs: &[&str]) -> meshbands::bands::Summa
     let cfg = BandsConfig {
         bands: specs.iter().map(|s| s.to_string()).collect(),
         threads: Some(2),
+        ..Default::default()
     };
     bands(store, out, &cfg, &Silent).expect("bands")
 }

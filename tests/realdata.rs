@@ -65,6 +65,7 @@ fn real_scans_import_with_the_documented_counts_and_reconstruct() {
         let cfg = BandsConfig {
             bands: vec!["all=1-8+approx".into(), "r=1-2".into()],
             threads: Some(2),
+            ..Default::default()
         };
         let summary = bands(&store, &out, &cfg, &Silent).unwrap();
         let p = summary.bands[1].parameters.expect("roughness parameters");

@@ -2,6 +2,7 @@
 
 mod util;
 
+mod edges;
 mod gaussian;
 mod import_cli;
 mod import_scale;

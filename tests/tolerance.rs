@@ -52,6 +52,7 @@ fn check(dir: &Path, name: &str, mesh: &Mesh, rel_tolerance: f64) -> (f64, f64) 
     let cfg = BandsConfig {
         bands: SPECS.iter().map(|s| s.to_string()).collect(),
         threads: Some(2),
+        ..Default::default()
     };
     let (oa, ob) = (
         dir.join(format!("{name}-oa")),

@@ -1,6 +1,7 @@
 //! `bands`: band specs, reconstruction of each band from only the levels it
 //! selects, and the area-weighted areal parameters of its height.
 
+pub mod edge;
 pub mod params;
 pub mod spec;
 
@@ -9,12 +10,13 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
+pub use edge::{EdgeSummary, EndEffects};
 pub use params::{ArealParams, Moments};
 pub use spec::{
     Band, Schedule, SpecError, default_bands, parse_band, parse_band_with, resolve_bands,
 };
 
-use crate::export::{ExportError, PlyOut};
+use crate::export::{ExportError, PlyOut, PlyType};
 use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
@@ -22,6 +24,7 @@ use crate::store::{
     Field, HEADER_LEN, MappedMut, Scheme, Store, StoreError, ValuesFile, read_decomposition,
     write_atomic,
 };
+use edge::{EdgeCounts, EdgeRule, RimDistance};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BandsError {
@@ -40,6 +43,8 @@ pub struct BandsConfig {
     /// `NAME=SPEC` arguments; empty means the default split.
     pub bands: Vec<String>,
     pub threads: Option<usize>,
+    /// Whether vertices within a band's end effects count in its parameters.
+    pub end_effects: EndEffects,
 }
 
 /// What `bands` wrote, as also written to `summary.json`.
@@ -51,6 +56,7 @@ pub struct Summary {
     pub vertices: u64,
     pub bands: Vec<BandSummary>,
     pub unused_levels: Vec<u32>,
+    pub end_effects: EndEffects,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -73,12 +79,16 @@ pub struct BandSummary {
     /// The wavelengths the band passes, in mm, on a store with a cut-off
     /// schedule (`null` upper limit: everything longer, with the form).
     pub wavelengths_mm: Option<(f64, Option<f64>)>,
+    pub end_effects: EdgeSummary,
 }
 
 /// Per-band output of one frame, in store order.
 struct FrameOut {
     rows: Vec<f64>,
     moments: Vec<Moments>,
+    /// Per band, the frame's `edge` flags.
+    edges: Vec<u8>,
+    counts: Vec<EdgeCounts>,
 }
 
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
@@ -137,6 +147,8 @@ pub fn bands(
 
     progress.stage("form normals");
     let form = FormGeometry::build(&store, &approx, out)?;
+    let rim = RimDistance::open(&store, out, progress)?;
+    let edge = EdgeRule::new(&rim, &bands, &decomp, &store, have, cfg.end_effects);
 
     let xyz = store.manifest.field == Field::Xyz;
     let field_name = match &store.manifest.field {
@@ -155,12 +167,14 @@ pub fn bands(
     let props: Vec<Vec<String>> = bands.iter().map(props_of).collect();
     let mut outs = Vec::with_capacity(bands.len());
     for (b, p) in bands.iter().zip(&props) {
-        let names: Vec<&str> = p.iter().map(|s| s.as_str()).collect();
+        let mut names: Vec<(&str, PlyType)> =
+            p.iter().map(|s| (s.as_str(), PlyType::Double)).collect();
+        names.push(("edge", PlyType::UChar));
         let comments = vec![
             format!("meshbands {} band {}", env!("CARGO_PKG_VERSION"), b),
             format!("store {}", root.display()),
         ];
-        outs.push(PlyOut::create(
+        outs.push(PlyOut::create_typed(
             &out.join(format!("{}.ply", b.name)),
             n,
             &names,
@@ -181,6 +195,7 @@ pub fn bands(
     let s2i = store.store_to_input();
     let form_g = form.data();
     let mut totals = vec![Moments::default(); bands.len()];
+    let mut edge_totals = vec![EdgeCounts::default(); bands.len()];
     for lf in &levels {
         lf.prefetch(0..window);
     }
@@ -198,7 +213,7 @@ pub fn bands(
                     let r1 = (r0 + frame_rows).min(n);
                     band_frame(
                         &bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions,
-                        approx_v, form_g,
+                        approx_v, form_g, &edge,
                     )
                 })
                 .collect()
@@ -210,14 +225,19 @@ pub fn bands(
             let mut at = 0;
             for (bi, o) in outs.iter_mut().enumerate() {
                 let p = props[bi].len();
-                let table = o.vertices_mut();
+                let stride = o.row_bytes();
+                let table = o.vertex_bytes_mut();
                 let rows = &fo.rows[at..at + (r1 - r0) * p];
+                let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
                 for (r, row) in rows.chunks_exact(p).enumerate() {
-                    let dst = s2i[r0 + r] as usize * p;
-                    table[dst..dst + p].copy_from_slice(row);
+                    let dst = s2i[r0 + r] as usize * stride;
+                    // Little-endian target (export::ply), so the f64 bytes are the file's.
+                    table[dst..dst + 8 * p].copy_from_slice(bytemuck::cast_slice(row));
+                    table[dst + 8 * p] = flags[r];
                 }
                 at += (r1 - r0) * p;
                 totals[bi].merge(&fo.moments[bi]);
+                edge_totals[bi].merge(&fo.counts[bi]);
             }
             progress.frame_done();
         }
@@ -231,8 +251,9 @@ pub fn bands(
         vertices: n as u64,
         bands: Vec::new(),
         unused_levels: unused,
+        end_effects: cfg.end_effects,
     };
-    for ((b, o), m) in bands.iter().zip(outs).zip(&totals) {
+    for (bi, ((b, o), m)) in bands.iter().zip(outs).zip(&totals).enumerate() {
         o.finish()?;
         let height_of = match (b.levels.is_empty(), b.approx) {
             (true, _) => None,
@@ -262,6 +283,12 @@ pub fn bands(
             parameters: height_of.as_ref().and_then(|_| m.params()),
             height_of,
             area: m.area,
+            end_effects: EdgeSummary {
+                distance: edge.limits[bi],
+                edge_vertices: edge_totals[bi].edge,
+                excluded_vertices: edge_totals[bi].excluded,
+                excluded_area: edge_totals[bi].excluded_area,
+            },
         });
     }
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
@@ -285,6 +312,7 @@ fn band_frame(
     positions: &[f64],
     approx: &[f64],
     form: &[f64],
+    edge: &EdgeRule,
 ) -> Result<FrameOut, StoreError> {
     let m = r1 - r0;
     let mut acc = vec![0.0; bands.len() * m * width];
@@ -305,6 +333,8 @@ fn band_frame(
     let total_rows: usize = props.iter().map(|p| p.len() * m).sum();
     let mut rows = Vec::with_capacity(total_rows);
     let mut moments = vec![Moments::default(); bands.len()];
+    let mut edges = Vec::with_capacity(bands.len() * m);
+    let mut counts = vec![EdgeCounts::default(); bands.len()];
     for (bi, b) in bands.iter().enumerate() {
         let a = &acc[bi * m * width..(bi + 1) * m * width];
         for r in 0..m {
@@ -329,12 +359,26 @@ fn band_frame(
                 rows.extend((0..3).map(|c| positions[i * 3 + c] + origin[c]));
                 rows.push(if b.approx { approx[i] + d[0] } else { d[0] });
             }
-            if !b.levels.is_empty() {
+            let is_edge = edge.is_edge(bi, i);
+            edges.push(u8::from(is_edge));
+            counts[bi].edge += u64::from(is_edge);
+            if b.levels.is_empty() {
+                continue;
+            }
+            if is_edge && edge.exclude {
+                counts[bi].excluded += 1;
+                counts[bi].excluded_area += area;
+            } else {
                 moments[bi].add(height, area);
             }
         }
     }
-    Ok(FrameOut { rows, moments })
+    Ok(FrameOut {
+        rows,
+        moments,
+        edges,
+        counts,
+    })
 }
 
 /// The form's normals and areas: `levels/form.mb` written by decompose, or,

@@ -64,7 +64,8 @@ pub fn decompose_store(store: &Path, levels: u32, threads: usize, chunk_rows: us
     decompose(store, &cfg, &Silent).expect("decompose");
 }
 
-/// A binary little-endian PLY of double vertex properties, as `bands` writes.
+/// A binary little-endian PLY of `double` and `uchar` vertex properties, as
+/// `bands` writes; every value read as f64.
 pub struct PlyTable {
     pub names: Vec<String>,
     pub rows: Vec<Vec<f64>>,
@@ -96,6 +97,7 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
     let header = std::str::from_utf8(&bytes[..end]).unwrap();
     assert!(header.contains("format binary_little_endian 1.0"));
     let mut names = Vec::new();
+    let mut sizes = Vec::new();
     let (mut nv, mut nf) = (0usize, 0usize);
     let mut in_vertex = false;
     for line in header.lines() {
@@ -109,17 +111,28 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
                 nf = n.parse().unwrap();
                 in_vertex = false;
             }
-            ["property", "double", name] if in_vertex => names.push(name.to_string()),
+            ["property", ty @ ("double" | "uchar"), name] if in_vertex => {
+                names.push(name.to_string());
+                sizes.push(if *ty == "double" { 8 } else { 1 });
+            }
             _ => {}
         }
     }
     let mut at = end;
     let mut rows = Vec::with_capacity(nv);
     for _ in 0..nv {
-        let row = (0..names.len())
-            .map(|k| f64::from_le_bytes(bytes[at + 8 * k..at + 8 * k + 8].try_into().unwrap()))
+        let row = sizes
+            .iter()
+            .map(|&size| {
+                let v = if size == 8 {
+                    f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap())
+                } else {
+                    f64::from(bytes[at])
+                };
+                at += size;
+                v
+            })
             .collect();
-        at += 8 * names.len();
         rows.push(row);
     }
     let mut faces = Vec::with_capacity(nf);
