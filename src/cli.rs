@@ -53,8 +53,8 @@ pub struct ImportOpts {
     /// Value relaxed per vertex: `xyz` (positions) or the name of a vertex property.
     #[arg(long, default_value = "xyz")]
     pub field: String,
-    /// Boundary vertices: free (eq. 6 as written), fixed, or rim (relaxed along the boundary curve).
-    #[arg(long, value_enum, default_value_t = BoundaryArg::Free)]
+    /// Boundary vertices: fixed (keep their value; the default, measured to distort the form least), free (eq. 6 as written), or rim (relaxed along the boundary curve).
+    #[arg(long, value_enum, default_value_t = BoundaryArg::Fixed)]
     pub boundary: BoundaryArg,
     #[arg(long, value_enum, default_value_t = WeightsArg::Cotan)]
     pub weights: WeightsArg,

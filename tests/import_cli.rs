@@ -358,7 +358,7 @@ fn an_existing_store_is_refused_without_force_and_never_damaged() {
         p(&store),
         "--force",
         "--boundary",
-        "fixed",
+        "free",
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(store_bytes(&store) != before, "--force replaced the store");

@@ -91,9 +91,10 @@ pub enum WeightScheme {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum BoundaryPolicy {
     /// Eq. (6) as written, boundary rows included.
-    #[default]
     Free,
-    /// Boundary vertices keep their value.
+    /// Boundary vertices keep their value. The default: it distorts the
+    /// form least near the rim (README, "Boundaries"; `scripts/boundary-study`).
+    #[default]
     Fixed,
     /// Boundary vertices relax along the boundary curve only, by their
     /// boundary neighbours weighted by inverse edge length.
