@@ -59,9 +59,9 @@ pub struct ImportOpts {
     /// shrink: plane, sphere, cylinder or quadric.
     #[arg(long, value_name = "SURFACE", value_parser = parse_reference, conflicts_with = "field")]
     pub reference: Option<ReferenceKind>,
-    /// Boundary vertices: free (eq. 6 as written), fixed, or rim (relaxed along the boundary curve).
-    #[arg(long, value_enum, default_value_t = BoundaryArg::Free)]
-    pub boundary: BoundaryArg,
+    /// Boundary vertices: fixed (keep their value), free (eq. 6 as written), or rim (relaxed along the boundary curve). Default: fixed for positions (measured to distort the form least), free for heights over a --reference and for a --field, which have no rim pull to stop.
+    #[arg(long, value_enum)]
+    pub boundary: Option<BoundaryArg>,
     #[arg(long, value_enum, default_value_t = WeightsArg::Cotan)]
     pub weights: WeightsArg,
     /// Weld exactly coincident vertices (always done for STL).
@@ -92,6 +92,9 @@ pub struct RunArgs {
     pub bands: Vec<String>,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Edge vertices in the areal parameters: exclude or include (see `bands`).
+    #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
+    pub end_effects: EndEffectsArg,
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
@@ -178,6 +181,11 @@ pub struct BandsArgs {
     pub out: PathBuf,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Vertices closer to the rim than a band's end-effect distance (half
+    /// the cut-off of its longest level), flagged `edge` in its PLY: left out
+    /// of its areal parameters (exclude, as ISO does with end effects) or kept.
+    #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
+    pub end_effects: EndEffectsArg,
 }
 
 #[derive(Args, Debug)]
@@ -227,6 +235,21 @@ pub enum BoundaryArg {
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum EndEffectsArg {
+    Exclude,
+    Include,
+}
+
+impl EndEffectsArg {
+    fn policy(self) -> bands::EndEffects {
+        match self {
+            EndEffectsArg::Exclude => bands::EndEffects::Exclude,
+            EndEffectsArg::Include => bands::EndEffects::Include,
+        }
+    }
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
 pub enum WeightsArg {
     Cotan,
     Uniform,
@@ -251,9 +274,14 @@ impl ImportOpts {
                 WeightsArg::Uniform => WeightScheme::Uniform,
             },
             boundary: match self.boundary {
-                BoundaryArg::Free => BoundaryPolicy::Free,
-                BoundaryArg::Fixed => BoundaryPolicy::Fixed,
-                BoundaryArg::Rim => BoundaryPolicy::Rim,
+                Some(BoundaryArg::Free) => BoundaryPolicy::Free,
+                Some(BoundaryArg::Fixed) => BoundaryPolicy::Fixed,
+                Some(BoundaryArg::Rim) => BoundaryPolicy::Rim,
+                // A fixed rim keeps its roughness in every band; for
+                // positions that is the lesser evil (free pulls the rim
+                // inward), for a scalar height it is the only one.
+                None if self.reference.is_some() || self.field != "xyz" => BoundaryPolicy::Free,
+                None => BoundaryPolicy::Fixed,
             },
             weld: if self.weld { Weld::Always } else { Weld::Auto },
             force,
@@ -294,7 +322,14 @@ pub fn run(cli: Cli) -> Result<()> {
             )?;
         }
         Command::Bands(a) => {
-            let s = run_bands(&a.store, &a.out, &a.bands, a.threads, &ui)?;
+            let s = run_bands(
+                &a.store,
+                &a.out,
+                &a.bands,
+                a.threads,
+                a.end_effects.policy(),
+                &ui,
+            )?;
             print_table(&s, cli.quiet);
         }
         Command::Info(a) => {
@@ -384,7 +419,14 @@ pub fn run(cli: Cli) -> Result<()> {
                 &a.scheme,
                 &ui,
             )?;
-            let s = run_bands(&store, &a.out, &a.bands, a.threads, &ui)?;
+            let s = run_bands(
+                &store,
+                &a.out,
+                &a.bands,
+                a.threads,
+                a.end_effects.policy(),
+                &ui,
+            )?;
             print_table(&s, false);
             ui.line(&format!("bands and summary.json in {}", a.out.display()));
         }
@@ -521,11 +563,13 @@ fn run_bands(
     out: &Path,
     specs: &[String],
     threads: Option<usize>,
+    end_effects: bands::EndEffects,
     ui: &Ui,
 ) -> Result<Summary> {
     let cfg = BandsConfig {
         bands: specs.to_vec(),
         threads,
+        end_effects,
     };
     use bands::SpecError;
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
@@ -576,8 +620,8 @@ fn print_table(s: &Summary, quiet: bool) {
         String::new()
     };
     println!(
-        "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8}",
-        "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku"
+        "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8} {:>10}",
+        "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku", "edge"
     );
     for b in &s.bands {
         let mm = if wl {
@@ -585,13 +629,35 @@ fn print_table(s: &Summary, quiet: bool) {
         } else {
             String::new()
         };
+        let edge = b.end_effects.edge_vertices;
         match &b.parameters {
             Some(p) => println!(
-                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3}",
-                b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku
+                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3} {:>10}",
+                b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku, edge
             ),
-            None => println!("{:<12} {:<14}{mm} {:>12}", b.name, b.spec, "(surface)"),
+            None => {
+                let what = if b.levels.is_empty() {
+                    "(surface)"
+                } else {
+                    "(no vertex)"
+                };
+                println!(
+                    "{:<12} {:<14}{mm} {:>12} {:>67}",
+                    b.name, b.spec, what, edge
+                )
+            }
         }
+    }
+    if s.bands.iter().any(|b| b.end_effects.edge_vertices > 0) {
+        println!(
+            "edge: vertices closer to the rim than the band's end-effect distance; {}",
+            match s.end_effects {
+                bands::EndEffects::Exclude => {
+                    "left out of its parameters (--end-effects include keeps them)"
+                }
+                bands::EndEffects::Include => "kept in its parameters (--end-effects include)",
+            }
+        );
     }
 }
 

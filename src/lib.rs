@@ -11,6 +11,7 @@ pub mod mesh;
 pub mod progress;
 pub mod reference;
 pub mod relax;
+pub mod rim;
 pub mod store;
 pub mod synth;
 

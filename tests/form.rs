@@ -17,7 +17,7 @@ use meshbands::mesh::{FaceBuf, Mesh};
 use meshbands::progress::Silent;
 use meshbands::reference::{FitError, ReferenceKind, Surface as RefSurface};
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{Field, LengthUnit, Scheme, Store, VertexOrder};
+use meshbands::store::{BoundaryPolicy, Field, LengthUnit, Scheme, Store, VertexOrder};
 use meshbands::synth::Surface;
 
 use crate::util::*;
@@ -37,9 +37,16 @@ fn import_as(
     let ply = dir.join(format!("{name}.ply"));
     write_mesh(&ply, mesh);
     let store = dir.join(format!("{name}.store"));
+    // As the CLI does for heights: a fixed rim would keep its texture in
+    // the form (the cylinder is open).
     let cfg = ImportConfig {
         reference,
         order,
+        boundary: if reference.is_some() {
+            BoundaryPolicy::Free
+        } else {
+            BoundaryPolicy::default()
+        },
         ..Default::default()
     };
     import(&ply, &store, &cfg, &Silent).expect("import");
@@ -63,6 +70,7 @@ fn run_bands(store: &Path, out: &Path, specs: &[&str]) {
     let cfg = BandsConfig {
         bands: specs.iter().map(|s| s.to_string()).collect(),
         threads: Some(2),
+        ..Default::default()
     };
     bands(store, out, &cfg, &Silent).expect("bands");
 }

@@ -43,6 +43,7 @@ fn bands_of(store: &Path, out: &Path, specs: &[&str]) -> meshbands::bands::Summa
     let cfg = BandsConfig {
         bands: specs.iter().map(|s| s.to_string()).collect(),
         threads: Some(2),
+        ..Default::default()
     };
     bands(store, out, &cfg, &Silent).expect("bands")
 }
@@ -325,6 +326,18 @@ fn gaussian_options_are_checked_before_anything_is_written() {
         err.contains("no ISO cut-off fits") && err.contains("give --cutoffs"),
         "{err}"
     );
+    // Rim rows have no length scale: refused.
+    let rim = import_into(dir.path(), "rim", &mesh, BoundaryPolicy::Rim);
+    let (code, _, err) = run(&[
+        "decompose",
+        p(&rim),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.5",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("--boundary rim"), "{err}");
     // Uniform weights have no metric: refused.
     let ply = dir.path().join("s.ply");
     let u = dir.path().join("u");

@@ -342,7 +342,6 @@ fn gaussian_levels_equal_the_dense_heat_kernel() {
     for (name, mesh, policy) in [
         ("awkfree", awkward_mesh(), BoundaryPolicy::Free),
         ("awkfixed", awkward_mesh(), BoundaryPolicy::Fixed),
-        ("awkrim", awkward_mesh(), BoundaryPolicy::Rim),
         ("saddle", irregular, BoundaryPolicy::Free),
     ] {
         let store_path = import_into(dir.path(), &format!("g{name}"), &mesh, policy);

@@ -2,6 +2,7 @@
 
 mod util;
 
+mod edges;
 mod form;
 mod gaussian;
 mod import_cli;

@@ -14,7 +14,9 @@
 //!    the heights and foot points ([`super::residual`]);
 //! 4. weights and operator: half-edge records bucketed by row range, each
 //!    bucket sorted and reduced into `csr.mb` and `geom.mb`
-//!    ([`super::operator`]), on the foot points for a reference.
+//!    ([`super::operator`]), on the foot points for a reference;
+//! 5. open surfaces: every vertex's distance to the rim, `rim.mb`
+//!    ([`crate::rim`]).
 //!
 //! Every array is written in one way whatever the budget; the budget only
 //! decides how many buckets and sort runs there are, which does not change
@@ -346,6 +348,20 @@ impl Building {
             Some(r) => Field::Residual(r.orient_and_commit(faces.view(), order.section(1), rel)?),
             None => field,
         };
+        if stats.boundary_edges > 0 {
+            progress.stage("rim distance");
+            crate::rim::write_rim_file(
+                &crate::rim::Surface {
+                    faces: faces.view(),
+                    faces_path: &self.paths.faces(),
+                    input_to_store: order.section(1),
+                    store_to_input: order.section(0),
+                    positions: rel,
+                },
+                self.scratch.dir(),
+                &self.paths.rim(),
+            )?;
+        }
         drop((faces, order, values));
 
         progress.stage("write store");

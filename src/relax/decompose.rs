@@ -784,6 +784,17 @@ fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), Decom
                     "the gaussian scheme needs cotangent weights; this store was imported with --weights uniform".into(),
                 ));
             }
+            // Rim rows relax along the boundary curve by inverse edge
+            // lengths: a 1-D operator with no vertex area to scale it, so
+            // under the heat kernel they would never move (fixed in all but
+            // name).
+            if store.manifest.boundary == crate::store::BoundaryPolicy::Rim
+                && store.manifest.stats.boundary_vertices > 0
+            {
+                return Err(conflict(
+                    "the gaussian scheme has no length scale for --boundary rim rows; import with --boundary fixed or free".into(),
+                ));
+            }
             if cutoffs.len() != levels as usize {
                 return Err(conflict(format!(
                     "{} cut-offs for {levels} levels",
