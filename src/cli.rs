@@ -47,6 +47,8 @@ pub enum Command {
     Info(InfoArgs),
     /// Write one of the paper's test surfaces (section 6.1), a plane or a cylinder as PLY.
     Synth(SynthArgs),
+    /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg}.
+    Transmission(TransmissionArgs),
 }
 
 #[derive(Args, Debug)]
@@ -227,6 +229,39 @@ pub struct SynthArgs {
     pub positions_only: bool,
 }
 
+/// Lengths are in h, the point spacing of the test plane (one vertex per h²;
+/// the regular grid's mean edge length is 1.138 h).
+#[derive(Args, Debug)]
+pub struct TransmissionArgs {
+    #[arg(long, value_enum, default_value_t = SchemeArg::Relax)]
+    pub scheme: SchemeArg,
+    /// relax: M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub step: f64,
+    /// relax: level counts 1..N measured (default 32).
+    #[arg(long)]
+    pub levels: Option<u32>,
+    /// gaussian: the levels' cut-offs in h, increasing (default 10,20,40).
+    #[arg(long, value_name = "H,...", value_delimiter = ',')]
+    pub cutoffs: Vec<f64>,
+    /// regular grid, irregular (jittered, Delaunay), or graded (spacing h for x < 0, 2h for x > 0).
+    #[arg(long, value_enum, default_value_t = PlaneArg::Regular)]
+    pub mesh: PlaneArg,
+    /// Jitter seed of irregular and graded planes.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory for transmission.csv and transmission.svg.
+    #[arg(short, long, default_value = "meshbands-out")]
+    pub out: PathBuf,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum PlaneArg {
+    Regular,
+    Irregular,
+    Graded,
+}
+
 #[derive(ValueEnum, Clone, Copy, Debug)]
 pub enum BoundaryArg {
     Free,
@@ -384,6 +419,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 s.mesh.faces.len()
             ));
         }
+        Command::Transmission(a) => transmission(&a, &ui)?,
         Command::Run(a) => {
             let store = a.out.join("store");
             std::fs::create_dir_all(&a.out)
@@ -555,6 +591,49 @@ fn decompose(
             ));
         }
     }
+    Ok(())
+}
+
+fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
+    use meshbands::transmission::{self as tr, Filter, Plane, TransmissionError};
+    let filter = match a.scheme {
+        SchemeArg::Relax if !a.cutoffs.is_empty() => {
+            return Err(UsageError("--cutoffs needs --scheme gaussian".into()).into());
+        }
+        SchemeArg::Relax => Filter::Relax {
+            step: a.step,
+            levels: a.levels.unwrap_or(32),
+        },
+        SchemeArg::Gaussian if a.step != 1.0 || a.levels.is_some() => {
+            return Err(UsageError(
+                "--step and --levels apply to --scheme relax (gaussian has one level per cut-off)"
+                    .into(),
+            )
+            .into());
+        }
+        SchemeArg::Gaussian if a.cutoffs.is_empty() => Filter::Gaussian {
+            cutoffs: vec![10.0, 20.0, 40.0],
+        },
+        SchemeArg::Gaussian => Filter::Gaussian {
+            cutoffs: a.cutoffs.clone(),
+        },
+    };
+    let plane = match a.mesh {
+        PlaneArg::Regular => Plane::Regular,
+        PlaneArg::Irregular => Plane::Irregular,
+        PlaneArg::Graded => Plane::Graded,
+    };
+    let mut cfg = tr::Config::new(plane, filter);
+    cfg.seed = a.seed;
+    let report = tr::measure(&cfg, ui).map_err(|e| match e {
+        TransmissionError::Invalid { .. } => anyhow::Error::new(UsageError(e.to_string())),
+        other => other.into(),
+    })?;
+    ui.finish();
+    // The table is the result (like `info`'s), so --quiet keeps it.
+    print!("{}", report.table());
+    let (csv, svg) = report.write(&a.out)?;
+    ui.line(&format!("wrote {} and {}", csv.display(), svg.display()));
     Ok(())
 }
 

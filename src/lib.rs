@@ -14,6 +14,7 @@ pub mod relax;
 pub mod rim;
 pub mod store;
 pub mod synth;
+pub mod transmission;
 
 /// A rayon pool of `threads` workers (all cores when `None`); each command
 /// runs in its own pool so `--threads` means what it says.

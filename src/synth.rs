@@ -448,7 +448,7 @@ fn grid_triangles(n: usize) -> Vec<u32> {
 }
 
 /// 2D Delaunay triangulation of `points`, every triangle counter-clockwise.
-fn delaunay(points: &[[f64; 2]]) -> Vec<u32> {
+pub(crate) fn delaunay(points: &[[f64; 2]]) -> Vec<u32> {
     let pts: Vec<delaunator::Point> = points
         .iter()
         .map(|&[x, y]| delaunator::Point { x, y })
