@@ -241,7 +241,7 @@ pub struct TransmissionArgs {
     /// relax: level counts 1..N measured (default 32).
     #[arg(long)]
     pub levels: Option<u32>,
-    /// gaussian: the levels' cut-offs in h, increasing (default 10,20,40).
+    /// gaussian: the levels' cut-offs in h, increasing (default 10,20).
     #[arg(long, value_name = "H,...", value_delimiter = ',')]
     pub cutoffs: Vec<f64>,
     /// regular grid, irregular (jittered, Delaunay), or graded (spacing h for x < 0, 2h for x > 0).
@@ -612,7 +612,7 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
             .into());
         }
         SchemeArg::Gaussian if a.cutoffs.is_empty() => Filter::Gaussian {
-            cutoffs: vec![10.0, 20.0, 40.0],
+            cutoffs: vec![10.0, 20.0],
         },
         SchemeArg::Gaussian => Filter::Gaussian {
             cutoffs: a.cutoffs.clone(),

@@ -12,3 +12,4 @@ mod realdata;
 mod reference;
 mod separation;
 mod tolerance;
+mod transmission;

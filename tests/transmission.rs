@@ -1,0 +1,228 @@
+//! Issue 5, item 1: transmission measured, not assumed. The gaussian's 50%
+//! cut-off is where it was asked for on any sampling; relax's follows the
+//! local spacing; which relax steps are monotone in wavelength; the relax
+//! constant; `measured_level_cutoffs`; the command.
+
+use meshbands::cutoff::RELAX_CUTOFF_PER_SQRT_LEVEL;
+use meshbands::progress::Silent;
+use meshbands::store::{LengthUnit, Scheme};
+use meshbands::transmission::{
+    Config, Filter, Plane, REGULAR_EDGE_PER_SPACING, Report, Sweep, measure, measured_level_cutoffs,
+};
+
+use crate::util::{p, run};
+
+/// Three directions are enough here: the grid is symmetric about 45°, and
+/// the Delaunay planes have no preferred direction.
+const DIRECTIONS: [f64; 3] = [0.0, 30.0, 45.0];
+
+fn measured(plane: Plane, filter: Filter, sweep: Option<(f64, f64, usize)>) -> Report {
+    let mut cfg = Config::new(plane, filter);
+    cfg.directions = DIRECTIONS.to_vec();
+    cfg.sweep = sweep.map(|(min, max, per_octave)| Sweep {
+        min,
+        max,
+        per_octave,
+    });
+    measure(&cfg, &Silent).expect("measure")
+}
+
+#[test]
+fn gaussian_half_amplitude_is_within_two_percent_of_the_asked_cutoff() {
+    let asked = [10.0, 16.0];
+    for plane in [Plane::Regular, Plane::Irregular] {
+        let r = measured(
+            plane,
+            Filter::Gaussian {
+                cutoffs: asked.to_vec(),
+            },
+            Some((5.0, 32.0, 4)),
+        );
+        for (l, &want) in r.regions[0].levels.iter().zip(&asked) {
+            for (c, d) in l.crossing_by_direction.iter().zip(DIRECTIONS) {
+                let got = c.value().expect("crossing in the sweep");
+                assert!(
+                    (got / want - 1.0).abs() <= 0.02,
+                    "{plane:?} level {} at {d}°: λc {got} h for {want} h",
+                    l.level
+                );
+            }
+        }
+    }
+}
+
+/// The graded plane has spacing h for x < 0 and 2h for x > 0 (4× the
+/// vertices per area on the dense side). A Gaussian is in length units, so
+/// both halves must cut at the same λc; relax's levels are in hops, so its
+/// cut-off doubles with the spacing, which shows this test can fail.
+#[test]
+fn graded_plane_gaussian_cutoff_is_the_same_in_both_halves_and_relax_is_not() {
+    let r = measured(
+        Plane::Graded,
+        Filter::Gaussian {
+            cutoffs: vec![12.0],
+        },
+        Some((6.0, 24.0, 4)),
+    );
+    let [dense, sparse] = &r.regions[..] else {
+        panic!("two regions")
+    };
+    assert_eq!((dense.spacing, sparse.spacing), (1.0, 2.0));
+    let edges = sparse.mean_edge / dense.mean_edge;
+    assert!((1.9..2.1).contains(&edges), "edge ratio {edges}");
+    let (d, s) = (
+        dense.levels[0].cutoff.expect("dense λc"),
+        sparse.levels[0].cutoff.expect("sparse λc"),
+    );
+    assert!(
+        (d / s - 1.0).abs() < 0.05,
+        "gaussian λc dense {d} h, sparse {s} h"
+    );
+
+    let r = measured(
+        Plane::Graded,
+        Filter::Relax {
+            step: 1.0,
+            levels: 8,
+        },
+        None,
+    );
+    let (d, s) = (
+        r.regions[0].levels[7].cutoff.expect("dense λc"),
+        r.regions[1].levels[7].cutoff.expect("sparse λc"),
+    );
+    assert!(s / d > 1.8, "relax λc dense {d} h, sparse {s} h");
+}
+
+/// On the grid, relax is the 4-neighbour mean (the diagonals' cotangent
+/// weight is 0): a sinusoid is an eigenvector of eigenvalue
+/// 1 − s(1 − H), H = (cos k_x h + cos k_y h)/2, and H reaches −0.61 at 45°
+/// and λ = 2h. Undamped, such waves pass again (|H|ⁿ); s = 2/3 leaves
+/// |1 − (2/3)·1.61| = 0.07 per level, a rise that fades below rounding after
+/// 8 levels; s = 1/2 (1 − s(1 − H) ≥ 0 for every H ≥ −1) is monotone at any
+/// level count. On the irregular plane s ≤ 2/3 shows no fall beyond three
+/// standard errors of the fit, and s = 1 one far beyond.
+#[test]
+fn damped_relax_is_monotone_where_undamped_is_not() {
+    let sweep = Some((2.0, 40.0, 8));
+    let grid = |step| measured(Plane::Regular, Filter::Relax { step, levels: 8 }, sweep);
+    let half = grid(0.5);
+    assert!(half.regions[0].levels.iter().all(|l| l.monotone()));
+    let undamped = grid(1.0);
+    for l in &undamped.regions[0].levels {
+        assert!(!l.monotone(), "s = 1, level {}", l.level);
+    }
+    let rise = undamped.regions[0].levels[0].max_drop;
+    assert!(rise.fall > 0.5 && rise.direction == 45.0, "{rise:?}");
+    let two_thirds = grid(2.0 / 3.0);
+    let l = &two_thirds.regions[0].levels;
+    assert!(!l[0].monotone() && l[0].max_drop.fall < 0.08, "{:?}", l[0]);
+    assert!(l[7].monotone(), "{:?}", l[7].max_drop);
+
+    for step in [0.5, 2.0 / 3.0] {
+        let r = measured(Plane::Irregular, Filter::Relax { step, levels: 8 }, sweep);
+        for l in &r.regions[0].levels {
+            assert!(
+                l.monotone(),
+                "s = {step}, level {}: {:?}",
+                l.level,
+                l.max_drop
+            );
+        }
+    }
+    let r = measured(
+        Plane::Irregular,
+        Filter::Relax {
+            step: 1.0,
+            levels: 8,
+        },
+        sweep,
+    );
+    let l = &r.regions[0].levels[0];
+    assert!(!l.monotone() && l.max_drop.fall > 0.2, "{:?}", l.max_drop);
+}
+
+/// `RELAX_CUTOFF_PER_SQRT_LEVEL` is what the measurement says, per mean
+/// edge length, on the regular and irregular planes (32 levels, s = 1 and
+/// s = 1/2).
+#[test]
+fn relax_cutoff_constant_is_the_measured_one() {
+    for plane in [Plane::Regular, Plane::Irregular] {
+        for step in [1.0, 0.5] {
+            let r = measured(plane, Filter::Relax { step, levels: 32 }, None);
+            let region = &r.regions[0];
+            let lc = region.levels[31].cutoff.expect("λc");
+            let constant = lc / region.mean_edge / (32.0 * step).sqrt();
+            assert!(
+                (constant / RELAX_CUTOFF_PER_SQRT_LEVEL - 1.0).abs() < 0.02,
+                "{plane:?} s = {step}: {constant}"
+            );
+        }
+    }
+}
+
+#[test]
+fn measured_level_cutoffs_scale_with_the_edge_length() {
+    let edge = 0.004;
+    let relax = measured_level_cutoffs(&Scheme::Relax { step: 1.0 }, edge, 80).unwrap();
+    assert_eq!(relax.len(), 80);
+    assert!(relax.windows(2).all(|w| w[1] > w[0]), "{relax:?}");
+    // Level 32 on the grid: 21.40 spacings (the 4-neighbour mean, exactly).
+    let h = edge / REGULAR_EDGE_PER_SPACING;
+    assert!(
+        (relax[31] / h / 21.40 - 1.0).abs() < 0.002,
+        "{}",
+        relax[31] / h
+    );
+    // Past 64 measured levels: √level.
+    assert!((relax[79] / relax[63] - (80.0f64 / 64.0).sqrt()).abs() < 1e-12);
+
+    // 10 and 400 edge lengths; the second is measured at 32.
+    let asked = vec![10.0 * edge, 400.0 * edge];
+    let g = measured_level_cutoffs(
+        &Scheme::Gaussian {
+            cutoffs: asked.clone(),
+            units: LengthUnit::Mm,
+        },
+        edge,
+        2,
+    )
+    .unwrap();
+    for (got, want) in g.iter().zip(&asked) {
+        assert!((got / want - 1.0).abs() < 0.02, "{got} for {want}");
+    }
+    assert!(g[0] / asked[0] < g[1] / asked[1], "errors shrink: {g:?}");
+    assert!(measured_level_cutoffs(&Scheme::Relax { step: 1.0 }, -1.0, 3).is_err());
+}
+
+#[test]
+fn transmission_command_writes_table_csv_and_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("t");
+    let (code, stdout, stderr) = run(&["-q", "transmission", "--levels", "3", "-o", p(&out)]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("relax (step 1, 3 levels) on the regular plane"));
+    let rows = stdout.lines().filter(|l| {
+        let mut w = l.split_whitespace();
+        w.next().is_some_and(|n| n.parse::<u32>().is_ok()) && w.next() == Some("-")
+    });
+    assert_eq!(rows.count(), 3, "{stdout}");
+    let csv = std::fs::read_to_string(out.join("transmission.csv")).unwrap();
+    assert!(csv.starts_with("plane,scheme,step,region,level,"));
+    assert!(csv.lines().count() > 3 * 5 * 10);
+    let svg = std::fs::read_to_string(out.join("transmission.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+
+    for (args, what) in [
+        (&["transmission", "--step", "0"][..], "--step"),
+        (&["transmission", "--cutoffs", "10"][..], "--cutoffs"),
+        (
+            &["transmission", "--scheme", "gaussian", "--cutoffs", "20,10"][..],
+            "--cutoffs",
+        ),
+    ] {
+        let (code, _, stderr) = run(&[args, &["-o", p(&out)]].concat());
+        assert_eq!(code, 2, "{args:?}: {stderr}");
+        assert!(stderr.contains(what), "{args:?}: {stderr}");
+    }
+}
