@@ -15,10 +15,16 @@ pub const ISO_SERIES_MM: [f64; 15] = [
 /// by more than 2% (it is (πh/λ)²/6 relative on a grid).
 pub const MIN_CUTOFF_EDGES: f64 = 10.0;
 
-/// The `relax` scheme's n levels act like a Gaussian whose 50% cut-off is
-/// about this many mean edge lengths times √(step · n) (issue 5; measured by
-/// `meshbands transmission`).
-pub const RELAX_CUTOFF_PER_SQRT_LEVEL: f64 = 3.77;
+/// The `relax` scheme's n levels of step s act like a Gaussian whose 50%
+/// cut-off is about this many mean edge lengths times √(s · n).
+///
+/// Measured by `meshbands transmission` (mean over five directions, 32
+/// levels): 3.32 on the regular grid and 3.37 on the irregular plane
+/// (jittered points, Delaunay), the same within 1.5% for s = 1, 2/3 and
+/// 1/2; higher for few levels (3.63 for one level at s = 1). Issue 5's
+/// estimate, 3.77 = π/√ln 2, is the constant per grid spacing h: the grid's
+/// mean edge is 1.138 h, as a third of its edges are diagonals.
+pub const RELAX_CUTOFF_PER_SQRT_LEVEL: f64 = 3.37;
 
 /// The part of the ISO series that fits the mesh, in mesh units: from
 /// [`MIN_CUTOFF_EDGES`] edge lengths up to the bounding-box diagonal.
@@ -44,7 +50,9 @@ pub fn to_mm(mesh: f64, units: LengthUnit) -> f64 {
 
 /// The 50% cut-off wavelength (mesh units) of the low-pass `M_0 → M_level`:
 /// the schedule's for `gaussian`, the estimate
-/// [`RELAX_CUTOFF_PER_SQRT_LEVEL`] · h · √(step · level) for `relax`.
+/// [`RELAX_CUTOFF_PER_SQRT_LEVEL`] · ē · √(step · level) for `relax`
+/// (ē the mean edge length; [`crate::transmission::measured_level_cutoffs`]
+/// measures it instead).
 pub fn level_cutoff(decomp: &Decomposition, stats: &MeshStats, level: u32) -> f64 {
     match &decomp.scheme {
         Scheme::Relax { step } => {
