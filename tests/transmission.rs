@@ -55,6 +55,10 @@ fn gaussian_half_amplitude_is_within_two_percent_of_the_asked_cutoff() {
 /// vertices per area on the dense side). A Gaussian is in length units, so
 /// both halves must cut at the same λc; relax's levels are in hops, so its
 /// cut-off doubles with the spacing, which shows this test can fail.
+/// 12 h is 6 sparse spacings, below the 10 mean edge lengths (about 13.4 h
+/// on this plane) where the default schedule starts; at 10 h (5 spacings)
+/// the sparse half's cotangent Laplacian disperses enough (−6.4% against
+/// −1.5%) to put the halves 5.1% apart.
 #[test]
 fn graded_plane_gaussian_cutoff_is_the_same_in_both_halves_and_relax_is_not() {
     let r = measured(
