@@ -525,13 +525,19 @@ fn passes(filter: &Filter, bound: f64) -> usize {
 /// Builds the plane with margins grown until every region square is at
 /// least passes + 2 hops from the rim and the seam.
 fn sized_plane(cfg: &Config, progress: &dyn Progress) -> Result<TestPlane, TransmissionError> {
-    // A first guess of the gaussian bound: 2·max D_i = 12/h² on the grid
-    // (vertices of valence 4 have a third of 4 half-squares as area and a
-    // cotangent sum of 8); measured again on the plane built.
-    let mut bound_guess = 12.0;
-    // Room per hop, in spacings: exactly 1 on the grid (a 4-neighbour
-    // operator, so hops are Manhattan steps), about 1.1 on the Delaunay
-    // planes; set from what the search found when short.
+    // A first guess of the gaussian bound, measured again on the plane
+    // built: 2·max D_i is 12/h² on the grid (vertices of valence 4 have a
+    // third of four half-squares as area and a cotangent sum of 8), and
+    // was 24–26/h² on the Delaunay planes (its largest D_i grows slowly
+    // with the vertex count).
+    let mut bound_guess = if cfg.plane == Plane::Regular {
+        12.0
+    } else {
+        24.0
+    };
+    // Room per hop, in spacings: 1 on the grid (a straight path from the
+    // rim is one spacing per hop), and enough on the Delaunay planes too
+    // so far; set from what the search found when short.
     let mut room_per_hop = 1.0;
     loop {
         let guessed = passes(&cfg.filter, bound_guess);
@@ -719,18 +725,24 @@ fn mean_edge_length(positions: &[[f64; 3]], triangles: &[[u32; 3]], centre: [f64
 /// Keeps in each region only what is at least `hops` hops from the rim and
 /// the seam; returns the fewest hops of a region-square vertex (at most
 /// `hops`: all of them are kept when it is `hops`).
+///
+/// Hops are counted over the triangles' edges, which include every CSR
+/// entry both ways (a fallback row may list a neighbour whose row does not
+/// list it back), so they never exceed the hops a value needs.
 fn find_regions(plane: &mut TestPlane, hops: usize) -> usize {
     let n = plane.positions.len();
+    let (row_ptr, cols, on_rim) = triangle_graph(&plane.triangles, n);
     let half = |v: usize| v >= plane.sparse_start;
-    let csr = plane.csr();
-    let mut sources: Vec<u32> = rim_vertices(&plane.triangles, n);
-    for i in 0..n {
-        let (a, b) = (csr.row_ptr[i] as usize, csr.row_ptr[i + 1] as usize);
-        if csr.cols[a..b].iter().any(|&j| half(j as usize) != half(i)) {
-            sources.push(i as u32);
-        }
-    }
-    let dist = hop_distances(&csr, &sources, hops);
+    let sources: Vec<u32> = (0..n)
+        .filter(|&i| {
+            on_rim[i]
+                || cols[row_ptr[i]..row_ptr[i + 1]]
+                    .iter()
+                    .any(|&j| half(j as usize) != half(i))
+        })
+        .map(|i| i as u32)
+        .collect();
+    let dist = hop_distances(&row_ptr, &cols, &sources, hops);
     let mut nearest = hops;
     for r in plane.regions.iter_mut() {
         if r.vertices.is_empty() {
@@ -744,34 +756,42 @@ fn find_regions(plane: &mut TestPlane, hops: usize) -> usize {
     nearest
 }
 
-/// Vertices on an edge of exactly one triangle.
-fn rim_vertices(triangles: &[[u32; 3]], n: usize) -> Vec<u32> {
-    let mut edges: Vec<(u32, u32)> = triangles
+/// The triangles' edges as adjacency lists (`row_ptr`, `cols`), and which
+/// vertices lie on an edge of exactly one triangle (the rim).
+fn triangle_graph(triangles: &[[u32; 3]], n: usize) -> (Vec<usize>, Vec<u32>, Vec<bool>) {
+    let mut half_edges: Vec<(u32, u32)> = triangles
         .iter()
         .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
-        .map(|(a, b)| (a.min(b), a.max(b)))
+        .flat_map(|(a, b)| [(a, b), (b, a)])
         .collect();
-    edges.sort_unstable();
+    half_edges.sort_unstable();
     let mut on_rim = vec![false; n];
+    let mut row_ptr = vec![0usize; n + 1];
+    let mut cols = Vec::with_capacity(half_edges.len() / 2);
     let mut i = 0;
-    while i < edges.len() {
+    while i < half_edges.len() {
         let mut j = i + 1;
-        while j < edges.len() && edges[j] == edges[i] {
+        while j < half_edges.len() && half_edges[j] == half_edges[i] {
             j += 1;
         }
+        let (a, b) = half_edges[i];
         if j - i == 1 {
-            on_rim[edges[i].0 as usize] = true;
-            on_rim[edges[i].1 as usize] = true;
+            on_rim[a as usize] = true;
         }
+        cols.push(b);
+        row_ptr[a as usize + 1] += 1;
         i = j;
     }
-    (0..n as u32).filter(|&v| on_rim[v as usize]).collect()
+    for v in 0..n {
+        row_ptr[v + 1] += row_ptr[v];
+    }
+    (row_ptr, cols, on_rim)
 }
 
-/// Hops from the nearest source in the operator's graph, counted up to
-/// `limit` (farther vertices get `limit`).
-fn hop_distances(csr: &CsrParts<'_>, sources: &[u32], limit: usize) -> Vec<usize> {
-    let n = csr.row_ptr.len() - 1;
+/// Hops from the nearest source over the adjacency (`row_ptr`, `cols`),
+/// counted up to `limit` (farther vertices get `limit`).
+fn hop_distances(row_ptr: &[usize], cols: &[u32], sources: &[u32], limit: usize) -> Vec<usize> {
+    let n = row_ptr.len() - 1;
     let mut dist = vec![limit; n];
     let mut frontier: Vec<u32> = Vec::new();
     for &s in sources {
@@ -785,12 +805,7 @@ fn hop_distances(csr: &CsrParts<'_>, sources: &[u32], limit: usize) -> Vec<usize
         d += 1;
         let mut next = Vec::new();
         for &i in &frontier {
-            let i = i as usize;
-            let (a, b) = (csr.row_ptr[i] as usize, csr.row_ptr[i + 1] as usize);
-            for &j in &csr.cols[a..b] {
-                // Rows hold i's neighbours; i's value reaches them through
-                // their rows, which list i too (the weights are symmetric in
-                // support), so the same edges serve both directions.
+            for &j in &cols[row_ptr[i as usize]..row_ptr[i as usize + 1]] {
                 if dist[j as usize] > d {
                     dist[j as usize] = d;
                     next.push(j);
@@ -1494,19 +1509,36 @@ mod tests {
     }
 
     #[test]
-    fn hop_distances_on_a_path() {
-        // 0 - 1 - 2 - 3 - 4
-        let row_ptr = [0u64, 1, 3, 5, 7, 8];
-        let cols = [1u32, 0, 2, 1, 3, 2, 4, 3];
-        let weights = [1.0; 8];
-        let csr = CsrParts {
-            row_ptr: &row_ptr,
-            cols: &cols,
-            weights: &weights,
-        };
-        assert_eq!(hop_distances(&csr, &[0], 10), vec![0, 1, 2, 3, 4]);
-        assert_eq!(hop_distances(&csr, &[0, 4], 10), vec![0, 1, 2, 1, 0]);
-        assert_eq!(hop_distances(&csr, &[0], 3), vec![0, 1, 2, 3, 3]);
+    fn hops_and_rim_of_a_strip() {
+        // 0 - 1 - 2 - 3
+        // | / | / | / |
+        // 4 - 5 - 6 - 7
+        let tris = [
+            [0, 4, 1],
+            [1, 4, 5],
+            [1, 5, 2],
+            [2, 5, 6],
+            [2, 6, 3],
+            [3, 6, 7],
+        ];
+        let (row_ptr, cols, rim) = triangle_graph(&tris, 8);
+        assert!(
+            rim.iter().all(|&r| r),
+            "every vertex of a strip is on its rim"
+        );
+        assert_eq!(&cols[row_ptr[1]..row_ptr[2]], &[0, 2, 4, 5]);
+        assert_eq!(
+            hop_distances(&row_ptr, &cols, &[0], 10),
+            vec![0, 1, 2, 3, 1, 2, 3, 4]
+        );
+        assert_eq!(
+            hop_distances(&row_ptr, &cols, &[0], 2),
+            vec![0, 1, 2, 2, 1, 2, 2, 2]
+        );
+        assert_eq!(
+            hop_distances(&row_ptr, &cols, &[0, 7], 10),
+            vec![0, 1, 2, 1, 1, 2, 1, 0]
+        );
     }
 
     #[test]
