@@ -425,7 +425,7 @@ pub fn measure(cfg: &Config, progress: &dyn Progress) -> Result<Report, Transmis
         vertices: plane.positions.len(),
         triangles: plane.triangles.len(),
         passes: plane.passes,
-        spectral_bound: plane.bound,
+        spectral_bound: matches!(cfg.filter, Filter::Gaussian { .. }).then_some(plane.bound),
         wavelengths,
         regions,
     })
@@ -472,7 +472,8 @@ struct TestPlane {
     positions: Vec<[f64; 3]>,
     triangles: Vec<[u32; 3]>,
     op: Operator,
-    bound: Option<f64>,
+    /// The gaussian's Gershgorin bound ([`RowScale::spectral_bound`]).
+    bound: f64,
     passes: usize,
     regions: Vec<Region>,
     /// Vertices from here on are the graded plane's sparse half (the
@@ -545,7 +546,7 @@ fn sized_plane(cfg: &Config, progress: &dyn Progress) -> Result<TestPlane, Trans
         let bound = plane.scale().spectral_bound();
         let p = passes(&cfg.filter, bound);
         plane.passes = p;
-        plane.bound = matches!(cfg.filter, Filter::Gaussian { .. }).then_some(bound);
+        plane.bound = bound;
         let nearest = find_regions(&mut plane, p + 2);
         if nearest >= p + 2 {
             return Ok(plane);
@@ -643,7 +644,7 @@ fn build_plane(
         positions: points,
         triangles,
         op,
-        bound: None,
+        bound: 0.0,
         passes: 0,
         regions,
         sparse_start,
@@ -854,10 +855,9 @@ fn filter_triple(plane: &TestPlane, filter: &Filter, waves: &[[f64; 2]]) -> Vec<
         }
         Filter::Gaussian { cutoffs } => {
             let scale = plane.scale();
-            let bound = plane.bound.unwrap_or_else(|| scale.spectral_bound());
             let mut from = 0.0;
             for &c in cutoffs {
-                cur = gauss::apply_in_memory(&scale, bound, from, c, &cur, 3);
+                cur = gauss::apply_in_memory(&scale, plane.bound, from, c, &cur, 3);
                 from = c;
                 out.push(fit(&cur));
             }
