@@ -154,7 +154,8 @@ pub struct Sweep {
 }
 
 impl Sweep {
-    /// From the Nyquist wavelength of the axis direction (2h), or a quarter
+    /// From the Nyquist wavelength of the axis direction (2h; only longer
+    /// ones are fitted), or a quarter
     /// of the shortest gaussian cut-off where T is ~1e-5, to three times the
     /// longest expected cut-off (T ≈ 0.93 for a Gaussian).
     pub fn default_for(filter: &Filter, plane: Plane) -> Sweep {
@@ -308,7 +309,7 @@ pub struct RegionResult {
     /// Mean length of the edges inside the region (h).
     pub mean_edge: f64,
     pub vertices: usize,
-    /// The sweep from this region's Nyquist wavelength (2 spacings) on.
+    /// The sweep past this region's Nyquist wavelength (2 spacings).
     pub wavelengths: Vec<f64>,
     pub levels: Vec<LevelResult>,
 }
@@ -372,16 +373,18 @@ pub fn measure(cfg: &Config, progress: &dyn Progress) -> Result<Report, Transmis
     let dirs = cfg.directions.len();
     let mut regions = Vec::new();
     for (r, region) in plane.regions.iter().enumerate() {
-        // Shorter waves alias on this region's sampling: 2 spacings is the
-        // Nyquist wavelength along the axes.
+        // 2 spacings is the Nyquist wavelength along the axes: shorter
+        // waves alias, and at 2 spacings the sampled sine vanishes on the
+        // grid and is only jitter on the Delaunay planes, so the fit of its
+        // phase is singular or noise.
         let first = wavelengths
             .iter()
-            .position(|&l| l >= 2.0 * region.spacing * (1.0 - 1e-12))
+            .position(|&l| l > 2.0 * region.spacing * (1.0 + 1e-9))
             .ok_or_else(|| {
                 invalid(
                     "wavelength sweep",
                     format!(
-                        "ends at {} h, below the {} region's shortest wavelength {} h",
+                        "ends at {} h, not past the {} region's Nyquist wavelength {} h",
                         wavelengths[wavelengths.len() - 1],
                         region.name,
                         2.0 * region.spacing
@@ -899,18 +902,10 @@ fn fit_amplitude(
         fc += f * c;
         fs += f * s;
     }
-    // At the grid's Nyquist wavelength along an axis the sine vanishes at
-    // every vertex (to rounding): only the cosine is observable there.
-    let tiny = 1e-9 * (cc + ss);
-    let (a, b, inv) = if ss < tiny {
-        (fc / cc, 0.0, [1.0 / cc, 0.0, 0.0])
-    } else if cc < tiny {
-        (0.0, fs / ss, [0.0, 0.0, 1.0 / ss])
-    } else {
-        let det = cc * ss - cs * cs;
-        let inv = [ss / det, -cs / det, cc / det];
-        (inv[0] * fc + inv[1] * fs, inv[1] * fc + inv[2] * fs, inv)
-    };
+    // (XᵀX)⁻¹ as [xx, xy, yy].
+    let det = cc * ss - cs * cs;
+    let inv = [ss / det, -cs / det, cc / det];
+    let (a, b) = (inv[0] * fc + inv[1] * fs, inv[1] * fc + inv[2] * fs);
     let amplitude = a.hypot(b);
     let residual: f64 = vertices
         .iter()
@@ -1330,8 +1325,8 @@ fn xml(s: &str) -> String {
 ///
 /// - relax: all levels in one sweep; past [`MAX_MEASURED_RELAX_LEVELS`] the
 ///   last measured cut-off is extended as √level. A level that passes more
-///   than half of every sinusoid the grid carries reports the grid's
-///   shortest wavelength, 2h (damped levels with step ≤ 1/2 at level 1).
+///   than half of every sinusoid of the sweep reports its shortest
+///   wavelength, 2^(1/8)·2h (level 1 with a step ≤ 1/2).
 /// - gaussian: each level alone, as one heat kernel from the input (the
 ///   semigroup makes it the level's `M_0 → M_k`, to the series' 1e-15).
 ///   A cut-off longer than [`MAX_MEASURED_CUTOFF_EDGES`] mean edge lengths

@@ -100,50 +100,47 @@ fn graded_plane_gaussian_cutoff_is_the_same_in_both_halves_and_relax_is_not() {
 
 /// On the grid, relax is the 4-neighbour mean (the diagonals' cotangent
 /// weight is 0): a sinusoid is an eigenvector of eigenvalue
-/// 1 − s(1 − H), H = (cos k_x h + cos k_y h)/2, and H reaches −0.61 at 45°
-/// and λ = 2h. Undamped, such waves pass again (|H|ⁿ); s = 2/3 leaves
-/// |1 − (2/3)·1.61| = 0.07 per level, a rise that fades below rounding after
-/// 8 levels; s = 1/2 (1 − s(1 − H) ≥ 0 for every H ≥ −1) is monotone at any
-/// level count. On the irregular plane s ≤ 2/3 shows no fall beyond three
-/// standard errors of the fit, and s = 1 one far beyond.
+/// 1 − s(1 − H), H = (cos k_x h + cos k_y h)/2. At 45° H falls from 1 to −1
+/// (the checkerboard, λ = √2 h), so undamped levels pass short waves again
+/// (|H|ⁿ): 0.45 per level at λ = 2^(1/8)·2h, the shortest wave fitted, after
+/// 0 at 2√2 h. With s = 2/3 the eigenvalue turns negative only below
+/// λ = 2.12 h at 45° (H < −1/2; the checkerboard keeps 1/3 per level), which
+/// is shorter than the sweep; s = 1/2 keeps it ≥ 0 for every wave. On the
+/// Delaunay planes s ≤ 2/3 shows no fall beyond three standard errors of
+/// the fit in either half, s = 1 one far beyond.
 #[test]
 fn damped_relax_is_monotone_where_undamped_is_not() {
     let sweep = Some((2.0, 40.0, 8));
-    let grid = |step| measured(Plane::Regular, Filter::Relax { step, levels: 8 }, sweep);
-    let half = grid(0.5);
-    assert!(half.regions[0].levels.iter().all(|l| l.monotone()));
-    let undamped = grid(1.0);
-    for l in &undamped.regions[0].levels {
-        assert!(!l.monotone(), "s = 1, level {}", l.level);
-    }
-    let rise = undamped.regions[0].levels[0].max_drop;
-    assert!(rise.fall > 0.5 && rise.direction == 45.0, "{rise:?}");
-    let two_thirds = grid(2.0 / 3.0);
-    let l = &two_thirds.regions[0].levels;
-    assert!(!l[0].monotone() && l[0].max_drop.fall < 0.08, "{:?}", l[0]);
-    assert!(l[7].monotone(), "{:?}", l[7].max_drop);
-
-    for step in [0.5, 2.0 / 3.0] {
-        let r = measured(Plane::Irregular, Filter::Relax { step, levels: 8 }, sweep);
-        for l in &r.regions[0].levels {
-            assert!(
-                l.monotone(),
-                "s = {step}, level {}: {:?}",
-                l.level,
-                l.max_drop
-            );
+    let relax = |plane, step| measured(plane, Filter::Relax { step, levels: 8 }, sweep);
+    for plane in [Plane::Regular, Plane::Irregular, Plane::Graded] {
+        for step in [0.5, 2.0 / 3.0] {
+            for r in &relax(plane, step).regions {
+                for l in &r.levels {
+                    assert!(
+                        l.monotone(),
+                        "{plane:?} {} s = {step}, level {}: {:?}",
+                        r.name,
+                        l.level,
+                        l.max_drop
+                    );
+                }
+            }
+        }
+        let undamped = relax(plane, 1.0);
+        for r in &undamped.regions {
+            let rise = r.levels[0].max_drop;
+            assert!(rise.excess() > 0.1, "{plane:?} {}: {rise:?}", r.name);
+        }
+        if plane == Plane::Regular {
+            let levels = &undamped.regions[0].levels;
+            assert!(levels.iter().all(|l| !l.monotone()));
+            let shortest = 2.0 * 2f64.powf(1.0 / 8.0);
+            let h = (std::f64::consts::PI * std::f64::consts::SQRT_2 / shortest).cos();
+            let rise = levels[0].max_drop;
+            assert!((rise.fall - h.abs()).abs() < 1e-9, "{rise:?} vs {h}");
+            assert_eq!((rise.wavelength, rise.direction), (shortest, 45.0));
         }
     }
-    let r = measured(
-        Plane::Irregular,
-        Filter::Relax {
-            step: 1.0,
-            levels: 8,
-        },
-        sweep,
-    );
-    let l = &r.regions[0].levels[0];
-    assert!(!l.monotone() && l.max_drop.fall > 0.2, "{:?}", l.max_drop);
 }
 
 /// `RELAX_CUTOFF_PER_SQRT_LEVEL` is what the measurement says, per mean
