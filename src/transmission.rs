@@ -155,18 +155,11 @@ pub struct Sweep {
 
 impl Sweep {
     /// From the Nyquist wavelength of the axis direction (2h; only longer
-    /// ones are fitted), or a quarter
-    /// of the shortest gaussian cut-off where T is ~1e-5, to three times the
-    /// longest expected cut-off (T ≈ 0.93 for a Gaussian).
+    /// ones are fitted), where a filter that is not monotone shows it, to
+    /// three times the longest expected cut-off (T ≈ 0.93 for a Gaussian).
     pub fn default_for(filter: &Filter, plane: Plane) -> Sweep {
-        let min = match filter {
-            Filter::Relax { .. } => 2.0,
-            Filter::Gaussian { cutoffs } => {
-                (cutoffs.first().copied().unwrap_or(8.0) / 4.0).max(2.0)
-            }
-        };
         Sweep {
-            min,
+            min: 2.0,
             max: 3.0 * filter.longest_expected_cutoff(plane),
             per_octave: PER_OCTAVE,
         }
