@@ -127,7 +127,8 @@ pub struct SchemeOpts {
     #[arg(long, value_enum, default_value_t = SchemeArg::Relax)]
     pub scheme: SchemeArg,
     /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
-    /// 1 is the paper's eq. (5), s <= 2/3 has a monotone transmission.
+    /// 1 is the paper's eq. (5); s <= 1/2 has a monotone transmission (2/3
+    /// for waves longer than about 2.1 edges: `meshbands transmission`).
     #[arg(long, value_name = "S", default_value_t = 1.0)]
     pub step: f64,
     /// gaussian: the levels' 50% cut-off wavelengths in millimetres,

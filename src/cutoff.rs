@@ -10,9 +10,10 @@ pub const ISO_SERIES_MM: [f64; 15] = [
     2500.0,
 ];
 
-/// The shortest default cut-off, in mean edge lengths: below about ten
-/// edges the discrete Laplacian's dispersion moves the measured 50% point
-/// by more than 2% (it is (πh/λ)²/6 relative on a grid).
+/// The shortest default cut-off, in mean edge lengths: the discrete
+/// Laplacian's dispersion moves the measured 50% point by about 1% at ten
+/// edges and by more as the cut-off shortens (as (h/λc)²; measured by
+/// `meshbands transmission`, README "Which scheme, which cut-offs").
 pub const MIN_CUTOFF_EDGES: f64 = 10.0;
 
 /// The `relax` scheme's n levels of step s act like a Gaussian whose 50%

@@ -6,7 +6,9 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::store::level::LevelFile;
-use crate::store::{Manifest, Store, StoreError, ValuesFile, read_decomposition};
+use crate::store::{
+    LengthUnit, Manifest, Scheme, Store, StoreError, ValuesFile, read_decomposition,
+};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Info {
@@ -20,6 +22,22 @@ pub struct Info {
     /// Stored bytes per vertex per level, over the detail files present.
     pub detail_bytes_per_vertex_level: Option<f64>,
     pub files: Vec<(String, u64)>,
+    /// Each decomposed level's 50% cut-off wavelength, mesh units.
+    pub cutoffs: Vec<LevelCutoff>,
+    /// Why `cutoffs` is empty on a decomposed store, if it is.
+    pub cutoffs_unavailable: Option<String>,
+    /// What one mesh unit is, for a `gaussian` store.
+    pub units: Option<LengthUnit>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LevelCutoff {
+    pub level: u32,
+    /// The schedule's cut-off (`gaussian`), mesh units.
+    pub scheduled: Option<f64>,
+    /// Measured by `transmission` on a regular flat grid of this mesh's mean
+    /// edge length, mesh units.
+    pub measured: f64,
 }
 
 pub fn info(root: &Path) -> Result<Info, StoreError> {
@@ -47,12 +65,42 @@ pub fn info(root: &Path) -> Result<Info, StoreError> {
             }
         }
     }
-    let scheme = read_decomposition(&paths.decomposition())
-        .ok()
-        .map(|d| match d.tolerance {
-            Some(t) => format!("{}, details quantised within {t:e} per band", d.scheme),
-            None => format!("{}, lossless details", d.scheme),
-        });
+    let decomp = read_decomposition(&paths.decomposition()).ok();
+    let mut cutoffs = Vec::new();
+    let mut cutoffs_unavailable = None;
+    let units = match decomp.as_ref().map(|d| &d.scheme) {
+        Some(Scheme::Gaussian { units, .. }) => Some(*units),
+        _ => None,
+    };
+    if let Some(d) = &decomp
+        && levels > 0
+    {
+        match crate::transmission::measured_level_cutoffs(
+            &d.scheme,
+            store.manifest.stats.mean_edge_length,
+            levels,
+        ) {
+            Ok(m) => {
+                cutoffs = m
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, measured)| LevelCutoff {
+                        level: k as u32 + 1,
+                        scheduled: match &d.scheme {
+                            Scheme::Gaussian { cutoffs, .. } => cutoffs.get(k).copied(),
+                            Scheme::Relax { .. } => None,
+                        },
+                        measured,
+                    })
+                    .collect()
+            }
+            Err(e) => cutoffs_unavailable = Some(e.to_string()),
+        }
+    }
+    let scheme = decomp.map(|d| match d.tolerance {
+        Some(t) => format!("{}, details quantised within {t:e} per band", d.scheme),
+        None => format!("{}, lossless details", d.scheme),
+    });
     let n = store.vertex_count() as f64;
     Ok(Info {
         store: root.to_string_lossy().into_owned(),
@@ -63,6 +111,9 @@ pub fn info(root: &Path) -> Result<Info, StoreError> {
         detail_levels,
         scheme,
         files: store.file_sizes(),
+        cutoffs,
+        cutoffs_unavailable,
+        units,
     })
 }
 
@@ -142,6 +193,28 @@ impl Info {
         }
         if let Some(b) = self.detail_bytes_per_vertex_level {
             let _ = writeln!(o, "detail storage   {b:.2} bytes per vertex per level");
+        }
+        if !self.cutoffs.is_empty() {
+            let units = self.units;
+            let show = |v: f64| match units {
+                Some(u) => format!("{:.4} mm", crate::cutoff::to_mm(v, u)),
+                None => format!("{v:.4e}"),
+            };
+            let _ = writeln!(
+                o,
+                "cut-offs         level  scheduled      measured (50% amplitude, on a regular grid of this mesh's mean edge length)"
+            );
+            for c in &self.cutoffs {
+                let _ = writeln!(
+                    o,
+                    "                 {:>5}  {:<14} {}",
+                    c.level,
+                    c.scheduled.map_or("-".into(), show),
+                    show(c.measured)
+                );
+            }
+        } else if let Some(why) = &self.cutoffs_unavailable {
+            let _ = writeln!(o, "cut-offs         not measured: {why}");
         }
         let _ = writeln!(o, "files");
         for (name, size) in &self.files {

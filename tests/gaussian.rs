@@ -438,3 +438,39 @@ fn wavelength_bands_are_the_levels_of_their_cut_offs() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("--scheme gaussian"), "{err}");
 }
+
+#[test]
+fn info_shows_the_schedule_and_each_levels_measured_cut_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let g = import_into(dir.path(), "g", &mesh, BoundaryPolicy::Free);
+    let cutoffs = schedule(&g, &[12.0, 24.0]);
+    decompose_gaussian(&g, &cutoffs, 2, 8192, None);
+    let (code, out, err) = run(&["info", p(&g), "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = v["cutoffs"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{out}");
+    for (row, want) in rows.iter().zip(&cutoffs) {
+        let (s, m) = (
+            row["scheduled"].as_f64().unwrap(),
+            row["measured"].as_f64().unwrap(),
+        );
+        assert_eq!(s, *want);
+        assert!((m / s - 1.0).abs() < 0.02, "measured {m} for {s}");
+    }
+    let (code, out, _) = run(&["info", p(&g)]);
+    assert_eq!(code, 0);
+    assert!(out.contains("cut-offs") && out.contains(" mm"), "{out}");
+    // relax: measured, about 3.37 mean edges times √level.
+    let r = import_into(dir.path(), "r", &mesh, BoundaryPolicy::Free);
+    decompose_store(&r, 8, 2, 8192);
+    let h = Store::open(&r).unwrap().manifest.stats.mean_edge_length;
+    let (_, out, _) = run(&["info", p(&r), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = v["cutoffs"].as_array().unwrap();
+    assert_eq!(rows.len(), 8);
+    let m8 = rows[7]["measured"].as_f64().unwrap();
+    assert!(rows[7]["scheduled"].is_null());
+    assert!((m8 / (h * 8f64.sqrt()) - 3.37).abs() < 0.1, "{m8} vs h {h}");
+}
