@@ -55,9 +55,15 @@ pub enum SpecError {
     #[error("band name `{0}` given twice")]
     Duplicate(String),
     #[error(
-        "band `{arg}`: level {level} is not decomposed (the store has levels 1..={have}); run decompose with --levels {level} or more"
+        "band `{arg}`: level {level} is not decomposed (the store has levels 1..={have}); run decompose with --levels {level} or more{hint}"
     )]
-    NotDecomposed { arg: String, level: u32, have: u32 },
+    NotDecomposed {
+        arg: String,
+        level: u32,
+        have: u32,
+        /// On a store with a schedule: how to write wavelengths instead.
+        hint: String,
+    },
     #[error(
         "band `{arg}`: {limit} mm is not a cut-off of this store; its levels' cut-offs are {listed} mm"
     )]
@@ -340,6 +346,11 @@ pub fn resolve_bands(
                 arg: b.to_string(),
                 level: l,
                 have,
+                hint: if schedule.is_some() {
+                    " (plain integers are levels; write wavelengths with a point or a unit, e.g. 25.0-80 or 25mm-80mm)".into()
+                } else {
+                    String::new()
+                },
             });
         }
     }
