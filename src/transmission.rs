@@ -67,6 +67,10 @@ pub const MONOTONE_TOLERANCE: f64 = 1e-9;
 /// at this many (a coarser grid relative to the cut-off).
 pub const MAX_MEASURED_CUTOFF_EDGES: f64 = 32.0;
 
+/// Longest gaussian cut-off `transmission` measures, in spacings h: the
+/// exact region's plane is about twice the passes across, ~10⁶ vertices here.
+pub const MAX_CUTOFF_SPACINGS: f64 = 200.0;
+
 /// Most relax levels [`measured_level_cutoffs`] measures; beyond, the cut-off
 /// is extrapolated as √level from the last measured one.
 pub const MAX_MEASURED_RELAX_LEVELS: u32 = 64;
@@ -447,6 +451,15 @@ fn validate(cfg: &Config) -> Result<(), TransmissionError> {
                     format!("must be positive and increasing, got {cutoffs:?}"),
                 ));
             }
+            // The plane grows with the passes (twice their number across).
+            if let Some(c) = cutoffs.iter().find(|&&c| c > MAX_CUTOFF_SPACINGS) {
+                return Err(invalid(
+                    "--cutoffs",
+                    format!(
+                        "{c} spacings is past the {MAX_CUTOFF_SPACINGS} this command measures (a Gaussian in length units behaves at long cut-offs as at {MAX_CUTOFF_SPACINGS})"
+                    ),
+                ));
+            }
         }
     }
     if cfg.directions.is_empty() || !cfg.directions.iter().all(|d| d.is_finite()) {
@@ -468,6 +481,8 @@ struct TestPlane {
     positions: Vec<[f64; 3]>,
     triangles: Vec<[u32; 3]>,
     op: Operator,
+    /// Of the whole plane (the scale cap's unit, as a store's manifest).
+    mean_edge: f64,
     /// The gaussian's Gershgorin bound ([`RowScale::spectral_bound`]).
     bound: f64,
     passes: usize,
@@ -494,11 +509,12 @@ impl TestPlane {
     }
 
     fn scale(&self) -> RowScale<'_> {
-        RowScale {
-            csr: self.csr(),
-            area: &self.op.vertex_area,
-            cot_row_sum: &self.op.cot_row_sum,
-        }
+        RowScale::new(
+            self.csr(),
+            &self.op.vertex_area,
+            &self.op.cot_row_sum,
+            self.mean_edge,
+        )
     }
 }
 
@@ -616,7 +632,7 @@ fn build_plane(
             (points, tris, halves, dense)
         }
     };
-    let op = operator(&points, &triangles);
+    let (op, mean_edge) = operator(&points, &triangles);
     let regions = halves
         .into_iter()
         .map(|(range, centre, spacing, name)| {
@@ -640,6 +656,7 @@ fn build_plane(
         positions: points,
         triangles,
         op,
+        mean_edge,
         bound: 0.0,
         passes: 0,
         regions,
@@ -676,19 +693,20 @@ fn synth_plane(n: usize, irregular: bool, seed: u64) -> (Vec<[f64; 3]>, Vec<[u32
 
 /// The operator import writes for these triangles: cotangent weights,
 /// free boundary, barycentric vertex areas.
-fn operator(positions: &[[f64; 3]], triangles: &[[u32; 3]]) -> Operator {
+fn operator(positions: &[[f64; 3]], triangles: &[[u32; 3]]) -> (Operator, f64) {
     let mut area = vec![0.0; positions.len()];
     let (mut records, _) = weights::half_edges(positions, triangles, &mut area);
     weights::sort_half_edges(&mut records);
     let mut stats = MeshStats::default();
-    weights::build_operator(
+    let op = weights::build_operator(
         positions,
         &records,
         area,
         WeightScheme::Cotan,
         BoundaryPolicy::Free,
         &mut stats,
-    )
+    );
+    (op, stats.mean_edge_length)
 }
 
 /// Mean length of the edges whose midpoint lies in the square of side

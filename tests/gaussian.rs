@@ -474,3 +474,141 @@ fn info_shows_the_schedule_and_each_levels_measured_cut_off() {
     assert!(rows[7]["scheduled"].is_null());
     assert!((m8 / (h * 8f64.sqrt()) - 3.37).abs() < 0.1, "{m8} vs h {h}");
 }
+
+/// `mesh` with one extra vertex `eps` (relative to the mean edge) inside
+/// the first triangle at its first corner, the triangle split in three.
+fn with_near_duplicate(mesh: &meshbands::mesh::Mesh, eps: f64) -> meshbands::mesh::Mesh {
+    let view = mesh.faces.view();
+    let t0 = view.face(0).to_vec();
+    let (a, b, c) = (t0[0] as usize, t0[1] as usize, t0[2] as usize);
+    let p = &mesh.positions;
+    let h = (0..3)
+        .map(|k| (p[b][k] - p[a][k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let mut out = mesh.clone();
+    // Towards the triangle's centroid, so the point lies inside it.
+    let q: [f64; 3] = std::array::from_fn(|k| {
+        let centroid = (p[a][k] + p[b][k] + p[c][k]) / 3.0;
+        p[a][k] + eps * h * (centroid - p[a][k]) / h
+    });
+    out.positions.push(q);
+    let v = (out.positions.len() - 1) as u32;
+    let mut faces = meshbands::mesh::FaceBuf::new();
+    faces.push(&[t0[0], t0[1], v]);
+    faces.push(&[t0[1], t0[2], v]);
+    faces.push(&[t0[2], t0[0], v]);
+    for f in 1..view.len() {
+        faces.push(view.face(f));
+    }
+    out.faces = faces;
+    out
+}
+
+#[test]
+fn a_near_duplicate_vertex_does_not_set_the_cost_of_the_whole_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let clean = synth_mesh(Surface::Plane, |c| c.grid = 40).mesh;
+    let dup = with_near_duplicate(&clean, 1e-6);
+    let mut passes = Vec::new();
+    for (name, mesh) in [("clean", &clean), ("dup", &dup)] {
+        let s = import_into(dir.path(), name, mesh, BoundaryPolicy::Free);
+        let cfg = DecomposeConfig {
+            levels: 2,
+            threads: Some(2),
+            scheme: Scheme::Gaussian {
+                cutoffs: schedule(&s, &[5.0, 10.0]),
+                units: LengthUnit::Mm,
+            },
+            ..Default::default()
+        };
+        passes.push(decompose(&s, &cfg, &Silent).unwrap().passes);
+        let out = dir.path().join(format!("{name}-out"));
+        bands_of(&s, &out, &["all=1-2+approx"]);
+        let got = read_ply_table(&out.join("all.ply")).vec3("x", "y", "z");
+        let worst = got
+            .iter()
+            .zip(&mesh.positions)
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        assert!(worst <= 1e-12 * 3.0, "{name}: reconstruction {worst:e}");
+    }
+    // Uncapped, the vertex's scale (1e12 × a grid row's) made it ~270×.
+    assert!(
+        passes[1] <= 8 * passes[0],
+        "passes clean {} vs near-duplicate {}",
+        passes[0],
+        passes[1]
+    );
+}
+
+#[test]
+fn fixed_rows_keep_their_value_exactly_under_the_heat_kernel() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 41).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Fixed);
+    decompose_gaussian(&s, &schedule(&s, &[3.0, 9.0]), 2, 8192, None);
+    let store = Store::open(&s).unwrap();
+    let csr = store.csr();
+    let approx = meshbands::store::ValuesFile::open(&store.paths.approx()).unwrap();
+    let (input, last) = (store.values.values(), approx.values());
+    let mut fixed = 0;
+    for i in 0..store.vertex_count() {
+        if csr.row_ptr[i] == csr.row_ptr[i + 1] {
+            fixed += 1;
+            assert_eq!(input[3 * i..3 * i + 3], last[3 * i..3 * i + 3], "row {i}");
+        }
+    }
+    assert_eq!(fixed, 160, "the 41×41 grid's rim");
+}
+
+#[test]
+fn a_refused_extension_leaves_the_schedule_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 41).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let dm = s.join("levels").join("decomp.mb");
+    let q = ["--quiet", "decompose", p(&s), "--scheme", "gaussian"];
+    let with = |extra: &[&str]| {
+        let mut a = q.to_vec();
+        a.extend(extra);
+        run(&a)
+    };
+    let (code, _, err) = with(&["--cutoffs", "0.2,0.4", "--tolerance", "1e-4"]);
+    assert_eq!(code, 0, "{err}");
+    let before = std::fs::read(&dm).unwrap();
+    // More levels on quantised details would break their bound.
+    let (code, _, err) = with(&["--cutoffs", "0.2,0.4,0.8", "--tolerance", "1e-4"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("break that bound"), "{err}");
+    let (code, _, err) = with(&["--cutoffs", "0.2,0.4,0.8"]);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(std::fs::read(&dm).unwrap(), before, "decomp.mb untouched");
+    let (code, _, err) = run(&[
+        "decompose",
+        p(&s),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.2,0.4",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("nothing to do"), "{err}");
+    // A cut-off in the wrong unit is refused before anything is written.
+    let t = import_into(dir.path(), "t", &mesh, BoundaryPolicy::Free);
+    let (code, _, err) = run(&[
+        "decompose",
+        p(&t),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "5000",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("is --units right?"), "{err}");
+    assert!(!t.join("levels").join("decomp.mb").exists());
+    assert!(
+        !t.join("levels").join("cheb-0.mb").exists()
+            && !s.join("levels").join("cheb-0.mb").exists()
+    );
+}

@@ -238,10 +238,15 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
 }
 
 /// The Laplace–Beltrami matrix of the `gaussian` scheme, densely:
-/// `L = D (I − W)` with `D_i = Σ_j max(cot_ij, 0) / (2 A_i)`, and rows
+/// `L = D (I − W)` with `D_i = min(Σ_j max(cot_ij, 0) / (2 A_i), cap)`, and rows
 /// without a usable cotangent sum (fallback, rim, zero area) scaled by the
 /// mean `D` of their neighbours that have one.
-fn dense_laplacian(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec<Vec<f64>> {
+fn dense_laplacian(
+    mesh: &Mesh,
+    origin: [f64; 3],
+    policy: BoundaryPolicy,
+    cap: f64,
+) -> Vec<Vec<f64>> {
     let (w, cot, area) = dense_geometry(mesh, origin, policy);
     let n = w.len();
     let own: Vec<Option<f64>> = (0..n)
@@ -253,7 +258,7 @@ fn dense_laplacian(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec
             let from_cot = row_has
                 && s >= 1e-12
                 && (0..n).all(|j| (w[i][j] - cot[i][j].max(0.0) / s).abs() < 1e-12);
-            (from_cot && area[i] > 0.0).then(|| s / (2.0 * area[i]))
+            (from_cot && area[i] > 0.0).then(|| (s / (2.0 * area[i])).min(cap))
         })
         .collect();
     let mut l = vec![vec![0.0; n]; n];
@@ -369,7 +374,9 @@ fn gaussian_levels_equal_the_dense_heat_kernel() {
             (0..store.vertex_count() as u32).collect::<Vec<_>>(),
             "the test compares in input order"
         );
-        let l = dense_laplacian(&mesh, store.manifest.origin, policy);
+        // The scale cap of a row: SCALE_CAP over the squared mean edge.
+        let cap = meshbands::relax::gauss::SCALE_CAP / (h * h);
+        let l = dense_laplacian(&mesh, store.manifest.origin, policy, cap);
         let n = store.vertex_count();
         let got = store_levels(&store, cutoffs.len() as u32);
         let scale = store.manifest.stats.bbox_diagonal();

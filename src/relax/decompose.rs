@@ -139,7 +139,8 @@ fn run(
     remove_stale_temporaries(&paths.levels());
     let dpath = paths.decomposition();
     let decomp = if dpath.exists() {
-        let mut existing = read_decomposition(&dpath)?;
+        let existing = read_decomposition(&dpath)?;
+        let mut wanted = existing.clone();
         // A Gaussian schedule may be extended by longer cut-offs.
         if let (
             Scheme::Gaussian {
@@ -155,10 +156,9 @@ fn run(
             && want.len() > have.len()
             && want.starts_with(have)
         {
-            existing.scheme = cfg.scheme.clone();
-            write_decomposition(&dpath, &existing)?;
+            wanted.scheme = cfg.scheme.clone();
         }
-        if existing.scheme != cfg.scheme {
+        if wanted.scheme != cfg.scheme {
             return Err(DecomposeError::Conflict {
                 path: dpath,
                 msg: format!(
@@ -176,7 +176,14 @@ fn run(
                 ),
             });
         }
-        existing
+        if wanted != existing {
+            // Checked in full before the longer schedule is recorded, so a
+            // refused extension leaves the store as it was.
+            refuse_quantised_extension(&dpath, &existing)?;
+            check_scheme(store, &wanted.scheme, cfg.levels)?;
+            write_decomposition(&dpath, &wanted)?;
+        }
+        wanted
     } else {
         check_scheme(store, &cfg.scheme, cfg.levels)?;
         let d = Decomposition {
@@ -203,6 +210,9 @@ fn run(
         _ => None,
     };
     let approx_level = approx.as_ref().map_or(0, |a| a.level);
+    if approx.is_some() && cfg.levels > approx_level {
+        refuse_quantised_extension(&dpath, &decomp)?;
+    }
     let have = contiguous_levels(store, approx_level, decomp.frame_rows, width);
     let mut report = DecomposeReport {
         levels: cfg.levels,
@@ -242,7 +252,18 @@ fn run(
     store.advise_sequential();
     let csr = store.csr();
     let op = LevelOp::new(store, &decomp.scheme)?;
+    if let LevelOp::Gaussian { scale, .. } = &op {
+        let capped = scale.capped_rows();
+        if capped > 0 {
+            progress.note(&format!(
+                "{capped} rows have a Laplace-Beltrami scale above {} / mean edge² (slivers or near-duplicate vertices) and diffuse at that cap",
+                gauss::SCALE_CAP
+            ));
+        }
+    }
     // The Chebyshev terms of a Gaussian level live in two scratch buffers.
+    // Removed however the run ends (they are never read after a kill).
+    let _scratch = RemoveOnDrop((0..2).map(|w| paths.chebyshev(w)).collect());
     let mut terms = match op {
         LevelOp::Relax { .. } => Vec::new(),
         LevelOp::Gaussian { .. } => (0..2)
@@ -478,14 +499,22 @@ fn run(
         let _ = std::fs::remove_file(paths.work(w));
     }
     drop(terms);
-    for w in 0..2 {
-        let _ = std::fs::remove_file(paths.chebyshev(w));
-    }
     report.levels = cfg.levels;
     Ok(report)
 }
 
 const WORK_BUFFERS: usize = 3;
+
+/// Removes its files when dropped.
+struct RemoveOnDrop(Vec<PathBuf>);
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        for p in &self.0 {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
 
 /// The buffer to write next: not the current one, and of the others the one
 /// holding the oldest level (or none).
@@ -751,11 +780,12 @@ impl<'a> LevelOp<'a> {
         Ok(match scheme {
             Scheme::Relax { step } => LevelOp::Relax { step: *step },
             Scheme::Gaussian { cutoffs, .. } => {
-                let scale = gauss::RowScale {
-                    csr: store.csr(),
-                    area: store.vertex_area(),
-                    cot_row_sum: store.cot_row_sum(),
-                };
+                let scale = gauss::RowScale::new(
+                    store.csr(),
+                    store.vertex_area(),
+                    store.cot_row_sum(),
+                    store.manifest.stats.mean_edge_length,
+                );
                 let bound = scale.spectral_bound();
                 LevelOp::Gaussian {
                     scale,
@@ -764,6 +794,23 @@ impl<'a> LevelOp<'a> {
                 }
             }
         })
+    }
+}
+
+/// The longest gaussian cut-off, in bounding-box diagonals.
+const MAX_CUTOFF_PER_SIZE: f64 = 10.0;
+
+/// Quantised details are rounded to 2T/N for the N levels of their run, so
+/// a band may sum N of them within T; more levels would break that bound.
+fn refuse_quantised_extension(dpath: &Path, d: &Decomposition) -> Result<(), DecomposeError> {
+    match d.tolerance {
+        Some(t) => Err(DecomposeError::Conflict {
+            path: dpath.to_path_buf(),
+            msg: format!(
+                "the store's details are quantised within {t:e} for the levels it has; more levels would break that bound: import again and decompose with all the levels at once"
+            ),
+        }),
+        None => Ok(()),
     }
 }
 
@@ -807,6 +854,35 @@ fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), Decom
                 return Err(conflict(format!(
                     "cut-offs must be positive and increasing, got {cutoffs:?}"
                 )));
+            }
+            // Past ten times the mesh's size a cut-off filters nothing that
+            // is on the mesh; it is a unit mistake, and thousands of passes.
+            let size = store.manifest.stats.bbox_diagonal();
+            if let Some(c) = cutoffs.iter().find(|&&c| c > MAX_CUTOFF_PER_SIZE * size) {
+                return Err(conflict(format!(
+                    "a cut-off of {c:e} mesh units is more than {MAX_CUTOFF_PER_SIZE} times the mesh's size ({size:e}, the bounding-box diagonal); is --units right?"
+                )));
+            }
+            let scale = gauss::RowScale::new(
+                store.csr(),
+                store.vertex_area(),
+                store.cot_row_sum(),
+                store.manifest.stats.mean_edge_length,
+            );
+            let bound = scale.spectral_bound();
+            let mut from = 0.0;
+            for (k, &c) in cutoffs.iter().enumerate() {
+                let beta = (gauss::heat_time(c) - gauss::heat_time(from)) * bound / 2.0;
+                let passes = gauss::passes_estimate(beta);
+                if passes > gauss::MAX_PASSES_PER_LEVEL {
+                    return Err(conflict(format!(
+                        "level {}: a cut-off of {c:e} mesh units is {:.0} mean edge lengths and would take about {passes} passes (more than {}); is --units right?",
+                        k + 1,
+                        c / store.manifest.stats.mean_edge_length,
+                        gauss::MAX_PASSES_PER_LEVEL
+                    )));
+                }
+                from = c;
             }
             Ok(())
         }
@@ -931,7 +1007,7 @@ fn gaussian_level(
                     o,
                 );
             }
-            gauss::settle_rows(&prev[rows], o, d);
+            gauss::settle_rows(&scale.csr, r0, width, &prev[rows], o, d);
         },
     )
 }

@@ -49,6 +49,10 @@ pub fn iso_gaussian(cutoff: f64, lambda: f64) -> f64 {
 /// with `m ≥ 1` the smallest degree whose tail is below [`SERIES_TAIL`].
 pub fn chebyshev_coefficients(beta: f64) -> Vec<f64> {
     assert!(beta.is_finite() && beta >= 0.0, "beta {beta}");
+    assert!(
+        passes_estimate(beta) <= 2 * MAX_PASSES_PER_LEVEL,
+        "beta {beta}: callers check passes_estimate first"
+    );
     // e^{−β} I_j(β) by Miller's backward recurrence, I_{j−1} = I_{j+1} +
     // (2j/β) I_j, started far enough out that the start values do not
     // matter, and normalised by I_0 + 2 Σ_{j≥1} I_j = e^β.
@@ -89,23 +93,67 @@ pub fn chebyshev_coefficients(beta: f64) -> Vec<f64> {
     c
 }
 
+/// A row's scale `D_i` is capped at this over the square of the mesh's
+/// mean edge length ē (a regular grid has about 5/ē²): a sliver or a
+/// near-duplicate vertex has a huge cotangent sum over a tiny area, and the
+/// series' degree grows as the square root of the largest `D_i`, so one
+/// such row would set the cost of the whole mesh (1e-6 ē from a corner:
+/// 270× the passes). Capped rows diffuse more slowly than their own
+/// geometry says, which only matters for vertices sampled more than ~7×
+/// finer than the mean.
+pub const SCALE_CAP: f64 = 256.0;
+
 /// The per-row scale `D_i` of the Laplace–Beltrami operator.
 ///
-/// Rows without a cotangent scale (uniform fallback rows, rim-policy
-/// boundary rows, vertices with no area) take the mean scale of their
-/// neighbours that have one, so they diffuse at their surroundings' rate;
-/// rows without entries (isolated or fixed vertices) do not move.
+/// Rows without a cotangent scale (uniform fallback rows, vertices with no
+/// area) take the mean scale of their neighbours that have one, so they
+/// diffuse at their surroundings' rate; rows without entries (isolated or
+/// fixed vertices) do not move.
 pub struct RowScale<'a> {
     pub csr: CsrParts<'a>,
     pub area: &'a [f64],
     pub cot_row_sum: &'a [f64],
+    /// [`SCALE_CAP`] / ē².
+    pub cap: f64,
 }
 
-impl RowScale<'_> {
+impl<'a> RowScale<'a> {
+    pub fn new(
+        csr: CsrParts<'a>,
+        area: &'a [f64],
+        cot_row_sum: &'a [f64],
+        mean_edge_length: f64,
+    ) -> RowScale<'a> {
+        let cap = if mean_edge_length > 0.0 {
+            SCALE_CAP / (mean_edge_length * mean_edge_length)
+        } else {
+            f64::INFINITY
+        };
+        RowScale {
+            csr,
+            area,
+            cot_row_sum,
+            cap,
+        }
+    }
+
     #[inline]
     fn own(&self, i: usize) -> Option<f64> {
         let (s, a) = (self.cot_row_sum[i], self.area[i]);
-        (s > 0.0 && a > 0.0).then(|| s / (2.0 * a))
+        (s > 0.0 && a > 0.0).then(|| (s / (2.0 * a)).min(self.cap))
+    }
+
+    /// Rows whose own scale reached the cap.
+    pub fn capped_rows(&self) -> u64 {
+        use rayon::prelude::*;
+        (0..self.area.len())
+            .into_par_iter()
+            .with_min_len(4096)
+            .filter(|&i| {
+                let (s, a) = (self.cot_row_sum[i], self.area[i]);
+                s > 0.0 && a > 0.0 && s / (2.0 * a) > self.cap
+            })
+            .count() as u64
     }
 
     #[inline]
@@ -241,11 +289,39 @@ pub fn chebyshev_pass(
 /// Makes `next` and `detail` a bitwise consistent pair for `prev`:
 /// `detail = prev − next`, then `next = prev − detail`, so that replaying a
 /// stored detail ([`super::pass::undo_rows`]) reproduces `next` exactly.
-pub fn settle_rows(prev: &[f64], next: &mut [f64], detail: &mut [f64]) {
+///
+/// Rows without entries (isolated or fixed vertices) are set to `prev`
+/// exactly: the series sums to 1 on them only to rounding.
+pub fn settle_rows(
+    csr: &CsrParts<'_>,
+    r0: usize,
+    width: usize,
+    prev: &[f64],
+    next: &mut [f64],
+    detail: &mut [f64],
+) {
     for ((n, d), p) in next.iter_mut().zip(detail.iter_mut()).zip(prev) {
         *d = p - *n;
         *n = p - *d;
     }
+    let rows = prev.len() / width;
+    for r in 0..rows {
+        if csr.row_ptr[r0 + r] == csr.row_ptr[r0 + r + 1] {
+            next[r * width..(r + 1) * width].copy_from_slice(&prev[r * width..(r + 1) * width]);
+            detail[r * width..(r + 1) * width].fill(0.0);
+        }
+    }
+}
+
+/// The largest number of passes one level may take: beyond it the schedule
+/// is surely a mistake (a cut-off in the wrong unit), and the series'
+/// coefficients alone would need gigabytes.
+pub const MAX_PASSES_PER_LEVEL: usize = 1_000_000;
+
+/// An upper estimate of the passes [`chebyshev_coefficients`] needs for
+/// `beta`, without computing them.
+pub fn passes_estimate(beta: f64) -> usize {
+    ((2.0 * beta * 95.0).sqrt().ceil() as usize).saturating_add(40)
 }
 
 /// One Gaussian level held in memory: `exp(−(τ_to − τ_from) L) prev`, by
@@ -324,7 +400,7 @@ pub fn apply_in_memory(
         }
     }
     let mut detail = vec![0.0; n];
-    settle_rows(prev, &mut sum, &mut detail);
+    settle_rows(&scale.csr, 0, width, prev, &mut sum, &mut detail);
     sum
 }
 
