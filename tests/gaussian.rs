@@ -138,13 +138,7 @@ fn a_killed_gaussian_decompose_resumes_to_the_same_bits() {
         kill_decompose_at(&kill_args, &killed, &[2, 5, 7]);
         let (code, _, err) = with(&killed);
         assert_eq!(code, 0, "{err}");
-        let (a, b) = (level_files(&clean), level_files(&killed));
-        assert_eq!(
-            a.iter().map(|x| &x.0).collect::<Vec<_>>(),
-            b.iter().map(|x| &x.0).collect::<Vec<_>>(),
-            "{tag}: same files, no temporaries or scratch buffers left"
-        );
-        assert!(a == b, "{tag}: resumed store differs from a clean run");
+        assert_resumed_like_clean(&clean, &killed, tag);
     }
 }
 

@@ -183,13 +183,7 @@ fn a_killed_decompose_resumes_to_the_same_bits_as_a_clean_run() {
     }
     let (code, _, err) = run(&["--quiet", "decompose", p(&killed), "--levels", "120"]);
     assert_eq!(code, 0, "{err}");
-    let (a, b) = (level_files(&clean), level_files(&killed));
-    assert_eq!(
-        a.iter().map(|x| &x.0).collect::<Vec<_>>(),
-        b.iter().map(|x| &x.0).collect::<Vec<_>>(),
-        "same files, no temporaries left"
-    );
-    assert!(a == b, "resumed store differs from a clean run");
+    assert_resumed_like_clean(&clean, &killed, "relax");
 }
 
 #[test]

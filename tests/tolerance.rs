@@ -169,10 +169,7 @@ fn a_killed_quantised_decompose_resumes_to_the_same_bits() {
     kill_decompose_at(&killed_args, &killed, &[7, 40, 90]);
     let (code, _, err) = run(&args(&killed).iter().map(|s| s.as_str()).collect::<Vec<_>>());
     assert_eq!(code, 0, "{err}");
-    assert!(
-        level_files(&clean) == level_files(&killed),
-        "resumed quantised store differs"
-    );
+    assert_resumed_like_clean(&clean, &killed, "quantised relax");
     // A different tolerance on the same store is refused.
     let (code, _, err) = run(&[
         "decompose",

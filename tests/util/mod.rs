@@ -338,6 +338,18 @@ pub fn kill_decompose_at(args: &[&str], store: &Path, targets: &[u32]) {
     }
 }
 
+/// A resumed store's `levels/` holds the same files, to the byte, as a
+/// clean run's (and so no temporaries or scratch buffers).
+pub fn assert_resumed_like_clean(clean: &Path, resumed: &Path, what: &str) {
+    let (a, b) = (level_files(clean), level_files(resumed));
+    assert_eq!(
+        a.iter().map(|x| &x.0).collect::<Vec<_>>(),
+        b.iter().map(|x| &x.0).collect::<Vec<_>>(),
+        "{what}: same files, no temporaries or scratch buffers left"
+    );
+    assert!(a == b, "{what}: resumed store differs from a clean run");
+}
+
 /// The files of a store's `levels/`, without decompose's work buffers.
 pub fn level_files(store: &Path) -> Vec<(String, Vec<u8>)> {
     files_of(&store.join("levels"))
