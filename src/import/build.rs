@@ -48,6 +48,9 @@ pub struct ImportConfig {
     /// (`import --reference`); not with `field`.
     pub reference: Option<ReferenceKind>,
     pub weights: WeightScheme,
+    /// Default `Fixed`, measured best for positions (README "Boundaries");
+    /// for heights (`reference`, `field`) `Free` is better and is what the
+    /// CLI picks when `--boundary` is not given.
     pub boundary: BoundaryPolicy,
     pub weld: Weld,
     /// Replace an existing store (only once the new one is complete).
