@@ -167,6 +167,15 @@ fn a_killed_quantised_decompose_resumes_to_the_same_bits() {
     let killed_args = args(&killed);
     let killed_args: Vec<&str> = killed_args.iter().map(|s| s.as_str()).collect();
     kill_decompose_at(&killed_args, &killed, &[7, 40, 90]);
+    // Resuming with another level count would mix quantisation steps.
+    let mut other = args(&killed);
+    other[4] = "100".into();
+    let (code, _, err) = run(&other.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("started with --levels 120") || err.contains("already has 120 levels"),
+        "{err}"
+    );
     let (code, _, err) = run(&args(&killed).iter().map(|s| s.as_str()).collect::<Vec<_>>());
     assert_eq!(code, 0, "{err}");
     assert_resumed_like_clean(&clean, &killed, "quantised relax");

@@ -214,6 +214,27 @@ fn run(
         refuse_quantised_extension(&dpath, &decomp)?;
     }
     let have = contiguous_levels(store, approx_level, decomp.frame_rows, width);
+    // A killed quantised run must resume with its own level count: its
+    // levels are rounded to 2T/N for that N, and mixing steps would break
+    // the bound of T per band.
+    if let Some(t) = decomp.tolerance
+        && approx.is_none()
+        && have > 0
+    {
+        let first = paths.level(1);
+        if let Codec::Quantized { step } = LevelFile::open(&first)?.shape.codec {
+            let want = 2.0 * t / cfg.levels as f64;
+            if (step - want).abs() > 1e-12 * want {
+                return Err(DecomposeError::Conflict {
+                    path: first,
+                    msg: format!(
+                        "this quantised decomposition was started with --levels {}; resume it with that many levels",
+                        (2.0 * t / step).round()
+                    ),
+                });
+            }
+        }
+    }
     let mut report = DecomposeReport {
         levels: cfg.levels,
         resumed_from: approx_level,
