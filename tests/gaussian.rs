@@ -200,28 +200,16 @@ fn translating_by_1000_changes_no_gaussian_band_by_more_than_1e9_edge() {
     let specs = ["r=1", "w=2-3", "f=approx"];
     bands_of(&a, &oa, &specs);
     bands_of(&b, &ob, &specs);
-    for (band, cols, shift) in [
-        ("r", &["dx", "dy", "dz", "height"][..], 0.0),
-        ("w", &["dx", "dy", "dz", "height"][..], 0.0),
-        ("f", &["x", "y", "z"][..], 1000.0),
-    ] {
-        let (ta, tb) = (
-            read_ply_table(&oa.join(format!("{band}.ply"))),
-            read_ply_table(&ob.join(format!("{band}.ply"))),
-        );
-        for c in cols {
-            let worst = ta
-                .col(c)
-                .iter()
-                .zip(tb.col(c))
-                .map(|(x, y)| (x + shift - y).abs())
-                .fold(0.0, f64::max);
-            assert!(
-                worst <= 1e-9 * edge,
-                "{band}.{c}: moved by {worst:e}, mean edge {edge:e}"
-            );
-        }
-    }
+    assert_moved_bands_agree(
+        &oa,
+        &ob,
+        edge,
+        &[
+            ("r", &["dx", "dy", "dz", "height"], 0.0),
+            ("w", &["dx", "dy", "dz", "height"], 0.0),
+            ("f", &["x", "y", "z"], 1000.0),
+        ],
+    );
 }
 
 #[test]

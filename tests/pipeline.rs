@@ -130,29 +130,16 @@ fn translating_the_input_by_1000_changes_no_band_by_more_than_1e9_edge() {
     let (oa, ob) = (dir.path().join("oa"), dir.path().join("ob"));
     run_bands(&a, &oa, &[], 2);
     run_bands(&b, &ob, &[], 2);
-    for (band, cols) in [
-        ("roughness", &["dx", "dy", "dz", "height"][..]),
-        ("waviness", &["dx", "dy", "dz", "height"][..]),
-        ("form", &["x", "y", "z"][..]),
-    ] {
-        let (ta, tb) = (
-            read_ply_table(&oa.join(format!("{band}.ply"))),
-            read_ply_table(&ob.join(format!("{band}.ply"))),
-        );
-        for c in cols {
-            let shift = if band == "form" { 1000.0 } else { 0.0 };
-            let worst = ta
-                .col(c)
-                .iter()
-                .zip(tb.col(c))
-                .map(|(x, y)| (x + shift - y).abs())
-                .fold(0.0, f64::max);
-            assert!(
-                worst <= 1e-9 * edge,
-                "{band}.{c}: moved by {worst:e}, mean edge {edge:e}"
-            );
-        }
-    }
+    assert_moved_bands_agree(
+        &oa,
+        &ob,
+        edge,
+        &[
+            ("roughness", &["dx", "dy", "dz", "height"], 0.0),
+            ("waviness", &["dx", "dy", "dz", "height"], 0.0),
+            ("form", &["x", "y", "z"], 1000.0),
+        ],
+    );
 }
 
 #[test]

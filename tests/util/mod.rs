@@ -338,6 +338,30 @@ pub fn kill_decompose_at(args: &[&str], store: &Path, targets: &[u32]) {
     }
 }
 
+/// Bands of a mesh and of the same mesh moved by 1000 (in `a` and `b`)
+/// differ by at most 1e-9 mean edge lengths: `bands` lists each band's file
+/// stem, its columns, and what the move adds to them.
+pub fn assert_moved_bands_agree(a: &Path, b: &Path, edge: f64, bands: &[(&str, &[&str], f64)]) {
+    for &(band, cols, shift) in bands {
+        let (ta, tb) = (
+            read_ply_table(&a.join(format!("{band}.ply"))),
+            read_ply_table(&b.join(format!("{band}.ply"))),
+        );
+        for c in cols {
+            let worst = ta
+                .col(c)
+                .iter()
+                .zip(tb.col(c))
+                .map(|(x, y)| (x + shift - y).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= 1e-9 * edge,
+                "{band}.{c}: moved by {worst:e}, mean edge {edge:e}"
+            );
+        }
+    }
+}
+
 /// A resumed store's `levels/` holds the same files, to the byte, as a
 /// clean run's (and so no temporaries or scratch buffers).
 pub fn assert_resumed_like_clean(clean: &Path, resumed: &Path, what: &str) {
