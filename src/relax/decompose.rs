@@ -138,6 +138,8 @@ fn run(
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
     remove_stale_temporaries(&paths.levels());
     let dpath = paths.decomposition();
+    // A gaussian scheme's spectral bound, if checking the scheme computed it.
+    let mut bound = None;
     let decomp = if dpath.exists() {
         let existing = read_decomposition(&dpath)?;
         let mut wanted = existing.clone();
@@ -180,12 +182,12 @@ fn run(
             // Checked in full before the longer schedule is recorded, so a
             // refused extension leaves the store as it was.
             refuse_quantised_extension(&dpath, &existing)?;
-            check_scheme(store, &wanted.scheme, cfg.levels)?;
+            bound = check_scheme(store, &wanted.scheme, cfg.levels)?;
             write_decomposition(&dpath, &wanted)?;
         }
         wanted
     } else {
-        check_scheme(store, &cfg.scheme, cfg.levels)?;
+        bound = check_scheme(store, &cfg.scheme, cfg.levels)?;
         let d = Decomposition {
             scheme: cfg.scheme.clone(),
             frame_rows: FRAME_ROWS,
@@ -272,7 +274,7 @@ fn run(
         .collect::<Result<Vec<_>, _>>()?;
     store.advise_sequential();
     let csr = store.csr();
-    let op = LevelOp::new(store, &decomp.scheme)?;
+    let op = LevelOp::new(store, &decomp.scheme, bound);
     if let LevelOp::Gaussian { scale, .. } = &op {
         let capped = scale.capped_rows();
         if capped > 0 {
@@ -797,24 +799,20 @@ enum LevelOp<'a> {
 }
 
 impl<'a> LevelOp<'a> {
-    fn new(store: &'a Store, scheme: &Scheme) -> Result<LevelOp<'a>, DecomposeError> {
-        Ok(match scheme {
+    /// `bound`: the gaussian's spectral bound if already computed.
+    fn new(store: &'a Store, scheme: &Scheme, bound: Option<f64>) -> LevelOp<'a> {
+        match scheme {
             Scheme::Relax { step } => LevelOp::Relax { step: *step },
             Scheme::Gaussian { cutoffs, .. } => {
-                let scale = gauss::RowScale::new(
-                    store.csr(),
-                    store.vertex_area(),
-                    store.cot_row_sum(),
-                    store.manifest.stats.mean_edge_length,
-                );
-                let bound = scale.spectral_bound();
+                let scale = gauss::RowScale::of_store(store);
+                let bound = bound.unwrap_or_else(|| scale.spectral_bound());
                 LevelOp::Gaussian {
                     scale,
                     bound,
                     cutoffs: cutoffs.clone(),
                 }
             }
-        })
+        }
     }
 }
 
@@ -836,7 +834,13 @@ fn refuse_quantised_extension(dpath: &Path, d: &Decomposition) -> Result<(), Dec
 }
 
 /// Refuses a scheme this store cannot run, before anything is written.
-fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), DecomposeError> {
+/// Returns the spectral bound it computed for a gaussian scheme (a pass
+/// over every row), so the run need not compute it again.
+fn check_scheme(
+    store: &Store,
+    scheme: &Scheme,
+    levels: u32,
+) -> Result<Option<f64>, DecomposeError> {
     let conflict = |msg: String| DecomposeError::Conflict {
         path: store.paths.root.clone(),
         msg,
@@ -845,7 +849,7 @@ fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), Decom
         Scheme::Relax { step } if !(*step > 0.0 && *step <= 1.0) => {
             Err(conflict(format!("--step must be in (0, 1], got {step}")))
         }
-        Scheme::Relax { .. } => Ok(()),
+        Scheme::Relax { .. } => Ok(None),
         Scheme::Gaussian { cutoffs, .. } => {
             if store.manifest.weights != crate::store::WeightScheme::Cotan {
                 return Err(conflict(
@@ -884,13 +888,7 @@ fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), Decom
                     "a cut-off of {c:e} mesh units is more than {MAX_CUTOFF_PER_SIZE} times the mesh's size ({size:e}, the bounding-box diagonal); is --units right?"
                 )));
             }
-            let scale = gauss::RowScale::new(
-                store.csr(),
-                store.vertex_area(),
-                store.cot_row_sum(),
-                store.manifest.stats.mean_edge_length,
-            );
-            let bound = scale.spectral_bound();
+            let bound = gauss::RowScale::of_store(store).spectral_bound();
             let mut from = 0.0;
             for (k, &c) in cutoffs.iter().enumerate() {
                 let beta = (gauss::heat_time(c) - gauss::heat_time(from)) * bound / 2.0;
@@ -905,7 +903,7 @@ fn check_scheme(store: &Store, scheme: &Scheme, levels: u32) -> Result<(), Decom
                 }
                 from = c;
             }
-            Ok(())
+            Ok(Some(bound))
         }
     }
 }

@@ -137,6 +137,17 @@ impl<'a> RowScale<'a> {
         }
     }
 
+    /// The scale of a store's own operator (`csr.mb`, `geom.mb`, the
+    /// manifest's mean edge length).
+    pub fn of_store(store: &'a crate::store::Store) -> RowScale<'a> {
+        RowScale::new(
+            store.csr(),
+            store.vertex_area(),
+            store.cot_row_sum(),
+            store.manifest.stats.mean_edge_length,
+        )
+    }
+
     #[inline]
     fn own(&self, i: usize) -> Option<f64> {
         let (s, a) = (self.cot_row_sum[i], self.area[i]);
