@@ -212,11 +212,12 @@ impl Config {
 pub enum TransmissionError {
     #[error("transmission: {what} {msg}")]
     Invalid { what: &'static str, msg: String },
-    #[error("{}: {source}", path.display())]
+    // The I/O error's text is part of the message, so it is not also
+    // returned as `source()` (a reporter would print it twice).
+    #[error("{}: {error}", path.display())]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error(transparent)]
     Write(#[from] StoreError),
@@ -1301,9 +1302,9 @@ impl Report {
     /// Writes `OUT/transmission.csv` and `OUT/transmission.svg` (each under
     /// a temporary name, then renamed).
     pub fn write(&self, out: &Path) -> Result<(PathBuf, PathBuf), TransmissionError> {
-        std::fs::create_dir_all(out).map_err(|source| TransmissionError::Io {
+        std::fs::create_dir_all(out).map_err(|error| TransmissionError::Io {
             path: out.to_path_buf(),
-            source,
+            error,
         })?;
         let (csv, svg) = (out.join("transmission.csv"), out.join("transmission.svg"));
         store::write_atomic(&csv, self.csv().as_bytes())?;

@@ -95,9 +95,9 @@ impl RimDistance {
         // anyway; they are unlinked as soon as they are mapped.
         match rim::write_rim_file(&surface, out, &path) {
             Ok(_) => Ok(RimDistance::Stored(RimFile::open(&path, n)?)),
-            Err(StoreError::Io { path: p, source }) => {
+            Err(StoreError::Io { path: p, error }) => {
                 progress.note(&format!(
-                    "{}: cannot cache the rim distance in the store ({source}); computing it for this run only",
+                    "{}: cannot cache the rim distance in the store ({error}); computing it for this run only",
                     p.display()
                 ));
                 let mut map = ScratchMap::zeroed::<f64>(out, "rim-distance", n)?;

@@ -9,11 +9,12 @@ use std::path::PathBuf;
 /// Errors of writing an output file. Every variant names the file being written.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
-    #[error("{}: {source}", path.display())]
+    // The I/O error's text is part of the message, so it is not also
+    // returned as `source()` (a reporter would print it twice).
+    #[error("{}: {error}", path.display())]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A PLY face list stores its length in a `uchar`.
     #[error("{}: face {face} has {corners} corners, more than the 255 a ply face can hold", path.display())]

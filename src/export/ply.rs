@@ -112,9 +112,9 @@ impl PlyOut {
         let vertex_props: Vec<&str> = typed_props.iter().map(|p| p.0).collect();
         let vertex_props = &vertex_props[..];
         let row_bytes: usize = typed_props.iter().map(|p| p.1.bytes()).sum();
-        let io_err = |source| ExportError::Io {
+        let io_err = |error| ExportError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         };
         check_props(path, vertex_props)?;
         check_faces(path, vertex_count, faces)?;
@@ -183,9 +183,9 @@ impl PlyOut {
 
     /// Flushes the map, syncs the file and renames it to its final path.
     pub fn finish(mut self) -> Result<(), ExportError> {
-        let io_err = |source| ExportError::Io {
+        let io_err = |error| ExportError::Io {
             path: self.path.clone(),
-            source,
+            error,
         };
         self.map.flush().map_err(io_err)?;
         self.file.sync_all().map_err(io_err)?;

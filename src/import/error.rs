@@ -32,11 +32,12 @@ impl fmt::Display for Place {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ImportError {
-    #[error("{}: {source}", path.display())]
+    // The I/O error's text is part of the message, so it is not also
+    // returned as `source()` (a reporter would print it twice).
+    #[error("{}: {error}", path.display())]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file's content is not a valid mesh at `place`.
     #[error("{}: {place}: {msg}", path.display())]
@@ -75,7 +76,7 @@ impl ImportError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         ImportError::Io {
             path: path.into(),
-            source,
+            error: source,
         }
     }
 }

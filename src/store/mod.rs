@@ -22,11 +22,12 @@ use crate::mesh::FaceView;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("{}: {source}", path.display())]
+    // The I/O error's text is part of the message, so it is not also
+    // returned as `source()` (a reporter would print it twice).
+    #[error("{}: {error}", path.display())]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{}: {msg}", path.display())]
     Corrupt { path: PathBuf, msg: String },
@@ -49,7 +50,7 @@ impl StoreError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         StoreError::Io {
             path: path.into(),
-            source,
+            error: source,
         }
     }
 
