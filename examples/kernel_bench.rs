@@ -1,4 +1,5 @@
-//! Kernel-only timing: 32 relax passes over a store's CSR, no encode/IO.
+//! Kernel-only timing: 32 relax passes (or $KB_PASSES) over a store's CSR,
+//! no encode/IO.
 use meshbands::relax::pass::relax_rows;
 use meshbands::store::Store;
 use rayon::prelude::*;
@@ -15,7 +16,11 @@ fn main() {
     let mut b = vec![0.0; a.len()];
     let chunk = 8192usize;
     let t = Instant::now();
-    for _ in 0..32 {
+    let passes: usize = std::env::var("KB_PASSES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(32);
+    for _ in 0..passes {
         match mode.as_str() {
             "det" => {
                 b.par_chunks_mut(chunk * 3).enumerate().for_each_init(
@@ -83,8 +88,8 @@ fn main() {
     }
     let s = t.elapsed().as_secs_f64();
     println!(
-        "{mode}: 32 passes {s:.3} s, {:.1} M v-l/s, threads {}",
-        32.0 * n as f64 / s / 1e6,
+        "{mode}: {passes} passes {s:.3} s, {:.1} M v-l/s, threads {}",
+        passes as f64 * n as f64 / s / 1e6,
         rayon::current_num_threads()
     );
 }

@@ -1,19 +1,30 @@
 //! The bytes of one frame of a detail level (FORMAT.md, "Frames").
 //!
-//! Lossless (codec 1): the two high bytes of every f64 (sign, exponent, top
-//! mantissa bits) are split into byte planes and zstd-compressed — they are
-//! where the redundancy is; the six low mantissa bytes are noise (measured
-//! incompressible on scans and synthetic surfaces) and are stored raw, which
-//! costs no compression time.
+//! Lossless (codec 3): the six low mantissa bytes of every f64 are noise
+//! (measured incompressible on scans and synthetic surfaces) and are stored
+//! raw. The high 16 bits (sign, exponent, top mantissa bits) are where the
+//! redundancy is: within a block of 64 rows of one component the magnitudes
+//! span a narrow range, so each is stored as its sign and its offset from
+//! the block's smallest, in as many bits as the block needs. Frames come
+//! out 0.2% smaller to 0.9% larger than with zstd of the high byte planes
+//! (the first layout) on the real scans of ../shared/realdata
+//! (`examples/codec_study`), at about half the CPU time, which decompose
+//! and bands spend per vertex per level.
 //!
 //! Quantised (codec 2): zigzag-coded integers; only the byte planes that are
 //! not all zero in the frame are stored, zstd-compressed.
 
 use super::level::Codec;
 
-/// High byte planes per value in the lossless layout.
-const HIGH: usize = 2;
-const LOW: usize = 8 - HIGH;
+/// Raw low bytes per value in the lossless layout.
+const LOW: usize = 6;
+/// Rows of one component per bit-packed block of high bits.
+const BLOCK: usize = 64;
+/// Bytes of a block's header: `k | zero_flag << 7`, then the u16 base.
+const BLOCK_HEADER: usize = 3;
+/// The high 16 bits without the sign: exponent and top mantissa bits,
+/// ordered as the magnitude.
+const MAGNITUDE: u16 = 0x7fff;
 
 /// Reusable buffers and compression context, one per worker thread.
 pub struct FrameEncoder {
@@ -75,6 +86,138 @@ fn round_small(x: f64) -> f64 {
     (x + MAGIC) - MAGIC
 }
 
+/// Appends the low six bytes of each value, four values (24 bytes) at a
+/// time (appending, not resizing, so no byte is written twice).
+fn write_low_bytes(values: &[f64], out: &mut Vec<u8>) {
+    const M: u64 = (1 << 48) - 1;
+    out.reserve(LOW * values.len());
+    let mut quads = values.chunks_exact(4);
+    for v in &mut quads {
+        let [a, b, c, e] = [0, 1, 2, 3].map(|k| v[k].to_bits() & M);
+        let mut d = [0u8; 4 * LOW];
+        d[0..8].copy_from_slice(&(a | b << 48).to_le_bytes());
+        d[8..16].copy_from_slice(&(b >> 16 | c << 32).to_le_bytes());
+        d[16..24].copy_from_slice(&(c >> 32 | e << 16).to_le_bytes());
+        out.extend_from_slice(&d);
+    }
+    for v in quads.remainder() {
+        out.extend_from_slice(&v.to_bits().to_le_bytes()[..LOW]);
+    }
+}
+
+/// The inverse of [`write_low_bytes`]: sets the low 48 bits of `words`
+/// (whose high bits must be zero).
+fn read_low_bytes(low: &[u8], words: &mut [u64]) {
+    const M: u64 = (1 << 48) - 1;
+    let word = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8"));
+    let mut src = low.chunks_exact(4 * LOW);
+    let mut quads = words.chunks_exact_mut(4);
+    for (s, w) in (&mut src).zip(&mut quads) {
+        let (x, y, z) = (word(&s[0..8]), word(&s[8..16]), word(&s[16..24]));
+        w[0] |= x & M;
+        w[1] |= (x >> 48 | y << 16) & M;
+        w[2] |= (y >> 32 | z << 32) & M;
+        w[3] |= z >> 16;
+    }
+    for (w, s) in quads
+        .into_remainder()
+        .iter_mut()
+        .zip(src.remainder().chunks_exact(LOW))
+    {
+        let mut b = [0u8; 8];
+        b[..LOW].copy_from_slice(s);
+        *w |= u64::from_le_bytes(b);
+    }
+}
+
+/// Appends one block of high halves: the header, then per value its sign
+/// bit and a k-bit code, least significant bit first, padded to a byte.
+/// The code is `m − base`; with the zero flag (some magnitude m is 0), it is
+/// 0 for m = 0 and `m − base + 1` otherwise, so a block of near-equal
+/// details with one exact zero (a fixed row) stays narrow.
+fn pack_block(high: &[u16], out: &mut Vec<u8>) {
+    let (mut lo, mut hi, mut zero) = (MAGNITUDE, 0u16, false);
+    for &h in high {
+        let m = h & MAGNITUDE;
+        zero |= m == 0;
+        // A zero magnitude takes no part in the range (it has its own code).
+        lo = lo.min(if m == 0 { MAGNITUDE } else { m });
+        hi = hi.max(m);
+    }
+    if hi == 0 {
+        lo = 0;
+    }
+    let z = zero as u32;
+    let top = (hi - lo) as u32 + z;
+    let k = 32 - top.leading_zeros();
+    let width = k + 1;
+    // The block is assembled on the stack and appended once.
+    let mut buf = [0u8; BLOCK_HEADER + (BLOCK * 17).div_ceil(8) + 4];
+    buf[0] = k as u8 | (zero as u8) << 7;
+    buf[1..3].copy_from_slice(&lo.to_le_bytes());
+    let mut at = BLOCK_HEADER;
+    let (mut acc, mut bits) = (0u64, 0u32);
+    for &h in high {
+        let m = (h & MAGNITUDE) as u32;
+        // Without the zero flag no m is 0, so the select only acts with it.
+        let code = if m == 0 { 0 } else { m - lo as u32 + z };
+        acc |= ((code << 1 | (h >> 15) as u32) as u64) << bits;
+        bits += width;
+        // Branch-free flush of a full 32-bit word (widths vary by block, so
+        // a branch here would mispredict).
+        buf[at..at + 4].copy_from_slice(&(acc as u32).to_le_bytes());
+        let full = bits >> 5;
+        at += 4 * full as usize;
+        acc >>= 32 * full;
+        bits -= 32 * full;
+    }
+    buf[at..at + 4].copy_from_slice(&(acc as u32).to_le_bytes());
+    at += bits.div_ceil(8) as usize;
+    out.extend_from_slice(&buf[..at]);
+}
+
+/// Reads one block written by [`pack_block`] from the start of `src` into
+/// the high 16 bits of `words[.. stride * len]` (every `stride`-th word),
+/// returning the bytes it took.
+fn unpack_block(src: &[u8], words: &mut [u64], stride: usize, len: usize) -> Result<usize, String> {
+    let head = src
+        .get(..BLOCK_HEADER)
+        .ok_or("high bits end inside a block header")?;
+    let (k, zero) = ((head[0] & 0x7f) as u32, head[0] & 0x80 != 0);
+    let lo = u16::from_le_bytes([head[1], head[2]]) as u64;
+    if k > 16 {
+        return Err(format!("block of {k}-bit codes (at most 16)"));
+    }
+    let width = k + 1;
+    let size = BLOCK_HEADER + (len * width as usize).div_ceil(8);
+    let body = src
+        .get(BLOCK_HEADER..size)
+        .ok_or("high bits end inside a block")?;
+    // A padded copy lets every field be one unaligned 8-byte load.
+    let mut padded = [0u8; (BLOCK * 17).div_ceil(8) + 8];
+    padded[..body.len()].copy_from_slice(body);
+    let mask = (1u64 << width) - 1;
+    let z = zero as u64;
+    let mut worst = 0u64;
+    for (i, w) in words.iter_mut().step_by(stride).take(len).enumerate() {
+        let pos = i * width as usize;
+        let at = pos >> 3;
+        let word = u64::from_le_bytes(padded[at..at + 8].try_into().expect("8"));
+        let field = (word >> (pos & 7)) & mask;
+        let code = field >> 1;
+        // The zero flag makes code 0 a zero magnitude, else base + code.
+        let m = if code == 0 && zero { 0 } else { lo + code - z };
+        worst = worst.max(m);
+        *w |= (m | (field & 1) << 15) << 48;
+    }
+    if worst > MAGNITUDE as u64 {
+        return Err(format!(
+            "a code gives magnitude {worst:#x} (at most 0x7fff)"
+        ));
+    }
+    Ok(size)
+}
+
 /// Encodes `values` (rows × `width`, row-major) as one frame into `out`
 /// (replacing its contents; a recycled buffer keeps its allocation).
 pub fn encode(
@@ -88,24 +231,23 @@ pub fn encode(
     let n = values.len();
     match codec {
         Codec::Lossless => {
-            // Layout: raw low bytes, then zstd(high planes).
-            enc.planes.resize(HIGH * n, 0);
-            // Low bytes are written 8 at a time, each write overlapping the
-            // next value's slot; 2 spare bytes absorb the last one. Resizing
-            // a recycled buffer of about this size zeroes nothing.
-            out.resize(LOW * n + HIGH, 0);
-            let (p6, p7) = enc.planes.split_at_mut(n);
-            for r in 0..rows {
+            // One pass over the frame in blocks of rows, so each block is
+            // read from cache once for its low bytes and its high halves.
+            out.clear();
+            enc.planes.clear();
+            for b0 in (0..rows).step_by(BLOCK) {
+                let len = BLOCK.min(rows - b0);
+                let block = &values[b0 * width..(b0 + len) * width];
+                write_low_bytes(block, out);
                 for c in 0..width {
-                    let i = r * width + c;
-                    let b = values[i].to_bits();
-                    out[LOW * i..LOW * i + 8].copy_from_slice(&b.to_le_bytes());
-                    p6[c * rows + r] = (b >> 48) as u8;
-                    p7[c * rows + r] = (b >> 56) as u8;
+                    let mut high = [0u16; BLOCK];
+                    for (h, v) in high.iter_mut().zip(block[c..].iter().step_by(width)) {
+                        *h = (v.to_bits() >> 48) as u16;
+                    }
+                    pack_block(&high[..len], &mut enc.planes);
                 }
             }
-            out.truncate(LOW * n);
-            compress_into(&mut enc.cctx, &enc.planes, &mut enc.low, out);
+            out.extend_from_slice(&enc.planes);
         }
         Codec::Quantized { step } => {
             let inv = 1.0 / step;
@@ -163,32 +305,27 @@ pub fn decode(
     };
     match codec {
         Codec::Lossless => {
-            let (low, high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
+            let (low, mut high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
                 format!(
                     "frame of {} bytes is shorter than its {} raw bytes",
                     bytes.len(),
                     LOW * n
                 )
             })?;
-            decompress(high, HIGH * n, scratch)?;
-            let (p6, p7) = scratch.split_at(n);
-            const MASK: u64 = (1 << (8 * LOW)) - 1;
-            for r in 0..rows {
+            let words: &mut [u64] = bytemuck::cast_slice_mut(out);
+            for b0 in (0..rows).step_by(BLOCK) {
+                let len = BLOCK.min(rows - b0);
+                let block = &mut words[b0 * width..(b0 + len) * width];
+                block.fill(0);
+                read_low_bytes(&low[LOW * b0 * width..LOW * (b0 + len) * width], block);
                 for c in 0..width {
-                    let i = r * width + c;
-                    // An 8-byte load reaching into the next value's slot,
-                    // masked; the last value has no slot after it.
-                    let lo = match low.get(LOW * i..LOW * i + 8) {
-                        Some(b) => u64::from_le_bytes(b.try_into().expect("8")) & MASK,
-                        None => {
-                            let mut b = [0u8; 8];
-                            b[..LOW].copy_from_slice(&low[LOW * i..LOW * i + LOW]);
-                            u64::from_le_bytes(b)
-                        }
-                    };
-                    let hi = (p6[c * rows + r] as u64) << 48 | (p7[c * rows + r] as u64) << 56;
-                    out[i] = f64::from_bits(lo | hi);
+                    let used = unpack_block(high, &mut block[c..], width, len)
+                        .map_err(|e| format!("component {c}, rows {b0}..: {e}"))?;
+                    high = &high[used..];
                 }
+            }
+            if !high.is_empty() {
+                return Err(format!("{} bytes after the last block", high.len()));
             }
         }
         Codec::Quantized { step } => {
@@ -257,6 +394,47 @@ mod tests {
                     .is_err()
                 );
             }
+        }
+    }
+
+    #[test]
+    fn lossless_blocks_keep_every_high_half_and_signed_zeros() {
+        // Every 16-bit high half once (so every block width from 0 to 15
+        // bits), a block of signed zeros, a block of one value, and blocks
+        // where zeros sit among near-equal magnitudes.
+        let mut bits: Vec<u64> = (0..=u16::MAX as u64)
+            .map(|h| h << 48 | h.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 16)
+            .collect();
+        bits.extend((0..64).map(|i| if i % 3 == 0 { 1u64 << 63 } else { 0 }));
+        bits.extend(std::iter::repeat_n(0x3f50_0000_0000_1234, 64));
+        bits.extend((0..200u64).map(|i| {
+            if i % 17 == 0 {
+                0
+            } else {
+                0x3f40_0000_0000_0000 + (i << 44)
+            }
+        }));
+        for width in [1, 3] {
+            let values: Vec<f64> = bits[..bits.len() / width * width]
+                .iter()
+                .map(|&b| f64::from_bits(b))
+                .collect();
+            let mut bytes = Vec::new();
+            encode(
+                &values,
+                width,
+                Codec::Lossless,
+                &mut FrameEncoder::new(),
+                &mut bytes,
+            );
+            let mut out = vec![0.0; values.len()];
+            decode(&bytes, width, Codec::Lossless, &mut Vec::new(), &mut out).unwrap();
+            assert!(
+                values
+                    .iter()
+                    .zip(&out)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
         }
     }
 

@@ -9,9 +9,12 @@ use super::direct::SequentialWriter;
 use super::header::{AtomicFile, HEADER_LEN, Header, MAGIC_LEVEL};
 use super::mapped::MappedFile;
 
-/// Codec id in the header flags: lossless f64 (high bytes in zstd-compressed
-/// planes, low bytes raw; see store/frame.rs).
-pub const CODEC_SHUFFLE_ZSTD: u32 = 1;
+/// Codec id of the first lossless layout (high bytes in zstd-compressed
+/// planes), no longer written or read.
+const CODEC_SHUFFLE_ZSTD: u32 = 1;
+/// Codec id in the header flags: lossless f64 (low bytes raw, high bits
+/// bit-packed per block; see store/frame.rs).
+pub const CODEC_LOSSLESS_PACKED: u32 = 3;
 /// Codec id: each value rounded to the nearest multiple of a step (stored as
 /// an f64 right after the header), zigzag-coded, nonzero byte planes
 /// zstd-compressed. Error per value at most step / 2.
@@ -29,7 +32,7 @@ pub enum Codec {
 impl Codec {
     fn id(&self) -> u32 {
         match self {
-            Codec::Lossless => CODEC_SHUFFLE_ZSTD,
+            Codec::Lossless => CODEC_LOSSLESS_PACKED,
             Codec::Quantized { .. } => CODEC_QUANTIZED,
         }
     }
@@ -111,6 +114,17 @@ pub fn encode_frame_into(
     super::frame::encode(values, width, codec, enc, &mut bytes);
     let crc = crc32fast::hash(&bytes);
     EncodedFrame { bytes, crc }
+}
+
+/// Decodes one frame's bytes (without its checksum check) into `out`.
+pub fn decode_frame(
+    bytes: &[u8],
+    width: usize,
+    codec: Codec,
+    scratch: &mut Vec<u8>,
+    out: &mut [f64],
+) -> Result<(), String> {
+    super::frame::decode(bytes, width, codec, scratch, out)
 }
 
 /// Appends frames in order, then writes the index and trailer and renames the
@@ -229,7 +243,12 @@ impl LevelFile {
         };
         let b = map.bytes();
         let codec = match h.flags {
-            CODEC_SHUFFLE_ZSTD => Codec::Lossless,
+            CODEC_LOSSLESS_PACKED => Codec::Lossless,
+            CODEC_SHUFFLE_ZSTD => {
+                return Err(corrupt(
+                    "byte 12: codec 1 (lossless, zstd planes) is the layout of an earlier meshbands; decompose the store again".into(),
+                ));
+            }
             CODEC_QUANTIZED => {
                 let step = b
                     .get(HEADER_LEN..HEADER_LEN + 8)

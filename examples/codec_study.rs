@@ -1,0 +1,72 @@
+//! The lossless codec against zstd of the high byte planes (the first
+//! lossless layout, codec 1), on real details: relaxes a store `levels`
+//! times in memory and puts every frame through both, and through the
+//! quantised codec at a step of 1e-9 mesh units. Sizes in bytes per value,
+//! times in ns per value on one thread.
+//!
+//! `cargo run --release --example codec_study -- STORE [LEVELS]`
+use meshbands::relax::pass::relax_rows;
+use meshbands::store::Store;
+use meshbands::store::level::{Codec, FrameEncoder, decode_frame, encode_frame_into};
+use std::time::Instant;
+
+fn main() {
+    let root = std::env::args().nth(1).expect("STORE");
+    let levels: usize = std::env::args().nth(2).map_or(8, |s| s.parse().unwrap());
+    let store = Store::open(std::path::Path::new(&root)).unwrap();
+    let csr = store.csr();
+    let w = store.width();
+    let mut a = store.values.values().to_vec();
+    let mut b = vec![0.0; a.len()];
+    let mut d = vec![0.0; a.len()];
+    let frame = 65536 * w;
+    let mut enc = FrameEncoder::new();
+    let mut out = vec![0.0; frame];
+    let (mut scratch, mut recycled) = (Vec::new(), Vec::new());
+    let mut cctx = zstd::bulk::Compressor::new(1).unwrap();
+    let (mut zstd_bytes, mut zstd_secs) = (0usize, 0.0);
+    for codec in [Codec::Lossless, Codec::Quantized { step: 1e-9 }] {
+        let (mut te, mut td, mut bytes) = (0.0, 0.0, 0usize);
+        a.copy_from_slice(store.values.values());
+        for _ in 0..levels {
+            relax_rows::<3>(&csr, &a, 1.0, 0, &mut b, &mut d);
+            std::mem::swap(&mut a, &mut b);
+            for f in d.chunks(frame) {
+                let t = Instant::now();
+                let e = encode_frame_into(f, w, codec, &mut enc, std::mem::take(&mut recycled));
+                te += t.elapsed().as_secs_f64();
+                bytes += e.bytes.len();
+                let t = Instant::now();
+                decode_frame(&e.bytes, w, codec, &mut scratch, &mut out[..f.len()]).unwrap();
+                td += t.elapsed().as_secs_f64();
+                recycled = e.bytes;
+                if codec == Codec::Lossless {
+                    let rows = f.len() / w;
+                    let mut planes = vec![0u8; 2 * f.len()];
+                    for (i, v) in f.iter().enumerate() {
+                        let (r, c) = (i / w, i % w);
+                        planes[2 * c * rows + r] = (v.to_bits() >> 48) as u8;
+                        planes[(2 * c + 1) * rows + r] = (v.to_bits() >> 56) as u8;
+                    }
+                    let t = Instant::now();
+                    zstd_bytes += 6 * f.len() + cctx.compress(&planes).unwrap().len();
+                    zstd_secs += t.elapsed().as_secs_f64();
+                }
+            }
+        }
+        let vals = (levels * a.len()) as f64;
+        println!(
+            "{codec:?}: {:.3} B/value, encode {:.2} ns/value, decode {:.2} ns/value",
+            bytes as f64 / vals,
+            te / vals * 1e9,
+            td / vals * 1e9
+        );
+        if codec == Codec::Lossless {
+            println!(
+                "zstd of the high byte planes (codec 1): {:.3} B/value, zstd alone {:.2} ns/value",
+                zstd_bytes as f64 / vals,
+                zstd_secs / vals * 1e9
+            );
+        }
+    }
+}
