@@ -1,50 +1,97 @@
 //! Vertex normals and vertex areas of a surface: the form surface's geometry
 //! that bands project onto and weight by.
 
+use rayon::prelude::*;
+
 use crate::store::{Header, MAGIC_VALUES, MappedSections, Store, StoreError, ValuesFile};
 
 /// Values per vertex in `levels/form.mb`: nx, ny, nz, area.
 pub const FORM_WIDTH: usize = 4;
 
+/// Faces per parallel task when computing triangle normals.
+const FACES_PER_TASK: usize = 1 << 14;
+/// Tasks per batch: a batch's triangles are summed into the vertices while
+/// the next batch computes, and bound the memory to a few MiB.
+const TASKS_PER_BATCH: usize = 16;
+
+/// One triangle's corners (store numbering), cross product and area.
+type Triangle = ([u32; 3], [f64; 3], f64);
+
 /// Fills `out` (n × 4, store order) with the unit area-weighted vertex
 /// normal and the vertex area (a third of the incident triangle areas) of
 /// the surface `positions` (n × 3, store order). Faces are in input
 /// numbering; a vertex in no non-degenerate triangle gets a zero normal.
+///
+/// Triangles are computed in parallel, and summed into their vertices in
+/// face order on one thread (overlapping the next batch's computation), so
+/// the result does not depend on the thread count.
 pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64]) {
     let i2s = store.input_to_store();
-    out.fill(0.0);
-    let p = |v: u32| -> [f64; 3] {
-        let s = i2s[v as usize] as usize;
-        [positions[3 * s], positions[3 * s + 1], positions[3 * s + 2]]
-    };
-    store.faces().for_each_triangle(|_, [a, b, c]| {
-        let (pa, pb, pc) = (p(a), p(b), p(c));
-        let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
-        let v = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
-        // |u × v| is twice the area: summing the cross products weights
-        // each face's normal by its area.
-        let cr = [
-            u[1] * v[2] - u[2] * v[1],
-            u[2] * v[0] - u[0] * v[2],
-            u[0] * v[1] - u[1] * v[0],
-        ];
-        let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
-        for vtx in [a, b, c] {
-            let s = i2s[vtx as usize] as usize;
-            for k in 0..3 {
-                out[4 * s + k] += cr[k];
+    let faces = store.faces();
+    out.par_chunks_mut(1 << 16).for_each(|c| c.fill(0.0));
+    let p =
+        |s: usize| -> [f64; 3] { [positions[3 * s], positions[3 * s + 1], positions[3 * s + 2]] };
+    let triangles = |f0: usize, f1: usize| -> Vec<Triangle> {
+        let mut tris = Vec::with_capacity(f1 - f0);
+        for fi in f0..f1 {
+            let c = faces.face(fi);
+            for k in 1..c.len().saturating_sub(1) {
+                let v = [c[0], c[k], c[k + 1]].map(|x| i2s[x as usize]);
+                let [pa, pb, pc] = v.map(|x| p(x as usize));
+                let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
+                let w = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
+                // |u × w| is twice the area: summing the cross products
+                // weights each face's normal by its area.
+                let cr = [
+                    u[1] * w[2] - u[2] * w[1],
+                    u[2] * w[0] - u[0] * w[2],
+                    u[0] * w[1] - u[1] * w[0],
+                ];
+                let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
+                tris.push((v, cr, area));
             }
-            out[4 * s + 3] += area / 3.0;
+        }
+        tris
+    };
+    let batch = |b: usize| -> Vec<Vec<Triangle>> {
+        let f0 = b * FACES_PER_TASK * TASKS_PER_BATCH;
+        let f1 = (f0 + FACES_PER_TASK * TASKS_PER_BATCH).min(faces.len());
+        (f0..f1)
+            .into_par_iter()
+            .step_by(FACES_PER_TASK)
+            .map(|t0| triangles(t0, (t0 + FACES_PER_TASK).min(f1)))
+            .collect()
+    };
+    let add = |out: &mut [f64], done: Vec<Vec<Triangle>>| {
+        for (v, cr, area) in done.into_iter().flatten() {
+            for s in v {
+                let o = &mut out[4 * s as usize..4 * s as usize + 4];
+                for k in 0..3 {
+                    o[k] += cr[k];
+                }
+                o[3] += area / 3.0;
+            }
+        }
+    };
+    let batches = faces.len().div_ceil(FACES_PER_TASK * TASKS_PER_BATCH);
+    let mut ready = if batches > 0 { batch(0) } else { Vec::new() };
+    for b in 1..=batches {
+        let ((), next) = rayon::join(
+            || add(out, std::mem::take(&mut ready)),
+            || if b < batches { batch(b) } else { Vec::new() },
+        );
+        ready = next;
+    }
+    out.par_chunks_mut(4 << 12).for_each(|rows| {
+        for row in rows.chunks_exact_mut(4) {
+            let len = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
+            if len > 0.0 {
+                row[0] /= len;
+                row[1] /= len;
+                row[2] /= len;
+            }
         }
     });
-    for row in out.chunks_exact_mut(4) {
-        let len = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
-        if len > 0.0 {
-            row[0] /= len;
-            row[1] /= len;
-            row[2] /= len;
-        }
-    }
 }
 
 /// The surface the bands' heights refer to: M_L for position stores, the
