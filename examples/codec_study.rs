@@ -54,6 +54,23 @@ fn main() {
                 }
             }
         }
+        // The same frame again and again: the codec's own cost, in cache,
+        // as decompose sees it (its detail frames are per-thread buffers).
+        let f = &d[..frame.min(d.len())];
+        let t = Instant::now();
+        for _ in 0..100 {
+            let e = encode_frame_into(f, w, codec, &mut enc, std::mem::take(&mut recycled));
+            recycled = e.bytes;
+        }
+        let hot = t.elapsed().as_secs_f64() / (100 * f.len()) as f64 * 1e9;
+        let t = Instant::now();
+        for _ in 0..100 {
+            decode_frame(&recycled, w, codec, &mut scratch, &mut out[..f.len()]).unwrap();
+        }
+        let hot_dec = t.elapsed().as_secs_f64() / (100 * f.len()) as f64 * 1e9;
+        println!(
+            "{codec:?}, one frame in cache: encode {hot:.2} ns/value, decode {hot_dec:.2} ns/value"
+        );
         let vals = (levels * a.len()) as f64;
         println!(
             "{codec:?}: {:.3} B/value, encode {:.2} ns/value, decode {:.2} ns/value",

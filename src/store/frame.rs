@@ -151,29 +151,30 @@ fn pack_block(high: &[u16], out: &mut Vec<u8>) {
     let top = (hi - lo) as u32 + z;
     let k = 32 - top.leading_zeros();
     let width = k + 1;
-    // The block is assembled on the stack and appended once.
-    let mut buf = [0u8; BLOCK_HEADER + (BLOCK * 17).div_ceil(8) + 4];
-    buf[0] = k as u8 | (zero as u8) << 7;
-    buf[1..3].copy_from_slice(&lo.to_le_bytes());
-    let mut at = BLOCK_HEADER;
-    let (mut acc, mut bits) = (0u64, 0u32);
-    for &h in high {
+    // Eight fields of `width` ≤ 16 bits are exactly `width` bytes, so each
+    // group of eight is assembled in a u128 from independent shifts and
+    // stored at a fixed stride: no carried bit position. Past `len` the
+    // fields are zero, which is the block's zero padding.
+    let mut fields = [0u32; BLOCK];
+    for (f, &h) in fields.iter_mut().zip(high) {
         let m = (h & MAGNITUDE) as u32;
         // Without the zero flag no m is 0, so the select only acts with it.
         let code = if m == 0 { 0 } else { m - lo as u32 + z };
-        acc |= ((code << 1 | (h >> 15) as u32) as u64) << bits;
-        bits += width;
-        // Branch-free flush of a full 32-bit word (widths vary by block, so
-        // a branch here would mispredict).
-        buf[at..at + 4].copy_from_slice(&(acc as u32).to_le_bytes());
-        let full = bits >> 5;
-        at += 4 * full as usize;
-        acc >>= 32 * full;
-        bits -= 32 * full;
+        *f = code << 1 | (h >> 15) as u32;
     }
-    buf[at..at + 4].copy_from_slice(&(acc as u32).to_le_bytes());
-    at += bits.div_ceil(8) as usize;
-    out.extend_from_slice(&buf[..at]);
+    let mut buf = [0u8; BLOCK_HEADER + 2 * BLOCK + 16];
+    buf[0] = k as u8 | (zero as u8) << 7;
+    buf[1..3].copy_from_slice(&lo.to_le_bytes());
+    for (g, group) in fields.chunks_exact(8).enumerate() {
+        let mut acc = 0u128;
+        for (j, &f) in group.iter().enumerate() {
+            acc |= (f as u128) << (j as u32 * width);
+        }
+        let at = BLOCK_HEADER + g * width as usize;
+        buf[at..at + 16].copy_from_slice(&acc.to_le_bytes());
+    }
+    let size = BLOCK_HEADER + (high.len() * width as usize).div_ceil(8);
+    out.extend_from_slice(&buf[..size]);
 }
 
 /// Reads one block written by [`pack_block`] from the start of `src` into
@@ -185,25 +186,30 @@ fn unpack_block(src: &[u8], words: &mut [u64], stride: usize, len: usize) -> Res
         .ok_or("high bits end inside a block header")?;
     let (k, zero) = ((head[0] & 0x7f) as u32, head[0] & 0x80 != 0);
     let lo = u16::from_le_bytes([head[1], head[2]]) as u64;
-    if k > 16 {
-        return Err(format!("block of {k}-bit codes (at most 16)"));
+    if k > 15 {
+        return Err(format!("block of {k}-bit codes (at most 15)"));
     }
     let width = k + 1;
     let size = BLOCK_HEADER + (len * width as usize).div_ceil(8);
     let body = src
         .get(BLOCK_HEADER..size)
         .ok_or("high bits end inside a block")?;
-    // A padded copy lets every field be one unaligned 8-byte load.
-    let mut padded = [0u8; (BLOCK * 17).div_ceil(8) + 8];
+    // A padded copy lets every group of eight fields be one 16-byte load
+    // at a fixed stride (see `pack_block`).
+    let mut padded = [0u8; 2 * BLOCK + 16];
     padded[..body.len()].copy_from_slice(body);
-    let mask = (1u64 << width) - 1;
+    let mask = (1u128 << width) - 1;
     let z = zero as u64;
+    let mut fields = [0u64; BLOCK];
+    for (g, group) in fields.chunks_exact_mut(8).enumerate() {
+        let at = g * width as usize;
+        let acc = u128::from_le_bytes(padded[at..at + 16].try_into().expect("16"));
+        for (j, f) in group.iter_mut().enumerate() {
+            *f = ((acc >> (j as u32 * width)) & mask) as u64;
+        }
+    }
     let mut worst = 0u64;
-    for (i, w) in words.iter_mut().step_by(stride).take(len).enumerate() {
-        let pos = i * width as usize;
-        let at = pos >> 3;
-        let word = u64::from_le_bytes(padded[at..at + 8].try_into().expect("8"));
-        let field = (word >> (pos & 7)) & mask;
+    for (w, &field) in words.iter_mut().step_by(stride).zip(&fields[..len]) {
         let code = field >> 1;
         // The zero flag makes code 0 a zero magnitude, else base + code.
         let m = if code == 0 && zero { 0 } else { lo + code - z };
