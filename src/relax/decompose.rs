@@ -484,9 +484,22 @@ fn run(
             }
         }
         drop(tx);
+        // The form's normals and areas, once per decomposition rather than
+        // per `bands` run, computed while the writer finishes the last
+        // level; written before approx.mb so that a finished store always
+        // has them (a kill in between is repaired by the next decompose).
+        let form = cur.map(|last| {
+            bufs[last].start_writeback();
+            crate::geometry::write_form_geometry(
+                store,
+                bufs[last].f64s(HEADER_LEN, data_len),
+                cfg.levels,
+            )
+        });
         // A failed send above means the writer stopped on an error: this
         // join returns it.
         writer.join().expect("level writer thread panicked")?;
+        form.transpose()?;
         for (l, bytes) in done_rx.try_iter() {
             report_done(l, bytes, &secs);
         }
@@ -507,10 +520,6 @@ fn run(
     // The last approximation becomes approx.mb: header first, then sync, then
     // rename, so approx.mb is always a complete, durable level.
     let last = cur.expect("at least one level ran or was replayed");
-    // The form's normals and areas, once per decomposition rather than per
-    // `bands` run; written before approx.mb so that a finished store always
-    // has them (a kill in between is repaired by the next decompose).
-    crate::geometry::write_form_geometry(store, bufs[last].f64s(HEADER_LEN, data_len), cfg.levels)?;
     // The buffer keeps its work header (level, checksum), which also reads as
     // a values file of that level: sync it, then rename it to approx.mb.
     bufs[last].sync()?;

@@ -136,40 +136,46 @@ fn read_low_bytes(low: &[u8], words: &mut [u64]) {
 /// 0 for m = 0 and `m − base + 1` otherwise, so a block of near-equal
 /// details with one exact zero (a fixed row) stays narrow.
 fn pack_block(high: &[u16], out: &mut Vec<u8>) {
-    let (mut lo, mut hi, mut zero) = (MAGNITUDE, 0u16, false);
+    // Magnitudes fit i16, so the range is SSE2's signed 16-bit min/max.
+    let (mut lo, mut hi) = (MAGNITUDE as i16, 0i16);
     for &h in high {
-        let m = h & MAGNITUDE;
-        zero |= m == 0;
+        let m = (h & MAGNITUDE) as i16;
         // A zero magnitude takes no part in the range (it has its own code).
-        lo = lo.min(if m == 0 { MAGNITUDE } else { m });
+        lo = lo.min(if m == 0 { MAGNITUDE as i16 } else { m });
         hi = hi.max(m);
     }
-    if hi == 0 {
-        lo = 0;
-    }
-    let z = zero as u32;
-    let top = (hi - lo) as u32 + z;
+    let zero = high.iter().any(|&h| h & MAGNITUDE == 0);
+    let lo = if hi == 0 { 0 } else { lo as u16 };
+    let z = zero as u16;
+    let top = (hi as u16 - lo) as u32 + z as u32;
     let k = 32 - top.leading_zeros();
     let width = k + 1;
-    // Eight fields of `width` ≤ 16 bits are exactly `width` bytes, so each
-    // group of eight is assembled in a u128 from independent shifts and
-    // stored at a fixed stride: no carried bit position. Past `len` the
-    // fields are zero, which is the block's zero padding.
-    let mut fields = [0u32; BLOCK];
+    // Fields are u16 (code ≤ 0x7fff, shifted left past the sign bit).
+    // Past `len` they are zero, which is the block's zero padding.
+    let mut fields = [0u16; BLOCK];
     for (f, &h) in fields.iter_mut().zip(high) {
-        let m = (h & MAGNITUDE) as u32;
+        let m = h & MAGNITUDE;
         // Without the zero flag no m is 0, so the select only acts with it.
-        let code = if m == 0 { 0 } else { m - lo as u32 + z };
-        *f = code << 1 | (h >> 15) as u32;
+        let code = if m == 0 { 0 } else { m - lo + z };
+        *f = code << 1 | h >> 15;
+    }
+    // Eight fields of `width` ≤ 16 bits are exactly `width` bytes. They are
+    // combined pairwise (u32, then u64, then u128) with shifts that are the
+    // same for every group, which the compiler vectorises, and each group is
+    // stored at a fixed stride: no carried bit position.
+    let mut pairs = [0u32; BLOCK / 2];
+    for (p, f) in pairs.iter_mut().zip(fields.chunks_exact(2)) {
+        *p = f[0] as u32 | (f[1] as u32) << width;
+    }
+    let mut quads = [0u64; BLOCK / 4];
+    for (q, p) in quads.iter_mut().zip(pairs.chunks_exact(2)) {
+        *q = p[0] as u64 | (p[1] as u64) << (2 * width);
     }
     let mut buf = [0u8; BLOCK_HEADER + 2 * BLOCK + 16];
     buf[0] = k as u8 | (zero as u8) << 7;
     buf[1..3].copy_from_slice(&lo.to_le_bytes());
-    for (g, group) in fields.chunks_exact(8).enumerate() {
-        let mut acc = 0u128;
-        for (j, &f) in group.iter().enumerate() {
-            acc |= (f as u128) << (j as u32 * width);
-        }
+    for (g, q) in quads.chunks_exact(2).enumerate() {
+        let acc = q[0] as u128 | (q[1] as u128) << (4 * width);
         let at = BLOCK_HEADER + g * width as usize;
         buf[at..at + 16].copy_from_slice(&acc.to_le_bytes());
     }
@@ -198,16 +204,29 @@ fn unpack_block(src: &[u8], words: &mut [u64], stride: usize, len: usize) -> Res
     // at a fixed stride (see `pack_block`).
     let mut padded = [0u8; 2 * BLOCK + 16];
     padded[..body.len()].copy_from_slice(body);
-    let mask = (1u128 << width) - 1;
-    let z = zero as u64;
-    let mut fields = [0u64; BLOCK];
-    for (g, group) in fields.chunks_exact_mut(8).enumerate() {
+    // The inverse of `pack_block`'s pairwise combination: u128 → u64 → u32
+    // → u16, each step with the same shifts for every group.
+    let mut quads = [0u64; BLOCK / 4];
+    for (g, q) in quads.chunks_exact_mut(2).enumerate() {
         let at = g * width as usize;
         let acc = u128::from_le_bytes(padded[at..at + 16].try_into().expect("16"));
-        for (j, f) in group.iter_mut().enumerate() {
-            *f = ((acc >> (j as u32 * width)) & mask) as u64;
-        }
+        // 4·width may be 64: the mask is built without a 64-bit shift.
+        let four = ((1u64 << (4 * width - 1)) << 1).wrapping_sub(1);
+        q[0] = acc as u64 & four;
+        // The load reaches into the next group: masked off.
+        q[1] = (acc >> (4 * width)) as u64 & four;
     }
+    let mut pairs = [0u32; BLOCK / 2];
+    for (p, &q) in pairs.chunks_exact_mut(2).zip(&quads) {
+        p[0] = (q & ((1u64 << (2 * width)) - 1)) as u32;
+        p[1] = (q >> (2 * width)) as u32;
+    }
+    let mut fields = [0u64; BLOCK];
+    for (f, &p) in fields.chunks_exact_mut(2).zip(&pairs) {
+        f[0] = (p & ((1u32 << width) - 1)) as u64;
+        f[1] = (p >> width) as u64;
+    }
+    let z = zero as u64;
     let mut worst = 0u64;
     for (w, &field) in words.iter_mut().step_by(stride).zip(&fields[..len]) {
         let code = field >> 1;

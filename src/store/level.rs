@@ -1,5 +1,5 @@
-//! Detail level files: one per level, zstd-compressed frames of byte-shuffled
-//! rows (f64 bits, or quantised integers), a CRC-32 per frame and an index of
+//! Detail level files: one per level, frames of rows (f64 bits, lossless;
+//! or quantised integers, zstd-compressed), a CRC-32 per frame and an index of
 //! frames at the end.
 
 use std::path::{Path, PathBuf};

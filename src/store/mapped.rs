@@ -159,6 +159,22 @@ impl MappedMut {
     }
 
     /// Writes dirty pages and the file's data to disk.
+    /// Starts writing the file's dirty pages back without waiting, so that
+    /// a later [`MappedMut::sync`] finds less to do (Linux; elsewhere a
+    /// no-op). Purely a hint: errors surface in `sync`.
+    pub fn start_writeback(&self) {
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            // SAFETY: sync_file_range only reads the descriptor, which
+            // `self.file` keeps open for the duration of the call.
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::sync_file_range(self.file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE);
+            }
+        }
+    }
+
     pub fn sync(&self) -> Result<(), StoreError> {
         self.map
             .flush()
