@@ -14,7 +14,7 @@ fn main() {
     let root = std::env::args().nth(1).expect("STORE");
     let levels: usize = std::env::args().nth(2).map_or(8, |s| s.parse().unwrap());
     let store = Store::open(std::path::Path::new(&root)).unwrap();
-    let csr = store.csr();
+    let csr = store.csr().unwrap();
     let w = store.width();
     let mut a = store.values.values().to_vec();
     let mut b = vec![0.0; a.len()];

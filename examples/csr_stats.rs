@@ -3,27 +3,27 @@ use meshbands::store::Store;
 fn main() {
     let root = std::env::args().nth(1).expect("STORE");
     let store = Store::open(std::path::Path::new(&root)).unwrap();
-    let csr = store.csr();
-    let n = csr.row_ptr.len() - 1;
-    let nnz = csr.cols.len();
+    let csr = store.csr().unwrap();
+    let n = csr.row_ptr().len() - 1;
+    let nnz = csr.cols().len();
     let f32ok = csr
-        .weights
+        .weights()
         .iter()
         .filter(|&&w| (w as f32) as f64 == w)
         .count();
     let mut d16 = 0usize;
     let mut hist = std::collections::BTreeMap::new();
     for r in 0..n {
-        let (a, b) = (csr.row_ptr[r] as usize, csr.row_ptr[r + 1] as usize);
+        let (a, b) = (csr.row_ptr()[r] as usize, csr.row_ptr()[r + 1] as usize);
         *hist.entry(b - a).or_insert(0usize) += 1;
-        for &j in &csr.cols[a..b] {
+        for &j in &csr.cols()[a..b] {
             let d = j as i64 - r as i64;
             if d >= i16::MIN as i64 && d <= i16::MAX as i64 {
                 d16 += 1;
             }
         }
     }
-    let mut ws: Vec<u64> = csr.weights.iter().map(|w| w.to_bits()).collect();
+    let mut ws: Vec<u64> = csr.weights().iter().map(|w| w.to_bits()).collect();
     ws.sort_unstable();
     ws.dedup();
     println!(

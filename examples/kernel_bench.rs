@@ -9,7 +9,7 @@ fn main() {
     let root = std::env::args().nth(1).expect("STORE");
     let mode = std::env::args().nth(2).unwrap_or_default();
     let store = Store::open(std::path::Path::new(&root)).unwrap();
-    let csr = store.csr();
+    let csr = store.csr().unwrap();
     let f0 = store.values.values().to_vec();
     let n = f0.len() / 3;
     let mut a = f0.clone();
@@ -58,10 +58,13 @@ fn main() {
                     |d, (c, o)| {
                         let r0 = c * chunk;
                         let rows = o.len() / 3;
-                        let (x, y) = (csr.row_ptr[r0] as usize, csr.row_ptr[r0 + rows] as usize);
+                        let (x, y) = (
+                            csr.row_ptr()[r0] as usize,
+                            csr.row_ptr()[r0 + rows] as usize,
+                        );
                         let mut s = 0.0;
                         let mut t = 0u64;
-                        for (&j, &w) in csr.cols[x..y].iter().zip(&csr.weights[x..y]) {
+                        for (&j, &w) in csr.cols()[x..y].iter().zip(&csr.weights()[x..y]) {
                             s += w;
                             t += j as u64;
                         }
@@ -70,7 +73,7 @@ fn main() {
                             v[1] = t as f64;
                             v[2] = a[3 * (r0 + r) + 2];
                         }
-                        d[0] = s + csr.row_ptr[r0 + rows / 2] as f64;
+                        d[0] = s + csr.row_ptr()[r0 + rows / 2] as f64;
                     },
                 );
             }
@@ -87,6 +90,10 @@ fn main() {
         std::mem::swap(&mut a, &mut b);
     }
     let s = t.elapsed().as_secs_f64();
+    if std::env::var("KB_HASH").is_ok() {
+        // The bits of the last level, to compare kernels.
+        println!("crc {:08x}", crc32fast::hash(bytemuck::cast_slice(&a)));
+    }
     println!(
         "{mode}: {passes} passes {s:.3} s, {:.1} M v-l/s, threads {}",
         passes as f64 * n as f64 / s / 1e6,

@@ -8,12 +8,12 @@ fn main() {
     let root = std::env::args().nth(1).expect("STORE");
     let bsz: usize = std::env::args().nth(2).map_or(8192, |s| s.parse().unwrap());
     let store = Store::open(std::path::Path::new(&root)).unwrap();
-    let csr = store.csr();
-    let n = csr.row_ptr.len() - 1;
+    let csr = store.csr().unwrap();
+    let n = csr.row_ptr().len() - 1;
     let row_max: Vec<usize> = (0..n)
         .map(|r| {
-            let (a, b) = (csr.row_ptr[r] as usize, csr.row_ptr[r + 1] as usize);
-            csr.cols[a..b]
+            let (a, b) = (csr.row_ptr()[r] as usize, csr.row_ptr()[r + 1] as usize);
+            csr.cols()[a..b]
                 .iter()
                 .map(|&j| j as usize)
                 .max()

@@ -502,11 +502,8 @@ struct Region {
 
 impl TestPlane {
     fn csr(&self) -> CsrParts<'_> {
-        CsrParts {
-            row_ptr: &self.op.row_ptr,
-            cols: &self.op.cols,
-            weights: &self.op.weights,
-        }
+        CsrParts::new(&self.op.row_ptr, &self.op.cols, &self.op.weights)
+            .expect("the operator import builds is a valid CSR")
     }
 
     fn scale(&self) -> RowScale<'_> {

@@ -531,12 +531,12 @@ fn fixed_rows_keep_their_value_exactly_under_the_heat_kernel() {
     let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Fixed);
     decompose_gaussian(&s, &schedule(&s, &[3.0, 9.0]), 2, 8192, None);
     let store = Store::open(&s).unwrap();
-    let csr = store.csr();
+    let csr = store.csr().unwrap();
     let approx = meshbands::store::ValuesFile::open(&store.paths.approx()).unwrap();
     let (input, last) = (store.values.values(), approx.values());
     let mut fixed = 0;
     for i in 0..store.vertex_count() {
-        if csr.row_ptr[i] == csr.row_ptr[i + 1] {
+        if csr.row_ptr()[i] == csr.row_ptr()[i + 1] {
             fixed += 1;
             assert_eq!(input[3 * i..3 * i + 3], last[3 * i..3 * i + 3], "row {i}");
         }

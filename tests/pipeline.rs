@@ -259,6 +259,30 @@ fn a_damaged_level_file_is_named_with_its_frame_and_other_bands_still_work() {
 }
 
 #[test]
+fn a_csr_with_a_column_out_of_range_is_named_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let (rows, nnz) = {
+        let store = Store::open(&s).unwrap();
+        let csr = store.csr().unwrap();
+        (csr.rows(), csr.cols().len())
+    };
+    let (off, _) = meshbands::store::section_offsets(&[8 * (rows + 1), 4 * nnz, 8 * nnz]);
+    let path = s.join("csr.mb");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = off[1] + 4 * (nnz / 2);
+    bytes[at..at + 4].copy_from_slice(&(rows as u32).to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--levels", "2"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("csr.mb") && err.contains(&format!("entry {}", nnz / 2)),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_second_decompose_on_a_locked_store_refuses() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = synth_mesh(Surface::Sphere, |_| {}).mesh;

@@ -117,11 +117,11 @@ fn dense_geometry(
 
 fn dense_from_store(store: &Store) -> Vec<Vec<f64>> {
     let n = store.vertex_count();
-    let csr = store.csr();
+    let csr = store.csr().unwrap();
     let mut w = vec![vec![0.0; n]; n];
     for i in 0..n {
-        for k in csr.row_ptr[i] as usize..csr.row_ptr[i + 1] as usize {
-            w[i][csr.cols[k] as usize] += csr.weights[k];
+        for k in csr.row_ptr()[i] as usize..csr.row_ptr()[i + 1] as usize {
+            w[i][csr.cols()[k] as usize] += csr.weights()[k];
         }
     }
     w

@@ -273,8 +273,8 @@ fn run(
         .map(|w| MappedMut::create(&paths.work(w), file_len))
         .collect::<Result<Vec<_>, _>>()?;
     store.advise_sequential();
-    let csr = store.csr();
-    let op = LevelOp::new(store, &decomp.scheme, bound);
+    let csr = store.csr()?;
+    let op = LevelOp::new(store, &decomp.scheme, bound)?;
     if let LevelOp::Gaussian { scale, .. } = &op {
         let capped = scale.capped_rows();
         if capped > 0 {
@@ -809,11 +809,15 @@ enum LevelOp<'a> {
 
 impl<'a> LevelOp<'a> {
     /// `bound`: the gaussian's spectral bound if already computed.
-    fn new(store: &'a Store, scheme: &Scheme, bound: Option<f64>) -> LevelOp<'a> {
-        match scheme {
+    fn new(
+        store: &'a Store,
+        scheme: &Scheme,
+        bound: Option<f64>,
+    ) -> Result<LevelOp<'a>, StoreError> {
+        Ok(match scheme {
             Scheme::Relax { step } => LevelOp::Relax { step: *step },
             Scheme::Gaussian { cutoffs, .. } => {
-                let scale = gauss::RowScale::of_store(store);
+                let scale = gauss::RowScale::of_store(store)?;
                 let bound = bound.unwrap_or_else(|| scale.spectral_bound());
                 LevelOp::Gaussian {
                     scale,
@@ -821,7 +825,7 @@ impl<'a> LevelOp<'a> {
                     cutoffs: cutoffs.clone(),
                 }
             }
-        }
+        })
     }
 }
 
@@ -897,7 +901,7 @@ fn check_scheme(
                     "a cut-off of {c:e} mesh units is more than {MAX_CUTOFF_PER_SIZE} times the mesh's size ({size:e}, the bounding-box diagonal); is --units right?"
                 )));
             }
-            let bound = gauss::RowScale::of_store(store).spectral_bound();
+            let bound = gauss::RowScale::of_store(store)?.spectral_bound();
             let mut from = 0.0;
             for (k, &c) in cutoffs.iter().enumerate() {
                 let beta = (gauss::heat_time(c) - gauss::heat_time(from)) * bound / 2.0;

@@ -139,13 +139,15 @@ impl<'a> RowScale<'a> {
 
     /// The scale of a store's own operator (`csr.mb`, `geom.mb`, the
     /// manifest's mean edge length).
-    pub fn of_store(store: &'a crate::store::Store) -> RowScale<'a> {
-        RowScale::new(
-            store.csr(),
+    pub fn of_store(
+        store: &'a crate::store::Store,
+    ) -> Result<RowScale<'a>, crate::store::StoreError> {
+        Ok(RowScale::new(
+            store.csr()?,
             store.vertex_area(),
             store.cot_row_sum(),
             store.manifest.stats.mean_edge_length,
-        )
+        ))
     }
 
     #[inline]
@@ -173,11 +175,11 @@ impl<'a> RowScale<'a> {
             return d;
         }
         let (a, b) = (
-            self.csr.row_ptr[i] as usize,
-            self.csr.row_ptr[i + 1] as usize,
+            self.csr.row_ptr()[i] as usize,
+            self.csr.row_ptr()[i + 1] as usize,
         );
         let (mut sum, mut count) = (0.0, 0usize);
-        for &j in &self.csr.cols[a..b] {
+        for &j in &self.csr.cols()[a..b] {
             if let Some(d) = self.own(j as usize) {
                 sum += d;
                 count += 1;
@@ -195,7 +197,7 @@ impl<'a> RowScale<'a> {
             .into_par_iter()
             .with_min_len(4096)
             .map(|i| {
-                let has_row = self.csr.row_ptr[i + 1] > self.csr.row_ptr[i];
+                let has_row = self.csr.row_ptr()[i + 1] > self.csr.row_ptr()[i];
                 if has_row { 2.0 * self.at(i) } else { 0.0 }
             })
             .reduce(|| 0.0, f64::max)
@@ -242,10 +244,10 @@ pub fn chebyshev_rows<const W: usize>(
     let (sum, _) = sum.as_chunks_mut::<W>();
     for r in 0..rows {
         let i = r0 + r;
-        let (a, b) = (csr.row_ptr[i] as usize, csr.row_ptr[i + 1] as usize);
+        let (a, b) = (csr.row_ptr()[i] as usize, csr.row_ptr()[i + 1] as usize);
         let xi = xv[i];
         let mut acc = [0.0f64; W];
-        for (&j, &w) in csr.cols[a..b].iter().zip(&csr.weights[a..b]) {
+        for (&j, &w) in csr.cols()[a..b].iter().zip(&csr.weights()[a..b]) {
             let xj = xv[j as usize];
             for c in 0..W {
                 acc[c] += w * (xj[c] - xi[c]);
@@ -317,7 +319,7 @@ pub fn settle_rows(
     }
     let rows = prev.len() / width;
     for r in 0..rows {
-        if csr.row_ptr[r0 + r] == csr.row_ptr[r0 + r + 1] {
+        if csr.row_ptr()[r0 + r] == csr.row_ptr()[r0 + r + 1] {
             next[r * width..(r + 1) * width].copy_from_slice(&prev[r * width..(r + 1) * width]);
             detail[r * width..(r + 1) * width].fill(0.0);
         }

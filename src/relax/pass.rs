@@ -25,8 +25,31 @@ pub fn relax_rows<const W: usize>(
     detail: &mut [f64],
 ) {
     let rows = next.len() / W;
-    debug_assert_eq!(detail.len(), rows * W);
-    let row_ptr = &csr.row_ptr[r0..r0 + rows + 1];
+    assert_eq!(detail.len(), rows * W, "a detail per value");
+    assert_eq!(f.len(), csr.rows() * W, "the previous level has every row");
+    #[cfg(target_arch = "x86_64")]
+    if W == 3 && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            relax_rows_xyz_avx2(csr, f, step, r0, next, detail)
+        };
+        return;
+    }
+    relax_rows_portable::<W>(csr, f, step, r0, next, detail);
+}
+
+/// [`relax_rows`] in plain Rust, for any width and CPU.
+fn relax_rows_portable<const W: usize>(
+    csr: &CsrParts<'_>,
+    f: &[f64],
+    step: f64,
+    r0: usize,
+    next: &mut [f64],
+    detail: &mut [f64],
+) {
+    let rows = next.len() / W;
+    let row_ptr = &csr.row_ptr()[r0..r0 + rows + 1];
     // Rows as arrays: one bounds check per neighbour instead of W.
     let (fv, _) = f.as_chunks::<W>();
     let (next, _) = next.as_chunks_mut::<W>();
@@ -35,7 +58,7 @@ pub fn relax_rows<const W: usize>(
         let (a, b) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
         let fi = fv[r0 + r];
         let mut acc = [0.0f64; W];
-        for (&j, &w) in csr.cols[a..b].iter().zip(&csr.weights[a..b]) {
+        for (&j, &w) in csr.cols()[a..b].iter().zip(&csr.weights()[a..b]) {
             let fj = fv[j as usize];
             for c in 0..W {
                 acc[c] += w * (fj[c] - fi[c]);
@@ -49,11 +72,170 @@ pub fn relax_rows<const W: usize>(
     }
 }
 
+/// [`relax_rows`] for xyz rows with AVX2. A row's three values are one
+/// vector (lane 3 masked off). The first [`UNROLLED`] neighbours are a loop
+/// of fixed length, rows with fewer padded by the row itself with weight 0,
+/// so the loop's exit does not mispredict on rows of 4, 5 or 6 neighbours
+/// in no pattern. A padded term adds 0·(f_i − f_i) = +0 to a sum that is
+/// never −0 (it starts at +0, and round-to-nearest gives −0 only from
+/// −0 + −0), and every lane does the scalar loop's operations in its order,
+/// without fused multiply-adds: the result is bitwise the scalar loop's, on
+/// any CPU. The neighbour values [`PREFETCH`] entries ahead are prefetched.
+/// Measured against the scalar loop on the 4M grid, 2 threads
+/// (`examples/kernel_bench`): 96–118 against 92–94 M v-l/s.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+fn relax_rows_xyz_avx2(
+    csr: &CsrParts<'_>,
+    f: &[f64],
+    step: f64,
+    r0: usize,
+    next: &mut [f64],
+    detail: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    let rows = next.len() / 3;
+    let row_ptr = &csr.row_ptr()[r0..r0 + rows + 1];
+    let (cols, weights) = (csr.cols(), csr.weights());
+    let nnz = cols.len();
+    let (fp, cp, wp) = (f.as_ptr(), cols.as_ptr(), weights.as_ptr());
+    let mask = _mm256_setr_epi64x(-1, -1, -1, 0);
+    let vstep = _mm256_set1_pd(step);
+    let sign = _mm256_set1_pd(-0.0);
+    // SAFETY, for every access below: `CsrParts` guarantees that row_ptr
+    // never decreases and ends at nnz and that every column is below the
+    // row count, and relax_rows asserted f.len() == 3·rows: so entries
+    // a..b < nnz and rows j < f.len() / 3 are in bounds, as are
+    // i = r0 + r (row_ptr was sliced with bounds checks) and the output
+    // rows r < next.len() / 3 == detail.len() / 3. A maskload or
+    // maskstore of lane 3 is masked off: it neither reads nor writes that
+    // element, and masked lanes do not fault.
+    unsafe {
+        // A macro, not a closure, so that it is compiled with AVX2 inline.
+        macro_rules! load {
+            ($row:expr) => {
+                _mm256_maskload_pd(fp.add(3 * $row), mask)
+            };
+        }
+        for r in 0..rows {
+            let (a, b) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
+            let len = b - a;
+            let i = r0 + r;
+            if b + PREFETCH <= nnz {
+                for k in a + PREFETCH..b + PREFETCH {
+                    _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * *cp.add(k) as usize) as *const i8);
+                }
+            }
+            let fi = load!(i);
+            let mut acc = _mm256_setzero_pd();
+            let mut k = a;
+            if a + UNROLLED <= nnz {
+                for u in 0..UNROLLED {
+                    let live = u < len;
+                    let j = if live { *cp.add(a + u) as usize } else { i };
+                    let w = if live { *wp.add(a + u) } else { 0.0 };
+                    let d = _mm256_sub_pd(load!(j), fi);
+                    acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(w), d));
+                }
+                k = a + UNROLLED;
+            }
+            while k < b {
+                let d = _mm256_sub_pd(load!(*cp.add(k) as usize), fi);
+                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(*wp.add(k)), d));
+                k += 1;
+            }
+            let d = _mm256_mul_pd(vstep, acc);
+            _mm256_maskstore_pd(next.as_mut_ptr().add(3 * r), mask, _mm256_add_pd(fi, d));
+            _mm256_maskstore_pd(detail.as_mut_ptr().add(3 * r), mask, _mm256_xor_pd(d, sign));
+        }
+    }
+}
+
+/// Neighbours per row in the AVX2 kernel's fixed-length loop: the most
+/// common degree of a triangle mesh.
+#[cfg(target_arch = "x86_64")]
+const UNROLLED: usize = 6;
+
+/// How many CSR entries ahead the AVX2 kernel prefetches neighbour values.
+#[cfg(target_arch = "x86_64")]
+const PREFETCH: usize = 64;
+
 /// `next = prev − detail`, the inverse of one level given its stored detail.
 /// Bitwise equal to the `next` that [`relax_rows`] produced, because
 /// `f − (−d)` and `f + d` round identically.
 pub fn undo_rows(prev: &[f64], detail: &[f64], next: &mut [f64]) {
     for ((n, p), d) in next.iter_mut().zip(prev).zip(detail) {
         *n = p - d;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The dispatched kernel (AVX2 where the CPU has it) and the portable
+    /// one give the same bits, on rows of 0 to 11 neighbours (some at the
+    /// very end of the entries, where the fixed-length loop cannot read
+    /// ahead), at any start row.
+    #[test]
+    fn every_kernel_gives_the_portable_bits() {
+        let n = 500usize;
+        let mut seed = 12345u64;
+        let mut rand = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let (mut row_ptr, mut cols, mut weights) = (vec![0u64], Vec::new(), Vec::new());
+        for r in 0..n {
+            let len = if r >= n - 3 {
+                1 + r % 3
+            } else {
+                (rand() % 12) as usize
+            };
+            for _ in 0..len {
+                cols.push((rand() % n as u64) as u32);
+                weights.push((rand() % 1000) as f64 / 1000.0 / len as f64);
+            }
+            row_ptr.push(cols.len() as u64);
+        }
+        let csr = CsrParts::new(&row_ptr, &cols, &weights).unwrap();
+        let f: Vec<f64> = (0..3 * n)
+            .map(|i| ((i * 7919) % 1009) as f64 * 1e-3 - 0.4)
+            .collect();
+        for (r0, rows) in [(0, n), (17, 100), (n - 5, 5)] {
+            let mut want = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
+            let mut got = want.clone();
+            relax_rows_portable::<3>(&csr, &f, 0.7, r0, &mut want.0, &mut want.1);
+            relax_rows::<3>(&csr, &f, 0.7, r0, &mut got.0, &mut got.1);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got.0), bits(&want.0));
+            assert_eq!(bits(&got.1), bits(&want.1));
+        }
+    }
+
+    #[test]
+    fn an_invalid_csr_is_refused() {
+        let w = [0.5; 4];
+        assert!(CsrParts::new(&[0, 2, 4], &[1, 0, 0, 1], &w).is_ok());
+        assert!(
+            CsrParts::new(&[0, 2, 4], &[1, 0, 0, 2], &w).is_err(),
+            "column out of range"
+        );
+        assert!(
+            CsrParts::new(&[0, 3, 2, 4], &[1, 0, 0, 1], &w).is_err(),
+            "decreasing"
+        );
+        assert!(
+            CsrParts::new(&[0, 2, 3], &[1, 0, 0, 1], &w).is_err(),
+            "short"
+        );
+        assert!(
+            CsrParts::new(&[1, 2, 4], &[1, 0, 0, 1], &w).is_err(),
+            "offset start"
+        );
+        assert!(CsrParts::new(&[], &[], &[]).is_err());
     }
 }

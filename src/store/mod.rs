@@ -9,6 +9,7 @@ mod mapped;
 
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use header::{
@@ -432,23 +433,81 @@ fn write_sections(dest: &Path, header: Header, sections: &[&[u8]]) -> Result<(),
 
 /// The relaxation operator: row `i` has entries `cols[row_ptr[i]..row_ptr[i+1]]`
 /// with weights summing to 1 (or no entries: the value is kept).
+///
+/// Only [`CsrParts::new`] makes one, and it checks that `row_ptr` starts at
+/// 0, never decreases and ends at `cols.len() == weights.len()`, and that
+/// every column is below the row count: the relax kernel indexes by these
+/// without bounds checks.
+#[derive(Clone, Copy)]
 pub struct CsrParts<'a> {
-    pub row_ptr: &'a [u64],
-    pub cols: &'a [u32],
-    pub weights: &'a [f64],
+    row_ptr: &'a [u64],
+    cols: &'a [u32],
+    weights: &'a [f64],
+}
+
+impl<'a> CsrParts<'a> {
+    /// Checks the invariants (one parallel pass over rows and columns).
+    pub fn new(row_ptr: &'a [u64], cols: &'a [u32], weights: &'a [f64]) -> Result<Self, String> {
+        let rows = row_ptr.len().checked_sub(1).ok_or("no row offsets")?;
+        if row_ptr[0] != 0 {
+            return Err(format!("row 0 starts at entry {}, not 0", row_ptr[0]));
+        }
+        if row_ptr[rows] != cols.len() as u64 || cols.len() != weights.len() {
+            return Err(format!(
+                "rows end at entry {}, with {} columns and {} weights",
+                row_ptr[rows],
+                cols.len(),
+                weights.len()
+            ));
+        }
+        if let Some(r) = (0..rows)
+            .into_par_iter()
+            .find_first(|&r| row_ptr[r + 1] < row_ptr[r])
+        {
+            return Err(format!("row {r} ends before it starts"));
+        }
+        if let Some(k) = cols.par_iter().position_first(|&c| c as usize >= rows) {
+            return Err(format!("entry {k}: column {} of {rows} rows", cols[k]));
+        }
+        Ok(CsrParts {
+            row_ptr,
+            cols,
+            weights,
+        })
+    }
+
+    pub fn rows(&self) -> usize {
+        self.row_ptr.len() - 1
+    }
+
+    pub fn row_ptr(&self) -> &'a [u64] {
+        self.row_ptr
+    }
+
+    pub fn cols(&self) -> &'a [u32] {
+        self.cols
+    }
+
+    pub fn weights(&self) -> &'a [f64] {
+        self.weights
+    }
 }
 
 #[cfg(test)]
 pub fn write_csr(path: &Path, csr: &CsrParts<'_>) -> Result<(), StoreError> {
-    let rows = csr.row_ptr.len() - 1;
-    let h = Header::new(MAGIC_CSR, 0, [rows as u64, csr.cols.len() as u64, 0, 0, 0]);
+    let rows = csr.row_ptr().len() - 1;
+    let h = Header::new(
+        MAGIC_CSR,
+        0,
+        [rows as u64, csr.cols().len() as u64, 0, 0, 0],
+    );
     write_sections(
         path,
         h,
         &[
-            bytemuck::cast_slice(csr.row_ptr),
-            bytemuck::cast_slice(csr.cols),
-            bytemuck::cast_slice(csr.weights),
+            bytemuck::cast_slice(csr.row_ptr()),
+            bytemuck::cast_slice(csr.cols()),
+            bytemuck::cast_slice(csr.weights()),
         ],
     )
 }
@@ -580,6 +639,8 @@ pub struct Store {
     faces_triangles: bool,
     face_count: usize,
     corner_count: usize,
+    /// Whether `csr.mb`'s contents satisfy [`CsrParts`]' invariants.
+    csr_checked: std::sync::OnceLock<Result<(), String>>,
 }
 
 impl Store {
@@ -650,6 +711,7 @@ impl Store {
             csr,
             csr_rows: rows,
             csr_nnz: nnz,
+            csr_checked: std::sync::OnceLock::new(),
             offsets,
             geom,
             values,
@@ -673,20 +735,31 @@ impl Store {
         self.manifest.field.width()
     }
 
-    pub fn csr(&self) -> CsrParts<'_> {
-        CsrParts {
-            row_ptr: self
-                .csr
+    /// The operator, its invariants checked on the first call (a pass over
+    /// `csr.mb`'s offsets and columns; the header checks on open do not read
+    /// them).
+    pub fn csr(&self) -> Result<CsrParts<'_>, StoreError> {
+        let (row_ptr, cols, weights) = (
+            self.csr
                 .section(self.offsets[0], self.csr_rows + 1)
                 .expect("checked on open"),
-            cols: self
-                .csr
+            self.csr
                 .section(self.offsets[1], self.csr_nnz)
                 .expect("checked on open"),
-            weights: self
-                .csr
+            self.csr
                 .section(self.offsets[2], self.csr_nnz)
                 .expect("checked on open"),
+        );
+        let checked = self
+            .csr_checked
+            .get_or_init(|| CsrParts::new(row_ptr, cols, weights).map(|_| ()));
+        match checked {
+            Ok(()) => Ok(CsrParts {
+                row_ptr,
+                cols,
+                weights,
+            }),
+            Err(msg) => Err(StoreError::corrupt(&self.paths.csr(), msg.clone())),
         }
     }
 
