@@ -32,7 +32,9 @@ pub struct FrameEncoder {
     /// Compressed output before it is appended to the frame.
     low: Vec<u8>,
     words: Vec<u64>,
-    cctx: zstd::bulk::Compressor<'static>,
+    /// Made on first use: lossless frames need none, and rayon makes an
+    /// encoder per task split.
+    cctx: Option<zstd::bulk::Compressor<'static>>,
 }
 
 /// zstd level: the planes compressed are small integers and exponent bytes,
@@ -45,7 +47,7 @@ impl FrameEncoder {
             planes: Vec::new(),
             low: Vec::new(),
             words: Vec::new(),
-            cctx: zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context"),
+            cctx: None,
         }
     }
 }
@@ -302,7 +304,10 @@ pub fn encode(
             }
             out.clear();
             out.push(nbytes as u8);
-            compress_into(&mut enc.cctx, &enc.planes, &mut enc.low, out);
+            let cctx = enc
+                .cctx
+                .get_or_insert_with(|| zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context"));
+            compress_into(cctx, &enc.planes, &mut enc.low, out);
         }
     }
 }
