@@ -22,10 +22,15 @@ fn main() {
     let frame = 65536 * w;
     let mut enc = FrameEncoder::new();
     let mut out = vec![0.0; frame];
-    let (mut scratch, mut recycled) = (Vec::new(), Vec::new());
+    let (mut scratch, mut recycled) = (Vec::new(), meshbands::store::AlignedBytes::default());
     let mut cctx = zstd::bulk::Compressor::new(1).unwrap();
     let (mut zstd_bytes, mut zstd_secs) = (0usize, 0.0);
-    for codec in [Codec::Lossless, Codec::Quantized { step: 1e-9 }] {
+    let codecs: &[Codec] = if std::env::var("LOSSLESS_ONLY").is_ok() {
+        &[Codec::Lossless]
+    } else {
+        &[Codec::Lossless, Codec::Quantized { step: 1e-9 }]
+    };
+    for &codec in codecs {
         let (mut te, mut td, mut bytes) = (0.0, 0.0, 0usize);
         a.copy_from_slice(store.values.values());
         for _ in 0..levels {
@@ -37,7 +42,14 @@ fn main() {
                 te += t.elapsed().as_secs_f64();
                 bytes += e.bytes.len();
                 let t = Instant::now();
-                decode_frame(&e.bytes, w, codec, &mut scratch, &mut out[..f.len()]).unwrap();
+                decode_frame(
+                    e.bytes.as_slice(),
+                    w,
+                    codec,
+                    &mut scratch,
+                    &mut out[..f.len()],
+                )
+                .unwrap();
                 td += t.elapsed().as_secs_f64();
                 recycled = e.bytes;
                 if codec == Codec::Lossless {
@@ -65,7 +77,14 @@ fn main() {
         let hot = t.elapsed().as_secs_f64() / (100 * f.len()) as f64 * 1e9;
         let t = Instant::now();
         for _ in 0..100 {
-            decode_frame(&recycled, w, codec, &mut scratch, &mut out[..f.len()]).unwrap();
+            decode_frame(
+                recycled.as_slice(),
+                w,
+                codec,
+                &mut scratch,
+                &mut out[..f.len()],
+            )
+            .unwrap();
         }
         let hot_dec = t.elapsed().as_secs_f64() / (100 * f.len()) as f64 * 1e9;
         println!(

@@ -234,7 +234,8 @@ fn a_damaged_level_file_is_named_with_its_frame_and_other_bands_still_work() {
     decompose_store(&s, 8, 2, 8192);
     let lvl = s.join("levels").join("detail-0005.mbl");
     let mut bytes = std::fs::read(&lvl).unwrap();
-    bytes[200] ^= 0x10;
+    // Frame 0 is over 64 KiB, so it starts on the first page boundary.
+    bytes[4096 + 200] ^= 0x10;
     std::fs::write(&lvl, &bytes).unwrap();
     let out = dir.path().join("o");
     let (code, _, err) = run(&["--quiet", "bands", p(&s), "--band", "w=3-6", "-o", p(&out)]);

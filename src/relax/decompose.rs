@@ -22,8 +22,8 @@ use crate::store::level::{
     encode_frame_into,
 };
 use crate::store::{
-    Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store, StoreError,
-    ValuesFile, read_decomposition, sync_dir, write_decomposition,
+    AlignedBytes, Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store,
+    StoreError, ValuesFile, read_decomposition, sync_dir, write_decomposition,
 };
 
 /// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
@@ -372,7 +372,7 @@ fn run(
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
-    let (recycle_tx, recycle_rx) = bounded::<Vec<u8>>(64);
+    let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(64);
     let mut passes = 0u64;
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
@@ -683,7 +683,7 @@ enum ToWriter {
 fn write_levels(
     rx: crossbeam_channel::Receiver<ToWriter>,
     done: crossbeam_channel::Sender<(u32, u64)>,
-    recycle: crossbeam_channel::Sender<Vec<u8>>,
+    recycle: crossbeam_channel::Sender<AlignedBytes>,
 ) -> Result<(), StoreError> {
     let (sync_tx, sync_rx) = crossbeam_channel::unbounded::<SealedLevel>();
     let syncer = std::thread::spawn(move || -> Result<(), StoreError> {
@@ -701,8 +701,8 @@ fn write_levels(
                 ToWriter::Begin(w) => current = Some(w),
                 ToWriter::Frames(frames) => {
                     let w = current.as_mut().expect("Begin precedes Frames");
-                    for f in frames {
-                        w.push(&f)?;
+                    for mut f in frames {
+                        w.push(&mut f)?;
                         // Hand the buffer back for a later frame; if the pool
                         // is full it is simply freed.
                         let _ = recycle.try_send(f.bytes);
@@ -739,7 +739,7 @@ fn stream_level(
     shape: LevelShape,
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
-    recycled: &crossbeam_channel::Receiver<Vec<u8>>,
+    recycled: &crossbeam_channel::Receiver<AlignedBytes>,
     progress: &dyn Progress,
     rows: &RowsFn<'_>,
 ) -> Option<u32> {
@@ -937,7 +937,7 @@ fn gaussian_level(
     shape: LevelShape,
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
-    recycled: &crossbeam_channel::Receiver<Vec<u8>>,
+    recycled: &crossbeam_channel::Receiver<AlignedBytes>,
     progress: &dyn Progress,
 ) -> Option<u32> {
     use gauss::{Older, chebyshev_pass};

@@ -10,6 +10,83 @@
 
 use std::fs::File;
 use std::io::Write;
+
+/// A file page: the unit of O_DIRECT offsets, lengths and memory alignment.
+#[derive(Clone, Copy)]
+#[repr(C, align(4096))]
+struct Page([u8; DIRECT_ALIGN]);
+
+// SAFETY: `Page` is exactly one byte array (size 4096 = its alignment, so
+// no padding), and every bit pattern is a valid byte array.
+#[allow(unsafe_code)]
+unsafe impl bytemuck::Zeroable for Page {}
+#[allow(unsafe_code)]
+unsafe impl bytemuck::Pod for Page {}
+
+/// A growable byte buffer whose memory starts on a page and is a whole
+/// number of pages: a frame encoded into it can be handed to an O_DIRECT
+/// write as it is, without a copy into a staging buffer. `clear` keeps the
+/// pages, so a recycled buffer zeroes nothing.
+#[derive(Default)]
+pub struct AlignedBytes {
+    pages: Vec<Page>,
+    len: usize,
+}
+
+impl AlignedBytes {
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn as_slice(&self) -> &[u8] {
+        &bytemuck::cast_slice(&self.pages)[..self.len]
+    }
+
+    /// Makes room for `extra` more bytes.
+    pub fn reserve(&mut self, extra: usize) {
+        let pages = (self.len + extra).div_ceil(DIRECT_ALIGN);
+        if pages > self.pages.len() {
+            self.pages.resize(pages, Page([0; DIRECT_ALIGN]));
+        }
+    }
+
+    /// Appends `n` bytes and returns them to be written; until then they
+    /// hold whatever the buffer held there before.
+    pub fn append(&mut self, n: usize) -> &mut [u8] {
+        self.reserve(n);
+        let at = self.len;
+        self.len += n;
+        &mut bytemuck::cast_slice_mut::<Page, u8>(&mut self.pages)[at..at + n]
+    }
+
+    pub fn extend_from_slice(&mut self, data: &[u8]) {
+        self.reserve(data.len());
+        let at = self.len;
+        bytemuck::cast_slice_mut::<Page, u8>(&mut self.pages)[at..at + data.len()]
+            .copy_from_slice(data);
+        self.len += data.len();
+    }
+
+    pub fn push(&mut self, byte: u8) {
+        self.extend_from_slice(&[byte]);
+    }
+
+    /// The bytes followed by zeros up to the end of their last page.
+    fn padded(&mut self) -> &[u8] {
+        let end = self.len.div_ceil(DIRECT_ALIGN) * DIRECT_ALIGN;
+        let bytes = bytemuck::cast_slice_mut::<Page, u8>(&mut self.pages);
+        bytes[self.len..end].fill(0);
+        &bytes[..end]
+    }
+}
 use std::path::Path;
 
 /// Direct I/O needs buffers, offsets and lengths aligned to the device's
@@ -78,6 +155,38 @@ impl SequentialWriter {
     }
 
     /// Writes the whole aligned blocks pending; keeps the tail.
+    /// Pads the file with zeros to the next page and writes everything
+    /// staged; returns the offset the next write starts at (a multiple of
+    /// the page size).
+    pub fn align(&mut self) -> std::io::Result<u64> {
+        if !self.direct {
+            let end = self.flushed + self.buf.len() as u64;
+            let pad = end.next_multiple_of(DIRECT_ALIGN as u64) - end;
+            self.buf.resize(self.buf.len() + pad as usize, 0);
+            self.file.write_all(&self.buf)?;
+            self.flushed += self.buf.len() as u64;
+            self.buf.clear();
+            return Ok(self.flushed);
+        }
+        let padded = self.pending.div_ceil(DIRECT_ALIGN) * DIRECT_ALIGN;
+        self.buf[self.base + self.pending..self.base + padded].fill(0);
+        self.pending = padded;
+        self.flush_aligned()?;
+        Ok(self.flushed)
+    }
+
+    /// Writes `bytes` at the current offset, which must be page-aligned
+    /// (after [`SequentialWriter::align`] or a previous call), followed by
+    /// zeros to the end of its last page; returns the next offset. The
+    /// pages go to the device straight from `bytes`, without a copy.
+    pub fn write_pages(&mut self, bytes: &mut AlignedBytes) -> std::io::Result<u64> {
+        debug_assert!(self.pending == 0 && self.buf.is_empty(), "aligned first");
+        let pages = bytes.padded();
+        self.file.write_all(pages)?;
+        self.flushed += pages.len() as u64;
+        Ok(self.flushed)
+    }
+
     fn flush_aligned(&mut self) -> std::io::Result<()> {
         let whole = self.pending / DIRECT_ALIGN * DIRECT_ALIGN;
         if whole == 0 {
@@ -156,5 +265,34 @@ mod tests {
             assert_eq!(w.finish().unwrap(), total as u64);
             assert_eq!(std::fs::read(&path).unwrap(), data, "{total} bytes");
         }
+    }
+
+    #[test]
+    fn page_aligned_frames_land_on_pages_between_ordinary_writes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f");
+        File::create(&path).unwrap();
+        let mut w = SequentialWriter::open(&path).unwrap();
+        let mut want = vec![1u8; 72];
+        w.write_all(&want).unwrap();
+        for (k, len) in [5000usize, 4096, 1, 70000].into_iter().enumerate() {
+            let frame: Vec<u8> = (0..len).map(|i| (i + k) as u8 | 1).collect();
+            let mut buf = AlignedBytes::default();
+            buf.extend_from_slice(&[9; 9000]);
+            buf.clear();
+            buf.extend_from_slice(&frame);
+            let at = w.align().unwrap();
+            want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
+            assert_eq!(at, want.len() as u64);
+            let next = w.write_pages(&mut buf).unwrap();
+            want.extend_from_slice(&frame);
+            want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
+            assert_eq!(next, want.len() as u64);
+            // An ordinary write after a frame, as small frames are.
+            w.write_all(&[3, 4, 5]).unwrap();
+            want.extend_from_slice(&[3, 4, 5]);
+        }
+        assert_eq!(w.finish().unwrap(), want.len() as u64);
+        assert_eq!(std::fs::read(&path).unwrap(), want);
     }
 }

@@ -14,6 +14,7 @@
 //! Quantised (codec 2): zigzag-coded integers; only the byte planes that are
 //! not all zero in the frame are stored, zstd-compressed.
 
+use super::direct::AlignedBytes;
 use super::level::Codec;
 
 /// Raw low bytes per value in the lossless layout.
@@ -72,7 +73,7 @@ fn compress_into(
     cctx: &mut zstd::bulk::Compressor<'static>,
     src: &[u8],
     tmp: &mut Vec<u8>,
-    out: &mut Vec<u8>,
+    out: &mut AlignedBytes,
 ) {
     tmp.clear();
     tmp.reserve(zstd::zstd_safe::compress_bound(src.len()));
@@ -89,21 +90,21 @@ fn round_small(x: f64) -> f64 {
 }
 
 /// Appends the low six bytes of each value, four values (24 bytes) at a
-/// time (appending, not resizing, so no byte is written twice).
-fn write_low_bytes(values: &[f64], out: &mut Vec<u8>) {
+/// time.
+fn write_low_bytes(values: &[f64], out: &mut AlignedBytes) {
     const M: u64 = (1 << 48) - 1;
-    out.reserve(LOW * values.len());
+    let dst = out.append(LOW * values.len());
     let mut quads = values.chunks_exact(4);
-    for v in &mut quads {
+    let mut dst = dst.chunks_exact_mut(4 * LOW);
+    for (v, d) in (&mut quads).zip(&mut dst) {
         let [a, b, c, e] = [0, 1, 2, 3].map(|k| v[k].to_bits() & M);
-        let mut d = [0u8; 4 * LOW];
         d[0..8].copy_from_slice(&(a | b << 48).to_le_bytes());
         d[8..16].copy_from_slice(&(b >> 16 | c << 32).to_le_bytes());
         d[16..24].copy_from_slice(&(c >> 32 | e << 16).to_le_bytes());
-        out.extend_from_slice(&d);
     }
-    for v in quads.remainder() {
-        out.extend_from_slice(&v.to_bits().to_le_bytes()[..LOW]);
+    let tail = dst.into_remainder();
+    for (v, d) in quads.remainder().iter().zip(tail.chunks_exact_mut(LOW)) {
+        d.copy_from_slice(&v.to_bits().to_le_bytes()[..LOW]);
     }
 }
 
@@ -129,6 +130,18 @@ fn read_low_bytes(low: &[u8], words: &mut [u64]) {
         let mut b = [0u8; 8];
         b[..LOW].copy_from_slice(s);
         *w |= u64::from_le_bytes(b);
+    }
+}
+
+/// The high 16 bits of each value of a block of rows, per component (a
+/// fixed width, so the rows are arrays and the loop has no strided
+/// iterator).
+fn high_halves<const W: usize>(block: &[f64], high: &mut [[u16; BLOCK]; 3]) {
+    let (rows, _) = block.as_chunks::<W>();
+    for (k, row) in rows.iter().enumerate() {
+        for c in 0..W {
+            high[c][k] = (row[c].to_bits() >> 48) as u16;
+        }
     }
 }
 
@@ -252,7 +265,7 @@ pub fn encode(
     width: usize,
     codec: Codec,
     enc: &mut FrameEncoder,
-    out: &mut Vec<u8>,
+    out: &mut AlignedBytes,
 ) {
     let rows = values.len() / width;
     let n = values.len();
@@ -266,12 +279,14 @@ pub fn encode(
                 let len = BLOCK.min(rows - b0);
                 let block = &values[b0 * width..(b0 + len) * width];
                 write_low_bytes(block, out);
-                for c in 0..width {
-                    let mut high = [0u16; BLOCK];
-                    for (h, v) in high.iter_mut().zip(block[c..].iter().step_by(width)) {
-                        *h = (v.to_bits() >> 48) as u16;
-                    }
-                    pack_block(&high[..len], &mut enc.planes);
+                let mut high = [[0u16; BLOCK]; 3];
+                match width {
+                    3 => high_halves::<3>(block, &mut high),
+                    2 => high_halves::<2>(block, &mut high),
+                    _ => high_halves::<1>(block, &mut high),
+                }
+                for h in &high[..width] {
+                    pack_block(&h[..len], &mut enc.planes);
                 }
             }
             out.extend_from_slice(&enc.planes);
@@ -304,9 +319,9 @@ pub fn encode(
             }
             out.clear();
             out.push(nbytes as u8);
-            let cctx = enc
-                .cctx
-                .get_or_insert_with(|| zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context"));
+            let cctx = enc.cctx.get_or_insert_with(|| {
+                zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context")
+            });
             compress_into(cctx, &enc.planes, &mut enc.low, out);
         }
     }
@@ -401,10 +416,11 @@ mod tests {
                 )
                 .collect();
             let mut enc = FrameEncoder::new();
-            let mut bytes = Vec::new();
-            encode(&values, width, Codec::Lossless, &mut enc, &mut bytes);
+            let mut buf = AlignedBytes::default();
+            encode(&values, width, Codec::Lossless, &mut enc, &mut buf);
+            let bytes = buf.as_slice();
             let mut out = vec![0.0; values.len()];
-            decode(&bytes, width, Codec::Lossless, &mut Vec::new(), &mut out).unwrap();
+            decode(bytes, width, Codec::Lossless, &mut Vec::new(), &mut out).unwrap();
             assert!(
                 values
                     .iter()
@@ -449,7 +465,7 @@ mod tests {
                 .iter()
                 .map(|&b| f64::from_bits(b))
                 .collect();
-            let mut bytes = Vec::new();
+            let mut bytes = AlignedBytes::default();
             encode(
                 &values,
                 width,
@@ -458,7 +474,14 @@ mod tests {
                 &mut bytes,
             );
             let mut out = vec![0.0; values.len()];
-            decode(&bytes, width, Codec::Lossless, &mut Vec::new(), &mut out).unwrap();
+            decode(
+                bytes.as_slice(),
+                width,
+                Codec::Lossless,
+                &mut Vec::new(),
+                &mut out,
+            )
+            .unwrap();
             assert!(
                 values
                     .iter()
@@ -476,11 +499,12 @@ mod tests {
             .map(|i| ((i as f64) * 0.731).sin() * 3e-4)
             .collect();
         let mut enc = FrameEncoder::new();
-        let mut bytes = Vec::new();
-        encode(&values, 3, codec, &mut enc, &mut bytes);
+        let mut buf = AlignedBytes::default();
+        encode(&values, 3, codec, &mut enc, &mut buf);
+        let bytes = buf.as_slice();
         assert_eq!(bytes[0], 2, "|q| < 3000·2 fits two bytes");
         let mut out = vec![0.0; values.len()];
-        decode(&bytes, 3, codec, &mut Vec::new(), &mut out).unwrap();
+        decode(bytes, 3, codec, &mut Vec::new(), &mut out).unwrap();
         let worst = values
             .iter()
             .zip(&out)
@@ -488,11 +512,14 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst <= 0.5 * step * (1.0 + 1e-9), "{worst:e}");
         let zeros = vec![0.0; 300];
-        let mut bytes = vec![7u8; 50];
-        encode(&zeros, 1, codec, &mut enc, &mut bytes);
+        // A recycled buffer's old bytes do not leak into the frame.
+        let mut buf = AlignedBytes::default();
+        buf.extend_from_slice(&[7u8; 50]);
+        encode(&zeros, 1, codec, &mut enc, &mut buf);
+        let bytes = buf.as_slice();
         assert_eq!(bytes[0], 0);
         let mut out = vec![1.0; 300];
-        decode(&bytes, 1, codec, &mut Vec::new(), &mut out).unwrap();
+        decode(bytes, 1, codec, &mut Vec::new(), &mut out).unwrap();
         assert!(out.iter().all(|&v| v == 0.0));
         for v in [0i64, 1, -1, 12345, -12345, i64::MAX / 4, i64::MIN / 4] {
             assert_eq!(unzigzag(zigzag(v)), v);

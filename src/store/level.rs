@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::StoreError;
-use super::direct::SequentialWriter;
+use super::direct::{AlignedBytes, SequentialWriter};
 use super::header::{AtomicFile, HEADER_LEN, Header, MAGIC_LEVEL};
 use super::mapped::MappedFile;
 
@@ -46,6 +46,9 @@ impl Codec {
     }
 }
 const INDEX_ENTRY_LEN: usize = 16;
+/// Frames of at least this many bytes start on a 4 KiB page of the file
+/// (padding costs at most 6% there, and saves copying the frame).
+pub const ALIGNED_FRAME: usize = 64 << 10;
 const TRAILER_LEN: usize = 16;
 const TRAILER_MAGIC: [u8; 4] = *b"MBLE";
 
@@ -87,7 +90,7 @@ impl LevelShape {
 
 /// A compressed frame ready to be appended.
 pub struct EncodedFrame {
-    pub bytes: Vec<u8>,
+    pub bytes: AlignedBytes,
     pub crc: u32,
 }
 
@@ -100,7 +103,7 @@ pub fn encode_frame(
     codec: Codec,
     enc: &mut FrameEncoder,
 ) -> EncodedFrame {
-    encode_frame_into(values, width, codec, enc, Vec::new())
+    encode_frame_into(values, width, codec, enc, AlignedBytes::default())
 }
 
 /// [`encode_frame`] into a recycled buffer, whose allocation is reused.
@@ -109,10 +112,10 @@ pub fn encode_frame_into(
     width: usize,
     codec: Codec,
     enc: &mut FrameEncoder,
-    mut bytes: Vec<u8>,
+    mut bytes: AlignedBytes,
 ) -> EncodedFrame {
     super::frame::encode(values, width, codec, enc, &mut bytes);
-    let crc = crc32fast::hash(&bytes);
+    let crc = crc32fast::hash(bytes.as_slice());
     EncodedFrame { bytes, crc }
 }
 
@@ -159,15 +162,26 @@ impl LevelWriter {
         })
     }
 
-    pub fn push(&mut self, frame: &EncodedFrame) -> Result<(), StoreError> {
-        self.out
-            .write_all(&frame.bytes)
-            .map_err(|e| StoreError::io(self.file.tmp_path(), e))?;
-        self.index.extend_from_slice(&self.at.to_le_bytes());
-        self.index
-            .extend_from_slice(&(frame.bytes.len() as u32).to_le_bytes());
+    /// Appends a frame. One of at least [`ALIGNED_FRAME`] bytes starts at
+    /// the next page boundary (zeros fill the gap) and goes to the device
+    /// straight from its buffer; a smaller one is copied on after the
+    /// previous bytes, where padding would cost more than the copy.
+    pub fn push(&mut self, frame: &mut EncodedFrame) -> Result<(), StoreError> {
+        let io = |e| StoreError::io(self.file.tmp_path(), e);
+        let len = frame.bytes.len();
+        let at = if len >= ALIGNED_FRAME {
+            let at = self.out.align().map_err(io)?;
+            self.at = self.out.write_pages(&mut frame.bytes).map_err(io)?;
+            at
+        } else {
+            let at = self.at;
+            self.out.write_all(frame.bytes.as_slice()).map_err(io)?;
+            self.at += len as u64;
+            at
+        };
+        self.index.extend_from_slice(&at.to_le_bytes());
+        self.index.extend_from_slice(&(len as u32).to_le_bytes());
         self.index.extend_from_slice(&frame.crc.to_le_bytes());
-        self.at += frame.bytes.len() as u64;
         self.frames += 1;
         Ok(())
     }
@@ -400,7 +414,7 @@ mod tests {
         let mut scratch = Vec::new();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
-            w.push(&encode_frame(
+            w.push(&mut encode_frame(
                 &values[r0 * 3..r1 * 3],
                 3,
                 shape.codec,
