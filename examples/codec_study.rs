@@ -5,6 +5,9 @@
 //! times in ns per value on one thread.
 //!
 //! `cargo run --release --example codec_study -- STORE [LEVELS]`
+//! (`LOSSLESS_ONLY=1` skips the quantised codec). For the quantised codec it
+//! also estimates what bit-packing the zigzag integers per 64-row block
+//! (as the lossless high halves are) would store.
 use meshbands::relax::pass::relax_rows;
 use meshbands::store::Store;
 use meshbands::store::level::{Codec, FrameEncoder, decode_frame, encode_frame_into};
@@ -25,6 +28,7 @@ fn main() {
     let (mut scratch, mut recycled) = (Vec::new(), meshbands::store::AlignedBytes::default());
     let mut cctx = zstd::bulk::Compressor::new(1).unwrap();
     let (mut zstd_bytes, mut zstd_secs) = (0usize, 0.0);
+    let mut packed_bytes = 0usize;
     let codecs: &[Codec] = if std::env::var("LOSSLESS_ONLY").is_ok() {
         &[Codec::Lossless]
     } else {
@@ -52,6 +56,24 @@ fn main() {
                 .unwrap();
                 td += t.elapsed().as_secs_f64();
                 recycled = e.bytes;
+                if let Codec::Quantized { step } = codec {
+                    // Estimate: zigzag integers bit-packed per 64 rows of a
+                    // component, a 1-byte width header per block.
+                    let rows = f.len() / w;
+                    let mut bits = 0usize;
+                    for c in 0..w {
+                        for b0 in (0..rows).step_by(64) {
+                            let mut m = 0u64;
+                            for r in b0..(b0 + 64).min(rows) {
+                                let q = (f[r * w + c] / step).round() as i64;
+                                m |= ((q << 1) ^ (q >> 63)) as u64;
+                            }
+                            bits +=
+                                8 + (64 - m.leading_zeros() as usize) * ((b0 + 64).min(rows) - b0);
+                        }
+                    }
+                    packed_bytes += bits.div_ceil(8);
+                }
                 if codec == Codec::Lossless {
                     let rows = f.len() / w;
                     let mut planes = vec![0u8; 2 * f.len()];
@@ -97,6 +119,12 @@ fn main() {
             te / vals * 1e9,
             td / vals * 1e9
         );
+        if let Codec::Quantized { .. } = codec {
+            println!(
+                "bit-packed per 64-row block (estimate): {:.3} B/value",
+                packed_bytes as f64 / vals
+            );
+        }
         if codec == Codec::Lossless {
             println!(
                 "zstd of the high byte planes (codec 1): {:.3} B/value, zstd alone {:.2} ns/value",
