@@ -1,13 +1,12 @@
-//! The lossless codec against zstd of the high byte planes (the first
-//! lossless layout, codec 1), on real details: relaxes a store `levels`
+//! The detail codecs against the zstd layouts they replaced (codecs 1 and
+//! 2), on real details: relaxes a store `levels`
 //! times in memory and puts every frame through both, and through the
 //! quantised codec at a step of 1e-9 mesh units. Sizes in bytes per value,
 //! times in ns per value on one thread.
 //!
 //! `cargo run --release --example codec_study -- STORE [LEVELS]`
-//! (`LOSSLESS_ONLY=1` skips the quantised codec). For the quantised codec it
-//! also estimates what bit-packing the zigzag integers per 64-row block
-//! (as the lossless high halves are) would store.
+//! (`LOSSLESS_ONLY=1` skips the quantised codec). The quantised codec is
+//! compared with zstd of its integers' byte planes (codec 2).
 use meshbands::relax::pass::relax_rows;
 use meshbands::store::Store;
 use meshbands::store::level::{Codec, FrameEncoder, decode_frame, encode_frame_into};
@@ -25,7 +24,7 @@ fn main() {
     let frame = 65536 * w;
     let mut enc = FrameEncoder::new();
     let mut out = vec![0.0; frame];
-    let (mut scratch, mut recycled) = (Vec::new(), meshbands::store::AlignedBytes::default());
+    let mut recycled = meshbands::store::AlignedBytes::default();
     let mut cctx = zstd::bulk::Compressor::new(1).unwrap();
     let (mut zstd_bytes, mut zstd_secs) = (0usize, 0.0);
     let mut packed_bytes = 0usize;
@@ -46,33 +45,25 @@ fn main() {
                 te += t.elapsed().as_secs_f64();
                 bytes += e.bytes.len();
                 let t = Instant::now();
-                decode_frame(
-                    e.bytes.as_slice(),
-                    w,
-                    codec,
-                    &mut scratch,
-                    &mut out[..f.len()],
-                )
-                .unwrap();
+                decode_frame(e.bytes.as_slice(), w, codec, &mut out[..f.len()]).unwrap();
                 td += t.elapsed().as_secs_f64();
                 recycled = e.bytes;
                 if let Codec::Quantized { step } = codec {
-                    // Estimate: zigzag integers bit-packed per 64 rows of a
-                    // component, a 1-byte width header per block.
-                    let rows = f.len() / w;
-                    let mut bits = 0usize;
-                    for c in 0..w {
-                        for b0 in (0..rows).step_by(64) {
-                            let mut m = 0u64;
-                            for r in b0..(b0 + 64).min(rows) {
-                                let q = (f[r * w + c] / step).round() as i64;
-                                m |= ((q << 1) ^ (q >> 63)) as u64;
-                            }
-                            bits +=
-                                8 + (64 - m.leading_zeros() as usize) * ((b0 + 64).min(rows) - b0);
-                        }
-                    }
-                    packed_bytes += bits.div_ceil(8);
+                    // The first quantised layout (codec 2): zigzag integers'
+                    // nonzero byte planes, zstd level 1.
+                    let zz: Vec<u64> = f
+                        .iter()
+                        .map(|v| {
+                            let q = (v / step).round() as i64;
+                            ((q << 1) ^ (q >> 63)) as u64
+                        })
+                        .collect();
+                    let max = zz.iter().fold(0, |m, &z| m | z);
+                    let nbytes = (64 - max.leading_zeros() as usize).div_ceil(8);
+                    let planes: Vec<u8> = (0..nbytes)
+                        .flat_map(|b| zz.iter().map(move |z| (z >> (8 * b)) as u8))
+                        .collect();
+                    packed_bytes += 1 + cctx.compress(&planes).unwrap().len();
                 }
                 if codec == Codec::Lossless {
                     let rows = f.len() / w;
@@ -99,14 +90,7 @@ fn main() {
         let hot = t.elapsed().as_secs_f64() / (100 * f.len()) as f64 * 1e9;
         let t = Instant::now();
         for _ in 0..100 {
-            decode_frame(
-                recycled.as_slice(),
-                w,
-                codec,
-                &mut scratch,
-                &mut out[..f.len()],
-            )
-            .unwrap();
+            decode_frame(recycled.as_slice(), w, codec, &mut out[..f.len()]).unwrap();
         }
         let hot_dec = t.elapsed().as_secs_f64() / (100 * f.len()) as f64 * 1e9;
         println!(
@@ -121,7 +105,7 @@ fn main() {
         );
         if let Codec::Quantized { .. } = codec {
             println!(
-                "bit-packed per 64-row block (estimate): {:.3} B/value",
+                "zstd of the integers' byte planes (codec 2): {:.3} B/value",
                 packed_bytes as f64 / vals
             );
         }

@@ -168,15 +168,13 @@ fn weights_equal_the_dense_reference_for_each_boundary_policy() {
 fn store_levels(store: &Store, levels: u32) -> Vec<Vec<f64>> {
     let mut cur = store.values.values().to_vec();
     let mut out = vec![cur.clone()];
-    let mut scratch = Vec::new();
     for l in 1..=levels {
         let lf = LevelFile::open(&store.paths.level(l)).unwrap();
         let mut d = vec![0.0; cur.len()];
         let w = lf.shape.width as usize;
         for f in 0..lf.shape.frame_count() {
             let (r0, r1) = lf.shape.frame_range(f);
-            lf.read_frame(f, &mut scratch, &mut d[r0 * w..r1 * w])
-                .unwrap();
+            lf.read_frame(f, &mut d[r0 * w..r1 * w]).unwrap();
         }
         cur.iter_mut().zip(&d).for_each(|(c, d)| *c -= d);
         out.push(cur.clone());

@@ -328,12 +328,11 @@ fn band_frame(
     let m = r1 - r0;
     let mut acc = vec![0.0; bands.len() * m * width];
     let mut buf = vec![0.0; m * width];
-    let mut scratch = Vec::new();
     // Levels ascending, each added to every band that selects it: a fixed
     // summation order, whatever the threads.
     for (li, &level) in needed.iter().enumerate() {
         let frame = r0 / levels[li].shape.frame_rows as usize;
-        levels[li].read_frame(frame, &mut scratch, &mut buf)?;
+        levels[li].read_frame(frame, &mut buf)?;
         for (bi, b) in bands.iter().enumerate() {
             if b.levels.contains(&level) {
                 let a = &mut acc[bi * m * width..(bi + 1) * m * width];

@@ -323,7 +323,6 @@ fn run(
     // do not: those levels are recomputed (to the same bits).
     if decomp.tolerance.is_none() {
         let frame_len = decomp.frame_rows as usize * width;
-        let mut scratch = Vec::new();
         let mut detail = vec![0.0; frame_len];
         for level in start + 1..=have.min(cfg.levels) {
             let lf = LevelFile::open(&paths.level(level))?;
@@ -332,7 +331,7 @@ fn run(
             for f in 0..lf.shape.frame_count() {
                 let (r0, r1) = lf.shape.frame_range(f);
                 let d = &mut detail[..(r1 - r0) * width];
-                lf.read_frame(f, &mut scratch, d)?;
+                lf.read_frame(f, d)?;
                 undo_rows(
                     &prev[r0 * width..r1 * width],
                     d,

@@ -12,16 +12,9 @@ use std::fs::File;
 use std::io::Write;
 
 /// A file page: the unit of O_DIRECT offsets, lengths and memory alignment.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C, align(4096))]
 struct Page([u8; DIRECT_ALIGN]);
-
-// SAFETY: `Page` is exactly one byte array (size 4096 = its alignment, so
-// no padding), and every bit pattern is a valid byte array.
-#[allow(unsafe_code)]
-unsafe impl bytemuck::Zeroable for Page {}
-#[allow(unsafe_code)]
-unsafe impl bytemuck::Pod for Page {}
 
 /// A growable byte buffer whose memory starts on a page and is a whole
 /// number of pages: a frame encoded into it can be handed to an O_DIRECT

@@ -11,8 +11,13 @@
 //! (`examples/codec_study`), at about half the CPU time, which decompose
 //! and bands spend per vertex per level.
 //!
-//! Quantised (codec 2): zigzag-coded integers; only the byte planes that are
-//! not all zero in the frame are stored, zstd-compressed.
+//! Quantised (codec 4): each value rounded to a multiple of the step, the
+//! integers zigzag-coded and bit-packed per block of 64 rows of one
+//! component in as many bits as the block's largest needs. Frames come out
+//! 0.4% smaller to 9% larger than with zstd of the integers' byte planes
+//! (codec 2) on a grid and two real scans (`examples/codec_study`), at well
+//! under half the CPU time, which had been most of a `--tolerance`
+//! decompose's.
 
 use super::direct::AlignedBytes;
 use super::level::Codec;
@@ -27,35 +32,16 @@ const BLOCK_HEADER: usize = 3;
 /// ordered as the magnitude.
 const MAGNITUDE: u16 = 0x7fff;
 
-/// Reusable buffers and compression context, one per worker thread.
+/// Reusable buffers, one per worker thread.
+#[derive(Default)]
 pub struct FrameEncoder {
-    planes: Vec<u8>,
-    /// Compressed output before it is appended to the frame.
-    low: Vec<u8>,
-    words: Vec<u64>,
-    /// Made on first use: lossless frames need none, and rayon makes an
-    /// encoder per task split.
-    cctx: Option<zstd::bulk::Compressor<'static>>,
+    /// The frame's high blocks before they are appended after its low bytes.
+    planes: AlignedBytes,
 }
-
-/// zstd level: the planes compressed are small integers and exponent bytes,
-/// which level 1 already packs well.
-pub const ZSTD_LEVEL: i32 = 1;
 
 impl FrameEncoder {
     pub fn new() -> FrameEncoder {
-        FrameEncoder {
-            planes: Vec::new(),
-            low: Vec::new(),
-            words: Vec::new(),
-            cctx: None,
-        }
-    }
-}
-
-impl Default for FrameEncoder {
-    fn default() -> Self {
-        FrameEncoder::new()
+        FrameEncoder::default()
     }
 }
 
@@ -65,21 +51,6 @@ fn zigzag(v: i64) -> u64 {
 
 fn unzigzag(u: u64) -> i64 {
     ((u >> 1) as i64) ^ -((u & 1) as i64)
-}
-
-/// Appends zstd of `src` to `out`, through `tmp` (whose capacity is reused,
-/// so nothing is zeroed or faulted in per frame).
-fn compress_into(
-    cctx: &mut zstd::bulk::Compressor<'static>,
-    src: &[u8],
-    tmp: &mut Vec<u8>,
-    out: &mut AlignedBytes,
-) {
-    tmp.clear();
-    tmp.reserve(zstd::zstd_safe::compress_bound(src.len()));
-    cctx.compress_to_buffer(src, tmp)
-        .expect("zstd into compress_bound bytes cannot fail");
-    out.extend_from_slice(tmp);
 }
 
 /// `round(x)` for |x| < 2^51 without a libm call: adding and subtracting
@@ -150,7 +121,7 @@ fn high_halves<const W: usize>(block: &[f64], high: &mut [[u16; BLOCK]; 3]) {
 /// The code is `m − base`; with the zero flag (some magnitude m is 0), it is
 /// 0 for m = 0 and `m − base + 1` otherwise, so a block of near-equal
 /// details with one exact zero (a fixed row) stays narrow.
-fn pack_block(high: &[u16], out: &mut Vec<u8>) {
+fn pack_block(high: &[u16], out: &mut AlignedBytes) {
     // Magnitudes fit i16, so the range is SSE2's signed 16-bit min/max.
     let (mut lo, mut hi) = (MAGNITUDE as i16, 0i16);
     for &h in high {
@@ -258,6 +229,78 @@ fn unpack_block(src: &[u8], words: &mut [u64], stride: usize, len: usize) -> Res
     Ok(size)
 }
 
+/// The zigzag-coded multiples of the step of a block of rows, per
+/// component.
+fn zigzag_words<const W: usize>(block: &[f64], inv: f64, words: &mut [[u64; BLOCK]; 3]) {
+    let (rows, _) = block.as_chunks::<W>();
+    for (k, row) in rows.iter().enumerate() {
+        for c in 0..W {
+            words[c][k] = zigzag(round_small(row[c] * inv) as i64);
+        }
+    }
+}
+
+/// Largest code width of a quantised block: zigzag words are below 2^52.
+const MAX_WORD_BITS: u32 = 52;
+
+/// Appends one block of quantised words: a byte K (the bits of the largest
+/// word), then each word in K bits, least significant bit first, padded to
+/// a byte.
+fn pack_words(words: &[u64], out: &mut AlignedBytes) {
+    let k = 64 - words.iter().fold(0, |m, &w| m | w).leading_zeros();
+    debug_assert!(k <= MAX_WORD_BITS);
+    let mut buf = [0u8; 1 + (BLOCK * MAX_WORD_BITS as usize).div_ceil(8) + 16];
+    buf[0] = k as u8;
+    let (mut acc, mut bits, mut at) = (0u128, 0u32, 1usize);
+    for &w in words {
+        acc |= (w as u128) << bits;
+        bits += k;
+        // Branch-free flush of a full 64-bit word.
+        buf[at..at + 8].copy_from_slice(&(acc as u64).to_le_bytes());
+        let full = bits >> 6;
+        at += 8 * full as usize;
+        acc >>= 64 * full;
+        bits -= 64 * full;
+    }
+    buf[at..at + 8].copy_from_slice(&(acc as u64).to_le_bytes());
+    let size = 1 + (words.len() * k as usize).div_ceil(8);
+    out.extend_from_slice(&buf[..size]);
+}
+
+/// Reads one block written by [`pack_words`] from the start of `src` into
+/// `out[.. stride * len]` (every `stride`-th value) as multiples of `step`,
+/// returning the bytes it took.
+fn unpack_words(
+    src: &[u8],
+    step: f64,
+    out: &mut [f64],
+    stride: usize,
+    len: usize,
+) -> Result<usize, String> {
+    let k = *src
+        .first()
+        .ok_or("quantised words end inside a block header")? as u32;
+    if k > MAX_WORD_BITS {
+        return Err(format!("block of {k}-bit words (at most {MAX_WORD_BITS})"));
+    }
+    let size = 1 + (len * k as usize).div_ceil(8);
+    let body = src
+        .get(1..size)
+        .ok_or("quantised words end inside a block")?;
+    // A padded copy lets every word be one unaligned 16-byte load.
+    let mut padded = [0u8; (BLOCK * MAX_WORD_BITS as usize).div_ceil(8) + 16];
+    padded[..body.len()].copy_from_slice(body);
+    let mask = (1u128 << k) - 1;
+    for (i, v) in out.iter_mut().step_by(stride).take(len).enumerate() {
+        let pos = i * k as usize;
+        let at = pos >> 3;
+        let word = u128::from_le_bytes(padded[at..at + 16].try_into().expect("16"));
+        let w = ((word >> (pos & 7)) & mask) as u64;
+        *v = unzigzag(w) as f64 * step;
+    }
+    Ok(size)
+}
+
 /// Encodes `values` (rows × `width`, row-major) as one frame into `out`
 /// (replacing its contents; a recycled buffer keeps its allocation).
 pub fn encode(
@@ -268,7 +311,6 @@ pub fn encode(
     out: &mut AlignedBytes,
 ) {
     let rows = values.len() / width;
-    let n = values.len();
     match codec {
         Codec::Lossless => {
             // One pass over the frame in blocks of rows, so each block is
@@ -289,65 +331,35 @@ pub fn encode(
                     pack_block(&h[..len], &mut enc.planes);
                 }
             }
-            out.extend_from_slice(&enc.planes);
+            out.extend_from_slice(enc.planes.as_slice());
         }
         Codec::Quantized { step } => {
-            let inv = 1.0 / step;
             // decompose checks that |value / step| < 2^51, so rounding and
-            // the cast are exact. Words are laid out component-major so the
-            // plane loops below are straight.
-            let mut max = 0u64;
-            enc.words.resize(n, 0);
-            for c in 0..width {
-                let dst = &mut enc.words[c * rows..(c + 1) * rows];
-                for (w, v) in dst.iter_mut().zip(values[c..].iter().step_by(width)) {
-                    *w = zigzag(round_small(v * inv) as i64);
-                    max |= *w;
-                }
-            }
-            let nbytes = (64 - max.leading_zeros() as usize).div_ceil(8);
-            enc.planes.resize(nbytes * n, 0);
-            for c in 0..width {
-                let words = &enc.words[c * rows..(c + 1) * rows];
-                for b in 0..nbytes {
-                    let plane =
-                        &mut enc.planes[(c * nbytes + b) * rows..(c * nbytes + b + 1) * rows];
-                    for (d, w) in plane.iter_mut().zip(words) {
-                        *d = (w >> (8 * b)) as u8;
-                    }
-                }
-            }
+            // the cast are exact and every zigzag word is below 2^52.
+            let inv = 1.0 / step;
             out.clear();
-            out.push(nbytes as u8);
-            let cctx = enc.cctx.get_or_insert_with(|| {
-                zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("zstd context")
-            });
-            compress_into(cctx, &enc.planes, &mut enc.low, out);
+            for b0 in (0..rows).step_by(BLOCK) {
+                let len = BLOCK.min(rows - b0);
+                let block = &values[b0 * width..(b0 + len) * width];
+                let mut words = [[0u64; BLOCK]; 3];
+                match width {
+                    3 => zigzag_words::<3>(block, inv, &mut words),
+                    2 => zigzag_words::<2>(block, inv, &mut words),
+                    _ => zigzag_words::<1>(block, inv, &mut words),
+                }
+                for w in &words[..width] {
+                    pack_words(&w[..len], out);
+                }
+            }
         }
     }
 }
 
 /// Decodes one frame's bytes into `out` (rows × `width`). Errors say what
 /// is inconsistent; the caller adds file and frame.
-pub fn decode(
-    bytes: &[u8],
-    width: usize,
-    codec: Codec,
-    scratch: &mut Vec<u8>,
-    out: &mut [f64],
-) -> Result<(), String> {
+pub fn decode(bytes: &[u8], width: usize, codec: Codec, out: &mut [f64]) -> Result<(), String> {
     let rows = out.len() / width;
     let n = out.len();
-    let decompress = |src: &[u8], len: usize, scratch: &mut Vec<u8>| -> Result<(), String> {
-        scratch.clear();
-        scratch.resize(len, 0);
-        let got = zstd::bulk::decompress_to_buffer(src, &mut scratch[..])
-            .map_err(|e| format!("cannot decompress: {e}"))?;
-        if got != len {
-            return Err(format!("decompressed to {got} bytes, expected {len}"));
-        }
-        Ok(())
-    };
     match codec {
         Codec::Lossless => {
             let (low, mut high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
@@ -374,25 +386,18 @@ pub fn decode(
             }
         }
         Codec::Quantized { step } => {
-            let nbytes = *bytes.first().ok_or("empty frame")? as usize;
-            if nbytes > 8 {
-                return Err(format!("{nbytes} byte planes per value (at most 8)"));
-            }
-            decompress(&bytes[1..], nbytes * n, scratch)?;
-            // The words are assembled in `out` itself (f64 and u64 have the
-            // same size), then turned into values in place: no buffer per frame.
-            let words: &mut [u64] = bytemuck::cast_slice_mut(out);
-            words.fill(0);
-            for c in 0..width {
-                for b in 0..nbytes {
-                    let plane = &scratch[(c * nbytes + b) * rows..(c * nbytes + b + 1) * rows];
-                    for (w, s) in words[c..].iter_mut().step_by(width).zip(plane) {
-                        *w |= (*s as u64) << (8 * b);
-                    }
+            let mut rest = bytes;
+            for b0 in (0..rows).step_by(BLOCK) {
+                let len = BLOCK.min(rows - b0);
+                let block = &mut out[b0 * width..(b0 + len) * width];
+                for c in 0..width {
+                    let used = unpack_words(rest, step, &mut block[c..], width, len)
+                        .map_err(|e| format!("component {c}, rows {b0}..: {e}"))?;
+                    rest = &rest[used..];
                 }
             }
-            for w in words.iter_mut() {
-                *w = (unzigzag(*w) as f64 * step).to_bits();
+            if !rest.is_empty() {
+                return Err(format!("{} bytes after the last block", rest.len()));
             }
         }
     }
@@ -420,7 +425,7 @@ mod tests {
             encode(&values, width, Codec::Lossless, &mut enc, &mut buf);
             let bytes = buf.as_slice();
             let mut out = vec![0.0; values.len()];
-            decode(bytes, width, Codec::Lossless, &mut Vec::new(), &mut out).unwrap();
+            decode(bytes, width, Codec::Lossless, &mut out).unwrap();
             assert!(
                 values
                     .iter()
@@ -429,16 +434,7 @@ mod tests {
             );
             // Damage is reported, never a panic.
             for cut in [0, 3, 4, bytes.len() / 2, bytes.len() - 1] {
-                assert!(
-                    decode(
-                        &bytes[..cut],
-                        width,
-                        Codec::Lossless,
-                        &mut Vec::new(),
-                        &mut out
-                    )
-                    .is_err()
-                );
+                assert!(decode(&bytes[..cut], width, Codec::Lossless, &mut out).is_err());
             }
         }
     }
@@ -474,14 +470,7 @@ mod tests {
                 &mut bytes,
             );
             let mut out = vec![0.0; values.len()];
-            decode(
-                bytes.as_slice(),
-                width,
-                Codec::Lossless,
-                &mut Vec::new(),
-                &mut out,
-            )
-            .unwrap();
+            decode(bytes.as_slice(), width, Codec::Lossless, &mut out).unwrap();
             assert!(
                 values
                     .iter()
@@ -492,7 +481,7 @@ mod tests {
     }
 
     #[test]
-    fn quantised_frames_are_within_half_a_step_and_store_few_planes() {
+    fn quantised_frames_are_within_half_a_step_and_store_few_bits() {
         let step = 1e-7;
         let codec = Codec::Quantized { step };
         let values: Vec<f64> = (0..6000)
@@ -502,9 +491,10 @@ mod tests {
         let mut buf = AlignedBytes::default();
         encode(&values, 3, codec, &mut enc, &mut buf);
         let bytes = buf.as_slice();
-        assert_eq!(bytes[0], 2, "|q| < 3000·2 fits two bytes");
+        assert_eq!(bytes[0], 13, "|q| ≤ 3000: zigzag words of 13 bits");
+        assert!(bytes.len() < 6000 * 13 / 8 + 3 * 32 + 1, "{}", bytes.len());
         let mut out = vec![0.0; values.len()];
-        decode(bytes, 3, codec, &mut Vec::new(), &mut out).unwrap();
+        decode(bytes, 3, codec, &mut out).unwrap();
         let worst = values
             .iter()
             .zip(&out)
@@ -519,10 +509,35 @@ mod tests {
         let bytes = buf.as_slice();
         assert_eq!(bytes[0], 0);
         let mut out = vec![1.0; 300];
-        decode(bytes, 1, codec, &mut Vec::new(), &mut out).unwrap();
+        decode(bytes, 1, codec, &mut out).unwrap();
         assert!(out.iter().all(|&v| v == 0.0));
         for v in [0i64, 1, -1, 12345, -12345, i64::MAX / 4, i64::MIN / 4] {
             assert_eq!(unzigzag(zigzag(v)), v);
+        }
+        // The widest words (|q| just below 2^51), every width on the way,
+        // exactly; truncation is an error, never a panic.
+        let step = 1.0;
+        let codec = Codec::Quantized { step };
+        let big = (1i64 << 51) - 1;
+        let values: Vec<f64> = (0..64 * 60)
+            .map(|i| {
+                let k = (i / 64) as u32 % 52;
+                let q = ((i as i64 * 2654435761) % (1i64 << k).max(1))
+                    * if i % 2 == 0 { 1 } else { -1 };
+                if i % 97 == 0 {
+                    big as f64 * if i % 2 == 0 { 1.0 } else { -1.0 }
+                } else {
+                    q as f64
+                }
+            })
+            .collect();
+        let mut buf = AlignedBytes::default();
+        encode(&values, 1, codec, &mut enc, &mut buf);
+        let mut out = vec![0.0; values.len()];
+        decode(buf.as_slice(), 1, codec, &mut out).unwrap();
+        assert_eq!(out, values);
+        for cut in [0, 1, buf.len() / 2, buf.len() - 1] {
+            assert!(decode(&buf.as_slice()[..cut], 1, codec, &mut out).is_err());
         }
     }
 }

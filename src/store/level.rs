@@ -1,5 +1,5 @@
 //! Detail level files: one per level, frames of rows (f64 bits, lossless;
-//! or quantised integers, zstd-compressed), a CRC-32 per frame and an index of
+//! or quantised integers, bit-packed), a CRC-32 per frame and an index of
 //! frames at the end.
 
 use std::path::{Path, PathBuf};
@@ -15,10 +15,13 @@ const CODEC_SHUFFLE_ZSTD: u32 = 1;
 /// Codec id in the header flags: lossless f64 (low bytes raw, high bits
 /// bit-packed per block; see store/frame.rs).
 pub const CODEC_LOSSLESS_PACKED: u32 = 3;
+/// Codec id of the first quantised layout (zstd-compressed byte planes),
+/// no longer written or read.
+const CODEC_QUANTIZED_ZSTD: u32 = 2;
 /// Codec id: each value rounded to the nearest multiple of a step (stored as
-/// an f64 right after the header), zigzag-coded, nonzero byte planes
-/// zstd-compressed. Error per value at most step / 2.
-pub const CODEC_QUANTIZED: u32 = 2;
+/// an f64 right after the header), zigzag-coded, bit-packed per block. Error
+/// per value at most step / 2.
+pub const CODEC_QUANTIZED: u32 = 4;
 
 /// How a level's values are represented.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -124,10 +127,9 @@ pub fn decode_frame(
     bytes: &[u8],
     width: usize,
     codec: Codec,
-    scratch: &mut Vec<u8>,
     out: &mut [f64],
 ) -> Result<(), String> {
-    super::frame::decode(bytes, width, codec, scratch, out)
+    super::frame::decode(bytes, width, codec, out)
 }
 
 /// Appends frames in order, then writes the index and trailer and renames the
@@ -258,6 +260,11 @@ impl LevelFile {
         let b = map.bytes();
         let codec = match h.flags {
             CODEC_LOSSLESS_PACKED => Codec::Lossless,
+            CODEC_QUANTIZED_ZSTD => {
+                return Err(corrupt(
+                    "byte 12: codec 2 (quantised, zstd planes) is the layout of an earlier meshbands; decompose the store again".into(),
+                ));
+            }
             CODEC_SHUFFLE_ZSTD => {
                 return Err(corrupt(
                     "byte 12: codec 1 (lossless, zstd planes) is the layout of an earlier meshbands; decompose the store again".into(),
@@ -361,12 +368,7 @@ impl LevelFile {
     }
 
     /// Decodes frame `frame` into `out` (its rows × width values).
-    pub fn read_frame(
-        &self,
-        frame: usize,
-        scratch: &mut Vec<u8>,
-        out: &mut [f64],
-    ) -> Result<(), StoreError> {
+    pub fn read_frame(&self, frame: usize, out: &mut [f64]) -> Result<(), StoreError> {
         let (r0, r1) = self.shape.frame_range(frame);
         let width = self.shape.width as usize;
         assert_eq!(out.len(), (r1 - r0) * width, "output sized to the frame");
@@ -381,7 +383,7 @@ impl LevelFile {
         if crc32fast::hash(bytes) != crc {
             return Err(bad("checksum mismatch".into()));
         }
-        super::frame::decode(bytes, width, self.shape.codec, scratch, out).map_err(bad)?;
+        super::frame::decode(bytes, width, self.shape.codec, out).map_err(bad)?;
         Ok(())
     }
 }
@@ -411,7 +413,6 @@ mod tests {
             .collect();
         let mut w = LevelWriter::create(&path, shape).unwrap();
         let mut enc = FrameEncoder::new();
-        let mut scratch = Vec::new();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
             w.push(&mut encode_frame(
@@ -427,8 +428,7 @@ mod tests {
         let mut out = vec![0.0; 3000];
         for f in 0..lf.shape.frame_count() {
             let (r0, r1) = lf.shape.frame_range(f);
-            lf.read_frame(f, &mut scratch, &mut out[r0 * 3..r1 * 3])
-                .unwrap();
+            lf.read_frame(f, &mut out[r0 * 3..r1 * 3]).unwrap();
         }
         assert!(
             values
@@ -445,11 +445,10 @@ mod tests {
         std::fs::write(&path, &bytes).unwrap();
         let lf = LevelFile::open(&path).unwrap();
         let (r0, r1) = lf.shape.frame_range(0);
-        lf.read_frame(0, &mut scratch, &mut out[r0 * 3..r1 * 3])
-            .unwrap();
+        lf.read_frame(0, &mut out[r0 * 3..r1 * 3]).unwrap();
         let (r0, r1) = lf.shape.frame_range(1);
         let e = lf
-            .read_frame(1, &mut scratch, &mut out[r0 * 3..r1 * 3])
+            .read_frame(1, &mut out[r0 * 3..r1 * 3])
             .unwrap_err()
             .to_string();
         assert!(
