@@ -10,6 +10,7 @@
 
 use std::fs::File;
 use std::io::Write;
+use std::path::Path;
 
 /// A file page: the unit of O_DIRECT offsets, lengths and memory alignment.
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
@@ -80,7 +81,6 @@ impl AlignedBytes {
         &bytes[..end]
     }
 }
-use std::path::Path;
 
 /// Direct I/O needs buffers, offsets and lengths aligned to the device's
 /// logical block; 4096 covers every common device.
@@ -147,7 +147,6 @@ impl SequentialWriter {
         Ok(())
     }
 
-    /// Writes the whole aligned blocks pending; keeps the tail.
     /// Pads the file with zeros to the next page and writes everything
     /// staged; returns the offset the next write starts at (a multiple of
     /// the page size).
@@ -180,6 +179,7 @@ impl SequentialWriter {
         Ok(self.flushed)
     }
 
+    /// Writes the whole aligned blocks pending; keeps the tail.
     fn flush_aligned(&mut self) -> std::io::Result<()> {
         let whole = self.pending / DIRECT_ALIGN * DIRECT_ALIGN;
         if whole == 0 {

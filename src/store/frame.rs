@@ -104,16 +104,33 @@ fn read_low_bytes(low: &[u8], words: &mut [u64]) {
     }
 }
 
-/// The high 16 bits of each value of a block of rows, per component (a
-/// fixed width, so the rows are arrays and the loop has no strided
-/// iterator).
-fn high_halves<const W: usize>(block: &[f64], high: &mut [[u16; BLOCK]; 3]) {
-    let (rows, _) = block.as_chunks::<W>();
-    for (k, row) in rows.iter().enumerate() {
-        for c in 0..W {
-            high[c][k] = (row[c].to_bits() >> 48) as u16;
+/// `f` of each value of a block of rows (at most [`BLOCK`] rows of
+/// `width` ≤ 3), per component: rows are fixed-width arrays, so the loop has
+/// no strided iterator.
+fn columns<T: Copy + Default>(
+    block: &[f64],
+    width: usize,
+    f: impl Fn(f64) -> T,
+) -> [[T; BLOCK]; 3] {
+    fn fill<const W: usize, T: Copy>(
+        block: &[f64],
+        f: impl Fn(f64) -> T,
+        out: &mut [[T; BLOCK]; 3],
+    ) {
+        let (rows, _) = block.as_chunks::<W>();
+        for (k, row) in rows.iter().enumerate() {
+            for c in 0..W {
+                out[c][k] = f(row[c]);
+            }
         }
     }
+    let mut out = [[T::default(); BLOCK]; 3];
+    match width {
+        3 => fill::<3, T>(block, f, &mut out),
+        2 => fill::<2, T>(block, f, &mut out),
+        _ => fill::<1, T>(block, f, &mut out),
+    }
+    out
 }
 
 /// Appends one block of high halves: the header, then per value its sign
@@ -229,17 +246,6 @@ fn unpack_block(src: &[u8], words: &mut [u64], stride: usize, len: usize) -> Res
     Ok(size)
 }
 
-/// The zigzag-coded multiples of the step of a block of rows, per
-/// component.
-fn zigzag_words<const W: usize>(block: &[f64], inv: f64, words: &mut [[u64; BLOCK]; 3]) {
-    let (rows, _) = block.as_chunks::<W>();
-    for (k, row) in rows.iter().enumerate() {
-        for c in 0..W {
-            words[c][k] = zigzag(round_small(row[c] * inv) as i64);
-        }
-    }
-}
-
 /// Largest code width of a quantised block: zigzag words are below 2^52.
 const MAX_WORD_BITS: u32 = 52;
 
@@ -321,12 +327,7 @@ pub fn encode(
                 let len = BLOCK.min(rows - b0);
                 let block = &values[b0 * width..(b0 + len) * width];
                 write_low_bytes(block, out);
-                let mut high = [[0u16; BLOCK]; 3];
-                match width {
-                    3 => high_halves::<3>(block, &mut high),
-                    2 => high_halves::<2>(block, &mut high),
-                    _ => high_halves::<1>(block, &mut high),
-                }
+                let high = columns(block, width, |v| (v.to_bits() >> 48) as u16);
                 for h in &high[..width] {
                     pack_block(&h[..len], &mut enc.planes);
                 }
@@ -341,12 +342,7 @@ pub fn encode(
             for b0 in (0..rows).step_by(BLOCK) {
                 let len = BLOCK.min(rows - b0);
                 let block = &values[b0 * width..(b0 + len) * width];
-                let mut words = [[0u64; BLOCK]; 3];
-                match width {
-                    3 => zigzag_words::<3>(block, inv, &mut words),
-                    2 => zigzag_words::<2>(block, inv, &mut words),
-                    _ => zigzag_words::<1>(block, inv, &mut words),
-                }
+                let words = columns(block, width, |v| zigzag(round_small(v * inv) as i64));
                 for w in &words[..width] {
                     pack_words(&w[..len], out);
                 }

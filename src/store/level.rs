@@ -51,7 +51,7 @@ impl Codec {
 const INDEX_ENTRY_LEN: usize = 16;
 /// Frames of at least this many bytes start on a 4 KiB page of the file
 /// (padding costs at most 6% there, and saves copying the frame).
-pub const ALIGNED_FRAME: usize = 64 << 10;
+const ALIGNED_FRAME: usize = 64 << 10;
 const TRAILER_LEN: usize = 16;
 const TRAILER_MAGIC: [u8; 4] = *b"MBLE";
 
