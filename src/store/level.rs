@@ -460,4 +460,43 @@ mod tests {
         std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
         assert!(LevelFile::open(&path).is_err());
     }
+
+    #[test]
+    fn the_zstd_layouts_of_earlier_releases_are_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = level_path(dir.path(), 1);
+        let shape = LevelShape {
+            level: 1,
+            rows: 10,
+            width: 1,
+            frame_rows: 10,
+            codec: Codec::Lossless,
+        };
+        let mut w = LevelWriter::create(&path, shape).unwrap();
+        let values = vec![0.25; 10];
+        w.push(&mut encode_frame(
+            &values,
+            1,
+            shape.codec,
+            &mut FrameEncoder::new(),
+        ))
+        .unwrap();
+        w.finish().unwrap();
+        let good = std::fs::read(&path).unwrap();
+        assert!(LevelFile::open(&path).is_ok());
+        for (old, name) in [
+            (CODEC_SHUFFLE_ZSTD, "codec 1"),
+            (CODEC_QUANTIZED_ZSTD, "codec 2"),
+        ] {
+            let mut bytes = good.clone();
+            let h = Header::new(MAGIC_LEVEL, old, shape.header().params);
+            bytes[..HEADER_LEN].copy_from_slice(&h.encode());
+            std::fs::write(&path, &bytes).unwrap();
+            let e = LevelFile::open(&path).err().expect("refused").to_string();
+            assert!(
+                e.contains(name) && e.contains("decompose the store again"),
+                "{e}"
+            );
+        }
+    }
 }
