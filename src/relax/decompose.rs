@@ -372,6 +372,13 @@ fn run(
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
     let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(64);
+    // When the work buffers are more than the page cache lets stay dirty,
+    // it writes them back anyway, throttling the level being written; a
+    // finished level's buffer is then better written back at once, while
+    // the next two levels only read it. Smaller buffers are overwritten
+    // before writeback would reach them, and are left alone.
+    let write_back_early = crate::store::dirty_background_bytes()
+        .is_some_and(|limit| (WORK_BUFFERS * file_len) as u64 > limit);
     let mut passes = 0u64;
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
@@ -474,6 +481,9 @@ fn run(
                 break;
             }
             mark_work_level(&mut bufs[nxt], n, width, level, crc);
+            if write_back_early {
+                bufs[nxt].start_writeback();
+            }
             held[nxt] = Some(level);
             cur = Some(nxt);
             secs.push((level, t0.elapsed().as_secs_f64()));

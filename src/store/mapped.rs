@@ -191,3 +191,42 @@ impl MappedMut {
         bytemuck::cast_slice(&self.map[offset..offset + 8 * count])
     }
 }
+
+/// How many dirty page-cache bytes Linux lets stand before its background
+/// writeback starts (`vm.dirty_background_bytes`, or
+/// `vm.dirty_background_ratio` percent of the available memory); `None`
+/// where that cannot be read.
+pub fn dirty_background_bytes() -> Option<u64> {
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    let bytes: u64 = read("/proc/sys/vm/dirty_background_bytes")?
+        .trim()
+        .parse()
+        .ok()?;
+    if bytes > 0 {
+        return Some(bytes);
+    }
+    let ratio: u64 = read("/proc/sys/vm/dirty_background_ratio")?
+        .trim()
+        .parse()
+        .ok()?;
+    let meminfo = read("/proc/meminfo")?;
+    let kib: u64 = meminfo
+        .lines()
+        .find_map(|l| l.strip_prefix("MemAvailable:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kib * 1024 * ratio / 100)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn the_writeback_threshold_is_read_on_linux() {
+        let b = super::dirty_background_bytes().expect("readable under /proc");
+        assert!(b > 0, "{b}");
+    }
+}
