@@ -45,7 +45,7 @@ impl AlignedBytes {
     }
 
     /// Makes room for `extra` more bytes.
-    pub fn reserve(&mut self, extra: usize) {
+    fn reserve(&mut self, extra: usize) {
         let pages = (self.len + extra).div_ceil(DIRECT_ALIGN);
         if pages > self.pages.len() {
             self.pages.resize(pages, Page([0; DIRECT_ALIGN]));
@@ -67,10 +67,6 @@ impl AlignedBytes {
         bytemuck::cast_slice_mut::<Page, u8>(&mut self.pages)[at..at + data.len()]
             .copy_from_slice(data);
         self.len += data.len();
-    }
-
-    pub fn push(&mut self, byte: u8) {
-        self.extend_from_slice(&[byte]);
     }
 
     /// The bytes followed by zeros up to the end of their last page.
@@ -160,11 +156,16 @@ impl SequentialWriter {
             self.buf.clear();
             return Ok(self.flushed);
         }
+        self.flush_padded()?;
+        Ok(self.flushed)
+    }
+
+    /// Pads the staged bytes with zeros to a whole page and writes them all.
+    fn flush_padded(&mut self) -> std::io::Result<()> {
         let padded = self.pending.div_ceil(DIRECT_ALIGN) * DIRECT_ALIGN;
         self.buf[self.base + self.pending..self.base + padded].fill(0);
         self.pending = padded;
-        self.flush_aligned()?;
-        Ok(self.flushed)
+        self.flush_aligned()
     }
 
     /// Writes `bytes` at the current offset, which must be page-aligned
@@ -203,10 +204,7 @@ impl SequentialWriter {
         }
         let total = self.flushed + self.pending as u64;
         // The last block is padded to the alignment, then the file is cut back.
-        let padded = self.pending.div_ceil(DIRECT_ALIGN) * DIRECT_ALIGN;
-        self.buf[self.base + self.pending..self.base + padded].fill(0);
-        self.pending = padded;
-        self.flush_aligned()?;
+        self.flush_padded()?;
         self.file.set_len(total)?;
         Ok(total)
     }

@@ -351,6 +351,31 @@ pub fn encode(
     }
 }
 
+/// Walks a frame's blocks in their order (row blocks of [`BLOCK`] rows, in
+/// each the components): `read(src, first_row, rows, component)` decodes the
+/// block at the start of `src` and returns the bytes it took. Bytes left
+/// after the last block are damage.
+fn for_each_block(
+    mut src: &[u8],
+    rows: usize,
+    width: usize,
+    mut read: impl FnMut(&[u8], usize, usize, usize) -> Result<usize, String>,
+) -> Result<(), String> {
+    for b0 in (0..rows).step_by(BLOCK) {
+        let len = BLOCK.min(rows - b0);
+        for c in 0..width {
+            let used =
+                read(src, b0, len, c).map_err(|e| format!("component {c}, rows {b0}..: {e}"))?;
+            src = &src[used..];
+        }
+    }
+    if src.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("{} bytes after the last block", src.len()))
+    }
+}
+
 /// Decodes one frame's bytes into `out` (rows × `width`). Errors say what
 /// is inconsistent; the caller adds file and frame.
 pub fn decode(bytes: &[u8], width: usize, codec: Codec, out: &mut [f64]) -> Result<(), String> {
@@ -358,7 +383,7 @@ pub fn decode(bytes: &[u8], width: usize, codec: Codec, out: &mut [f64]) -> Resu
     let n = out.len();
     match codec {
         Codec::Lossless => {
-            let (low, mut high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
+            let (low, high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
                 format!(
                     "frame of {} bytes is shorter than its {} raw bytes",
                     bytes.len(),
@@ -366,35 +391,21 @@ pub fn decode(bytes: &[u8], width: usize, codec: Codec, out: &mut [f64]) -> Resu
                 )
             })?;
             let words: &mut [u64] = bytemuck::cast_slice_mut(out);
-            for b0 in (0..rows).step_by(BLOCK) {
-                let len = BLOCK.min(rows - b0);
+            for_each_block(high, rows, width, |src, b0, len, c| {
                 let block = &mut words[b0 * width..(b0 + len) * width];
-                block.fill(0);
-                read_low_bytes(&low[LOW * b0 * width..LOW * (b0 + len) * width], block);
-                for c in 0..width {
-                    let used = unpack_block(high, &mut block[c..], width, len)
-                        .map_err(|e| format!("component {c}, rows {b0}..: {e}"))?;
-                    high = &high[used..];
+                // A row block's low bytes go in before its first component's
+                // high halves, while the block is in cache.
+                if c == 0 {
+                    block.fill(0);
+                    read_low_bytes(&low[LOW * b0 * width..LOW * (b0 + len) * width], block);
                 }
-            }
-            if !high.is_empty() {
-                return Err(format!("{} bytes after the last block", high.len()));
-            }
+                unpack_block(src, &mut block[c..], width, len)
+            })?;
         }
         Codec::Quantized { step } => {
-            let mut rest = bytes;
-            for b0 in (0..rows).step_by(BLOCK) {
-                let len = BLOCK.min(rows - b0);
-                let block = &mut out[b0 * width..(b0 + len) * width];
-                for c in 0..width {
-                    let used = unpack_words(rest, step, &mut block[c..], width, len)
-                        .map_err(|e| format!("component {c}, rows {b0}..: {e}"))?;
-                    rest = &rest[used..];
-                }
-            }
-            if !rest.is_empty() {
-                return Err(format!("{} bytes after the last block", rest.len()));
-            }
+            for_each_block(bytes, rows, width, |src, b0, len, c| {
+                unpack_words(src, step, &mut out[b0 * width + c..], width, len)
+            })?;
         }
     }
     Ok(())

@@ -397,6 +397,20 @@ pub fn level_path(levels_dir: &Path, level: u32) -> PathBuf {
 mod tests {
     use super::*;
 
+    /// Writes `values` (the whole level) as a level file of `shape`.
+    fn write_level(path: &Path, shape: LevelShape, values: &[f64]) {
+        let width = shape.width as usize;
+        let mut w = LevelWriter::create(path, shape).unwrap();
+        let mut enc = FrameEncoder::new();
+        for f in 0..shape.frame_count() {
+            let (r0, r1) = shape.frame_range(f);
+            let frame = &values[r0 * width..r1 * width];
+            w.push(&mut encode_frame(frame, width, shape.codec, &mut enc))
+                .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
     #[test]
     fn frames_round_trip_bitwise_and_damage_is_named() {
         let dir = tempfile::tempdir().unwrap();
@@ -411,19 +425,7 @@ mod tests {
         let values: Vec<f64> = (0..3000)
             .map(|i| ((i as f64) * 0.37).sin() * 1e-3)
             .collect();
-        let mut w = LevelWriter::create(&path, shape).unwrap();
-        let mut enc = FrameEncoder::new();
-        for f in 0..shape.frame_count() {
-            let (r0, r1) = shape.frame_range(f);
-            w.push(&mut encode_frame(
-                &values[r0 * 3..r1 * 3],
-                3,
-                shape.codec,
-                &mut enc,
-            ))
-            .unwrap();
-        }
-        w.finish().unwrap();
+        write_level(&path, shape, &values);
         let lf = LevelFile::open(&path).unwrap();
         let mut out = vec![0.0; 3000];
         for f in 0..lf.shape.frame_count() {
@@ -472,16 +474,7 @@ mod tests {
             frame_rows: 10,
             codec: Codec::Lossless,
         };
-        let mut w = LevelWriter::create(&path, shape).unwrap();
-        let values = vec![0.25; 10];
-        w.push(&mut encode_frame(
-            &values,
-            1,
-            shape.codec,
-            &mut FrameEncoder::new(),
-        ))
-        .unwrap();
-        w.finish().unwrap();
+        write_level(&path, shape, &[0.25; 10]);
         let good = std::fs::read(&path).unwrap();
         assert!(LevelFile::open(&path).is_ok());
         for (old, name) in [
