@@ -18,8 +18,7 @@ use super::gauss;
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::level::{
-    Codec, EncodedFrame, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
-    encode_frame_into,
+    Codec, EncodedFrame, LevelFile, LevelShape, LevelWriter, SealedLevel, encode_frame_into,
 };
 use crate::store::{
     AlignedBytes, Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store,
@@ -763,30 +762,26 @@ fn stream_level(
         let frames: Vec<(EncodedFrame, crc32fast::Hasher)> = win
             .par_chunks_mut(frame_len)
             .enumerate()
-            .map_init(
-                || (Vec::<f64>::new(), FrameEncoder::new()),
-                |(det, enc), (k, out)| {
-                    let r0 = (first_frame + k) * shape.frame_rows as usize;
-                    det.resize(out.len(), 0.0);
-                    let det = &mut det[..out.len()];
-                    out.par_chunks_mut(chunk_len)
-                        .zip(det.par_chunks_mut(chunk_len))
-                        .enumerate()
-                        .for_each(|(c, (o, d))| rows(r0 + c * chunk_rows, o, d));
-                    let mut h = crc32fast::Hasher::new();
-                    h.update(bytemuck::cast_slice(&out[..]));
-                    (
-                        encode_frame_into(
-                            det,
-                            width,
-                            shape.codec,
-                            enc,
-                            recycled.try_recv().unwrap_or_default(),
-                        ),
-                        h,
-                    )
-                },
-            )
+            .map_init(Vec::<f64>::new, |det, (k, out)| {
+                let r0 = (first_frame + k) * shape.frame_rows as usize;
+                det.resize(out.len(), 0.0);
+                let det = &mut det[..out.len()];
+                out.par_chunks_mut(chunk_len)
+                    .zip(det.par_chunks_mut(chunk_len))
+                    .enumerate()
+                    .for_each(|(c, (o, d))| rows(r0 + c * chunk_rows, o, d));
+                let mut h = crc32fast::Hasher::new();
+                h.update(bytemuck::cast_slice(&out[..]));
+                (
+                    encode_frame_into(
+                        det,
+                        width,
+                        shape.codec,
+                        recycled.try_recv().unwrap_or_default(),
+                    ),
+                    h,
+                )
+            })
             .collect();
         let mut encoded = Vec::with_capacity(frames.len());
         for (f, h) in frames {

@@ -7,15 +7,26 @@ use crate::store::CsrParts;
 /// Computes, for rows `r0..r0 + detail.len() / W`,
 ///
 /// ```text
-/// acc_i   = Σ_j w_ij (f_j − f_i)          (eq. 5 in difference form)
-/// next_i  = f_i + step · acc_i
-/// detail_i = −step · acc_i                  (= f_i − next_i, exactly)
+/// acc_i    = Σ_j w_ij (f_j − f_i)          (eq. 5 in difference form)
+/// detail_i = f_i − (f_i + step · acc_i)    (each operation rounded)
+/// next_i   = f_i − detail_i
 /// ```
 ///
 /// The difference form keeps precision when values are far from zero: the
-/// sum is over small differences, never over large values. `next` and
-/// `detail` are the rows' slices; `f` is the whole previous level.
-/// A row without entries keeps its value (isolated or fixed vertices).
+/// sum is over small differences, never over large values.
+///
+/// The detail is the difference of the two levels as stored numbers, not
+/// `−step · acc_i`: it carries only the bits that the rounding of `next_i`
+/// kept, so it is a multiple of the ulp of `f_i` and its low mantissa bits
+/// are zero (about 2 of the 8 bytes on real scans, which the lossless codec
+/// drops). Where `f_i − next_i` is exact (always, unless a value crosses
+/// zero by more than half its size) the last line changes nothing; where it
+/// is not, it makes `next_i = f_i − detail_i` hold bitwise, which is what
+/// replaying a stored detail ([`undo_rows`]) computes.
+///
+/// `next` and `detail` are the rows' slices; `f` is the whole previous
+/// level. A row without entries keeps its value (isolated or fixed
+/// vertices) with detail +0.
 pub fn relax_rows<const W: usize>(
     csr: &CsrParts<'_>,
     f: &[f64],
@@ -65,9 +76,9 @@ fn relax_rows_portable<const W: usize>(
             }
         }
         for c in 0..W {
-            let d = step * acc[c];
-            next[r][c] = fi[c] + d;
-            detail[r][c] = -d;
+            let d = fi[c] - (fi[c] + step * acc[c]);
+            detail[r][c] = d;
+            next[r][c] = fi[c] - d;
         }
     }
 }
@@ -102,7 +113,6 @@ fn relax_rows_xyz_avx2(
     let (fp, cp, wp) = (f.as_ptr(), cols.as_ptr(), weights.as_ptr());
     let mask = _mm256_setr_epi64x(-1, -1, -1, 0);
     let vstep = _mm256_set1_pd(step);
-    let sign = _mm256_set1_pd(-0.0);
     // SAFETY, for every access below: `CsrParts` guarantees that row_ptr
     // never decreases and ends at nnz and that every column is below the
     // row count, and relax_rows asserted f.len() == 3·rows: so entries
@@ -145,9 +155,9 @@ fn relax_rows_xyz_avx2(
                 acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(*wp.add(k)), d));
                 k += 1;
             }
-            let d = _mm256_mul_pd(vstep, acc);
-            _mm256_maskstore_pd(next.as_mut_ptr().add(3 * r), mask, _mm256_add_pd(fi, d));
-            _mm256_maskstore_pd(detail.as_mut_ptr().add(3 * r), mask, _mm256_xor_pd(d, sign));
+            let d = _mm256_sub_pd(fi, _mm256_add_pd(fi, _mm256_mul_pd(vstep, acc)));
+            _mm256_maskstore_pd(detail.as_mut_ptr().add(3 * r), mask, d);
+            _mm256_maskstore_pd(next.as_mut_ptr().add(3 * r), mask, _mm256_sub_pd(fi, d));
         }
     }
 }
@@ -161,9 +171,9 @@ const UNROLLED: usize = 6;
 #[cfg(target_arch = "x86_64")]
 const PREFETCH: usize = 64;
 
-/// `next = prev − detail`, the inverse of one level given its stored detail.
-/// Bitwise equal to the `next` that [`relax_rows`] produced, because
-/// `f − (−d)` and `f + d` round identically.
+/// `next = prev − detail`, the inverse of one level given its stored detail:
+/// the very operation [`relax_rows`] (and the gaussian levels) made `next`
+/// with, so bitwise equal to it.
 pub fn undo_rows(prev: &[f64], detail: &[f64], next: &mut [f64]) {
     for ((n, p), d) in next.iter_mut().zip(prev).zip(detail) {
         *n = p - d;

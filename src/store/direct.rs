@@ -32,6 +32,11 @@ impl AlignedBytes {
         self.len = 0;
     }
 
+    /// Drops the bytes after the first `len`.
+    pub fn truncate(&mut self, len: usize) {
+        self.len = self.len.min(len);
+    }
+
     pub fn len(&self) -> usize {
         self.len
     }

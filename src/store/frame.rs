@@ -1,15 +1,18 @@
 //! The bytes of one frame of a detail level (FORMAT.md, "Frames").
 //!
-//! Lossless (codec 3): the six low mantissa bytes of every f64 are noise
-//! (measured incompressible on scans and synthetic surfaces) and are stored
-//! raw. The high 16 bits (sign, exponent, top mantissa bits) are where the
-//! redundancy is: within a block of 64 rows of one component the magnitudes
-//! span a narrow range, so each is stored as its sign and its offset from
-//! the block's smallest, in as many bits as the block needs. Frames come
-//! out 0.2% smaller to 0.9% larger than with zstd of the high byte planes
-//! (the first layout) on the real scans of ../shared/realdata
-//! (`examples/codec_study`), at about half the CPU time, which decompose
-//! and bands spend per vertex per level.
+//! Lossless (codec 5): a detail is the difference of two levels as stored
+//! numbers (see relax/pass.rs), so it is a multiple of the ulp of the value
+//! it was taken from and its low mantissa bits are zero: on the real scans
+//! of ../shared/realdata and the synthetic surfaces a detail carries 40–45
+//! significant bits, not 53. Within a block of 64 rows of one component
+//! every value is an integer multiple of the block's smallest unit in
+//! the last place, 2^q; each is stored as that integer (sign and
+//! magnitude) in as many bits as the block's largest needs. That is
+//! 5.2–5.7 bytes per value against 7.1 for the raw low bytes and packed
+//! high bits of the layout before (codec 3), measured with
+//! `examples/codec_study`. A block whose range needs more than 64 bits (a
+//! zero crossing inside it, about 0.7% of blocks), or that holds an
+//! infinity or a NaN, is stored raw.
 //!
 //! Quantised (codec 4): each value rounded to a multiple of the step, the
 //! integers zigzag-coded and bit-packed per block of 64 rows of one
@@ -22,29 +25,17 @@
 use super::direct::AlignedBytes;
 use super::level::Codec;
 
-/// Raw low bytes per value in the lossless layout.
-const LOW: usize = 6;
-/// Rows of one component per bit-packed block of high bits.
+/// Rows of one component per bit-packed block.
 const BLOCK: usize = 64;
-/// Bytes of a block's header: `k | zero_flag << 7`, then the u16 base.
-const BLOCK_HEADER: usize = 3;
-/// The high 16 bits without the sign: exponent and top mantissa bits,
-/// ordered as the magnitude.
-const MAGNITUDE: u16 = 0x7fff;
+/// Bytes of a lossless block's header: the field width in bits (or
+/// [`RAW`]), then the u16 biased exponent of the block's unit.
+const EXACT_HEADER: usize = 3;
+/// Field width that marks a raw lossless block: each value's 8 bytes.
+const RAW: u8 = 0xff;
+/// The mantissa's stored bits.
+const FRACTION: u64 = (1 << 52) - 1;
 
-/// Reusable buffers, one per worker thread.
-#[derive(Default)]
-pub struct FrameEncoder {
-    /// The frame's high blocks before they are appended after its low bytes.
-    planes: AlignedBytes,
-}
-
-impl FrameEncoder {
-    pub fn new() -> FrameEncoder {
-        FrameEncoder::default()
-    }
-}
-
+#[inline(always)]
 fn zigzag(v: i64) -> u64 {
     ((v << 1) ^ (v >> 63)) as u64
 }
@@ -55,63 +46,24 @@ fn unzigzag(u: u64) -> i64 {
 
 /// `round(x)` for |x| < 2^51 without a libm call: adding and subtracting
 /// 1.5·2^52 rounds to an integer (ties to even) in the FPU's own rounding.
+#[inline(always)]
 fn round_small(x: f64) -> f64 {
     const MAGIC: f64 = 6755399441055744.0;
     (x + MAGIC) - MAGIC
 }
 
-/// Appends the low six bytes of each value, four values (24 bytes) at a
-/// time.
-fn write_low_bytes(values: &[f64], out: &mut AlignedBytes) {
-    const M: u64 = (1 << 48) - 1;
-    let dst = out.append(LOW * values.len());
-    let mut quads = values.chunks_exact(4);
-    let mut dst = dst.chunks_exact_mut(4 * LOW);
-    for (v, d) in (&mut quads).zip(&mut dst) {
-        let [a, b, c, e] = [0, 1, 2, 3].map(|k| v[k].to_bits() & M);
-        d[0..8].copy_from_slice(&(a | b << 48).to_le_bytes());
-        d[8..16].copy_from_slice(&(b >> 16 | c << 32).to_le_bytes());
-        d[16..24].copy_from_slice(&(c >> 32 | e << 16).to_le_bytes());
-    }
-    let tail = dst.into_remainder();
-    for (v, d) in quads.remainder().iter().zip(tail.chunks_exact_mut(LOW)) {
-        d.copy_from_slice(&v.to_bits().to_le_bytes()[..LOW]);
-    }
-}
-
-/// The inverse of [`write_low_bytes`]: sets the low 48 bits of `words`
-/// (whose high bits must be zero).
-fn read_low_bytes(low: &[u8], words: &mut [u64]) {
-    const M: u64 = (1 << 48) - 1;
-    let word = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8"));
-    let mut src = low.chunks_exact(4 * LOW);
-    let mut quads = words.chunks_exact_mut(4);
-    for (s, w) in (&mut src).zip(&mut quads) {
-        let (x, y, z) = (word(&s[0..8]), word(&s[8..16]), word(&s[16..24]));
-        w[0] |= x & M;
-        w[1] |= (x >> 48 | y << 16) & M;
-        w[2] |= (y >> 32 | z << 32) & M;
-        w[3] |= z >> 16;
-    }
-    for (w, s) in quads
-        .into_remainder()
-        .iter_mut()
-        .zip(src.remainder().chunks_exact(LOW))
-    {
-        let mut b = [0u8; 8];
-        b[..LOW].copy_from_slice(s);
-        *w |= u64::from_le_bytes(b);
-    }
-}
-
 /// `f` of each value of a block of rows (at most [`BLOCK`] rows of
-/// `width` ≤ 3), per component: rows are fixed-width arrays, so the loop has
-/// no strided iterator.
+/// `width` ≤ 3), per component, into `out`, zero (`T::default()`) past the
+/// block's rows. Rows are fixed-width arrays, so the loop has no strided
+/// iterator; `out` is reused, so nothing is cleared for a whole block.
+#[inline(always)]
 fn columns<T: Copy + Default>(
     block: &[f64],
     width: usize,
     f: impl Fn(f64) -> T,
-) -> [[T; BLOCK]; 3] {
+    out: &mut [[T; BLOCK]; 3],
+) {
+    #[inline(always)]
     fn fill<const W: usize, T: Copy>(
         block: &[f64],
         f: impl Fn(f64) -> T,
@@ -124,153 +76,380 @@ fn columns<T: Copy + Default>(
             }
         }
     }
-    let mut out = [[T::default(); BLOCK]; 3];
     match width {
-        3 => fill::<3, T>(block, f, &mut out),
-        2 => fill::<2, T>(block, f, &mut out),
-        _ => fill::<1, T>(block, f, &mut out),
+        3 => fill::<3, T>(block, f, out),
+        2 => fill::<2, T>(block, f, out),
+        _ => fill::<1, T>(block, f, out),
     }
-    out
+    let rows = block.len() / width;
+    for c in out.iter_mut() {
+        c[rows..].fill(T::default());
+    }
 }
 
-/// Appends one block of high halves: the header, then per value its sign
-/// bit and a k-bit code, least significant bit first, padded to a byte.
-/// The code is `m − base`; with the zero flag (some magnitude m is 0), it is
-/// 0 for m = 0 and `m − base + 1` otherwise, so a block of near-equal
-/// details with one exact zero (a fixed row) stays narrow.
-fn pack_block(high: &[u16], out: &mut AlignedBytes) {
-    // Magnitudes fit i16, so the range is SSE2's signed 16-bit min/max.
-    let (mut lo, mut hi) = (MAGNITUDE as i16, 0i16);
-    for &h in high {
-        let m = (h & MAGNITUDE) as i16;
-        // A zero magnitude takes no part in the range (it has its own code).
-        lo = lo.min(if m == 0 { MAGNITUDE as i16 } else { m });
-        hi = hi.max(m);
+/// `2^(e − 1075)` for a biased unit exponent `e` in 1..=2046.
+fn unit(e: i32) -> f64 {
+    let q = e - 1075;
+    if q >= -1022 {
+        f64::from_bits(((q + 1023) as u64) << 52)
+    } else {
+        f64::from_bits(1 << (q + 1074))
     }
-    let zero = high.iter().any(|&h| h & MAGNITUDE == 0);
-    let lo = if hi == 0 { 0 } else { lo as u16 };
-    let z = zero as u16;
-    let top = (hi as u16 - lo) as u32 + z as u32;
-    let k = 32 - top.leading_zeros();
-    let width = k + 1;
-    // Fields are u16 (code ≤ 0x7fff, shifted left past the sign bit).
-    // Past `len` they are zero, which is the block's zero padding.
-    let mut fields = [0u16; BLOCK];
-    for (f, &h) in fields.iter_mut().zip(high) {
-        let m = h & MAGNITUDE;
-        // Without the zero flag no m is 0, so the select only acts with it.
-        let code = if m == 0 { 0 } else { m - lo + z };
-        *f = code << 1 | h >> 15;
-    }
-    // Eight fields of `width` ≤ 16 bits are exactly `width` bytes. They are
-    // combined pairwise (u32, then u64, then u128) with shifts that are the
-    // same for every group, which the compiler vectorises, and each group is
-    // stored at a fixed stride: no carried bit position.
-    let mut pairs = [0u32; BLOCK / 2];
-    for (p, f) in pairs.iter_mut().zip(fields.chunks_exact(2)) {
-        *p = f[0] as u32 | (f[1] as u32) << width;
-    }
-    let mut quads = [0u64; BLOCK / 4];
-    for (q, p) in quads.iter_mut().zip(pairs.chunks_exact(2)) {
-        *q = p[0] as u64 | (p[1] as u64) << (2 * width);
-    }
-    let mut buf = [0u8; BLOCK_HEADER + 2 * BLOCK + 16];
-    buf[0] = k as u8 | (zero as u8) << 7;
-    buf[1..3].copy_from_slice(&lo.to_le_bytes());
-    for (g, q) in quads.chunks_exact(2).enumerate() {
-        let acc = q[0] as u128 | (q[1] as u128) << (4 * width);
-        let at = BLOCK_HEADER + g * width as usize;
-        buf[at..at + 16].copy_from_slice(&acc.to_le_bytes());
-    }
-    let size = BLOCK_HEADER + (high.len() * width as usize).div_ceil(8);
-    out.extend_from_slice(&buf[..size]);
 }
 
-/// Reads one block written by [`pack_block`] from the start of `src` into
-/// the high 16 bits of `words[.. stride * len]` (every `stride`-th word),
-/// returning the bytes it took.
-fn unpack_block(src: &[u8], words: &mut [u64], stride: usize, len: usize) -> Result<usize, String> {
+/// A lossless block's field width in bits (0..=64) and the biased exponent
+/// of its smallest unit in the last place: each field is
+/// `magnitude << 1 | sign` for the value `magnitude · 2^(unit − 1075)`.
+#[derive(Debug, PartialEq)]
+struct ExactBlock {
+    k: u32,
+    unit: i32,
+}
+
+/// The fields of one block of `bits` (zero-padded to [`BLOCK`]) into
+/// `fields`, or `None`
+/// when it is stored raw: it holds an infinity, a NaN or a subnormal, or
+/// its magnitudes span more than 63 bits. The rule, which every
+/// implementation follows to the bit (level files do not depend on the
+/// CPU): for a nonzero value of biased exponent e and mantissa m (with the
+/// implicit bit), its lowest set bit is at e + tz(m); the unit is the
+/// smallest of those (1 in a block of zeros); the widest magnitude is at
+/// most bit max(e) + 52 − unit.
+fn exact_fields(bits: &[u64; BLOCK], fields: &mut [u64; BLOCK]) -> Option<ExactBlock> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        #[allow(unsafe_code)]
+        return unsafe { exact_fields_avx2(bits, fields) };
+    }
+    exact_fields_portable(bits, fields)
+}
+
+fn exact_fields_portable(bits: &[u64; BLOCK], fields: &mut [u64; BLOCK]) -> Option<ExactBlock> {
+    let (mut lo, mut emax, mut odd) = (i32::MAX, 0i32, false);
+    for &b in bits {
+        let a = b & !(1 << 63);
+        let e = (a >> 52) as i32;
+        // Infinities, NaNs and subnormals go raw.
+        odd |= e == 0x7ff || (e == 0 && a != 0);
+        if a != 0 {
+            let m = (a & FRACTION) | 1 << 52;
+            lo = lo.min(e + m.trailing_zeros() as i32);
+            emax = emax.max(e);
+        }
+    }
+    let lo = if lo == i32::MAX { 1 } else { lo };
+    if odd || emax + 52 - lo > 62 {
+        return None;
+    }
+    let mut any = 0;
+    for (f, &b) in fields.iter_mut().zip(bits) {
+        let a = b & !(1 << 63);
+        let e = (a >> 52) as i32;
+        let m = if a == 0 { 0 } else { (a & FRACTION) | 1 << 52 };
+        // −52 ≤ e − lo ≤ 10 for a nonzero value.
+        let magnitude = if e >= lo {
+            m << (e - lo)
+        } else {
+            m >> (lo - e).min(63)
+        };
+        *f = magnitude << 1 | b >> 63;
+        any |= *f;
+    }
+    Some(ExactBlock {
+        k: 64 - any.leading_zeros(),
+        unit: lo,
+    })
+}
+
+/// [`exact_fields_portable`] on four values per instruction. The lowest
+/// set bit of m is isolated (m & −m, a power of two ≤ 2^52) and its
+/// position read from the exponent of that integer as an f64, converted
+/// exactly by the 2^52 trick (an add, not an or: 2^52 itself carries into
+/// the exponent); the shifts are AVX2's per-lane ones, which
+/// give 0 for counts beyond 63 (so a negative count shifts a value out).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+fn exact_fields_avx2(bits: &[u64; BLOCK], fields: &mut [u64; BLOCK]) -> Option<ExactBlock> {
+    use std::arch::x86_64::*;
+    let p = bits.as_ptr() as *const __m256i;
+    let abs = _mm256_set1_epi64x(i64::MAX);
+    let frac = _mm256_set1_epi64x(FRACTION as i64);
+    let implicit = _mm256_set1_epi64x(1 << 52);
+    let magic = _mm256_set1_epi64x(0x4330_0000_0000_0000);
+    let two52 = _mm256_set1_pd(4503599627370496.0);
+    let zero = _mm256_setzero_si256();
+    // Exponents and bit positions are below 2^12, so 32-bit lanes' min and
+    // max give the 64-bit lanes' (their high halves are 0); a zero value
+    // takes part as `none`, above every real one.
+    let none = _mm256_set1_epi64x(0x7fff_ffff);
+    // SAFETY: `bits` and `fields` are BLOCK = 16 × 4 u64, read and written
+    // with unaligned loads and stores.
+    unsafe {
+        let (mut vlo, mut vemin, mut vemax) = (none, none, zero);
+        // Each value's exponent and mantissa (0 for a zero), for the second
+        // pass; from_fn writes them without clearing first.
+        let em: [(__m256i, __m256i); BLOCK / 4] = std::array::from_fn(|i| {
+            let a = _mm256_and_si256(_mm256_loadu_si256(p.add(i)), abs);
+            let e = _mm256_srli_epi64::<52>(a);
+            let zeros = _mm256_cmpeq_epi64(a, zero);
+            let is_zero = _mm256_and_si256(zeros, none);
+            let m = _mm256_or_si256(_mm256_and_si256(a, frac), implicit);
+            let low = _mm256_and_si256(m, _mm256_sub_epi64(zero, m));
+            let f = _mm256_sub_pd(_mm256_castsi256_pd(_mm256_add_epi64(low, magic)), two52);
+            // e + 1023 + tz(m).
+            let lsb = _mm256_add_epi64(e, _mm256_srli_epi64::<52>(_mm256_castpd_si256(f)));
+            vlo = _mm256_min_epi32(vlo, _mm256_or_si256(lsb, is_zero));
+            vemin = _mm256_min_epi32(vemin, _mm256_or_si256(e, is_zero));
+            vemax = _mm256_max_epi32(vemax, e);
+            (e, _mm256_andnot_si256(zeros, m))
+        });
+        let lanes = |v: __m256i| std::mem::transmute::<__m256i, [i64; 4]>(v);
+        let lo = lanes(vlo).into_iter().min().expect("4");
+        let emin = lanes(vemin).into_iter().min().expect("4");
+        let emax = lanes(vemax).into_iter().max().expect("4") as i32;
+        // Infinities, NaNs and subnormals go raw.
+        if emax == 0x7ff || emin == 0 {
+            return None;
+        }
+        let lo = if lo == 0x7fff_ffff {
+            1
+        } else {
+            (lo - 1023) as i32
+        };
+        if emax + 52 - lo > 62 {
+            return None;
+        }
+        let vlo = _mm256_set1_epi64x(lo as i64);
+        let q = fields.as_mut_ptr() as *mut __m256i;
+        let mut any = zero;
+        for (i, &(e, m)) in em.iter().enumerate() {
+            let magnitude = _mm256_or_si256(
+                _mm256_sllv_epi64(m, _mm256_sub_epi64(e, vlo)),
+                _mm256_srlv_epi64(m, _mm256_sub_epi64(vlo, e)),
+            );
+            let sign = _mm256_srli_epi64::<63>(_mm256_loadu_si256(p.add(i)));
+            let f = _mm256_or_si256(_mm256_slli_epi64::<1>(magnitude), sign);
+            _mm256_storeu_si256(q.add(i), f);
+            any = _mm256_or_si256(any, f);
+        }
+        let any = lanes(any).iter().fold(0u64, |m, &x| m | x as u64);
+        Some(ExactBlock {
+            k: 64 - any.leading_zeros(),
+            unit: lo,
+        })
+    }
+}
+
+/// Appends one lossless block (the bits of one component's `len` values,
+/// zero-padded): the header, then the fields in the block's width
+/// ([`pack_split`]), or every value's 8 bytes.
+#[inline(always)]
+fn pack_exact(bits: &[u64; BLOCK], len: usize, fields: &mut [u64; BLOCK], out: &mut AlignedBytes) {
+    match exact_fields(bits, fields) {
+        Some(x) => {
+            out.extend_from_slice(&[x.k as u8, x.unit as u8, (x.unit >> 8) as u8]);
+            pack_split(&fields[..len], x.k, out);
+        }
+        None => {
+            out.extend_from_slice(&[RAW, 0, 0]);
+            for &b in &bits[..len] {
+                out.extend_from_slice(&b.to_le_bytes());
+            }
+        }
+    }
+}
+
+/// Reads one block written by [`pack_exact`] from the start of `src` into
+/// `out[.. stride * len]` (every `stride`-th value), returning the bytes it
+/// took.
+fn unpack_exact(src: &[u8], out: &mut [f64], stride: usize, len: usize) -> Result<usize, String> {
     let head = src
-        .get(..BLOCK_HEADER)
-        .ok_or("high bits end inside a block header")?;
-    let (k, zero) = ((head[0] & 0x7f) as u32, head[0] & 0x80 != 0);
-    let lo = u16::from_le_bytes([head[1], head[2]]) as u64;
-    if k > 15 {
-        return Err(format!("block of {k}-bit codes (at most 15)"));
+        .get(..EXACT_HEADER)
+        .ok_or("lossless block ends inside its header")?;
+    let (k, e) = (head[0], u16::from_le_bytes([head[1], head[2]]) as i32);
+    if k == RAW {
+        let size = EXACT_HEADER + 8 * len;
+        let body = src.get(EXACT_HEADER..size).ok_or("raw block ends early")?;
+        for (v, b) in out.iter_mut().step_by(stride).zip(body.chunks_exact(8)) {
+            *v = f64::from_le_bytes(b.try_into().expect("8"));
+        }
+        return Ok(size);
     }
-    let width = k + 1;
-    let size = BLOCK_HEADER + (len * width as usize).div_ceil(8);
-    let body = src
-        .get(BLOCK_HEADER..size)
-        .ok_or("high bits end inside a block")?;
-    // A padded copy lets every group of eight fields be one 16-byte load
-    // at a fixed stride (see `pack_block`).
-    let mut padded = [0u8; 2 * BLOCK + 16];
-    padded[..body.len()].copy_from_slice(body);
-    // The inverse of `pack_block`'s pairwise combination: u128 → u64 → u32
-    // → u16, each step with the same shifts for every group.
-    let mut quads = [0u64; BLOCK / 4];
-    for (g, q) in quads.chunks_exact_mut(2).enumerate() {
-        let at = g * width as usize;
-        let acc = u128::from_le_bytes(padded[at..at + 16].try_into().expect("16"));
-        // 4·width may be 64: the mask is built without a 64-bit shift.
-        let four = ((1u64 << (4 * width - 1)) << 1).wrapping_sub(1);
-        q[0] = acc as u64 & four;
-        // The load reaches into the next group: masked off.
-        q[1] = (acc >> (4 * width)) as u64 & four;
+    if k > 64 || !(1..=2046).contains(&e) {
+        return Err(format!("block of {k}-bit fields with unit exponent {e}"));
     }
-    let mut pairs = [0u32; BLOCK / 2];
-    for (p, &q) in pairs.chunks_exact_mut(2).zip(&quads) {
-        p[0] = (q & ((1u64 << (2 * width)) - 1)) as u32;
-        p[1] = (q >> (2 * width)) as u32;
+    let scale = unit(e);
+    // Every magnitude has at most 53 significant bits and is below 2^63, so
+    // the conversion and the scaling by a power of two are exact.
+    let used = unpack_split(&src[EXACT_HEADER..], k as u32, len, out, stride, |w| {
+        f64::from_bits(((w >> 1) as i64 as f64 * scale).to_bits() | w << 63)
+    })?;
+    Ok(EXACT_HEADER + used)
+}
+
+/// Appends `words` of `k` ≤ 64 bits in two parts: the low `8·(k / 8)` bits
+/// of each word as whole bytes, word after word; then the top `k % 8` bits
+/// of each, bit-packed in groups of eight words (each group exactly
+/// `k % 8` bytes, least significant bit first). Both are one unaligned
+/// store per word or group, without a carried bit position.
+#[inline(always)]
+fn pack_split(words: &[u64], k: u32, out: &mut AlignedBytes) {
+    let (bytes, rest) = ((k / 8) as usize, k % 8);
+    let size = words.len() * bytes + (words.len() * rest as usize).div_ceil(8);
+    // Every store is 8 bytes: the last one's spill goes in 8 bytes of slack.
+    let buf = out.append(size + 8);
+    for (i, &w) in words.iter().enumerate() {
+        buf[i * bytes..i * bytes + 8].copy_from_slice(&w.to_le_bytes());
     }
-    let mut fields = [0u64; BLOCK];
-    for (f, &p) in fields.chunks_exact_mut(2).zip(&pairs) {
-        f[0] = (p & ((1u32 << width) - 1)) as u64;
-        f[1] = (p >> width) as u64;
+    if rest > 0 {
+        // Groups in order, each overwriting the spill of the one before (and
+        // of the last whole-byte store) with its own bytes.
+        let at = words.len() * bytes;
+        let (shift, rest) = (8 * bytes as u32, rest as usize);
+        // rest > 0, so bytes < 8 and the shift is below 64.
+        let top = |w: u64| w >> shift;
+        let (groups, tail) = words.as_chunks::<8>();
+        for (g, group) in groups.iter().enumerate() {
+            let mut acc = 0u64;
+            for (i, &w) in group.iter().enumerate() {
+                acc |= top(w) << (rest * i);
+            }
+            let at = at + g * rest;
+            buf[at..at + 8].copy_from_slice(&acc.to_le_bytes());
+        }
+        let mut acc = 0u64;
+        for (i, &w) in tail.iter().enumerate() {
+            acc |= top(w) << (rest * i);
+        }
+        let at = at + groups.len() * rest;
+        buf[at..at + 8].copy_from_slice(&acc.to_le_bytes());
     }
-    let z = zero as u64;
-    let mut worst = 0u64;
-    for (w, &field) in words.iter_mut().step_by(stride).zip(&fields[..len]) {
-        let code = field >> 1;
-        // The zero flag makes code 0 a zero magnitude, else base + code.
-        let m = if code == 0 && zero { 0 } else { lo + code - z };
-        worst = worst.max(m);
-        *w |= (m | (field & 1) << 15) << 48;
-    }
-    if worst > MAGNITUDE as u64 {
-        return Err(format!(
-            "a code gives magnitude {worst:#x} (at most 0x7fff)"
-        ));
+    out.truncate(out.len() - 8);
+}
+
+/// Reads `len` words written by [`pack_split`] in `k` bits from the start
+/// of `src`, storing `value(word)` into every `stride`-th element of `out`;
+/// returns the bytes they took.
+fn unpack_split(
+    src: &[u8],
+    k: u32,
+    len: usize,
+    out: &mut [f64],
+    stride: usize,
+    value: impl Fn(u64) -> f64,
+) -> Result<usize, String> {
+    let (bytes, rest) = ((k / 8) as usize, k % 8);
+    let size = len * bytes + (len * rest as usize).div_ceil(8);
+    let body = src.get(..size).ok_or("block ends early")?;
+    // Every word is one unaligned 8-byte load: from the frame itself where
+    // 8 bytes follow the block (all but a frame's last blocks), else from a
+    // padded copy.
+    let mut copy = [0u8; BLOCK * MAX_BITS / 8 + 8];
+    let padded = match src.get(..size + 8) {
+        Some(p) => p,
+        None => {
+            copy[..size].copy_from_slice(body);
+            &copy[..size + 8]
+        }
+    };
+    let low_mask = if bytes == 8 {
+        u64::MAX
+    } else {
+        (1u64 << (8 * bytes)) - 1
+    };
+    let rest_mask = (1u64 << rest) - 1;
+    let at = len * bytes;
+    let word = |at: usize| u64::from_le_bytes(padded[at..at + 8].try_into().expect("8"));
+    for (g, out) in out.chunks_mut(8 * stride).take(len.div_ceil(8)).enumerate() {
+        let top = word(at + g * rest as usize);
+        for i in 0..8.min(len - 8 * g) {
+            let n = 8 * g + i;
+            let low = word(n * bytes) & low_mask;
+            let high = (top >> (rest as usize * i)) & rest_mask;
+            // (high << 64 is no part of a word: rest is 0 when bytes is 8.)
+            out[i * stride] = value(low | high.checked_shl(8 * bytes as u32).unwrap_or(0));
+        }
     }
     Ok(size)
 }
 
 /// Largest code width of a quantised block: zigzag words are below 2^52.
 const MAX_WORD_BITS: u32 = 52;
+/// Largest field width of any block.
+const MAX_BITS: usize = 64;
+
+/// Appends `head`, then each word in `k` ≤ 64 bits, least significant bit
+/// first, padded to a byte.
+#[inline(always)]
+fn pack_bits(head: &[u8], words: &[u64], k: u32, out: &mut AlignedBytes) {
+    let mut buf = [0u8; EXACT_HEADER + BLOCK * MAX_BITS / 8 + 8];
+    buf[..head.len()].copy_from_slice(head);
+    // `acc` holds the `bits` < 64 pending bits; a full word is stored and
+    // the word's spill carried, without branches.
+    let (mut acc, mut bits, mut at) = (0u64, 0u32, head.len());
+    for &w in words {
+        let low = acc | w << bits;
+        buf[at..at + 8].copy_from_slice(&low.to_le_bytes());
+        let total = bits + k;
+        let full = total >= 64;
+        // w >> (64 − bits), which is 0 for bits = 0.
+        let spill = (w >> 1) >> (63 - bits);
+        acc = if full { spill } else { low };
+        at += 8 * full as usize;
+        bits = total - 64 * full as u32;
+    }
+    buf[at..at + 8].copy_from_slice(&acc.to_le_bytes());
+    let size = head.len() + (words.len() * k as usize).div_ceil(8);
+    out.extend_from_slice(&buf[..size]);
+}
+
+/// Reads `len` words of `k` ≤ 64 bits written by [`pack_bits`] from the
+/// start of `src`, storing `value(word)` into every `stride`-th element of
+/// `out`; returns the bytes they took.
+fn unpack_bits(
+    src: &[u8],
+    k: u32,
+    len: usize,
+    out: &mut [f64],
+    stride: usize,
+    value: impl Fn(u64) -> f64,
+) -> Result<usize, String> {
+    let size = (len * k as usize).div_ceil(8);
+    let body = src.get(..size).ok_or("block ends early")?;
+    // A padded copy lets every word be one unaligned load.
+    let mut padded = [0u8; BLOCK * MAX_BITS / 8 + 16];
+    padded[..body.len()].copy_from_slice(body);
+    let out = &mut out[..(len.max(1) - 1) * stride + 1];
+    if k <= 56 {
+        // A word and the ≤ 7 bits before it are within one 8-byte load.
+        let mask = (1u64 << k) - 1;
+        for i in 0..len {
+            let pos = i * k as usize;
+            let word = u64::from_le_bytes(padded[pos >> 3..(pos >> 3) + 8].try_into().expect("8"));
+            out[i * stride] = value((word >> (pos & 7)) & mask);
+        }
+    } else {
+        // k may be 64: the mask is built without a 64-bit shift of a u64.
+        let mask = (1u128 << k) - 1;
+        for i in 0..len {
+            let pos = i * k as usize;
+            let word =
+                u128::from_le_bytes(padded[pos >> 3..(pos >> 3) + 16].try_into().expect("16"));
+            out[i * stride] = value(((word >> (pos & 7)) & mask) as u64);
+        }
+    }
+    Ok(size)
+}
 
 /// Appends one block of quantised words: a byte K (the bits of the largest
-/// word), then each word in K bits, least significant bit first, padded to
-/// a byte.
+/// word), then each word in K bits.
+#[inline(always)]
 fn pack_words(words: &[u64], out: &mut AlignedBytes) {
     let k = 64 - words.iter().fold(0, |m, &w| m | w).leading_zeros();
     debug_assert!(k <= MAX_WORD_BITS);
-    let mut buf = [0u8; 1 + (BLOCK * MAX_WORD_BITS as usize).div_ceil(8) + 16];
-    buf[0] = k as u8;
-    let (mut acc, mut bits, mut at) = (0u128, 0u32, 1usize);
-    for &w in words {
-        acc |= (w as u128) << bits;
-        bits += k;
-        // Branch-free flush of a full 64-bit word.
-        buf[at..at + 8].copy_from_slice(&(acc as u64).to_le_bytes());
-        let full = bits >> 6;
-        at += 8 * full as usize;
-        acc >>= 64 * full;
-        bits -= 64 * full;
-    }
-    buf[at..at + 8].copy_from_slice(&(acc as u64).to_le_bytes());
-    let size = 1 + (words.len() * k as usize).div_ceil(8);
-    out.extend_from_slice(&buf[..size]);
+    pack_bits(&[k as u8], words, k, out);
 }
 
 /// Reads one block written by [`pack_words`] from the start of `src` into
@@ -289,60 +468,70 @@ fn unpack_words(
     if k > MAX_WORD_BITS {
         return Err(format!("block of {k}-bit words (at most {MAX_WORD_BITS})"));
     }
-    let size = 1 + (len * k as usize).div_ceil(8);
-    let body = src
-        .get(1..size)
-        .ok_or("quantised words end inside a block")?;
-    // A padded copy lets every word be one unaligned 16-byte load.
-    let mut padded = [0u8; (BLOCK * MAX_WORD_BITS as usize).div_ceil(8) + 16];
-    padded[..body.len()].copy_from_slice(body);
-    let mask = (1u128 << k) - 1;
-    for (i, v) in out.iter_mut().step_by(stride).take(len).enumerate() {
-        let pos = i * k as usize;
-        let at = pos >> 3;
-        let word = u128::from_le_bytes(padded[at..at + 16].try_into().expect("16"));
-        let w = ((word >> (pos & 7)) & mask) as u64;
-        *v = unzigzag(w) as f64 * step;
-    }
-    Ok(size)
+    let used = unpack_bits(&src[1..], k, len, out, stride, |w| {
+        unzigzag(w) as f64 * step
+    })?;
+    Ok(1 + used)
 }
 
 /// Encodes `values` (rows × `width`, row-major) as one frame into `out`
 /// (replacing its contents; a recycled buffer keeps its allocation).
-pub fn encode(
-    values: &[f64],
-    width: usize,
-    codec: Codec,
-    enc: &mut FrameEncoder,
-    out: &mut AlignedBytes,
-) {
+pub fn encode(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("bmi1")
+        && std::arch::is_x86_feature_detected!("bmi2")
+        && std::arch::is_x86_feature_detected!("lzcnt")
+    {
+        // SAFETY: the CPU has the features, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            encode_avx2(values, width, codec, out)
+        };
+        return;
+    }
+    encode_portable(values, width, codec, out);
+}
+
+/// [`encode`] compiled for AVX2 (variable 64-bit shifts, vector selects)
+/// and single-instruction bit counts, which the block loops vectorise to.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
+fn encode_avx2(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes) {
+    encode_portable(values, width, codec, out);
+}
+
+#[inline(always)]
+fn encode_portable(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes) {
     let rows = values.len() / width;
     match codec {
         Codec::Lossless => {
-            // One pass over the frame in blocks of rows, so each block is
-            // read from cache once for its low bytes and its high halves.
             out.clear();
-            enc.planes.clear();
+            let (mut bits, mut fields) = ([[0u64; BLOCK]; 3], [0u64; BLOCK]);
             for b0 in (0..rows).step_by(BLOCK) {
                 let len = BLOCK.min(rows - b0);
                 let block = &values[b0 * width..(b0 + len) * width];
-                write_low_bytes(block, out);
-                let high = columns(block, width, |v| (v.to_bits() >> 48) as u16);
-                for h in &high[..width] {
-                    pack_block(&h[..len], &mut enc.planes);
+                columns(block, width, f64::to_bits, &mut bits);
+                for b in &bits[..width] {
+                    pack_exact(b, len, &mut fields, out);
                 }
             }
-            out.extend_from_slice(enc.planes.as_slice());
         }
         Codec::Quantized { step } => {
             // decompose checks that |value / step| < 2^51, so rounding and
             // the cast are exact and every zigzag word is below 2^52.
             let inv = 1.0 / step;
             out.clear();
+            let mut words = [[0u64; BLOCK]; 3];
             for b0 in (0..rows).step_by(BLOCK) {
                 let len = BLOCK.min(rows - b0);
                 let block = &values[b0 * width..(b0 + len) * width];
-                let words = columns(block, width, |v| zigzag(round_small(v * inv) as i64));
+                columns(
+                    block,
+                    width,
+                    |v| zigzag(round_small(v * inv) as i64),
+                    &mut words,
+                );
                 for w in &words[..width] {
                     pack_words(&w[..len], out);
                 }
@@ -380,26 +569,10 @@ fn for_each_block(
 /// is inconsistent; the caller adds file and frame.
 pub fn decode(bytes: &[u8], width: usize, codec: Codec, out: &mut [f64]) -> Result<(), String> {
     let rows = out.len() / width;
-    let n = out.len();
     match codec {
         Codec::Lossless => {
-            let (low, high) = bytes.split_at_checked(LOW * n).ok_or_else(|| {
-                format!(
-                    "frame of {} bytes is shorter than its {} raw bytes",
-                    bytes.len(),
-                    LOW * n
-                )
-            })?;
-            let words: &mut [u64] = bytemuck::cast_slice_mut(out);
-            for_each_block(high, rows, width, |src, b0, len, c| {
-                let block = &mut words[b0 * width..(b0 + len) * width];
-                // A row block's low bytes go in before its first component's
-                // high halves, while the block is in cache.
-                if c == 0 {
-                    block.fill(0);
-                    read_low_bytes(&low[LOW * b0 * width..LOW * (b0 + len) * width], block);
-                }
-                unpack_block(src, &mut block[c..], width, len)
+            for_each_block(bytes, rows, width, |src, b0, len, c| {
+                unpack_exact(src, &mut out[b0 * width + c..], width, len)
             })?;
         }
         Codec::Quantized { step } => {
@@ -427,9 +600,8 @@ mod tests {
                         .take(4 * width),
                 )
                 .collect();
-            let mut enc = FrameEncoder::new();
             let mut buf = AlignedBytes::default();
-            encode(&values, width, Codec::Lossless, &mut enc, &mut buf);
+            encode(&values, width, Codec::Lossless, &mut buf);
             let bytes = buf.as_slice();
             let mut out = vec![0.0; values.len()];
             decode(bytes, width, Codec::Lossless, &mut out).unwrap();
@@ -469,13 +641,7 @@ mod tests {
                 .map(|&b| f64::from_bits(b))
                 .collect();
             let mut bytes = AlignedBytes::default();
-            encode(
-                &values,
-                width,
-                Codec::Lossless,
-                &mut FrameEncoder::new(),
-                &mut bytes,
-            );
+            encode(&values, width, Codec::Lossless, &mut bytes);
             let mut out = vec![0.0; values.len()];
             decode(bytes.as_slice(), width, Codec::Lossless, &mut out).unwrap();
             assert!(
@@ -487,6 +653,116 @@ mod tests {
         }
     }
 
+    /// Blocks of every kind: exact differences of nearby values (narrow),
+    /// zeros among them, signed zeros only, a zero crossing wide enough to
+    /// go raw, subnormals, infinities and NaNs, powers of two, and random
+    /// bits.
+    fn odd_blocks() -> Vec<[u64; BLOCK]> {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rand = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut blocks = Vec::new();
+        for kind in 0..12 {
+            for _ in 0..20 {
+                let mut b = [0u64; BLOCK];
+                for (i, v) in b.iter_mut().enumerate() {
+                    let f = (rand() % 1_000_000) as f64 * 1e-3 + 1.0;
+                    let g = f + (rand() % 1000) as f64 * 1e-9 - 5e-7;
+                    let x = match kind {
+                        0 => f - g,
+                        1 if i % 5 == 0 => 0.0,
+                        1 => (f - g) * 1e-200,
+                        2 => {
+                            if i % 2 == 0 {
+                                -0.0
+                            } else {
+                                0.0
+                            }
+                        }
+                        3 => {
+                            if i == 7 {
+                                1e-20
+                            } else {
+                                f - g
+                            }
+                        }
+                        4 => {
+                            if i == 3 {
+                                f64::from_bits(rand() % (1 << 52))
+                            } else {
+                                f - g
+                            }
+                        }
+                        5 => [f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1.0][i % 4],
+                        6 => ((i as i32 - 30) as f64).exp2() * if i % 3 == 0 { -1.0 } else { 1.0 },
+                        7 => f64::from_bits(rand()),
+                        8 => f64::MAX / (1 + i) as f64,
+                        9 => f64::MIN_POSITIVE * (1 + i) as f64,
+                        10 if i > 40 => 0.0,
+                        _ => -(f - g) * 3.0,
+                    };
+                    *v = x.to_bits();
+                }
+                blocks.push(b);
+            }
+        }
+        blocks
+    }
+
+    /// Level files do not depend on the CPU: the AVX2 path gives the
+    /// portable fields, units and raw decisions to the bit.
+    #[test]
+    fn every_cpu_gives_the_same_lossless_blocks() {
+        for b in odd_blocks() {
+            let (mut want, mut got) = ([0u64; BLOCK], [0u64; BLOCK]);
+            let w = exact_fields_portable(&b, &mut want);
+            let g = exact_fields(&b, &mut got);
+            assert_eq!(g, w, "{:x?}", &b[..8]);
+            if w.is_some() {
+                assert_eq!(got, want, "{:x?}", &b[..8]);
+            }
+        }
+    }
+
+    #[test]
+    fn lossless_blocks_round_trip_every_kind_of_value() {
+        let blocks = odd_blocks();
+        let values: Vec<f64> = blocks
+            .iter()
+            .flatten()
+            .map(|&b| f64::from_bits(b))
+            .collect();
+        for width in [1, 3] {
+            let values = &values[..values.len() / width * width];
+            let mut bytes = AlignedBytes::default();
+            encode(values, width, Codec::Lossless, &mut bytes);
+            let mut out = vec![0.0; values.len()];
+            decode(bytes.as_slice(), width, Codec::Lossless, &mut out).unwrap();
+            for (a, b) in values.iter().zip(&out) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{a:e}");
+            }
+        }
+    }
+
+    /// The differences of values near 1..1000 that are 1e-6 apart carry
+    /// about 30 significant bits, not 53: a block stores them in the bits
+    /// they need.
+    #[test]
+    fn exact_differences_are_stored_in_their_significant_bits() {
+        let b = odd_blocks()[0];
+        let x = exact_fields_portable(&b, &mut [0; BLOCK]).expect("narrow");
+        assert!(x.k <= 40, "{} bits", x.k);
+        let values: Vec<f64> = b.iter().map(|&v| f64::from_bits(v)).collect();
+        let mut bytes = AlignedBytes::default();
+        encode(&values, 1, Codec::Lossless, &mut bytes);
+        assert_eq!(bytes.len(), EXACT_HEADER + BLOCK * x.k as usize / 8);
+        assert_eq!(bytes.as_slice()[0] as u32, x.k);
+    }
+
     #[test]
     fn quantised_frames_are_within_half_a_step_and_store_few_bits() {
         let step = 1e-7;
@@ -494,9 +770,8 @@ mod tests {
         let values: Vec<f64> = (0..6000)
             .map(|i| ((i as f64) * 0.731).sin() * 3e-4)
             .collect();
-        let mut enc = FrameEncoder::new();
         let mut buf = AlignedBytes::default();
-        encode(&values, 3, codec, &mut enc, &mut buf);
+        encode(&values, 3, codec, &mut buf);
         let bytes = buf.as_slice();
         assert_eq!(bytes[0], 13, "|q| ≤ 3000: zigzag words of 13 bits");
         assert!(bytes.len() < 6000 * 13 / 8 + 3 * 32 + 1, "{}", bytes.len());
@@ -512,7 +787,7 @@ mod tests {
         // A recycled buffer's old bytes do not leak into the frame.
         let mut buf = AlignedBytes::default();
         buf.extend_from_slice(&[7u8; 50]);
-        encode(&zeros, 1, codec, &mut enc, &mut buf);
+        encode(&zeros, 1, codec, &mut buf);
         let bytes = buf.as_slice();
         assert_eq!(bytes[0], 0);
         let mut out = vec![1.0; 300];
@@ -539,7 +814,7 @@ mod tests {
             })
             .collect();
         let mut buf = AlignedBytes::default();
-        encode(&values, 1, codec, &mut enc, &mut buf);
+        encode(&values, 1, codec, &mut buf);
         let mut out = vec![0.0; values.len()];
         decode(buf.as_slice(), 1, codec, &mut out).unwrap();
         assert_eq!(out, values);

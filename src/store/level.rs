@@ -9,19 +9,20 @@ use super::direct::{AlignedBytes, SequentialWriter};
 use super::header::{AtomicFile, HEADER_LEN, Header, MAGIC_LEVEL};
 use super::mapped::MappedFile;
 
-/// Codec id of the first lossless layout (high bytes in zstd-compressed
-/// planes), no longer written or read.
-const CODEC_SHUFFLE_ZSTD: u32 = 1;
-/// Codec id in the header flags: lossless f64 (low bytes raw, high bits
-/// bit-packed per block; see store/frame.rs).
-pub const CODEC_LOSSLESS_PACKED: u32 = 3;
-/// Codec id of the first quantised layout (zstd-compressed byte planes),
-/// no longer written or read.
-const CODEC_QUANTIZED_ZSTD: u32 = 2;
-/// Codec id: each value rounded to the nearest multiple of a step (stored as
-/// an f64 right after the header), zigzag-coded, bit-packed per block. Error
-/// per value at most step / 2.
+/// Codec ids of earlier layouts, no longer written or read, and what they
+/// were.
+const RETIRED_CODECS: [(u32, &str); 3] = [
+    (1, "lossless, zstd planes"),
+    (2, "quantised, zstd planes"),
+    (3, "lossless, raw low bytes"),
+];
+/// Codec id in the header flags: quantised integers bit-packed per block,
+/// each value rounded to the nearest multiple of a step (stored as an f64
+/// right after the header). Error per value at most step / 2.
 pub const CODEC_QUANTIZED: u32 = 4;
+/// Codec id: lossless f64, each block's values as integer multiples of its
+/// smallest unit in the last place, bit-packed (see store/frame.rs).
+pub const CODEC_LOSSLESS: u32 = 5;
 
 /// How a level's values are represented.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,7 +36,7 @@ pub enum Codec {
 impl Codec {
     fn id(&self) -> u32 {
         match self {
-            Codec::Lossless => CODEC_LOSSLESS_PACKED,
+            Codec::Lossless => CODEC_LOSSLESS,
             Codec::Quantized { .. } => CODEC_QUANTIZED,
         }
     }
@@ -97,16 +98,9 @@ pub struct EncodedFrame {
     pub crc: u32,
 }
 
-pub use super::frame::FrameEncoder;
-
 /// Encodes `values` (rows × `width`, row-major) as one frame of `codec`.
-pub fn encode_frame(
-    values: &[f64],
-    width: usize,
-    codec: Codec,
-    enc: &mut FrameEncoder,
-) -> EncodedFrame {
-    encode_frame_into(values, width, codec, enc, AlignedBytes::default())
+pub fn encode_frame(values: &[f64], width: usize, codec: Codec) -> EncodedFrame {
+    encode_frame_into(values, width, codec, AlignedBytes::default())
 }
 
 /// [`encode_frame`] into a recycled buffer, whose allocation is reused.
@@ -114,10 +108,9 @@ pub fn encode_frame_into(
     values: &[f64],
     width: usize,
     codec: Codec,
-    enc: &mut FrameEncoder,
     mut bytes: AlignedBytes,
 ) -> EncodedFrame {
-    super::frame::encode(values, width, codec, enc, &mut bytes);
+    super::frame::encode(values, width, codec, &mut bytes);
     let crc = crc32fast::hash(bytes.as_slice());
     EncodedFrame { bytes, crc }
 }
@@ -259,16 +252,11 @@ impl LevelFile {
         };
         let b = map.bytes();
         let codec = match h.flags {
-            CODEC_LOSSLESS_PACKED => Codec::Lossless,
-            CODEC_QUANTIZED_ZSTD => {
-                return Err(corrupt(
-                    "byte 12: codec 2 (quantised, zstd planes) is the layout of an earlier meshbands; decompose the store again".into(),
-                ));
-            }
-            CODEC_SHUFFLE_ZSTD => {
-                return Err(corrupt(
-                    "byte 12: codec 1 (lossless, zstd planes) is the layout of an earlier meshbands; decompose the store again".into(),
-                ));
+            CODEC_LOSSLESS => Codec::Lossless,
+            old if let Some((_, name)) = RETIRED_CODECS.iter().find(|(id, _)| *id == old) => {
+                return Err(corrupt(format!(
+                    "byte 12: codec {old} ({name}) is the layout of an earlier meshbands; decompose the store again"
+                )));
             }
             CODEC_QUANTIZED => {
                 let step = b
@@ -401,11 +389,10 @@ mod tests {
     fn write_level(path: &Path, shape: LevelShape, values: &[f64]) {
         let width = shape.width as usize;
         let mut w = LevelWriter::create(path, shape).unwrap();
-        let mut enc = FrameEncoder::new();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
             let frame = &values[r0 * width..r1 * width];
-            w.push(&mut encode_frame(frame, width, shape.codec, &mut enc))
+            w.push(&mut encode_frame(frame, width, shape.codec))
                 .unwrap();
         }
         w.finish().unwrap();
@@ -464,7 +451,7 @@ mod tests {
     }
 
     #[test]
-    fn the_zstd_layouts_of_earlier_releases_are_refused_by_name() {
+    fn the_layouts_of_earlier_releases_are_refused_by_name() {
         let dir = tempfile::tempdir().unwrap();
         let path = level_path(dir.path(), 1);
         let shape = LevelShape {
@@ -477,17 +464,15 @@ mod tests {
         write_level(&path, shape, &[0.25; 10]);
         let good = std::fs::read(&path).unwrap();
         assert!(LevelFile::open(&path).is_ok());
-        for (old, name) in [
-            (CODEC_SHUFFLE_ZSTD, "codec 1"),
-            (CODEC_QUANTIZED_ZSTD, "codec 2"),
-        ] {
+        for (old, _) in RETIRED_CODECS {
+            let name = format!("codec {old}");
             let mut bytes = good.clone();
             let h = Header::new(MAGIC_LEVEL, old, shape.header().params);
             bytes[..HEADER_LEN].copy_from_slice(&h.encode());
             std::fs::write(&path, &bytes).unwrap();
             let e = LevelFile::open(&path).err().expect("refused").to_string();
             assert!(
-                e.contains(name) && e.contains("decompose the store again"),
+                e.contains(&name) && e.contains("decompose the store again"),
                 "{e}"
             );
         }
