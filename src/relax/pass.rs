@@ -247,5 +247,20 @@ mod tests {
             "offset start"
         );
         assert!(CsrParts::new(&[], &[], &[]).is_err());
+        // The checks run in blocks of rows and entries: a fault deep in a
+        // later block is found and named exactly.
+        let n = 200_000usize;
+        let row_ptr: Vec<u64> = (0..=n as u64).collect();
+        let mut cols: Vec<u32> = (0..n as u32).map(|r| (r + 1) % n as u32).collect();
+        let w = vec![1.0; n];
+        assert!(CsrParts::new(&row_ptr, &cols, &w).is_ok());
+        cols[150_001] = n as u32;
+        let e = CsrParts::new(&row_ptr, &cols, &w).err().expect("refused");
+        assert!(e.starts_with("entry 150001:"), "{e}");
+        cols[150_001] = 0;
+        let mut bad = row_ptr.clone();
+        bad[140_000] = bad[140_001] + 1;
+        let e = CsrParts::new(&bad, &cols, &w).err().expect("refused");
+        assert_eq!(e, "row 140000 ends before it starts");
     }
 }
