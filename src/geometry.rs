@@ -22,13 +22,16 @@ type Triangle = ([u32; 3], [f64; 3], f64);
 /// the surface `positions` (n × 3, store order). Faces are in input
 /// numbering; a vertex in no non-degenerate triangle gets a zero normal.
 ///
+/// `out` must be all zero (a new file's pages: clearing 32 bytes per vertex
+/// again cost a 4M decompose 2% of its CPU).
+///
 /// Triangles are computed in parallel, and summed into their vertices in
-/// face order on one thread (overlapping the next batch's computation), so
-/// the result does not depend on the thread count.
+/// face order (overlapping the next batch's computation): each thread owns
+/// a range of vertices and adds the corners in it, so every vertex's sum
+/// is in face order and the result does not depend on the thread count.
 pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64]) {
     let i2s = store.input_to_store();
     let faces = store.faces();
-    out.par_chunks_mut(1 << 16).for_each(|c| c.fill(0.0));
     let p =
         |s: usize| -> [f64; 3] { [positions[3 * s], positions[3 * s + 1], positions[3 * s + 2]] };
     let triangles = |f0: usize, f1: usize| -> Vec<Triangle> {
@@ -62,16 +65,26 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
             .map(|t0| triangles(t0, (t0 + FACES_PER_TASK).min(f1)))
             .collect()
     };
+    let n = out.len() / 4;
+    let span = n.div_ceil(rayon::current_num_threads().max(1)).max(1);
     let add = |out: &mut [f64], done: Vec<Vec<Triangle>>| {
-        for (v, cr, area) in done.into_iter().flatten() {
-            for s in v {
-                let o = &mut out[4 * s as usize..4 * s as usize + 4];
-                for k in 0..3 {
-                    o[k] += cr[k];
+        out.par_chunks_mut(4 * span)
+            .enumerate()
+            .for_each(|(part, rows)| {
+                let lo = (part * span) as u32;
+                let hi = lo + (rows.len() / 4) as u32;
+                for (v, cr, area) in done.iter().flatten() {
+                    for &s in v {
+                        if (lo..hi).contains(&s) {
+                            let o = &mut rows[4 * (s - lo) as usize..][..4];
+                            for k in 0..3 {
+                                o[k] += cr[k];
+                            }
+                            o[3] += area / 3.0;
+                        }
+                    }
                 }
-                o[3] += area / 3.0;
-            }
-        }
+            });
     };
     let batches = faces.len().div_ceil(FACES_PER_TASK * TASKS_PER_BATCH);
     let mut ready = if batches > 0 { batch(0) } else { Vec::new() };

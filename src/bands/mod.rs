@@ -409,6 +409,9 @@ impl FormGeometry {
         }
         let n = store.vertex_count();
         let path = out.join(format!(".form-geometry.tmp-{}", std::process::id()));
+        // A new file, so its pages are zero (a killed run of a process with
+        // this id may have left one).
+        let _ = std::fs::remove_file(&path);
         let mut map = MappedMut::create(&path, HEADER_LEN + 32 * n)?;
         let _ = std::fs::remove_file(&path);
         let surface = geometry::form_surface(store, approx.values());

@@ -371,6 +371,10 @@ fn run(
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
     let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(64);
+    let pools = Pools {
+        frames: recycle_rx,
+        details: bounded(16),
+    };
     // When the work buffers are more than the page cache lets stay dirty,
     // it writes them back anyway, throttling the level being written; a
     // finished level's buffer is then better written back at once, while
@@ -434,7 +438,7 @@ fn run(
                         sh,
                         cfg.chunk_rows,
                         &tx,
-                        &recycle_rx,
+                        &pools,
                         progress,
                         &|r0, o, d| match width {
                             3 => relax_rows::<3>(&csr, prev, step, r0, o, d),
@@ -475,7 +479,7 @@ fn run(
                         sh,
                         cfg.chunk_rows,
                         &tx,
-                        &recycle_rx,
+                        &pools,
                         progress,
                     )
                 }
@@ -685,6 +689,17 @@ fn contiguous_levels(store: &Store, after: u32, frame_rows: u64, width: usize) -
     }
 }
 
+/// Buffers reused from frame to frame, so steady state allocates (and
+/// clears and page-faults) nothing per frame: encoded frames come back from
+/// the writer, detail frames go back after encoding.
+struct Pools {
+    frames: crossbeam_channel::Receiver<AlignedBytes>,
+    details: (
+        crossbeam_channel::Sender<Vec<f64>>,
+        crossbeam_channel::Receiver<Vec<f64>>,
+    ),
+}
+
 /// Messages to the writer thread.
 enum ToWriter {
     Begin(LevelWriter),
@@ -754,7 +769,7 @@ fn stream_level(
     shape: LevelShape,
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
-    recycled: &crossbeam_channel::Receiver<AlignedBytes>,
+    pools: &Pools,
     progress: &dyn Progress,
     rows: &RowsFn<'_>,
 ) -> Option<u32> {
@@ -769,25 +784,25 @@ fn stream_level(
         let frames: Vec<(EncodedFrame, crc32fast::Hasher)> = win
             .par_chunks_mut(frame_len)
             .enumerate()
-            .map_init(Vec::<f64>::new, |det, (k, out)| {
+            .map(|(k, out)| {
                 let r0 = (first_frame + k) * shape.frame_rows as usize;
-                det.resize(out.len(), 0.0);
-                let det = &mut det[..out.len()];
+                let mut det = pools.details.1.try_recv().unwrap_or_default();
+                det.resize(frame_len, 0.0);
+                let d = &mut det[..out.len()];
                 out.par_chunks_mut(chunk_len)
-                    .zip(det.par_chunks_mut(chunk_len))
+                    .zip(d.par_chunks_mut(chunk_len))
                     .enumerate()
                     .for_each(|(c, (o, d))| rows(r0 + c * chunk_rows, o, d));
                 let mut h = crc32fast::Hasher::new();
                 h.update(bytemuck::cast_slice(&out[..]));
-                (
-                    encode_frame_into(
-                        det,
-                        width,
-                        shape.codec,
-                        recycled.try_recv().unwrap_or_default(),
-                    ),
-                    h,
-                )
+                let frame = encode_frame_into(
+                    d,
+                    width,
+                    shape.codec,
+                    pools.frames.try_recv().unwrap_or_default(),
+                );
+                let _ = pools.details.0.try_send(det);
+                (frame, h)
             })
             .collect();
         let mut encoded = Vec::with_capacity(frames.len());
@@ -948,7 +963,7 @@ fn gaussian_level(
     shape: LevelShape,
     chunk_rows: usize,
     tx: &crossbeam_channel::Sender<ToWriter>,
-    recycled: &crossbeam_channel::Receiver<AlignedBytes>,
+    pools: &Pools,
     progress: &dyn Progress,
 ) -> Option<u32> {
     use gauss::{Older, chebyshev_pass};
@@ -1019,7 +1034,7 @@ fn gaussian_level(
         shape,
         chunk_rows,
         tx,
-        recycled,
+        pools,
         progress,
         &|r0, o, d| {
             let rows = r0 * width..r0 * width + o.len();
