@@ -11,22 +11,30 @@
 //! 5.2–5.7 bytes per value against 7.1 for the raw low bytes and packed
 //! high bits of the layout before (codec 3), measured with
 //! `examples/codec_study`. A block whose range needs more than 64 bits (a
-//! zero crossing inside it, about 0.7% of blocks), or that holds an
+//! zero crossing inside it, 0.7–1% of blocks), or that holds an
 //! infinity or a NaN, is stored raw.
 //!
-//! Quantised (codec 4): each value rounded to a multiple of the step, the
-//! integers zigzag-coded and bit-packed per block of 64 rows of one
-//! component in as many bits as the block's largest needs. Frames come out
-//! 0.4% smaller to 9% larger than with zstd of the integers' byte planes
-//! (codec 2) on a grid and two real scans (`examples/codec_study`), at well
-//! under half the CPU time, which had been most of a `--tolerance`
-//! decompose's.
+//! Quantised (codec 6): each value rounded to a multiple of the step, the
+//! integers zigzag-coded and packed per block of 64 rows of one component
+//! in as many bits as the block's largest needs, laid out like the
+//! lossless fields. Frames come out 0.4% smaller to 9% larger than with
+//! zstd of the integers' byte planes (codec 2) on a grid and two real scans
+//! (`examples/codec_study`), at well under half the CPU time, which had
+//! been most of a `--tolerance` decompose's.
+//!
+//! Both pack a block's fields in two parts, whole bytes and then the few
+//! bits left over, so that each field or group of eight is one unaligned
+//! store at a fixed stride (FORMAT.md).
 
 use super::direct::AlignedBytes;
 use super::level::Codec;
 
 /// Rows of one component per bit-packed block.
 const BLOCK: usize = 64;
+/// Largest field width of any block.
+const MAX_BITS: usize = 64;
+/// Largest word width of a quantised block: zigzag words are below 2^52.
+const MAX_WORD_BITS: u32 = 52;
 /// Bytes of a lossless block's header: the field width in bits (or
 /// [`RAW`]), then the u16 biased exponent of the block's unit.
 const EXACT_HEADER: usize = 3;
@@ -375,81 +383,14 @@ fn unpack_split(
     Ok(size)
 }
 
-/// Largest code width of a quantised block: zigzag words are below 2^52.
-const MAX_WORD_BITS: u32 = 52;
-/// Largest field width of any block.
-const MAX_BITS: usize = 64;
-
-/// Appends `head`, then each word in `k` ≤ 64 bits, least significant bit
-/// first, padded to a byte.
-#[inline(always)]
-fn pack_bits(head: &[u8], words: &[u64], k: u32, out: &mut AlignedBytes) {
-    let mut buf = [0u8; EXACT_HEADER + BLOCK * MAX_BITS / 8 + 8];
-    buf[..head.len()].copy_from_slice(head);
-    // `acc` holds the `bits` < 64 pending bits; a full word is stored and
-    // the word's spill carried, without branches.
-    let (mut acc, mut bits, mut at) = (0u64, 0u32, head.len());
-    for &w in words {
-        let low = acc | w << bits;
-        buf[at..at + 8].copy_from_slice(&low.to_le_bytes());
-        let total = bits + k;
-        let full = total >= 64;
-        // w >> (64 − bits), which is 0 for bits = 0.
-        let spill = (w >> 1) >> (63 - bits);
-        acc = if full { spill } else { low };
-        at += 8 * full as usize;
-        bits = total - 64 * full as u32;
-    }
-    buf[at..at + 8].copy_from_slice(&acc.to_le_bytes());
-    let size = head.len() + (words.len() * k as usize).div_ceil(8);
-    out.extend_from_slice(&buf[..size]);
-}
-
-/// Reads `len` words of `k` ≤ 64 bits written by [`pack_bits`] from the
-/// start of `src`, storing `value(word)` into every `stride`-th element of
-/// `out`; returns the bytes they took.
-fn unpack_bits(
-    src: &[u8],
-    k: u32,
-    len: usize,
-    out: &mut [f64],
-    stride: usize,
-    value: impl Fn(u64) -> f64,
-) -> Result<usize, String> {
-    let size = (len * k as usize).div_ceil(8);
-    let body = src.get(..size).ok_or("block ends early")?;
-    // A padded copy lets every word be one unaligned load.
-    let mut padded = [0u8; BLOCK * MAX_BITS / 8 + 16];
-    padded[..body.len()].copy_from_slice(body);
-    let out = &mut out[..(len.max(1) - 1) * stride + 1];
-    if k <= 56 {
-        // A word and the ≤ 7 bits before it are within one 8-byte load.
-        let mask = (1u64 << k) - 1;
-        for i in 0..len {
-            let pos = i * k as usize;
-            let word = u64::from_le_bytes(padded[pos >> 3..(pos >> 3) + 8].try_into().expect("8"));
-            out[i * stride] = value((word >> (pos & 7)) & mask);
-        }
-    } else {
-        // k may be 64: the mask is built without a 64-bit shift of a u64.
-        let mask = (1u128 << k) - 1;
-        for i in 0..len {
-            let pos = i * k as usize;
-            let word =
-                u128::from_le_bytes(padded[pos >> 3..(pos >> 3) + 16].try_into().expect("16"));
-            out[i * stride] = value(((word >> (pos & 7)) & mask) as u64);
-        }
-    }
-    Ok(size)
-}
-
 /// Appends one block of quantised words: a byte K (the bits of the largest
-/// word), then each word in K bits.
+/// word), then the words in K bits ([`pack_split`]).
 #[inline(always)]
 fn pack_words(words: &[u64], out: &mut AlignedBytes) {
     let k = 64 - words.iter().fold(0, |m, &w| m | w).leading_zeros();
     debug_assert!(k <= MAX_WORD_BITS);
-    pack_bits(&[k as u8], words, k, out);
+    out.extend_from_slice(&[k as u8]);
+    pack_split(words, k, out);
 }
 
 /// Reads one block written by [`pack_words`] from the start of `src` into
@@ -468,7 +409,7 @@ fn unpack_words(
     if k > MAX_WORD_BITS {
         return Err(format!("block of {k}-bit words (at most {MAX_WORD_BITS})"));
     }
-    let used = unpack_bits(&src[1..], k, len, out, stride, |w| {
+    let used = unpack_split(&src[1..], k, len, out, stride, |w| {
         unzigzag(w) as f64 * step
     })?;
     Ok(1 + used)

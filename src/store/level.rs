@@ -11,18 +11,20 @@ use super::mapped::MappedFile;
 
 /// Codec ids of earlier layouts, no longer written or read, and what they
 /// were.
-const RETIRED_CODECS: [(u32, &str); 3] = [
+const RETIRED_CODECS: [(u32, &str); 4] = [
     (1, "lossless, zstd planes"),
     (2, "quantised, zstd planes"),
     (3, "lossless, raw low bytes"),
+    (4, "quantised, bit-packed"),
 ];
-/// Codec id in the header flags: quantised integers bit-packed per block,
-/// each value rounded to the nearest multiple of a step (stored as an f64
-/// right after the header). Error per value at most step / 2.
-pub const CODEC_QUANTIZED: u32 = 4;
 /// Codec id: lossless f64, each block's values as integer multiples of its
 /// smallest unit in the last place, bit-packed (see store/frame.rs).
 pub const CODEC_LOSSLESS: u32 = 5;
+/// Codec id in the header flags: quantised integers packed per block like
+/// codec 5's fields, each value rounded to the nearest multiple of a step
+/// (stored as an f64 right after the header). Error per value at most
+/// step / 2.
+pub const CODEC_QUANTIZED: u32 = 6;
 
 /// How a level's values are represented.
 #[derive(Debug, Clone, Copy, PartialEq)]
