@@ -57,11 +57,15 @@ fn main() {
                 let t = Instant::now();
                 decode_frame(e.bytes.as_slice(), w, codec, &mut out[..f.len()]).unwrap();
                 td += t.elapsed().as_secs_f64();
-                assert!(
-                    f.iter()
-                        .zip(&out)
-                        .all(|(x, y)| (x - y).abs() <= codec.max_error())
-                );
+                if let Some((i, (x, y))) = f
+                    .iter()
+                    .zip(&out)
+                    .enumerate()
+                    // Within half a step, plus the rounding of x / step.
+                    .find(|(_, (x, y))| (*x - *y).abs() > codec.max_error() + x.abs() * 1e-15)
+                {
+                    panic!("{codec:?}: value {i} of a frame: {x:e} decoded as {y:e}");
+                }
                 recycled = e.bytes;
                 match codec {
                     Codec::Quantized { step } => {

@@ -304,35 +304,44 @@ fn unpack_exact(src: &[u8], out: &mut [f64], stride: usize, len: usize) -> Resul
 /// store per word or group, without a carried bit position.
 #[inline(always)]
 fn pack_split(words: &[u64], k: u32, out: &mut AlignedBytes) {
-    let (bytes, rest) = ((k / 8) as usize, k % 8);
-    let size = words.len() * bytes + (words.len() * rest as usize).div_ceil(8);
+    let (bytes, rest) = ((k / 8) as usize, (k % 8) as usize);
+    let n = words.len();
+    let size = n * bytes + (n * rest).div_ceil(8);
     // Every store is 8 bytes: the last one's spill goes in 8 bytes of slack.
-    let buf = out.append(size + 8);
-    for (i, &w) in words.iter().enumerate() {
-        buf[i * bytes..i * bytes + 8].copy_from_slice(&w.to_le_bytes());
-    }
-    if rest > 0 {
-        // Groups in order, each overwriting the spill of the one before (and
-        // of the last whole-byte store) with its own bytes.
-        let at = words.len() * bytes;
-        let (shift, rest) = (8 * bytes as u32, rest as usize);
-        // rest > 0, so bytes < 8 and the shift is below 64.
-        let top = |w: u64| w >> shift;
-        let (groups, tail) = words.as_chunks::<8>();
-        for (g, group) in groups.iter().enumerate() {
-            let mut acc = 0u64;
-            for (i, &w) in group.iter().enumerate() {
-                acc |= top(w) << (rest * i);
-            }
-            let at = at + g * rest;
-            buf[at..at + 8].copy_from_slice(&acc.to_le_bytes());
-        }
+    let buf = out.append(size + 8).as_mut_ptr();
+    let (groups, tail) = words.as_chunks::<8>();
+    // rest > 0 only when bytes < 8, so the shift is below 64.
+    let shift = (8 * bytes as u32).min(63);
+    let top = |group: &[u64]| {
         let mut acc = 0u64;
-        for (i, &w) in tail.iter().enumerate() {
-            acc |= top(w) << (rest * i);
+        for (i, &w) in group.iter().enumerate() {
+            acc |= (w >> shift) << (rest * i);
         }
-        let at = at + groups.len() * rest;
-        buf[at..at + 8].copy_from_slice(&acc.to_le_bytes());
+        acc
+    };
+    // SAFETY: `buf` has size + 8 bytes. Word i's store covers bytes
+    // i·bytes .. i·bytes + 8 ≤ n·bytes + 8 ≤ size + 8; group g's covers
+    // n·bytes + g·rest .. + 8 ≤ size + 8 (g·rest < n·rest / 8 + rest ≤
+    // ⌈n·rest/8⌉). Groups are stored after the words and in order, each
+    // overwriting the spill of the store before it with its own bytes.
+    #[allow(unsafe_code)]
+    unsafe {
+        for (i, &w) in words.iter().enumerate() {
+            buf.add(i * bytes).cast::<u64>().write_unaligned(w.to_le());
+        }
+        if rest > 0 {
+            let at = buf.add(n * bytes);
+            for (g, group) in groups.iter().enumerate() {
+                at.add(g * rest)
+                    .cast::<u64>()
+                    .write_unaligned(top(group).to_le());
+            }
+            if !tail.is_empty() {
+                at.add(groups.len() * rest)
+                    .cast::<u64>()
+                    .write_unaligned(top(tail).to_le());
+            }
+        }
     }
     out.truncate(out.len() - 8);
 }
@@ -340,6 +349,7 @@ fn pack_split(words: &[u64], k: u32, out: &mut AlignedBytes) {
 /// Reads `len` words written by [`pack_split`] in `k` bits from the start
 /// of `src`, storing `value(word)` into every `stride`-th element of `out`;
 /// returns the bytes they took.
+#[inline(always)]
 fn unpack_split(
     src: &[u8],
     k: u32,
@@ -348,39 +358,63 @@ fn unpack_split(
     stride: usize,
     value: impl Fn(u64) -> f64,
 ) -> Result<usize, String> {
-    let (bytes, rest) = ((k / 8) as usize, k % 8);
-    let size = len * bytes + (len * rest as usize).div_ceil(8);
+    let size = len * (k / 8) as usize + (len * (k % 8) as usize).div_ceil(8);
     let body = src.get(..size).ok_or("block ends early")?;
+    assert!(len <= BLOCK && out.len() > (len.max(1) - 1) * stride);
     // Every word is one unaligned 8-byte load: from the frame itself where
     // 8 bytes follow the block (all but a frame's last blocks), else from a
     // padded copy.
-    let mut copy = [0u8; BLOCK * MAX_BITS / 8 + 8];
-    let padded = match src.get(..size + 8) {
-        Some(p) => p,
+    match src.get(..size + 8) {
+        Some(padded) => unpack_padded(padded, k, len, out, stride, value),
         None => {
+            let mut copy = [0u8; BLOCK * MAX_BITS / 8 + 8];
             copy[..size].copy_from_slice(body);
-            &copy[..size + 8]
+            unpack_padded(&copy[..size + 8], k, len, out, stride, value)
         }
-    };
+    }
+    Ok(size)
+}
+
+/// [`unpack_split`] from bytes with 8 to spare after the block.
+#[inline(always)]
+fn unpack_padded(
+    padded: &[u8],
+    k: u32,
+    len: usize,
+    out: &mut [f64],
+    stride: usize,
+    value: impl Fn(u64) -> f64,
+) {
+    let (bytes, rest) = ((k / 8) as usize, (k % 8) as usize);
     let low_mask = if bytes == 8 {
         u64::MAX
     } else {
         (1u64 << (8 * bytes)) - 1
     };
     let rest_mask = (1u64 << rest) - 1;
+    // rest > 0 only when bytes < 8, and high is 0 otherwise.
+    let shift = (8 * bytes as u32).min(63);
     let at = len * bytes;
-    let word = |at: usize| u64::from_le_bytes(padded[at..at + 8].try_into().expect("8"));
-    for (g, out) in out.chunks_mut(8 * stride).take(len.div_ceil(8)).enumerate() {
-        let top = word(at + g * rest as usize);
-        for i in 0..8.min(len - 8 * g) {
-            let n = 8 * g + i;
-            let low = word(n * bytes) & low_mask;
-            let high = (top >> (rest as usize * i)) & rest_mask;
-            // (high << 64 is no part of a word: rest is 0 when bytes is 8.)
-            out[i * stride] = value(low | high.checked_shl(8 * bytes as u32).unwrap_or(0));
+    let src = padded.as_ptr();
+    let dst = out.as_mut_ptr();
+    // SAFETY: padded holds the block's size bytes and 8 more, and every
+    // load of 8 bytes starts at most at the block's last byte: word n at
+    // n·bytes < len·bytes ≤ size, group g at len·bytes + g·rest < size
+    // (for rest > 0). Stores go to out[n·stride] for n < len, in bounds by
+    // unpack_split's assertion.
+    #[allow(unsafe_code)]
+    unsafe {
+        let word = |at: usize| u64::from_le(src.add(at).cast::<u64>().read_unaligned());
+        for g in 0..len.div_ceil(8) {
+            let top = if rest > 0 { word(at + g * rest) } else { 0 };
+            for i in 0..8.min(len - 8 * g) {
+                let n = 8 * g + i;
+                let low = word(n * bytes) & low_mask;
+                let high = (top >> (rest * i)) & rest_mask;
+                *dst.add(n * stride) = value(low | high << shift);
+            }
         }
     }
-    Ok(size)
 }
 
 /// Appends one block of quantised words: a byte K (the bits of the largest
@@ -702,6 +736,42 @@ mod tests {
         encode(&values, 1, Codec::Lossless, &mut bytes);
         assert_eq!(bytes.len(), EXACT_HEADER + BLOCK * x.k as usize / 8);
         assert_eq!(bytes.as_slice()[0] as u32, x.k);
+    }
+
+    /// Every field width, full and short blocks, at the end of the bytes
+    /// (the padded copy) and with bytes after them (read in place).
+    #[test]
+    fn split_fields_round_trip_at_every_width() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for k in 0..=64u32 {
+            for len in [64usize, 17, 8, 1] {
+                let words: Vec<u64> = (0..len)
+                    .map(|_| {
+                        seed ^= seed << 13;
+                        seed ^= seed >> 7;
+                        seed ^= seed << 17;
+                        if k == 64 {
+                            seed
+                        } else {
+                            seed & ((1u64 << k) - 1)
+                        }
+                    })
+                    .collect();
+                let mut buf = AlignedBytes::default();
+                pack_split(&words, k, &mut buf);
+                assert_eq!(buf.len(), (len * k as usize).div_ceil(8));
+                for extra in [0usize, 8, 3] {
+                    let mut bytes = buf.as_slice().to_vec();
+                    bytes.extend(std::iter::repeat_n(0xa5u8, extra));
+                    let mut out = vec![0.0; 2 * len];
+                    let used = unpack_split(&bytes, k, len, &mut out, 2, f64::from_bits).unwrap();
+                    assert_eq!(used, buf.len());
+                    for (n, &w) in words.iter().enumerate() {
+                        assert_eq!(out[2 * n].to_bits(), w, "k {k} len {len} word {n}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
