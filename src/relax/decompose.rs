@@ -382,13 +382,6 @@ fn run(
     // before writeback would reach them, and are left alone.
     let write_back_early = crate::store::dirty_background_bytes()
         .is_some_and(|limit| (WORK_BUFFERS * file_len) as u64 > limit);
-    // Buffers that stay in the page cache are faulted in up front, in the
-    // kernel, instead of page by page by the first three levels (4M: about
-    // 25 ms per buffer against 60–70 ms of faults inside a level). Larger
-    // ones are not: their zero pages would be written back to disk.
-    if !write_back_early {
-        bufs.par_iter().for_each(MappedMut::prefault);
-    }
     let mut passes = 0u64;
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));

@@ -175,15 +175,6 @@ impl MappedMut {
         }
     }
 
-    /// Maps every page writable now, in one call (`MADV_POPULATE_WRITE`,
-    /// Linux 5.14 and later; elsewhere pages fault in on first use). The
-    /// pages become dirty, so this is for files that are overwritten before
-    /// writeback reaches them.
-    pub fn prefault(&self) {
-        #[cfg(target_os = "linux")]
-        let _ = self.map.advise(memmap2::Advice::PopulateWrite);
-    }
-
     pub fn sync(&self) -> Result<(), StoreError> {
         self.map
             .flush()
