@@ -19,10 +19,11 @@ use crate::store::CsrParts;
 /// `−step · acc_i`: it carries only the bits that the rounding of `next_i`
 /// kept, so it is a multiple of the ulp of `f_i` and its low mantissa bits
 /// are zero (about 2 of the 8 bytes on real scans, which the lossless codec
-/// drops). Where `f_i − next_i` is exact (always, unless a value crosses
-/// zero by more than half its size) the last line changes nothing; where it
-/// is not, it makes `next_i = f_i − detail_i` hold bitwise, which is what
-/// replaying a stored detail ([`undo_rows`]) computes.
+/// drops). Where `f_i − next_i` is exact (whenever `next_i` is within a
+/// factor 2 of `f_i`, so all but about 1e-5 of the values of a grid whose
+/// coordinates cross zero) the last line changes nothing; where it is not,
+/// it makes `next_i = f_i − detail_i` hold bitwise, which is what replaying
+/// a stored detail ([`undo_rows`]) computes.
 ///
 /// `next` and `detail` are the rows' slices; `f` is the whole previous
 /// level. A row without entries keeps its value (isolated or fixed

@@ -8,11 +8,11 @@
 //! every value is an integer multiple of the block's smallest unit in
 //! the last place, 2^q; each is stored as that integer (sign and
 //! magnitude) in as many bits as the block's largest needs. That is
-//! 5.2–5.7 bytes per value against 7.1 for the raw low bytes and packed
+//! 5.3–5.7 bytes per value against 7.2–7.3 for the raw low bytes and packed
 //! high bits of the layout before (codec 3), measured with
 //! `examples/codec_study`. A block whose range needs more than 64 bits (a
-//! zero crossing inside it, 0.7–1% of blocks), or that holds an
-//! infinity or a NaN, is stored raw.
+//! zero crossing inside it, 0.7–1% of blocks), or that holds an infinity,
+//! a NaN or a subnormal, is stored raw.
 //!
 //! Quantised (codec 6): each value rounded to a multiple of the step, the
 //! integers zigzag-coded and packed per block of 64 rows of one component
@@ -115,8 +115,7 @@ struct ExactBlock {
 }
 
 /// The fields of one block of `bits` (zero-padded to [`BLOCK`]) into
-/// `fields`, or `None`
-/// when it is stored raw: it holds an infinity, a NaN or a subnormal, or
+/// `fields`, or `None` when it is stored raw: it holds an infinity, a NaN or a subnormal, or
 /// its magnitudes span more than 63 bits. The rule, which every
 /// implementation follows to the bit (level files do not depend on the
 /// CPU): for a nonzero value of biased exponent e and mantissa m (with the
