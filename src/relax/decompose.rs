@@ -366,7 +366,7 @@ fn run(
     };
     // One writer thread for the whole run: it appends frames, and finishes
     // each level file (fsync, rename) while the next level computes.
-    let (tx, rx) = bounded::<ToWriter>(2);
+    let (tx, rx) = bounded::<ToWriter>(WINDOWS_IN_FLIGHT);
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
@@ -548,6 +548,13 @@ fn run(
 }
 
 const WORK_BUFFERS: usize = 3;
+
+/// Messages (windows of frames, level starts and ends) queued for the
+/// writer. Room for several windows lets computing run on through the
+/// disk's stalls: with 2, 4M lossless decompose took a median 3.06 s over
+/// 8 alternated runs, with 6 2.97 s, and anonymous memory peaked at 82
+/// against 86 MiB (a window is 16 frames of about 1 MB).
+const WINDOWS_IN_FLIGHT: usize = 6;
 
 /// Removes its files when dropped.
 struct RemoveOnDrop(Vec<PathBuf>);
@@ -749,8 +756,8 @@ fn write_levels(
 
 /// Computes one level: rayon computes and compresses a window of frames at
 /// a time and hands it to the writer thread, which appends it while the next
-/// window computes. The bounded channel keeps at most two windows in flight,
-/// so memory is a few frames whatever the mesh size. `rows(r0, next, detail)`
+/// window computes. The bounded channel keeps at most [`WINDOWS_IN_FLIGHT`]
+/// windows queued, so memory is a few frames whatever the mesh size. `rows(r0, next, detail)`
 /// fills the rows from `r0` of the new level and their detail. Returns the
 /// CRC-32 of the new approximation, or `None` if the writer stopped (it
 /// reports why).
