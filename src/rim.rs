@@ -67,6 +67,32 @@ pub fn rim_distance(s: &Surface, scratch: &Path, out: &mut [f64]) -> Result<RimC
 /// Computes the rim distance of `s` into a new `rim.mb` at `dest`
 /// (atomically: written under a temporary name, then renamed).
 pub fn write_rim_file(s: &Surface, scratch: &Path, dest: &Path) -> Result<RimCounts, StoreError> {
+    let pending = compute_rim_file(s, scratch, dest)?;
+    let counts = pending.counts;
+    pending.commit()?;
+    Ok(counts)
+}
+
+/// A computed `rim.mb`, still under its temporary name: [`PendingRim::commit`]
+/// renames it into place; dropping it removes it.
+pub struct PendingRim {
+    file: store::MappedSections,
+    pub counts: RimCounts,
+}
+
+impl PendingRim {
+    pub fn commit(self) -> Result<(), StoreError> {
+        self.file.commit()
+    }
+}
+
+/// [`write_rim_file`] without the rename, so that a caller can compute it
+/// alongside other work and keep it only if it turns out to be wanted.
+pub fn compute_rim_file(
+    s: &Surface,
+    scratch: &Path,
+    dest: &Path,
+) -> Result<PendingRim, StoreError> {
     let n = s.input_to_store.len();
     let mut file = store::rim_mapped(dest, n)?;
     let counts = {
@@ -78,8 +104,7 @@ pub fn write_rim_file(s: &Surface, scratch: &Path, dest: &Path) -> Result<RimCou
         counts.rim_vertices,
         counts.unreachable,
     ));
-    file.commit()?;
-    Ok(counts)
+    Ok(PendingRim { file, counts })
 }
 
 /// A zeroed array of `count` `T` in a mapped file of `dir`, unlinked at once.

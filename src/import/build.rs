@@ -322,22 +322,42 @@ impl Building {
 
         progress.stage("weights");
         let faces = FacesFile::open(&self.paths.faces())?;
-        let plan = operator::build(
-            &operator::Input {
-                source: source.path,
-                faces: faces.view(),
-                input_to_store: order.section(1),
-                // A residual store filters heights on the nominal surface.
-                positions: residual.as_ref().map_or(rel, |r| r.foot()),
-                weights: cfg.weights,
-                boundary: cfg.boundary,
-            },
-            &self.paths,
-            &self.scratch,
-            &self.budget,
-            &mut stats,
-            progress,
-        )?;
+        let (faces_path, rim_path) = (self.paths.faces(), self.paths.rim());
+        let rim_surface = crate::rim::Surface {
+            faces: faces.view(),
+            faces_path: &faces_path,
+            input_to_store: order.section(1),
+            store_to_input: order.section(0),
+            positions: rel,
+        };
+        // The rim distance is single-threaded fast marching (2.6 s of a 7 s
+        // import at 4M), and the weights and the operator leave a core
+        // mostly idle: it runs on its own thread alongside them, and is kept
+        // if the mesh turns out to have a boundary. It uses mapped scratch
+        // files, not the memory budget.
+        let (plan, rim) = std::thread::scope(|sc| {
+            let rim = sc.spawn(|| {
+                crate::rim::compute_rim_file(&rim_surface, self.scratch.dir(), &rim_path)
+            });
+            let plan = operator::build(
+                &operator::Input {
+                    source: source.path,
+                    faces: faces.view(),
+                    input_to_store: order.section(1),
+                    // A residual store filters heights on the nominal surface.
+                    positions: residual.as_ref().map_or(rel, |r| r.foot()),
+                    weights: cfg.weights,
+                    boundary: cfg.boundary,
+                },
+                &self.paths,
+                &self.scratch,
+                &self.budget,
+                &mut stats,
+                progress,
+            );
+            (plan, rim.join().expect("rim distance thread panicked"))
+        });
+        let plan = plan?;
         if plan.buckets > 1 {
             progress.note(&format!(
                 "memory budget {}: half-edges sorted in {} buckets ({} passes over the faces) in {}",
@@ -351,19 +371,11 @@ impl Building {
             Some(r) => Field::Residual(r.orient_and_commit(faces.view(), order.section(1), rel)?),
             None => field,
         };
+        // A closed mesh's rim file (and any error computing it) is dropped:
+        // its temporary file goes with it.
         if stats.boundary_edges > 0 {
             progress.stage("rim distance");
-            crate::rim::write_rim_file(
-                &crate::rim::Surface {
-                    faces: faces.view(),
-                    faces_path: &self.paths.faces(),
-                    input_to_store: order.section(1),
-                    store_to_input: order.section(0),
-                    positions: rel,
-                },
-                self.scratch.dir(),
-                &self.paths.rim(),
-            )?;
+            rim?.commit()?;
         }
         drop((faces, order, values));
 
