@@ -171,6 +171,9 @@ pub fn bands(
         p
     };
     let props: Vec<Vec<String>> = bands.iter().map(props_of).collect();
+    // Each PLY gets its faces written now (13 bytes per triangle): at 4M,
+    // 0.18 s per band, which used to be counted as the form normals'.
+    progress.stage("outputs");
     let mut outs = Vec::with_capacity(bands.len());
     for (b, p) in bands.iter().zip(&props) {
         let mut names: Vec<(&str, PlyType)> =
