@@ -61,22 +61,13 @@ fn round_small(x: f64) -> f64 {
 }
 
 /// `f` of each value of a block of rows (at most [`BLOCK`] rows of
-/// `width` ≤ 3), per component, into `out`, zero (`T::default()`) past the
-/// block's rows. Rows are fixed-width arrays, so the loop has no strided
-/// iterator; `out` is reused, so nothing is cleared for a whole block.
+/// `width` ≤ 3), per component, into `out`, zero past the block's rows.
+/// Rows are fixed-width arrays, so the loop has no strided iterator; `out`
+/// is reused, so nothing is cleared for a whole block.
 #[inline(always)]
-fn columns<T: Copy + Default>(
-    block: &[f64],
-    width: usize,
-    f: impl Fn(f64) -> T,
-    out: &mut [[T; BLOCK]; 3],
-) {
+fn columns(block: &[f64], width: usize, f: impl Fn(f64) -> u64, out: &mut [[u64; BLOCK]; 3]) {
     #[inline(always)]
-    fn fill<const W: usize, T: Copy>(
-        block: &[f64],
-        f: impl Fn(f64) -> T,
-        out: &mut [[T; BLOCK]; 3],
-    ) {
+    fn fill<const W: usize>(block: &[f64], f: impl Fn(f64) -> u64, out: &mut [[u64; BLOCK]; 3]) {
         let (rows, _) = block.as_chunks::<W>();
         for (k, row) in rows.iter().enumerate() {
             for c in 0..W {
@@ -85,13 +76,13 @@ fn columns<T: Copy + Default>(
         }
     }
     match width {
-        3 => fill::<3, T>(block, f, out),
-        2 => fill::<2, T>(block, f, out),
-        _ => fill::<1, T>(block, f, out),
+        3 => fill::<3>(block, f, out),
+        2 => fill::<2>(block, f, out),
+        _ => fill::<1>(block, f, out),
     }
     let rows = block.len() / width;
     for c in out.iter_mut() {
-        c[rows..].fill(T::default());
+        c[rows..].fill(0);
     }
 }
 
@@ -115,23 +106,14 @@ struct ExactBlock {
 }
 
 /// The fields of one block of `bits` (zero-padded to [`BLOCK`]) into
-/// `fields`, or `None` when it is stored raw: it holds an infinity, a NaN or a subnormal, or
-/// its magnitudes span more than 63 bits. The rule, which every
-/// implementation follows to the bit (level files do not depend on the
-/// CPU): for a nonzero value of biased exponent e and mantissa m (with the
-/// implicit bit), its lowest set bit is at e + tz(m); the unit is the
-/// smallest of those (1 in a block of zeros); the widest magnitude is at
-/// most bit max(e) + 52 − unit.
-fn exact_fields(bits: &[u64; BLOCK], fields: &mut [u64; BLOCK]) -> Option<ExactBlock> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above.
-        #[allow(unsafe_code)]
-        return unsafe { exact_fields_avx2(bits, fields) };
-    }
-    exact_fields_portable(bits, fields)
-}
-
+/// `fields`, or `None` when it is stored raw: it holds an infinity, a NaN
+/// or a subnormal, or its magnitudes span more than 63 bits. The rule,
+/// which every implementation follows to the bit (level files do not
+/// depend on the CPU): for a nonzero value of biased exponent e and
+/// mantissa m (with the implicit bit), its lowest set bit is at e + tz(m);
+/// the unit is the smallest of those (1 in a block of zeros); the widest
+/// magnitude is at most bit max(e) + 52 − unit.
+#[inline(always)]
 fn exact_fields_portable(bits: &[u64; BLOCK], fields: &mut [u64; BLOCK]) -> Option<ExactBlock> {
     let (mut lo, mut emax, mut odd) = (i32::MAX, 0i32, false);
     for &b in bits {
@@ -251,10 +233,30 @@ fn exact_fields_avx2(bits: &[u64; BLOCK], fields: &mut [u64; BLOCK]) -> Option<E
 
 /// Appends one lossless block (the bits of one component's `len` values,
 /// zero-padded): the header, then the fields in the block's width
-/// ([`pack_split`]), or every value's 8 bytes.
+/// ([`pack_split`]), or every value's 8 bytes. `AVX2`: the fields come
+/// from [`exact_fields_avx2`] (only from [`encode_avx2`], which runs once
+/// the CPU is known to have it), else from [`exact_fields_portable`].
 #[inline(always)]
-fn pack_exact(bits: &[u64; BLOCK], len: usize, fields: &mut [u64; BLOCK], out: &mut AlignedBytes) {
-    match exact_fields(bits, fields) {
+fn pack_exact<const AVX2: bool>(
+    bits: &[u64; BLOCK],
+    len: usize,
+    fields: &mut [u64; BLOCK],
+    out: &mut AlignedBytes,
+) {
+    #[cfg(target_arch = "x86_64")]
+    let found = if AVX2 {
+        // SAFETY: AVX2 is true only inside encode_avx2, which encode calls
+        // after detecting the CPU's AVX2.
+        #[allow(unsafe_code)]
+        unsafe {
+            exact_fields_avx2(bits, fields)
+        }
+    } else {
+        exact_fields_portable(bits, fields)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let found = exact_fields_portable(bits, fields);
+    match found {
         Some(x) => {
             out.extend_from_slice(&[x.k as u8, x.unit as u8, (x.unit >> 8) as u8]);
             pack_split(&fields[..len], x.k, out);
@@ -464,52 +466,66 @@ pub fn encode(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes
         };
         return;
     }
-    encode_portable(values, width, codec, out);
+    encode_blocks::<false>(values, width, codec, out);
 }
 
 /// [`encode`] compiled for AVX2 (variable 64-bit shifts, vector selects)
-/// and single-instruction bit counts, which the block loops vectorise to.
+/// and single-instruction bit counts, which the block loops vectorise to;
+/// the lossless fields with [`exact_fields_avx2`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
 fn encode_avx2(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes) {
-    encode_portable(values, width, codec, out);
+    encode_blocks::<true>(values, width, codec, out);
 }
 
+/// [`encode`]'s body; `AVX2` as for [`pack_exact`].
 #[inline(always)]
-fn encode_portable(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes) {
-    let rows = values.len() / width;
+fn encode_blocks<const AVX2: bool>(
+    values: &[f64],
+    width: usize,
+    codec: Codec,
+    out: &mut AlignedBytes,
+) {
+    out.clear();
     match codec {
         Codec::Lossless => {
-            out.clear();
-            let (mut bits, mut fields) = ([[0u64; BLOCK]; 3], [0u64; BLOCK]);
-            for b0 in (0..rows).step_by(BLOCK) {
-                let len = BLOCK.min(rows - b0);
-                let block = &values[b0 * width..(b0 + len) * width];
-                columns(block, width, f64::to_bits, &mut bits);
-                for b in &bits[..width] {
-                    pack_exact(b, len, &mut fields, out);
-                }
-            }
+            let mut fields = [0u64; BLOCK];
+            pack_blocks(values, width, f64::to_bits, out, |col, len, out| {
+                pack_exact::<AVX2>(col, len, &mut fields, out)
+            });
         }
         Codec::Quantized { step } => {
             // decompose checks that |value / step| < 2^51, so rounding and
             // the cast are exact and every zigzag word is below 2^52.
             let inv = 1.0 / step;
-            out.clear();
-            let mut words = [[0u64; BLOCK]; 3];
-            for b0 in (0..rows).step_by(BLOCK) {
-                let len = BLOCK.min(rows - b0);
-                let block = &values[b0 * width..(b0 + len) * width];
-                columns(
-                    block,
-                    width,
-                    |v| zigzag(round_small(v * inv) as i64),
-                    &mut words,
-                );
-                for w in &words[..width] {
-                    pack_words(&w[..len], out);
-                }
-            }
+            let word = |v: f64| zigzag(round_small(v * inv) as i64);
+            pack_blocks(values, width, word, out, |col, len, out| {
+                pack_words(&col[..len], out)
+            });
+        }
+    }
+}
+
+/// Walks a frame's blocks in their order (the inverse of
+/// [`for_each_block`]): for each row block of [`BLOCK`] rows, each
+/// component's `word(value)`s (zero past the block's rows) go to
+/// `pack(column, rows, out)`.
+#[inline(always)]
+fn pack_blocks(
+    values: &[f64],
+    width: usize,
+    word: impl Fn(f64) -> u64,
+    out: &mut AlignedBytes,
+    mut pack: impl FnMut(&[u64; BLOCK], usize, &mut AlignedBytes),
+) {
+    let rows = values.len() / width;
+    let mut words = [[0u64; BLOCK]; 3];
+    for b0 in (0..rows).step_by(BLOCK) {
+        let len = BLOCK.min(rows - b0);
+        let block = &values[b0 * width..(b0 + len) * width];
+        columns(block, width, &word, &mut words);
+        for col in &words[..width] {
+            pack(col, len, out);
         }
     }
 }
@@ -689,12 +705,18 @@ mod tests {
 
     /// Level files do not depend on the CPU: the AVX2 path gives the
     /// portable fields, units and raw decisions to the bit.
+    #[cfg(target_arch = "x86_64")]
     #[test]
     fn every_cpu_gives_the_same_lossless_blocks() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
         for b in odd_blocks() {
             let (mut want, mut got) = ([0u64; BLOCK], [0u64; BLOCK]);
             let w = exact_fields_portable(&b, &mut want);
-            let g = exact_fields(&b, &mut got);
+            // SAFETY: the CPU has AVX2, checked above.
+            #[allow(unsafe_code)]
+            let g = unsafe { exact_fields_avx2(&b, &mut got) };
             assert_eq!(g, w, "{:x?}", &b[..8]);
             if w.is_some() {
                 assert_eq!(got, want, "{:x?}", &b[..8]);
