@@ -61,7 +61,7 @@ pub fn parse_size(s: &str) -> Result<u64, String> {
 /// [`DEFAULT_MEMORY_FLOOR`]..=[`DEFAULT_MEMORY_CAP`];
 /// [`DEFAULT_MEMORY_UNKNOWN`] where neither can be read.
 pub fn default_memory() -> u64 {
-    let total = mem_total();
+    let total = crate::store::meminfo_bytes("MemTotal");
     let limit = cgroup_limit();
     let usable = match (total, limit) {
         (Some(t), Some(l)) => t.min(l),
@@ -70,14 +70,6 @@ pub fn default_memory() -> u64 {
         (None, None) => return DEFAULT_MEMORY_UNKNOWN,
     };
     (usable / 2).clamp(DEFAULT_MEMORY_FLOOR, DEFAULT_MEMORY_CAP)
-}
-
-/// `MemTotal` of /proc/meminfo, in bytes.
-fn mem_total() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    kb.checked_mul(1024)
 }
 
 /// The memory limit of this process's cgroup (v2 `memory.max`, or v1

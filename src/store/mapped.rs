@@ -209,16 +209,17 @@ pub fn dirty_background_bytes() -> Option<u64> {
         .trim()
         .parse()
         .ok()?;
-    let meminfo = read("/proc/meminfo")?;
-    let kib: u64 = meminfo
+    Some(meminfo_bytes("MemAvailable")? * ratio / 100)
+}
+
+/// A field of /proc/meminfo (`MemTotal`, `MemAvailable`, …) in bytes.
+pub fn meminfo_bytes(field: &str) -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text
         .lines()
-        .find_map(|l| l.strip_prefix("MemAvailable:"))?
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()?;
-    Some(kib * 1024 * ratio / 100)
+        .find(|l| l.strip_prefix(field).is_some_and(|r| r.starts_with(':')))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    kb.checked_mul(1024)
 }
 
 #[cfg(test)]
@@ -228,5 +229,11 @@ mod tests {
     fn the_writeback_threshold_is_read_on_linux() {
         let b = super::dirty_background_bytes().expect("readable under /proc");
         assert!(b > 0, "{b}");
+        let total = super::meminfo_bytes("MemTotal").expect("MemTotal");
+        assert!(super::meminfo_bytes("MemAvailable").unwrap() <= total);
+        assert!(
+            super::meminfo_bytes("Mem").is_none(),
+            "a prefix is no field"
+        );
     }
 }

@@ -18,7 +18,7 @@ pub use header::{
     MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up,
     sync_dir, temp_name, write_atomic,
 };
-pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, section_offsets};
+pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, meminfo_bytes, section_offsets};
 
 use crate::mesh::FaceView;
 
