@@ -755,10 +755,11 @@ fn write_levels(
 }
 
 /// Computes one level: rayon computes and compresses a window of frames at
-/// a time and hands it to the writer thread, which appends it while the next
-/// window computes. The bounded channel keeps at most [`WINDOWS_IN_FLIGHT`]
-/// windows queued, so memory is a few frames whatever the mesh size. `rows(r0, next, detail)`
-/// fills the rows from `r0` of the new level and their detail. Returns the
+/// a time and hands it to the writer thread, which appends it while the
+/// next window computes. The bounded channel keeps at most
+/// [`WINDOWS_IN_FLIGHT`] windows queued, so memory is a few frames whatever
+/// the mesh size. `rows(r0, next, detail)` fills the rows from `r0` of the
+/// new level and their detail. Returns the
 /// CRC-32 of the new approximation, or `None` if the writer stopped (it
 /// reports why).
 #[allow(clippy::too_many_arguments)]

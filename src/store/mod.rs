@@ -508,11 +508,10 @@ impl<'a> CsrParts<'a> {
 
 #[cfg(test)]
 pub fn write_csr(path: &Path, csr: &CsrParts<'_>) -> Result<(), StoreError> {
-    let rows = csr.row_ptr().len() - 1;
     let h = Header::new(
         MAGIC_CSR,
         0,
-        [rows as u64, csr.cols().len() as u64, 0, 0, 0],
+        [csr.rows() as u64, csr.cols().len() as u64, 0, 0, 0],
     );
     write_sections(
         path,
