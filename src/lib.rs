@@ -16,6 +16,9 @@ pub mod store;
 pub mod synth;
 pub mod transmission;
 
+#[cfg(test)]
+mod testing;
+
 /// A rayon pool of `threads` workers (all cores when `None`); each command
 /// runs in its own pool so `--threads` means what it says.
 pub(crate) fn thread_pool(

@@ -447,13 +447,8 @@ mod tests {
     /// A `g × g` grid of spacing `h` in the plane, cells split along
     /// alternating diagonals; optionally jittered inside (rim kept straight).
     fn grid(g: usize, h: f64, jitter: f64) -> (Vec<[f64; 3]>, FaceBuf) {
-        let mut state = 0x9e3779b97f4a7c15u64;
-        let mut rnd = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut next = crate::testing::xorshift(0x9e3779b97f4a7c15);
+        let mut rnd = || (next() >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
         let mut p = Vec::new();
         for j in 0..g {
             for i in 0..g {

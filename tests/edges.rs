@@ -25,13 +25,10 @@ fn flat_patch(dir: &Path) -> (PathBuf, Vec<f64>) {
     let mut positions = Vec::new();
     let mut t = Vec::new();
     let mut rim = Vec::new();
-    let mut state = 7u64;
+    let mut next = xorshift(7);
     for j in 0..G {
         for i in 0..G {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            let noise = (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            let noise = (next() >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
             positions.push([i as f64, j as f64, 0.0]);
             t.push((0.4 * i as f64).sin() * (0.3 * j as f64).cos() + 0.2 * noise);
             rim.push(i.min(j).min(G - 1 - i).min(G - 1 - j) as f64);

@@ -244,11 +244,9 @@ mod tests {
         ] {
             assert_eq!(hilbert_key(a), reference(a), "{a:?}");
         }
-        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rand = crate::testing::xorshift(0x9e37_79b9_7f4a_7c15);
         for _ in 0..100_000 {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
+            let s = rand();
             let a = [s as u32, (s >> 21) as u32, (s >> 42) as u32].map(|v| v & 0x1f_ffff);
             assert_eq!(skilling_key(a), reference(a), "{a:?}");
             assert_eq!(hilbert_key(a), reference(a), "{a:?}");

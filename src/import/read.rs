@@ -569,13 +569,7 @@ pub(super) mod fixture {
                 let _ = read_bytes(&path, &bytes[..len], o);
             }
         }
-        let mut state = 0x2545_f491_4f6c_dd1d_u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        let mut next = crate::testing::xorshift(0x2545_f491_4f6c_dd1d);
         for _ in 0..2000 {
             let mut b = bytes.to_vec();
             for _ in 0..1 + next() % 4 {

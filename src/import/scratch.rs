@@ -353,12 +353,10 @@ mod tests {
     #[test]
     fn external_sort_equals_in_memory_sort_for_any_buffer() {
         let dir = tempfile::tempdir().unwrap();
-        let mut state = 88172645463325252u64;
+        let mut rand = crate::testing::xorshift(88172645463325252);
         let items: Vec<Item> = (0..40_000u32)
             .map(|id| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
+                let state = rand();
                 Item {
                     key: state % 5000,
                     id,

@@ -192,13 +192,7 @@ mod tests {
     #[test]
     fn every_kernel_gives_the_portable_bits() {
         let n = 500usize;
-        let mut seed = 12345u64;
-        let mut rand = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut rand = crate::testing::xorshift(12345);
         let (mut row_ptr, mut cols, mut weights) = (vec![0u64], Vec::new(), Vec::new());
         for r in 0..n {
             let len = if r >= n - 3 {

@@ -648,13 +648,7 @@ mod tests {
     /// go raw, subnormals, infinities and NaNs, powers of two, and random
     /// bits.
     fn odd_blocks() -> Vec<[u64; BLOCK]> {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut rand = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            seed
-        };
+        let mut rand = crate::testing::xorshift(0x2545_f491_4f6c_dd1d);
         let mut blocks = Vec::new();
         for kind in 0..12 {
             for _ in 0..20 {
@@ -763,19 +757,13 @@ mod tests {
     /// (the padded copy) and with bytes after them (read in place).
     #[test]
     fn split_fields_round_trip_at_every_width() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rand = crate::testing::xorshift(0x9e37_79b9_7f4a_7c15);
         for k in 0..=64u32 {
             for len in [64usize, 17, 8, 1] {
                 let words: Vec<u64> = (0..len)
                     .map(|_| {
-                        seed ^= seed << 13;
-                        seed ^= seed >> 7;
-                        seed ^= seed << 17;
-                        if k == 64 {
-                            seed
-                        } else {
-                            seed & ((1u64 << k) - 1)
-                        }
+                        let w = rand();
+                        if k == 64 { w } else { w & ((1u64 << k) - 1) }
                     })
                     .collect();
                 let mut buf = AlignedBytes::default();

@@ -156,13 +156,8 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
 pub fn awkward_mesh() -> Mesh {
     let mut positions = Vec::new();
     let side = 7;
-    let mut state = 12345u64;
-    let mut rnd = || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
+    let mut next = xorshift(12345);
+    let mut rnd = || (next() >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
     for j in 0..side {
         for i in 0..side {
             let interior = i > 0 && j > 0 && i < side - 1 && j < side - 1;
@@ -243,12 +238,9 @@ pub fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
 pub fn shuffled(mesh: &Mesh, seed: u64) -> (Mesh, Vec<u32>) {
     let n = mesh.positions.len();
     let mut old_of: Vec<u32> = (0..n as u32).collect();
-    let mut state = seed | 1;
+    let mut next = xorshift(seed | 1);
     for i in (1..n).rev() {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        old_of.swap(i, (state % (i as u64 + 1)) as usize);
+        old_of.swap(i, (next() % (i as u64 + 1)) as usize);
     }
     let mut new_of = vec![0u32; n];
     for (new, &old) in old_of.iter().enumerate() {
@@ -380,4 +372,15 @@ pub fn level_files(store: &Path) -> Vec<(String, Vec<u8>)> {
         .into_iter()
         .filter(|(n, _)| !n.starts_with("work-"))
         .collect()
+}
+
+/// Marsaglia's xorshift64 (13, 7, 17) from `seed`: a cheap, fixed stream of
+/// test data. Each call returns the next state.
+pub fn xorshift(mut seed: u64) -> impl FnMut() -> u64 {
+    move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    }
 }
