@@ -89,34 +89,36 @@ const DIRECT_ALIGN: usize = 4096;
 /// Bytes gathered before one write call.
 const STAGE: usize = 8 << 20;
 
+/// Appends to a file in whole aligned pages, with O_DIRECT where the file
+/// system allows it and buffered writes where it refuses (the same writes
+/// either way).
 pub struct SequentialWriter {
     file: File,
-    direct: bool,
     /// Staging memory; `base` is the offset of its first aligned byte.
     buf: Vec<u8>,
     base: usize,
     pending: usize,
-    /// Bytes handed to the file so far (a multiple of DIRECT_ALIGN when direct).
+    /// Bytes handed to the file so far (a multiple of DIRECT_ALIGN).
     flushed: u64,
 }
 
 impl SequentialWriter {
     /// Opens `path` (which must exist, empty) for appending.
     pub fn open(path: &Path) -> std::io::Result<SequentialWriter> {
-        let (file, direct) = match open_direct(path) {
-            Ok(f) => (f, true),
-            Err(_) => (File::options().write(true).open(path)?, false),
+        SequentialWriter::open_with(path, true)
+    }
+
+    /// [`SequentialWriter::open`], trying O_DIRECT only if `direct` (the
+    /// tests write both ways).
+    fn open_with(path: &Path, direct: bool) -> std::io::Result<SequentialWriter> {
+        let file = match direct.then(|| open_direct(path)) {
+            Some(Ok(f)) => f,
+            _ => File::options().write(true).open(path)?,
         };
-        let (buf, base) = if direct {
-            let buf = vec![0u8; STAGE + DIRECT_ALIGN];
-            let base = buf.as_ptr().align_offset(DIRECT_ALIGN);
-            (buf, base)
-        } else {
-            (Vec::with_capacity(STAGE), 0)
-        };
+        let buf = vec![0u8; STAGE + DIRECT_ALIGN];
+        let base = buf.as_ptr().align_offset(DIRECT_ALIGN);
         Ok(SequentialWriter {
             file,
-            direct,
             buf,
             base,
             pending: 0,
@@ -125,15 +127,6 @@ impl SequentialWriter {
     }
 
     pub fn write_all(&mut self, mut data: &[u8]) -> std::io::Result<()> {
-        if !self.direct {
-            self.buf.extend_from_slice(data);
-            if self.buf.len() >= STAGE {
-                self.file.write_all(&self.buf)?;
-                self.flushed += self.buf.len() as u64;
-                self.buf.clear();
-            }
-            return Ok(());
-        }
         while !data.is_empty() {
             let room = STAGE - self.pending;
             let take = room.min(data.len());
@@ -152,15 +145,6 @@ impl SequentialWriter {
     /// staged; returns the offset the next write starts at (a multiple of
     /// the page size).
     pub fn align(&mut self) -> std::io::Result<u64> {
-        if !self.direct {
-            let end = self.flushed + self.buf.len() as u64;
-            let pad = end.next_multiple_of(DIRECT_ALIGN as u64) - end;
-            self.buf.resize(self.buf.len() + pad as usize, 0);
-            self.file.write_all(&self.buf)?;
-            self.flushed += self.buf.len() as u64;
-            self.buf.clear();
-            return Ok(self.flushed);
-        }
         self.flush_padded()?;
         Ok(self.flushed)
     }
@@ -178,7 +162,7 @@ impl SequentialWriter {
     /// zeros to the end of its last page; returns the next offset. The
     /// pages go to the device straight from `bytes`, without a copy.
     pub fn write_pages(&mut self, bytes: &mut AlignedBytes) -> std::io::Result<u64> {
-        debug_assert!(self.pending == 0 && self.buf.is_empty(), "aligned first");
+        debug_assert!(self.pending == 0, "aligned first");
         let pages = bytes.padded();
         self.file.write_all(pages)?;
         self.flushed += pages.len() as u64;
@@ -203,10 +187,6 @@ impl SequentialWriter {
     /// Writes everything pending; the file ends up exactly as long as the
     /// bytes written. Returns that length.
     pub fn finish(mut self) -> std::io::Result<u64> {
-        if !self.direct {
-            self.file.write_all(&self.buf)?;
-            return Ok(self.flushed + self.buf.len() as u64);
-        }
         let total = self.flushed + self.pending as u64;
         // The last block is padded to the alignment, then the file is cut back.
         self.flush_padded()?;
@@ -246,49 +226,53 @@ mod tests {
             STAGE + 5000,
             2 * STAGE + 1,
         ] {
-            let path = dir.path().join(format!("f{total}"));
-            File::create(&path).unwrap();
-            let data: Vec<u8> = (0..total).map(|i| (i * 7 + i / 300) as u8).collect();
-            let mut w = SequentialWriter::open(&path).unwrap();
-            let mut at = 0;
-            let mut piece = 1;
-            while at < total {
-                let n = piece.min(total - at);
-                w.write_all(&data[at..at + n]).unwrap();
-                at += n;
-                piece = piece * 3 + 1;
+            for direct in [true, false] {
+                let path = dir.path().join(format!("f{total}-{direct}"));
+                File::create(&path).unwrap();
+                let data: Vec<u8> = (0..total).map(|i| (i * 7 + i / 300) as u8).collect();
+                let mut w = SequentialWriter::open_with(&path, direct).unwrap();
+                let mut at = 0;
+                let mut piece = 1;
+                while at < total {
+                    let n = piece.min(total - at);
+                    w.write_all(&data[at..at + n]).unwrap();
+                    at += n;
+                    piece = piece * 3 + 1;
+                }
+                assert_eq!(w.finish().unwrap(), total as u64);
+                assert_eq!(std::fs::read(&path).unwrap(), data, "{total} bytes");
             }
-            assert_eq!(w.finish().unwrap(), total as u64);
-            assert_eq!(std::fs::read(&path).unwrap(), data, "{total} bytes");
         }
     }
 
     #[test]
     fn page_aligned_frames_land_on_pages_between_ordinary_writes() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("f");
-        File::create(&path).unwrap();
-        let mut w = SequentialWriter::open(&path).unwrap();
-        let mut want = vec![1u8; 72];
-        w.write_all(&want).unwrap();
-        for (k, len) in [5000usize, 4096, 1, 70000].into_iter().enumerate() {
-            let frame: Vec<u8> = (0..len).map(|i| (i + k) as u8 | 1).collect();
-            let mut buf = AlignedBytes::default();
-            buf.extend_from_slice(&[9; 9000]);
-            buf.clear();
-            buf.extend_from_slice(&frame);
-            let at = w.align().unwrap();
-            want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
-            assert_eq!(at, want.len() as u64);
-            let next = w.write_pages(&mut buf).unwrap();
-            want.extend_from_slice(&frame);
-            want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
-            assert_eq!(next, want.len() as u64);
-            // An ordinary write after a frame, as small frames are.
-            w.write_all(&[3, 4, 5]).unwrap();
-            want.extend_from_slice(&[3, 4, 5]);
+        for direct in [true, false] {
+            let path = dir.path().join(format!("f-{direct}"));
+            File::create(&path).unwrap();
+            let mut w = SequentialWriter::open_with(&path, direct).unwrap();
+            let mut want = vec![1u8; 72];
+            w.write_all(&want).unwrap();
+            for (k, len) in [5000usize, 4096, 1, 70000].into_iter().enumerate() {
+                let frame: Vec<u8> = (0..len).map(|i| (i + k) as u8 | 1).collect();
+                let mut buf = AlignedBytes::default();
+                buf.extend_from_slice(&[9; 9000]);
+                buf.clear();
+                buf.extend_from_slice(&frame);
+                let at = w.align().unwrap();
+                want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
+                assert_eq!(at, want.len() as u64);
+                let next = w.write_pages(&mut buf).unwrap();
+                want.extend_from_slice(&frame);
+                want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
+                assert_eq!(next, want.len() as u64);
+                // An ordinary write after a frame, as small frames are.
+                w.write_all(&[3, 4, 5]).unwrap();
+                want.extend_from_slice(&[3, 4, 5]);
+            }
+            assert_eq!(w.finish().unwrap(), want.len() as u64);
+            assert_eq!(std::fs::read(&path).unwrap(), want);
         }
-        assert_eq!(w.finish().unwrap(), want.len() as u64);
-        assert_eq!(std::fs::read(&path).unwrap(), want);
     }
 }
