@@ -371,9 +371,11 @@ fn run(
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
     let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(64);
+    let (details_back, details) = bounded(16);
     let pools = Pools {
         frames: recycle_rx,
-        details: bounded(16),
+        details,
+        details_back,
     };
     // When the work buffers are more than the page cache lets stay dirty,
     // it writes them back anyway, throttling the level being written; a
@@ -694,10 +696,8 @@ fn contiguous_levels(store: &Store, after: u32, frame_rows: u64, width: usize) -
 /// the writer, detail frames go back after encoding.
 struct Pools {
     frames: crossbeam_channel::Receiver<AlignedBytes>,
-    details: (
-        crossbeam_channel::Sender<Vec<f64>>,
-        crossbeam_channel::Receiver<Vec<f64>>,
-    ),
+    details: crossbeam_channel::Receiver<Vec<f64>>,
+    details_back: crossbeam_channel::Sender<Vec<f64>>,
 }
 
 /// Messages to the writer thread.
@@ -787,7 +787,7 @@ fn stream_level(
             .enumerate()
             .map(|(k, out)| {
                 let r0 = (first_frame + k) * shape.frame_rows as usize;
-                let mut det = pools.details.1.try_recv().unwrap_or_default();
+                let mut det = pools.details.try_recv().unwrap_or_default();
                 det.resize(frame_len, 0.0);
                 let d = &mut det[..out.len()];
                 out.par_chunks_mut(chunk_len)
@@ -802,7 +802,7 @@ fn stream_level(
                     shape.codec,
                     pools.frames.try_recv().unwrap_or_default(),
                 );
-                let _ = pools.details.0.try_send(det);
+                let _ = pools.details_back.try_send(det);
                 (frame, h)
             })
             .collect();

@@ -100,12 +100,8 @@ pub struct EncodedFrame {
     pub crc: u32,
 }
 
-/// Encodes `values` (rows × `width`, row-major) as one frame of `codec`.
-pub fn encode_frame(values: &[f64], width: usize, codec: Codec) -> EncodedFrame {
-    encode_frame_into(values, width, codec, AlignedBytes::default())
-}
-
-/// [`encode_frame`] into a recycled buffer, whose allocation is reused.
+/// Encodes `values` (rows × `width`, row-major) as one frame of `codec`,
+/// into `bytes` (a recycled buffer keeps its allocation).
 pub fn encode_frame_into(
     values: &[f64],
     width: usize,
@@ -394,8 +390,13 @@ mod tests {
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
             let frame = &values[r0 * width..r1 * width];
-            w.push(&mut encode_frame(frame, width, shape.codec))
-                .unwrap();
+            w.push(&mut encode_frame_into(
+                frame,
+                width,
+                shape.codec,
+                Default::default(),
+            ))
+            .unwrap();
         }
         w.finish().unwrap();
     }
