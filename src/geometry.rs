@@ -3,19 +3,11 @@
 
 use rayon::prelude::*;
 
+use crate::mesh::FaceView;
 use crate::store::{Header, MAGIC_VALUES, MappedSections, Store, StoreError, ValuesFile};
 
 /// Values per vertex in `levels/form.mb`: nx, ny, nz, area.
 pub const FORM_WIDTH: usize = 4;
-
-/// Faces per parallel task when computing triangle normals.
-const FACES_PER_TASK: usize = 1 << 14;
-/// Tasks per batch: a batch's triangles are summed into the vertices while
-/// the next batch computes, and bound the memory to a few MiB.
-const TASKS_PER_BATCH: usize = 16;
-
-/// One triangle's corners (store numbering), cross product and area.
-type Triangle = ([u32; 3], [f64; 3], f64);
 
 /// Fills `out` (n × 4, store order) with the unit area-weighted vertex
 /// normal and the vertex area (a third of the incident triangle areas) of
@@ -25,21 +17,34 @@ type Triangle = ([u32; 3], [f64; 3], f64);
 /// `out` must be all zero (a new file's pages: clearing 32 bytes per vertex
 /// again cost a 4M decompose 2% of its CPU).
 ///
-/// Triangles are computed in parallel, and summed into their vertices in
-/// face order (overlapping the next batch's computation): each thread owns
-/// a range of vertices and adds the corners in it, so every vertex's sum
-/// is in face order and the result does not depend on the thread count.
+/// Each thread owns a range of vertices, walks all the faces in order and
+/// computes only the triangles with a corner in its range, adding those
+/// corners: every vertex's sum is in face order, so the result does not
+/// depend on the thread count, and no triangle list is kept. A triangle
+/// with corners in two ranges is computed by both threads, the same way.
+/// The walk itself (faces and the order map, read in sequence) is what each
+/// thread repeats. On the 4M grid, 2 threads, this took 0.19–0.21 s
+/// against 0.23–0.27 s for computing every triangle once into batches that
+/// each thread then scanned for its corners, and keeps no batches (about
+/// 25 MB of anonymous memory).
 pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64]) {
     let i2s = store.input_to_store();
     let faces = store.faces();
     let p =
         |s: usize| -> [f64; 3] { [positions[3 * s], positions[3 * s + 1], positions[3 * s + 2]] };
-    let triangles = |f0: usize, f1: usize| -> Vec<Triangle> {
-        let mut tris = Vec::with_capacity(f1 - f0);
-        for fi in f0..f1 {
-            let c = faces.face(fi);
-            for k in 1..c.len().saturating_sub(1) {
-                let v = [c[0], c[k], c[k + 1]].map(|x| i2s[x as usize]);
+    let n = out.len() / FORM_WIDTH;
+    let span = n.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    out.par_chunks_mut(FORM_WIDTH * span)
+        .enumerate()
+        .for_each(|(part, rows)| {
+            let lo = (part * span) as u32;
+            let hi = lo + (rows.len() / FORM_WIDTH) as u32;
+            let mine = |s: u32| (lo..hi).contains(&s);
+            let mut add = |corners: [u32; 3]| {
+                let v = corners.map(|x| i2s[x as usize]);
+                if !v.iter().any(|&s| mine(s)) {
+                    return;
+                }
                 let [pa, pb, pc] = v.map(|x| p(x as usize));
                 let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
                 let w = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
@@ -51,60 +56,34 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
                     u[0] * w[1] - u[1] * w[0],
                 ];
                 let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
-                tris.push((v, cr, area));
-            }
-        }
-        tris
-    };
-    let batch = |b: usize| -> Vec<Vec<Triangle>> {
-        let f0 = b * FACES_PER_TASK * TASKS_PER_BATCH;
-        let f1 = (f0 + FACES_PER_TASK * TASKS_PER_BATCH).min(faces.len());
-        (f0..f1)
-            .into_par_iter()
-            .step_by(FACES_PER_TASK)
-            .map(|t0| triangles(t0, (t0 + FACES_PER_TASK).min(f1)))
-            .collect()
-    };
-    let n = out.len() / 4;
-    let span = n.div_ceil(rayon::current_num_threads().max(1)).max(1);
-    let add = |out: &mut [f64], done: Vec<Vec<Triangle>>| {
-        out.par_chunks_mut(4 * span)
-            .enumerate()
-            .for_each(|(part, rows)| {
-                let lo = (part * span) as u32;
-                let hi = lo + (rows.len() / 4) as u32;
-                for (v, cr, area) in done.iter().flatten() {
-                    for &s in v {
-                        if (lo..hi).contains(&s) {
-                            let o = &mut rows[4 * (s - lo) as usize..][..4];
-                            for k in 0..3 {
-                                o[k] += cr[k];
-                            }
-                            o[3] += area / 3.0;
+                for s in v {
+                    if mine(s) {
+                        let o = &mut rows[FORM_WIDTH * (s - lo) as usize..][..FORM_WIDTH];
+                        for k in 0..3 {
+                            o[k] += cr[k];
                         }
+                        o[3] += area / 3.0;
                     }
                 }
-            });
-    };
-    let batches = faces.len().div_ceil(FACES_PER_TASK * TASKS_PER_BATCH);
-    let mut ready = if batches > 0 { batch(0) } else { Vec::new() };
-    for b in 1..=batches {
-        let ((), next) = rayon::join(
-            || add(out, std::mem::take(&mut ready)),
-            || if b < batches { batch(b) } else { Vec::new() },
-        );
-        ready = next;
-    }
-    out.par_chunks_mut(4 << 12).for_each(|rows| {
-        for row in rows.chunks_exact_mut(4) {
-            let len = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
-            if len > 0.0 {
-                row[0] /= len;
-                row[1] /= len;
-                row[2] /= len;
+            };
+            match faces {
+                // The common case without the per-face slice of a polygon.
+                FaceView::Triangles(ix) => {
+                    for c in ix.as_chunks::<3>().0 {
+                        add(*c);
+                    }
+                }
+                FaceView::Polygons { .. } => faces.for_each_triangle(|_, c| add(c)),
             }
-        }
-    });
+            for row in rows.as_chunks_mut::<FORM_WIDTH>().0 {
+                let len = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
+                if len > 0.0 {
+                    row[0] /= len;
+                    row[1] /= len;
+                    row[2] /= len;
+                }
+            }
+        });
 }
 
 /// The surface the bands' heights refer to: M_L for position stores, the
