@@ -18,7 +18,7 @@ use super::gauss;
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::level::{
-    Codec, EncodedFrame, LevelFile, LevelShape, LevelWriter, SealedLevel, encode_frame_into,
+    Codec, EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
 };
 use crate::store::{
     AlignedBytes, Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store,
@@ -777,7 +777,10 @@ fn stream_level(
     debug_assert_eq!(prev.len(), next.len());
     let frame_len = shape.frame_rows as usize * width;
     let window = 8 * rayon::current_num_threads().max(1);
-    let chunk_rows = chunk_rows.max(1);
+    // Chunks are whole blocks of the frame codec, so each is encoded (and
+    // its rows and bytes checksummed) as soon as it is computed, while it is
+    // in cache: a frame is its blocks in order.
+    let chunk_rows = chunk_rows.max(1).next_multiple_of(FRAME_BLOCK);
     let chunk_len = chunk_rows * width;
     let mut crc = crc32fast::Hasher::new();
     for (w, win) in next.chunks_mut(frame_len * window).enumerate() {
@@ -788,22 +791,21 @@ fn stream_level(
             .map(|(k, out)| {
                 let r0 = (first_frame + k) * shape.frame_rows as usize;
                 let mut det = pools.details.try_recv().unwrap_or_default();
-                det.resize(frame_len, 0.0);
-                let d = &mut det[..out.len()];
-                out.par_chunks_mut(chunk_len)
-                    .zip(d.par_chunks_mut(chunk_len))
-                    .enumerate()
-                    .for_each(|(c, (o, d))| rows(r0 + c * chunk_rows, o, d));
+                det.resize(chunk_len, 0.0);
                 let mut h = crc32fast::Hasher::new();
-                h.update(bytemuck::cast_slice(&out[..]));
-                let frame = encode_frame_into(
-                    d,
+                let mut frame = FrameEncoder::new(
                     width,
                     shape.codec,
                     pools.frames.try_recv().unwrap_or_default(),
                 );
+                for (c, o) in out.chunks_mut(chunk_len).enumerate() {
+                    let d = &mut det[..o.len()];
+                    rows(r0 + c * chunk_rows, o, d);
+                    h.update(bytemuck::cast_slice(&o[..]));
+                    frame.push(d);
+                }
                 let _ = pools.details_back.try_send(det);
-                (frame, h)
+                (frame.finish(), h)
             })
             .collect();
         let mut encoded = Vec::with_capacity(frames.len());

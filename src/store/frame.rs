@@ -30,7 +30,7 @@ use super::direct::AlignedBytes;
 use super::level::Codec;
 
 /// Rows of one component per bit-packed block.
-const BLOCK: usize = 64;
+pub const BLOCK: usize = 64;
 /// Largest field width of any block.
 const MAX_BITS: usize = 64;
 /// Largest word width of a quantised block: zigzag words are below 2^52.
@@ -450,8 +450,11 @@ fn unpack_words(
     Ok(1 + used)
 }
 
-/// Encodes `values` (rows × `width`, row-major) as one frame into `out`
-/// (replacing its contents; a recycled buffer keeps its allocation).
+/// Appends the blocks of `values` (rows × `width`, row-major) to `out`. A
+/// frame is its blocks in order, so a frame encoded in pieces whose rows
+/// (all but the last) are multiples of [`BLOCK`] has the bytes of the
+/// frame encoded at once: decompose encodes each chunk of rows while it is
+/// still in cache.
 pub fn encode(values: &[f64], width: usize, codec: Codec, out: &mut AlignedBytes) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2")
@@ -486,7 +489,6 @@ fn encode_blocks<const AVX2: bool>(
     codec: Codec,
     out: &mut AlignedBytes,
 ) {
-    out.clear();
     match codec {
         Codec::Lossless => {
             let mut fields = [0u64; BLOCK];
@@ -804,11 +806,12 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst <= 0.5 * step * (1.0 + 1e-9), "{worst:e}");
         let zeros = vec![0.0; 300];
-        // A recycled buffer's old bytes do not leak into the frame.
+        // Blocks are appended after what the buffer holds, which stays.
         let mut buf = AlignedBytes::default();
         buf.extend_from_slice(&[7u8; 50]);
         encode(&zeros, 1, codec, &mut buf);
-        let bytes = buf.as_slice();
+        assert_eq!(buf.as_slice()[..50], [7u8; 50]);
+        let bytes = &buf.as_slice()[50..];
         assert_eq!(bytes[0], 0);
         let mut out = vec![1.0; 300];
         decode(bytes, 1, codec, &mut out).unwrap();

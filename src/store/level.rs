@@ -94,6 +94,9 @@ impl LevelShape {
     }
 }
 
+/// Rows per block of the frame codecs: a frame is its blocks in order.
+pub use super::frame::BLOCK as FRAME_BLOCK;
+
 /// A compressed frame ready to be appended.
 pub struct EncodedFrame {
     pub bytes: AlignedBytes,
@@ -106,11 +109,56 @@ pub fn encode_frame_into(
     values: &[f64],
     width: usize,
     codec: Codec,
-    mut bytes: AlignedBytes,
+    bytes: AlignedBytes,
 ) -> EncodedFrame {
-    super::frame::encode(values, width, codec, &mut bytes);
-    let crc = crc32fast::hash(bytes.as_slice());
-    EncodedFrame { bytes, crc }
+    let mut frame = FrameEncoder::new(width, codec, bytes);
+    frame.push(values);
+    frame.finish()
+}
+
+/// A frame encoded piece by piece: every piece but the last must hold a
+/// multiple of [`super::frame::BLOCK`] rows, and the frame is then bitwise
+/// the one [`encode_frame_into`] makes of all the rows at once. Each piece's
+/// bytes are checksummed as they are appended, while still in cache.
+pub struct FrameEncoder {
+    bytes: AlignedBytes,
+    crc: crc32fast::Hasher,
+    width: usize,
+    codec: Codec,
+    rows: usize,
+}
+
+impl FrameEncoder {
+    /// `bytes`: a recycled buffer, cleared here, keeps its allocation.
+    pub fn new(width: usize, codec: Codec, mut bytes: AlignedBytes) -> FrameEncoder {
+        bytes.clear();
+        FrameEncoder {
+            bytes,
+            crc: crc32fast::Hasher::new(),
+            width,
+            codec,
+            rows: 0,
+        }
+    }
+
+    pub fn push(&mut self, values: &[f64]) {
+        debug_assert_eq!(
+            self.rows % super::frame::BLOCK,
+            0,
+            "only the last piece may end inside a block"
+        );
+        let at = self.bytes.len();
+        super::frame::encode(values, self.width, self.codec, &mut self.bytes);
+        self.crc.update(&self.bytes.as_slice()[at..]);
+        self.rows += values.len() / self.width;
+    }
+
+    pub fn finish(self) -> EncodedFrame {
+        EncodedFrame {
+            bytes: self.bytes,
+            crc: self.crc.finalize(),
+        }
+    }
 }
 
 /// Decodes one frame's bytes (without its checksum check) into `out`.
@@ -399,6 +447,31 @@ mod tests {
             .unwrap();
         }
         w.finish().unwrap();
+    }
+
+    /// A frame encoded in pieces of whole blocks (the last one shorter) is
+    /// bitwise the frame encoded at once, checksum included, in both codecs;
+    /// a recycled buffer's old bytes do not leak into it.
+    #[test]
+    fn a_frame_encoded_in_pieces_is_the_frame_encoded_at_once() {
+        let mut rand = crate::testing::xorshift(99);
+        let values: Vec<f64> = (0..3 * 1000)
+            .map(|_| (rand() % 20001) as f64 * 1e-7 - 1e-3)
+            .collect();
+        for codec in [Codec::Lossless, Codec::Quantized { step: 3e-7 }] {
+            let whole = encode_frame_into(&values, 3, codec, Default::default());
+            for piece_rows in [FRAME_BLOCK, 3 * FRAME_BLOCK, 1000] {
+                let mut old = AlignedBytes::default();
+                old.extend_from_slice(&[0xa5; 100]);
+                let mut frame = FrameEncoder::new(3, codec, old);
+                for piece in values.chunks(3 * piece_rows) {
+                    frame.push(piece);
+                }
+                let pieces = frame.finish();
+                assert_eq!(pieces.bytes.as_slice(), whole.bytes.as_slice());
+                assert_eq!(pieces.crc, whole.crc);
+            }
+        }
     }
 
     #[test]
