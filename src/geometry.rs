@@ -28,16 +28,20 @@ pub const FORM_WIDTH: usize = 4;
 /// thread then scanned for its corners, and keeps no batches (about 25 MB
 /// of anonymous memory). Sorting each batch's triangles by vertex range
 /// first, so that a range's positions and sums stay in cache, was no faster.
-pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64]) {
+///
+/// Returns the CRC-32 of `out`'s bytes, computed by each thread over its
+/// range while it is in cache.
+pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64]) -> u32 {
     let i2s = store.input_to_store();
     let faces = store.faces();
     let p =
         |s: usize| -> [f64; 3] { [positions[3 * s], positions[3 * s + 1], positions[3 * s + 2]] };
     let n = out.len() / FORM_WIDTH;
     let span = n.div_ceil(rayon::current_num_threads().max(1)).max(1);
-    out.par_chunks_mut(FORM_WIDTH * span)
+    let crcs: Vec<crc32fast::Hasher> = out
+        .par_chunks_mut(FORM_WIDTH * span)
         .enumerate()
-        .for_each(|(part, rows)| {
+        .map(|(part, rows)| {
             let lo = (part * span) as u32;
             let hi = lo + (rows.len() / FORM_WIDTH) as u32;
             let mine = |s: u32| (lo..hi).contains(&s);
@@ -86,7 +90,16 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
                     row[2] /= len;
                 }
             }
-        });
+            let mut crc = crc32fast::Hasher::new();
+            crc.update(bytemuck::cast_slice(&rows[..]));
+            crc
+        })
+        .collect();
+    let mut crc = crc32fast::Hasher::new();
+    for part in crcs {
+        crc.combine(&part);
+    }
+    crc.finalize()
 }
 
 /// The surface the bands' heights refer to: M_L for position stores, the
@@ -101,24 +114,40 @@ pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
     }
 }
 
-/// Writes `levels/form.mb` (MBVALS, width 4, level `level`) for the form
-/// surface, atomically, computing in a mapped file so memory does not grow
-/// with the mesh.
+/// Flags bit of `levels/form.mb`: p3 holds the CRC-32 of its values. The
+/// file is a cache of what `bands` can compute itself, so it is not made
+/// durable (at 4M vertices its fsync was 0.08 s of decompose's serial
+/// tail; over 8 alternated runs the median fell from 2.53 to 2.38 s): after
+/// a power loss it may be torn, which the checksum tells.
+const FORM_CHECKSUMMED: u32 = 1;
+
+/// Writes `levels/form.mb` (MBVALS, width 4, level `level`, checksummed)
+/// for the form surface, computing in a mapped file so memory does not grow
+/// with the mesh, and renames it into place (not synced: see
+/// [`FORM_CHECKSUMMED`]).
 pub fn write_form_geometry(store: &Store, approx: &[f64], level: u32) -> Result<(), StoreError> {
     let n = store.vertex_count();
-    let h = Header::new(
-        MAGIC_VALUES,
-        0,
-        [n as u64, FORM_WIDTH as u64, level as u64, 0, 0],
-    );
+    let h = Header::new(MAGIC_VALUES, 0, [n as u64, FORM_WIDTH as u64, 0, 0, 0]);
     let mut file = MappedSections::create(&store.paths.form(), h, &[8 * FORM_WIDTH * n])?;
-    let mut sections = file.sections_mut::<f64>();
-    vertex_normals_and_areas(store, form_surface(store, approx), sections[0]);
-    file.commit()
+    let crc = {
+        let mut sections = file.sections_mut::<f64>();
+        vertex_normals_and_areas(store, form_surface(store, approx), sections[0])
+    };
+    file.set_header(Header::new(
+        MAGIC_VALUES,
+        FORM_CHECKSUMMED,
+        [n as u64, FORM_WIDTH as u64, level as u64, crc as u64, 0],
+    ));
+    file.commit_unsynced()
 }
 
 /// `levels/form.mb` if it describes level `level` of this store.
+/// A checksummed file (see [`FORM_CHECKSUMMED`]) is checked; one of an
+/// earlier release (flags 0) was made durable when written and is trusted.
 pub fn open_form_geometry(store: &Store, level: u32) -> Option<ValuesFile> {
     let f = ValuesFile::open(&store.paths.form()).ok()?;
-    (f.rows == store.vertex_count() && f.width == FORM_WIDTH && f.level == level).then_some(f)
+    let intact = f.flags & FORM_CHECKSUMMED == 0
+        || crc32fast::hash(bytemuck::cast_slice(f.values())) as u64 == f.params[3];
+    (f.rows == store.vertex_count() && f.width == FORM_WIDTH && f.level == level && intact)
+        .then_some(f)
 }

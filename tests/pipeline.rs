@@ -226,6 +226,42 @@ fn bands_reads_only_the_levels_it_selects() {
     assert!(err.contains("detail-0003.mbl"), "{err}");
 }
 
+/// form.mb is a checksummed cache, not made durable: a torn one (a power
+/// loss after its rename) or a missing one gives the same bands, computed
+/// again, and the next decompose writes it again.
+#[test]
+fn a_torn_or_missing_form_file_gives_the_same_bands() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |_| {}).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    decompose_store(&s, 4, 2, 8192);
+    let store = Store::open(&s).unwrap();
+    assert!(meshbands::geometry::open_form_geometry(&store, 4).is_some());
+    let want = dir.path().join("want");
+    run_bands(&s, &want, &["r=1-2", "w=3-4"], 2);
+    let form = s.join("levels").join("form.mb");
+    let good = std::fs::read(&form).unwrap();
+    let mut torn = good.clone();
+    // The sign byte of a normal component: read as is, it would flip a
+    // height.
+    torn[64 + 8 * 4 * 10 + 7] ^= 0x80;
+    std::fs::write(&form, &torn).unwrap();
+    assert!(meshbands::geometry::open_form_geometry(&store, 4).is_none());
+    let got = dir.path().join("torn");
+    run_bands(&s, &got, &["r=1-2", "w=3-4"], 2);
+    std::fs::remove_file(&form).unwrap();
+    let gone = dir.path().join("gone");
+    run_bands(&s, &gone, &["r=1-2", "w=3-4"], 2);
+    for f in ["r.ply", "w.ply"] {
+        let w = read_ply_table(&want.join(f)).rows;
+        assert_eq!(w, read_ply_table(&got.join(f)).rows, "{f}, torn form.mb");
+        assert_eq!(w, read_ply_table(&gone.join(f)).rows, "{f}, no form.mb");
+    }
+    drop(store);
+    decompose_store(&s, 4, 2, 8192);
+    assert_eq!(std::fs::read(&form).unwrap(), good, "written again");
+}
+
 #[test]
 fn a_damaged_level_file_is_named_with_its_frame_and_other_bands_still_work() {
     let dir = tempfile::tempdir().unwrap();

@@ -605,6 +605,10 @@ pub struct ValuesFile {
     pub rows: usize,
     pub width: usize,
     pub level: u32,
+    /// The header's flags and parameters, for files that give them a meaning
+    /// (work buffers, form.mb).
+    pub flags: u32,
+    pub params: [u64; 5],
 }
 
 impl ValuesFile {
@@ -617,6 +621,8 @@ impl ValuesFile {
             rows: rows as usize,
             width: width as usize,
             level: level as u32,
+            flags: h.flags,
+            params: h.params,
         };
         v.map.section::<f64>(HEADER_LEN, v.rows * v.width)?;
         Ok(v)
@@ -1080,6 +1086,16 @@ impl MappedSections {
     /// filled).
     pub fn set_header(&mut self, header: Header) {
         self.map.bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
+    }
+
+    /// Renames the file into place without making it durable, for files
+    /// whose readers check them (a torn one after a power loss is refused,
+    /// not read).
+    pub fn commit_unsynced(mut self) -> Result<(), StoreError> {
+        drop(self.map);
+        std::fs::rename(&self.tmp.path, &self.dest).map_err(|e| StoreError::io(&self.dest, e))?;
+        self.tmp.keep = true;
+        Ok(())
     }
 
     pub fn commit(mut self) -> Result<(), StoreError> {
