@@ -1154,7 +1154,7 @@ mod tests {
         let prev: Vec<f64> = (0..rows).map(|i| i as f64).collect();
         // Frames of uneven cost, so that threads complete them out of order.
         let fill = |r0: usize, o: &mut [f64], d: &mut [f64]| {
-            if (r0 / 64) % 3 == 0 {
+            if (r0 / 64).is_multiple_of(3) {
                 std::thread::sleep(std::time::Duration::from_millis(2));
             }
             for (k, (o, d)) in o.iter_mut().zip(d.iter_mut()).enumerate() {
