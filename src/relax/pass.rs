@@ -121,7 +121,10 @@ fn relax_rows_xyz_avx2(
     // i = r0 + r (row_ptr was sliced with bounds checks) and the output
     // rows r < next.len() / 3 == detail.len() / 3. A maskload or
     // maskstore of lane 3 is masked off: it neither reads nor writes that
-    // element, and masked lanes do not fault.
+    // element, and masked lanes do not fault. Prefetched addresses are in
+    // bounds as well (checked against nnz and the row count, or clamped to
+    // the last offset), as pointer arithmetic requires; a prefetch itself
+    // never faults.
     unsafe {
         // A macro, not a closure, so that it is compiled with AVX2 inline.
         macro_rules! load {
@@ -137,6 +140,18 @@ fn relax_rows_xyz_avx2(
                 for k in a + PREFETCH..b + PREFETCH {
                     _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * *cp.add(k) as usize) as *const i8);
                 }
+            }
+            // The streams too, a few pages ahead, every fourth row: the
+            // hardware prefetchers stop at each 4 KiB page, and the weights
+            // cross one every 85 rows. 4M decompose, 10 alternated runs:
+            // user time median 3.60 → 3.43 s, wall 2.20 → 2.16 s.
+            if r % 4 == 0 && a + STREAM_AHEAD + 8 <= nnz && i + STREAM_AHEAD / 4 < f.len() / 3 {
+                _mm_prefetch::<_MM_HINT_T0>(wp.add(a + STREAM_AHEAD / 2) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(cp.add(a + STREAM_AHEAD) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(
+                    row_ptr.as_ptr().add((r + STREAM_AHEAD / 4).min(rows)) as *const i8
+                );
             }
             let fi = load!(i);
             let mut acc = _mm256_setzero_pd();
@@ -171,6 +186,12 @@ const UNROLLED: usize = 6;
 /// How many CSR entries ahead the AVX2 kernel prefetches neighbour values.
 #[cfg(target_arch = "x86_64")]
 const PREFETCH: usize = 64;
+
+/// How many CSR entries ahead the AVX2 kernel prefetches the column stream
+/// (4 KiB); the weights, values and offsets go half, a quarter and a quarter
+/// as many entries or rows ahead (4, 6 and 2 KiB on a mesh of degree 6).
+#[cfg(target_arch = "x86_64")]
+const STREAM_AHEAD: usize = 1024;
 
 /// `next = prev − detail`, the inverse of one level given its stored detail:
 /// the very operation [`relax_rows`] (and the gaussian levels) made `next`
