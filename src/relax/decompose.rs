@@ -370,7 +370,7 @@ fn run(
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
-    let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(64);
+    let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(FRAMES_QUEUED);
     let (details_back, details) = bounded(16);
     let pools = Pools {
         frames: recycle_rx,
@@ -551,11 +551,12 @@ fn run(
 
 const WORK_BUFFERS: usize = 3;
 
-/// Messages (frames, level starts and ends) queued for the writer. Room for
-/// many frames (about 1 MB each, lossless) lets computing run on through
-/// the disk's stalls: with 32, 4M lossless decompose took a median 3.06 s
-/// over 8 alternated runs, with 96 2.97 s.
-const FRAMES_QUEUED: usize = 64;
+/// Messages (frames, level starts and ends) queued for the writer, and
+/// frame buffers kept for reuse. Room for many frames (about 1 MB each,
+/// lossless) lets computing run on through the disk's stalls; 32 and 64
+/// took the same time (4M lossless, medians of 8 alternated runs 2.04 and
+/// 2.08 s), and 64 let the peak anonymous memory reach 150 MiB.
+const FRAMES_QUEUED: usize = 32;
 
 /// Removes its files when dropped.
 struct RemoveOnDrop(Vec<PathBuf>);
