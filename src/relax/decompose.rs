@@ -797,6 +797,10 @@ fn stream_level(
     });
     let moved = std::sync::Condvar::new();
     let worker = || {
+        // A panicking thread may hold the oldest frame: the others must not
+        // wait for it forever, but stop, so that the panic reaches the
+        // caller.
+        let _stop_on_panic = StopOnPanic(&order, &moved);
         loop {
             let (k, out) = {
                 let mut o = order.lock().expect("no panic holds it");
@@ -854,6 +858,23 @@ fn stream_level(
     });
     let o = order.into_inner().expect("no panic holds it");
     (!o.stopped).then(|| o.crc.finalize())
+}
+
+/// Stops [`stream_level`]'s other threads if the one holding it panics.
+struct StopOnPanic<'a>(&'a std::sync::Mutex<InOrder>, &'a std::sync::Condvar);
+
+impl Drop for StopOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            let mut o = self
+                .0
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner());
+            o.stopped = true;
+            drop(o);
+            self.1.notify_all();
+        }
+    }
 }
 
 /// How far the frames of a level may run ahead of the oldest one not yet
@@ -1225,5 +1246,32 @@ mod tests {
             )
         });
         assert_eq!(crc, None);
+
+        // A panic in a row closure (a bug) reaches the caller; the other
+        // threads, waiting for the frame it held, stop rather than hang.
+        let (tx, _rx) = bounded::<ToWriter>(64);
+        let bad = |r0: usize, o: &mut [f64], d: &mut [f64]| {
+            if r0 == 0 {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+                panic!("row closure failed");
+            }
+            fill(r0, o, d)
+        };
+        let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.install(|| {
+                stream_level(
+                    &prev,
+                    &mut next,
+                    1,
+                    shape,
+                    64,
+                    &tx,
+                    &pools,
+                    &crate::progress::Silent,
+                    &bad,
+                )
+            })
+        }));
+        assert!(caught.is_err(), "the panic is the caller's");
     }
 }
