@@ -92,6 +92,82 @@ struct FrameOut {
     counts: Vec<EdgeCounts>,
 }
 
+/// The bands' PLY vertex tables while the frame tasks fill them: store row
+/// r goes to input row `s2i[r]`, a permutation ([`check_permutation`]), so
+/// no two tasks write the same bytes.
+struct RowTables {
+    /// Per band: the table's start, its length and its row size.
+    tables: Vec<(*mut u8, usize, usize)>,
+}
+
+// SAFETY: the pointers are into the maps of `PlyOut`s that outlive the
+// `RowTables` (it is dropped before they are touched again) and are written
+// only by `write`, at rows of a permutation that each task owns.
+#[allow(unsafe_code)]
+unsafe impl Sync for RowTables {}
+
+impl RowTables {
+    fn new(outs: &mut [PlyOut]) -> RowTables {
+        let tables = outs
+            .iter_mut()
+            .map(|o| {
+                let stride = o.row_bytes();
+                let t = o.vertex_bytes_mut();
+                (t.as_mut_ptr(), t.len(), stride)
+            })
+            .collect();
+        RowTables { tables }
+    }
+
+    /// Writes band `bi`'s rows (of `p` f64) and edge flags for the store
+    /// rows whose input numbers are `inputs`.
+    fn write(&self, bi: usize, inputs: &[u32], rows: &[f64], p: usize, flags: &[u8]) {
+        let (table, len, stride) = self.tables[bi];
+        assert_eq!(stride, 8 * p + 1, "p doubles and the edge flag");
+        for ((&x, row), &flag) in inputs.iter().zip(rows.chunks_exact(p)).zip(flags) {
+            let dst = x as usize * stride;
+            assert!(dst + stride <= len, "input row {x} in the table");
+            // SAFETY: dst..dst + stride is inside the table (asserted), and
+            // input row x belongs to this store row alone (the order is a
+            // permutation), so no other thread writes these bytes. The
+            // target is little-endian (export::ply), so the f64 bytes are the
+            // file's.
+            #[allow(unsafe_code)]
+            unsafe {
+                std::ptr::copy_nonoverlapping(row.as_ptr().cast::<u8>(), table.add(dst), 8 * p);
+                *table.add(dst + 8 * p) = flag;
+            }
+        }
+    }
+}
+
+/// Refuses an order that is not a permutation of the rows (order.mb is
+/// checked for size only on open): the bands' rows are written in parallel
+/// at these positions.
+fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
+    let n = s2i.len();
+    let mut seen = vec![0u64; n.div_ceil(64)];
+    for (s, &x) in s2i.iter().enumerate() {
+        let x = x as usize;
+        let taken = x < n && seen[x / 64] & (1 << (x % 64)) != 0;
+        if x >= n || taken {
+            return Err(StoreError::Corrupt {
+                path: path.to_path_buf(),
+                msg: format!(
+                    "store vertex {s}: input vertex {x} {}",
+                    if taken {
+                        "is taken twice"
+                    } else {
+                        "is out of range"
+                    }
+                ),
+            });
+        }
+        seen[x / 64] |= 1 << (x % 64);
+    }
+    Ok(())
+}
+
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
 pub fn bands(
     root: &Path,
@@ -203,6 +279,8 @@ pub fn bands(
     let approx_v = approx.values();
     let s2i = store.store_to_input();
     let form_g = form.data();
+    check_permutation(s2i, &paths.order())?;
+    let tables = RowTables::new(&mut outs);
     let mut totals = vec![Moments::default(); bands.len()];
     let mut edge_totals = vec![EdgeCounts::default(); bands.len()];
     for lf in &levels {
@@ -220,37 +298,37 @@ pub fn bands(
                 .map(|f| {
                     let r0 = f * frame_rows;
                     let r1 = (r0 + frame_rows).min(n);
-                    band_frame(
+                    let fo = band_frame(
                         &bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions,
                         approx_v, form_g, reference, &edge,
-                    )
+                    )?;
+                    // Each task writes its own rows (in parallel, faulting
+                    // in the output pages on every thread): on the main
+                    // thread this was a serial quarter of a 4M bands run.
+                    let mut at = 0;
+                    for (bi, p) in props.iter().map(Vec::len).enumerate() {
+                        let rows = &fo.rows[at..at + (r1 - r0) * p];
+                        let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
+                        tables.write(bi, &s2i[r0..r1], rows, p, flags);
+                        at += (r1 - r0) * p;
+                    }
+                    Ok(FrameOut {
+                        rows: Vec::new(),
+                        ..fo
+                    })
                 })
                 .collect()
         });
-        for (k, res) in results.into_iter().enumerate() {
+        for res in results {
             let fo = res?;
-            let r0 = (w0 + k) * frame_rows;
-            let r1 = (r0 + frame_rows).min(n);
-            let mut at = 0;
-            for (bi, o) in outs.iter_mut().enumerate() {
-                let p = props[bi].len();
-                let stride = o.row_bytes();
-                let table = o.vertex_bytes_mut();
-                let rows = &fo.rows[at..at + (r1 - r0) * p];
-                let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
-                for (r, row) in rows.chunks_exact(p).enumerate() {
-                    let dst = s2i[r0 + r] as usize * stride;
-                    // Little-endian target (export::ply), so the f64 bytes are the file's.
-                    table[dst..dst + 8 * p].copy_from_slice(bytemuck::cast_slice(row));
-                    table[dst + 8 * p] = flags[r];
-                }
-                at += (r1 - r0) * p;
+            for bi in 0..bands.len() {
                 totals[bi].merge(&fo.moments[bi]);
                 edge_totals[bi].merge(&fo.counts[bi]);
             }
             progress.frame_done();
         }
     }
+    drop(tables);
     drop(form);
 
     let mut summary = Summary {
@@ -428,5 +506,34 @@ impl FormGeometry {
             FormGeometry::Stored(f) => f.values(),
             FormGeometry::Scratch(map, n) => map.f64s(HEADER_LEN, 4 * n),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bands' rows are written in parallel at the order's positions, so
+    /// an order that is not a permutation is refused, naming the file and
+    /// the vertex.
+    #[test]
+    fn an_order_that_is_not_a_permutation_is_refused() {
+        let path = Path::new("store/order.mb");
+        let n = 1000u32;
+        let mut order: Vec<u32> = (0..n).rev().collect();
+        assert!(check_permutation(&order, path).is_ok());
+        order[700] = order[3];
+        let e = check_permutation(&order, path).unwrap_err().to_string();
+        assert!(
+            e.contains("order.mb") && e.contains("store vertex 700"),
+            "{e}"
+        );
+        assert!(e.contains("taken twice"), "{e}");
+        order[700] = n;
+        let e = check_permutation(&order, path).unwrap_err().to_string();
+        assert!(
+            e.contains("store vertex 700") && e.contains("out of range"),
+            "{e}"
+        );
     }
 }
