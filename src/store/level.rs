@@ -142,7 +142,9 @@ impl FrameEncoder {
     }
 
     pub fn push(&mut self, values: &[f64]) {
-        debug_assert_eq!(
+        // Checked always: a piece after a partial block would be read back
+        // misaligned, a silently wrong level file.
+        assert_eq!(
             self.rows % super::frame::BLOCK,
             0,
             "only the last piece may end inside a block"
