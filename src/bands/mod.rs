@@ -247,10 +247,12 @@ pub fn bands(
         p
     };
     let props: Vec<Vec<String>> = bands.iter().map(props_of).collect();
-    // Each PLY gets its faces written now (13 bytes per triangle): at 4M,
-    // 0.18 s per band, which used to be counted as the form normals'.
+    // The PLYs are created now; their faces (13 bytes per triangle, the same
+    // in every band's file) are written on a thread of their own while the
+    // bands compute: at 4M they took 0.16 s per band before the bands stage.
     progress.stage("outputs");
     let mut outs = Vec::with_capacity(bands.len());
+    let mut pending = Vec::with_capacity(bands.len());
     for (b, p) in bands.iter().zip(&props) {
         let mut names: Vec<(&str, PlyType)> =
             p.iter().map(|s| (s.as_str(), PlyType::Double)).collect();
@@ -259,13 +261,15 @@ pub fn bands(
             format!("meshbands {} band {}", env!("CARGO_PKG_VERSION"), b),
             format!("store {}", root.display()),
         ];
-        outs.push(PlyOut::create_typed(
+        let (o, faces) = PlyOut::create_typed_deferred(
             &out.join(format!("{}.ply", b.name)),
             n,
             &names,
             store.faces(),
             &comments,
-        )?);
+        )?;
+        outs.push(o);
+        pending.push(faces);
     }
 
     progress.stage("bands");
@@ -286,48 +290,58 @@ pub fn bands(
     for lf in &levels {
         lf.prefetch(0..window);
     }
-    for w0 in (0..frames).step_by(window) {
-        let w1 = (w0 + window).min(frames);
-        // The next window's frames are read from disk while this one computes.
-        for lf in &levels {
-            lf.prefetch(w1..w1 + window);
-        }
-        let results: Vec<Result<FrameOut, StoreError>> = pool.install(|| {
-            (w0..w1)
-                .into_par_iter()
-                .map(|f| {
-                    let r0 = f * frame_rows;
-                    let r1 = (r0 + frame_rows).min(n);
-                    let fo = band_frame(
-                        &bands, &needed, &levels, &props, r0, r1, width, xyz, origin, positions,
-                        approx_v, form_g, reference, &edge,
-                    )?;
-                    // Each task writes its own rows (in parallel, faulting
-                    // in the output pages on every thread): on the main
-                    // thread this was a serial quarter of a 4M bands run.
-                    let mut at = 0;
-                    for (bi, p) in props.iter().map(Vec::len).enumerate() {
-                        let rows = &fo.rows[at..at + (r1 - r0) * p];
-                        let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
-                        tables.write(bi, &s2i[r0..r1], rows, p, flags);
-                        at += (r1 - r0) * p;
+    let faces = store.faces();
+    let (computed, faces_written) = std::thread::scope(|sc| {
+        let faces_writer = sc.spawn(|| crate::export::write_pending_faces(&pending, faces));
+        let computed = (|| -> Result<(), BandsError> {
+            for w0 in (0..frames).step_by(window) {
+                let w1 = (w0 + window).min(frames);
+                // The next window's frames are read from disk while this one computes.
+                for lf in &levels {
+                    lf.prefetch(w1..w1 + window);
+                }
+                let results: Vec<Result<FrameOut, StoreError>> = pool.install(|| {
+                    (w0..w1)
+                        .into_par_iter()
+                        .map(|f| {
+                            let r0 = f * frame_rows;
+                            let r1 = (r0 + frame_rows).min(n);
+                            let fo = band_frame(
+                                &bands, &needed, &levels, &props, r0, r1, width, xyz, origin,
+                                positions, approx_v, form_g, reference, &edge,
+                            )?;
+                            // Each task writes its own rows (in parallel, faulting
+                            // in the output pages on every thread): on the main
+                            // thread this was a serial quarter of a 4M bands run.
+                            let mut at = 0;
+                            for (bi, p) in props.iter().map(Vec::len).enumerate() {
+                                let rows = &fo.rows[at..at + (r1 - r0) * p];
+                                let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
+                                tables.write(bi, &s2i[r0..r1], rows, p, flags);
+                                at += (r1 - r0) * p;
+                            }
+                            Ok(FrameOut {
+                                rows: Vec::new(),
+                                ..fo
+                            })
+                        })
+                        .collect()
+                });
+                for res in results {
+                    let fo = res?;
+                    for bi in 0..bands.len() {
+                        totals[bi].merge(&fo.moments[bi]);
+                        edge_totals[bi].merge(&fo.counts[bi]);
                     }
-                    Ok(FrameOut {
-                        rows: Vec::new(),
-                        ..fo
-                    })
-                })
-                .collect()
-        });
-        for res in results {
-            let fo = res?;
-            for bi in 0..bands.len() {
-                totals[bi].merge(&fo.moments[bi]);
-                edge_totals[bi].merge(&fo.counts[bi]);
+                    progress.frame_done();
+                }
             }
-            progress.frame_done();
-        }
-    }
+            Ok(())
+        })();
+        (computed, faces_writer.join().expect("face writer panicked"))
+    });
+    computed?;
+    faces_written?;
     drop(tables);
     drop(form);
 

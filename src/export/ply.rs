@@ -20,7 +20,7 @@
 //! ```
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{BufWriter, Seek, Write};
+use std::io::{BufWriter, Write};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -109,6 +109,22 @@ impl PlyOut {
         faces: FaceView<'_>,
         comments: &[String],
     ) -> Result<PlyOut, ExportError> {
+        let (out, pending) =
+            PlyOut::create_typed_deferred(path, vertex_count, typed_props, faces, comments)?;
+        write_pending_faces(std::slice::from_ref(&pending), faces)?;
+        Ok(out)
+    }
+
+    /// [`PlyOut::create_typed`] without writing the faces yet: they go in
+    /// later through [`write_pending_faces`], on any thread, while the
+    /// vertex rows are filled (and before [`PlyOut::finish`]).
+    pub fn create_typed_deferred(
+        path: &Path,
+        vertex_count: usize,
+        typed_props: &[(&str, PlyType)],
+        faces: FaceView<'_>,
+        comments: &[String],
+    ) -> Result<(PlyOut, PendingFaces), ExportError> {
         let vertex_props: Vec<&str> = typed_props.iter().map(|p| p.0).collect();
         let vertex_props = &vertex_props[..];
         let row_bytes: usize = typed_props.iter().map(|p| p.1.bytes()).sum();
@@ -136,7 +152,12 @@ impl PlyOut {
             .truncate(true)
             .open(&temp.path)
             .map_err(io_err)?;
-        write_body(&file, &header, vertex_bytes, faces).map_err(io_err)?;
+        write_head(&file, &header, vertex_bytes).map_err(io_err)?;
+        let pending = PendingFaces {
+            file: file.try_clone().map_err(io_err)?,
+            at: (header.len() + vertex_bytes) as u64,
+            path: path.to_path_buf(),
+        };
 
         // SAFETY: the file is ours: it was just created under a temporary name in
         // this process and nothing else opens, truncates or resizes it while the
@@ -147,7 +168,7 @@ impl PlyOut {
         let map = unsafe { MmapMut::map_mut(&file) }.map_err(io_err)?;
 
         let start = header.len();
-        Ok(PlyOut {
+        let out = PlyOut {
             map,
             file,
             temp,
@@ -155,7 +176,8 @@ impl PlyOut {
             vertex_range: start..start + vertex_bytes,
             row_bytes,
             all_double: typed_props.iter().all(|p| p.1 == PlyType::Double),
-        })
+        };
+        Ok((out, pending))
     }
 
     /// The vertex table: `vertex_count` rows of `vertex_props.len()` f64, row-major,
@@ -341,25 +363,16 @@ fn header(
     Ok(h)
 }
 
-/// Writes the header, reserves `vertex_bytes` for the vertex table (reading
-/// as zeros) and writes the faces after it.
-fn write_body(
-    file: &File,
-    header: &str,
-    vertex_bytes: usize,
-    faces: FaceView<'_>,
-) -> std::io::Result<()> {
+/// Writes the header and reserves `vertex_bytes` for the vertex table
+/// (reading as zeros); the faces go after it ([`write_pending_faces`]).
+fn write_head(file: &File, header: &str, vertex_bytes: usize) -> std::io::Result<()> {
     let mut w = BufWriter::with_capacity(1 << 20, file);
     w.write_all(header.as_bytes())?;
     // Reserving the blocks (instead of leaving a hole) means a full disk is
     // an error here, not a SIGBUS when a mapped page is first written; where
     // the file system cannot reserve, zeros are written instead.
     w.flush()?;
-    if reserve(file, header.len() as u64, vertex_bytes as u64).is_ok() {
-        w.seek(std::io::SeekFrom::Start(
-            (header.len() + vertex_bytes) as u64,
-        ))?;
-    } else {
+    if reserve(file, header.len() as u64, vertex_bytes as u64).is_err() {
         static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
         let mut left = vertex_bytes;
         while left > 0 {
@@ -368,17 +381,60 @@ fn write_body(
             left -= n;
         }
     }
-    let mut rec = Vec::with_capacity(1 + 4 * u8::MAX as usize);
+    w.flush()
+}
+
+/// A PLY file's faces, still to be written after its vertex table.
+pub struct PendingFaces {
+    file: File,
+    at: u64,
+    path: PathBuf,
+}
+
+/// Writes `faces` after the vertex table of every file in `pending` (PLYs of
+/// one mesh: the same bytes in each, so each chunk of face records is
+/// formatted once and written to all of them).
+pub fn write_pending_faces(
+    pending: &[PendingFaces],
+    faces: FaceView<'_>,
+) -> Result<(), ExportError> {
+    const CHUNK: usize = 1 << 20;
+    let mut buf = Vec::with_capacity(CHUNK + 1 + 4 * u8::MAX as usize);
+    let mut done = 0u64;
+    let mut flush = |buf: &mut Vec<u8>| -> Result<(), ExportError> {
+        for p in pending {
+            write_at(&p.file, buf, p.at + done).map_err(|error| ExportError::Io {
+                path: p.path.clone(),
+                error,
+            })?;
+        }
+        done += buf.len() as u64;
+        buf.clear();
+        Ok(())
+    };
     for f in 0..faces.len() {
         let corners = faces.face(f);
-        rec.clear();
-        rec.push(corners.len() as u8);
+        buf.push(corners.len() as u8);
         for &i in corners {
-            rec.extend_from_slice(&(i as i32).to_le_bytes());
+            buf.extend_from_slice(&(i as i32).to_le_bytes());
         }
-        w.write_all(&rec)?;
+        if buf.len() >= CHUNK {
+            flush(&mut buf)?;
+        }
     }
-    w.flush()
+    flush(&mut buf)
+}
+
+#[cfg(unix)]
+fn write_at(file: &File, bytes: &[u8], at: u64) -> std::io::Result<()> {
+    std::os::unix::fs::FileExt::write_all_at(file, bytes, at)
+}
+
+#[cfg(not(unix))]
+fn write_at(mut file: &File, bytes: &[u8], at: u64) -> std::io::Result<()> {
+    use std::io::Seek;
+    file.seek(std::io::SeekFrom::Start(at))?;
+    file.write_all(bytes)
 }
 
 /// Allocates disk blocks for `len` bytes at `offset` without writing them.
@@ -507,6 +563,57 @@ mod tests {
         assert_eq!(got.vertices, want);
         assert_eq!(got.faces, vec![vec![0, 1, 2, 3], vec![1, 4, 2]]);
         assert!(no_temp_files(dir.path()));
+    }
+
+    /// Faces written later, into several files at once, from a chunk loop
+    /// (more faces than one chunk), while the rows are filled: each file
+    /// reads back as if written in one call.
+    #[test]
+    fn deferred_faces_go_into_every_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let n = 300_000u32;
+        let tri: Vec<u32> = (0..n - 2).flat_map(|i| [i, i + 1, i + 2]).collect();
+        let faces = FaceView::Triangles(&tri);
+        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let mut outs = Vec::new();
+        let mut pending = Vec::new();
+        for name in ["a.ply", "b.ply"] {
+            let (o, p) = PlyOut::create_typed_deferred(
+                &dir.path().join(name),
+                n as usize,
+                &props,
+                faces,
+                &[],
+            )
+            .unwrap();
+            outs.push(o);
+            pending.push(p);
+        }
+        std::thread::scope(|sc| {
+            let writer = sc.spawn(|| write_pending_faces(&pending, faces));
+            for (k, o) in outs.iter_mut().enumerate() {
+                for (v, row) in o.vertex_bytes_mut().chunks_exact_mut(9).enumerate() {
+                    row[..8].copy_from_slice(&((v + k) as f64).to_le_bytes());
+                    row[8] = k as u8;
+                }
+            }
+            writer.join().unwrap().unwrap();
+        });
+        for o in outs {
+            o.finish().unwrap();
+        }
+        let whole = dir.path().join("whole.ply");
+        let mut one = PlyOut::create_typed(&whole, n as usize, &props, faces, &[]).unwrap();
+        for (v, row) in one.vertex_bytes_mut().chunks_exact_mut(9).enumerate() {
+            row[..8].copy_from_slice(&(v as f64).to_le_bytes());
+        }
+        one.finish().unwrap();
+        let want = fs::read(&whole).unwrap();
+        assert_eq!(fs::read(dir.path().join("a.ply")).unwrap(), want);
+        let b = fs::read(dir.path().join("b.ply")).unwrap();
+        assert_eq!(b.len(), want.len());
+        let table_end = want.len() - (n as usize - 2) * 13;
+        assert_eq!(b[table_end..], want[table_end..], "the same faces");
     }
 
     #[test]
