@@ -782,13 +782,8 @@ fn stream_level(
     // in cache: a frame is its blocks in order.
     let chunk_rows = chunk_rows.max(1).next_multiple_of(FRAME_BLOCK);
     let chunk_len = chunk_rows * width;
-    // The frames in order; a receive takes the next one.
-    let (work_tx, work) = crossbeam_channel::unbounded();
-    for job in next.chunks_mut(frame_len).enumerate() {
-        work_tx.send(job).expect("receiver held");
-    }
-    drop(work_tx);
     let order = std::sync::Mutex::new(InOrder {
+        frames: next.chunks_mut(frame_len),
         sent: 0,
         taken: 0,
         done: std::collections::BTreeMap::new(),
@@ -810,12 +805,11 @@ fn stream_level(
                 if o.stopped {
                     return;
                 }
-                // Taken under the lock, so frames are taken in order.
-                let Ok(job) = work.try_recv() else {
+                let Some(out) = o.frames.next() else {
                     return;
                 };
                 o.taken += 1;
-                job
+                (o.taken - 1, out)
             };
             let r0 = k * shape.frame_rows as usize;
             let mut det = pools.details.try_recv().unwrap_or_default();
@@ -861,9 +855,9 @@ fn stream_level(
 }
 
 /// Stops [`stream_level`]'s other threads if the one holding it panics.
-struct StopOnPanic<'a>(&'a std::sync::Mutex<InOrder>, &'a std::sync::Condvar);
+struct StopOnPanic<'a, 'b>(&'a std::sync::Mutex<InOrder<'b>>, &'a std::sync::Condvar);
 
-impl Drop for StopOnPanic<'_> {
+impl Drop for StopOnPanic<'_, '_> {
     fn drop(&mut self) {
         if std::thread::panicking() {
             let mut o = self
@@ -881,8 +875,11 @@ impl Drop for StopOnPanic<'_> {
 /// handed to the writer.
 const FRAMES_AHEAD: usize = 16;
 
-/// [`stream_level`]'s frames, completed out of order and handed on in order.
-struct InOrder {
+/// [`stream_level`]'s frames, taken in order, completed out of order and
+/// handed on in order.
+struct InOrder<'a> {
+    /// The level's frames not yet taken (the next is frame `taken`).
+    frames: std::slice::ChunksMut<'a, f64>,
     /// Frames handed to the writer (and combined into `crc`): 0..sent.
     sent: usize,
     /// Frames taken by a thread: 0..taken.
