@@ -1186,21 +1186,16 @@ mod tests {
             .build()
             .unwrap();
         let (pools, _recycle) = pools();
-        let (tx, rx) = bounded::<ToWriter>(64);
         let mut next = vec![0.0; rows];
-        let crc = pool.install(|| {
-            stream_level(
-                &prev,
-                &mut next,
-                1,
-                shape,
-                64,
-                &tx,
-                &pools,
-                &crate::progress::Silent,
-                &fill,
-            )
-        });
+        let level =
+            |next: &mut [f64], tx: &crossbeam_channel::Sender<ToWriter>, rows: &RowsFn<'_>| {
+                pool.install(|| {
+                    let silent = &crate::progress::Silent;
+                    stream_level(&prev, next, 1, shape, 64, tx, &pools, silent, rows)
+                })
+            };
+        let (tx, rx) = bounded::<ToWriter>(64);
+        let crc = level(&mut next, &tx, &fill);
         let want: Vec<f64> = (0..rows).map(|i| i as f64 * 0.5).collect();
         assert_eq!(next, want);
         assert_eq!(
@@ -1229,20 +1224,7 @@ mod tests {
 
         let (tx, rx) = bounded::<ToWriter>(64);
         drop(rx);
-        let crc = pool.install(|| {
-            stream_level(
-                &prev,
-                &mut next,
-                1,
-                shape,
-                64,
-                &tx,
-                &pools,
-                &crate::progress::Silent,
-                &fill,
-            )
-        });
-        assert_eq!(crc, None);
+        assert_eq!(level(&mut next, &tx, &fill), None);
 
         // A panic in a row closure (a bug) reaches the caller; the other
         // threads, waiting for the frame it held, stop rather than hang.
@@ -1254,21 +1236,8 @@ mod tests {
             }
             fill(r0, o, d)
         };
-        let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            pool.install(|| {
-                stream_level(
-                    &prev,
-                    &mut next,
-                    1,
-                    shape,
-                    64,
-                    &tx,
-                    &pools,
-                    &crate::progress::Silent,
-                    &bad,
-                )
-            })
-        }));
+        let caught =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| level(&mut next, &tx, &bad)));
         assert!(caught.is_err(), "the panic is the caller's");
     }
 }
