@@ -1098,12 +1098,12 @@ impl MappedSections {
         Ok(())
     }
 
-    pub fn commit(mut self) -> Result<(), StoreError> {
+    /// Syncs the file, renames it into place and syncs the directory.
+    pub fn commit(self) -> Result<(), StoreError> {
         self.map.sync()?;
-        drop(self.map);
-        std::fs::rename(&self.tmp.path, &self.dest).map_err(|e| StoreError::io(&self.dest, e))?;
-        self.tmp.keep = true;
-        sync_dir(&self.dest);
+        let dest = self.dest.clone();
+        self.commit_unsynced()?;
+        sync_dir(&dest);
         Ok(())
     }
 }
