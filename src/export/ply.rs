@@ -55,6 +55,9 @@ pub struct PlyOut {
     row_bytes: usize,
     /// Whether the table can be handed out as `f64`s.
     all_double: bool,
+    /// The whole file's length, faces included: a file whose faces were
+    /// not all written is not renamed into place.
+    file_len: u64,
 }
 
 /// The type of a vertex property in a [`PlyOut`] file.
@@ -176,6 +179,8 @@ impl PlyOut {
             vertex_range: start..start + vertex_bytes,
             row_bytes,
             all_double: typed_props.iter().all(|p| p.1 == PlyType::Double),
+            // A face record is its corner count (one byte) and its corners.
+            file_len: pending.at + (faces.len() + 4 * faces.corner_count()) as u64,
         };
         Ok((out, pending))
     }
@@ -209,6 +214,13 @@ impl PlyOut {
             path: self.path.clone(),
             error,
         };
+        let len = self.file.metadata().map_err(io_err)?.len();
+        if len != self.file_len {
+            return Err(io_err(std::io::Error::other(format!(
+                "{len} bytes written of {}: the faces are missing",
+                self.file_len
+            ))));
+        }
         self.map.flush().map_err(io_err)?;
         self.file.sync_all().map_err(io_err)?;
         fs::rename(&self.temp.path, &self.path).map_err(io_err)?;
@@ -614,6 +626,26 @@ mod tests {
         assert_eq!(b.len(), want.len());
         let table_end = want.len() - (n as usize - 2) * 13;
         assert_eq!(b[table_end..], want[table_end..], "the same faces");
+    }
+
+    /// A PLY whose deferred faces were never written is refused by
+    /// `finish`, naming the file, and leaves nothing behind.
+    #[test]
+    fn unwritten_faces_are_refused_at_finish() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f.ply");
+        let tri = [0u32, 1, 2];
+        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let (out, _pending) =
+            PlyOut::create_typed_deferred(&path, 3, &props, FaceView::Triangles(&tri), &[])
+                .unwrap();
+        let e = out.finish().unwrap_err().to_string();
+        assert!(
+            e.contains("f.ply") && e.contains("faces are missing"),
+            "{e}"
+        );
+        assert!(!path.exists());
+        assert!(no_temp_files(dir.path()));
     }
 
     #[test]
