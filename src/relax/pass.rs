@@ -40,15 +40,36 @@ pub fn relax_rows<const W: usize>(
     assert_eq!(detail.len(), rows * W, "a detail per value");
     assert_eq!(f.len(), csr.rows() * W, "the previous level has every row");
     #[cfg(target_arch = "x86_64")]
-    if W == 3 && std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above.
-        #[allow(unsafe_code)]
-        unsafe {
-            relax_rows_xyz_avx2(csr, f, step, r0, next, detail)
-        };
+    if W == 3 {
+        if masked_moves_are_fast() {
+            // SAFETY: masked_moves_are_fast checked that the CPU has AVX2.
+            #[allow(unsafe_code)]
+            unsafe {
+                relax_rows_xyz_avx2(csr, f, step, r0, next, detail)
+            };
+        } else {
+            relax_rows_xyz_pairs(csr, f, step, r0, next, detail);
+        }
         return;
     }
     relax_rows_portable::<W>(csr, f, step, r0, next, detail);
+}
+
+/// Whether the AVX2 kernel, whose row loads and stores are masked moves,
+/// is the one to use: on Intel CPUs with AVX2 it is. AMD's Zen cores run
+/// masked moves (`vmaskmovpd`) as microcode; there the AVX2 kernel took 2.9
+/// s for 32 levels of the 4M grid on 2 threads (EPYC, family 23, 2 GHz),
+/// the portable loop 1.7–1.8 s and [`relax_rows_xyz_pairs`] 1.5–1.6 s
+/// (`examples/kernel_bench`, alternated).
+#[cfg(target_arch = "x86_64")]
+fn masked_moves_are_fast() -> bool {
+    static FAST: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FAST.get_or_init(|| {
+        // CPUID leaf 0 names the vendor in ebx, edx, ecx.
+        let id = std::arch::x86_64::__cpuid(0);
+        let intel = [id.ebx, id.edx, id.ecx] == [0x756e_6547, 0x4965_6e69, 0x6c65_746e];
+        intel && std::arch::is_x86_feature_detected!("avx2")
+    })
 }
 
 /// [`relax_rows`] in plain Rust, for any width and CPU.
@@ -145,7 +166,10 @@ fn relax_rows_xyz_avx2(
             // hardware prefetchers stop at each 4 KiB page, and the weights
             // cross one every 85 rows. 4M decompose, 10 alternated runs:
             // user time median 3.60 → 3.43 s, wall 2.20 → 2.16 s.
-            if r % 4 == 0 && a + STREAM_AHEAD + 8 <= nnz && i + STREAM_AHEAD / 4 < f.len() / 3 {
+            if r.is_multiple_of(4)
+                && a + STREAM_AHEAD + 8 <= nnz
+                && i + STREAM_AHEAD / 4 < f.len() / 3
+            {
                 _mm_prefetch::<_MM_HINT_T0>(wp.add(a + STREAM_AHEAD / 2) as *const i8);
                 _mm_prefetch::<_MM_HINT_T0>(cp.add(a + STREAM_AHEAD) as *const i8);
                 _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
@@ -178,6 +202,117 @@ fn relax_rows_xyz_avx2(
     }
 }
 
+/// [`relax_rows`] for xyz rows with SSE2 (every x86-64 CPU), for CPUs where
+/// masked moves are slow: a row's x and y are one 128-bit vector and z a
+/// scalar, so no load or store reaches past the row, and two rows are
+/// summed side by side, so that their two chains of additions overlap
+/// instead of each waiting on the previous row's. Each row still adds its
+/// neighbours' terms one by one in the CSR's order, with the scalar loop's
+/// operations: the bits are the portable loop's. Neighbour values and the
+/// streams are prefetched as in [`relax_rows_xyz_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+fn relax_rows_xyz_pairs(
+    csr: &CsrParts<'_>,
+    f: &[f64],
+    step: f64,
+    r0: usize,
+    next: &mut [f64],
+    detail: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    let rows = next.len() / 3;
+    assert_eq!(f.len(), csr.rows() * 3, "the previous level has every row");
+    let row_ptr = &csr.row_ptr()[r0..r0 + rows + 1];
+    let (cols, weights) = (csr.cols(), csr.weights());
+    let nnz = cols.len();
+    let (fp, cp, wp) = (f.as_ptr(), cols.as_ptr(), weights.as_ptr());
+    let (np, dp) = (next.as_mut_ptr(), detail.as_mut_ptr());
+    // SAFETY, for every access below: as in relax_rows_xyz_avx2, `CsrParts`
+    // guarantees entries a..b < nnz and columns j below the row count, so
+    // the three values at 3·j are in `f` (asserted to hold every row), as
+    // are the rows i = r0 + r (row_ptr was sliced with bounds checks); the
+    // output rows r < rows are in `next` and `detail` (relax_rows asserted
+    // their lengths); prefetched addresses are checked against nnz and the
+    // row count as pointer arithmetic requires, and never fault.
+    unsafe {
+        let vstep = _mm_set1_pd(step);
+        let prefetch = |r: usize, a: usize, b: usize| {
+            if b + PREFETCH <= nnz {
+                for k in a + PREFETCH..b + PREFETCH {
+                    _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * *cp.add(k) as usize) as *const i8);
+                }
+            }
+            let i = r0 + r;
+            if r.is_multiple_of(4)
+                && a + STREAM_AHEAD + 8 <= nnz
+                && i + STREAM_AHEAD / 4 < f.len() / 3
+            {
+                _mm_prefetch::<_MM_HINT_T0>(wp.add(a + STREAM_AHEAD / 2) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(cp.add(a + STREAM_AHEAD) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(
+                    row_ptr.as_ptr().add((r + STREAM_AHEAD / 4).min(rows)) as *const i8
+                );
+            }
+        };
+        let load = |i: usize| (_mm_loadu_pd(fp.add(3 * i)), _mm_load_sd(fp.add(3 * i + 2)));
+        // A macro, so that the accumulators stay in registers.
+        macro_rules! term {
+            ($k:expr, $fi:expr, $acc:expr) => {{
+                let k = $k;
+                let (xy, z) = load(*cp.add(k) as usize);
+                let w = _mm_set1_pd(*wp.add(k));
+                $acc.0 = _mm_add_pd($acc.0, _mm_mul_pd(w, _mm_sub_pd(xy, $fi.0)));
+                $acc.1 = _mm_add_sd($acc.1, _mm_mul_sd(w, _mm_sub_sd(z, $fi.1)));
+            }};
+        }
+        let finish = |r: usize, fi: (__m128d, __m128d), acc: (__m128d, __m128d)| {
+            let dxy = _mm_sub_pd(fi.0, _mm_add_pd(fi.0, _mm_mul_pd(vstep, acc.0)));
+            let dz = _mm_sub_sd(fi.1, _mm_add_sd(fi.1, _mm_mul_sd(vstep, acc.1)));
+            _mm_storeu_pd(dp.add(3 * r), dxy);
+            _mm_store_sd(dp.add(3 * r + 2), dz);
+            _mm_storeu_pd(np.add(3 * r), _mm_sub_pd(fi.0, dxy));
+            _mm_store_sd(np.add(3 * r + 2), _mm_sub_sd(fi.1, dz));
+        };
+        let zero = || (_mm_setzero_pd(), _mm_setzero_pd());
+        let mut r = 0;
+        while r + 1 < rows {
+            let (a, m, b) = (
+                row_ptr[r] as usize,
+                row_ptr[r + 1] as usize,
+                row_ptr[r + 2] as usize,
+            );
+            prefetch(r, a, b);
+            let (f0, f1) = (load(r0 + r), load(r0 + r + 1));
+            let (mut acc0, mut acc1) = (zero(), zero());
+            let both = (m - a).min(b - m);
+            for u in 0..both {
+                term!(a + u, f0, acc0);
+                term!(m + u, f1, acc1);
+            }
+            for k in a + both..m {
+                term!(k, f0, acc0);
+            }
+            for k in m + both..b {
+                term!(k, f1, acc1);
+            }
+            finish(r, f0, acc0);
+            finish(r + 1, f1, acc1);
+            r += 2;
+        }
+        if r < rows {
+            let (a, b) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
+            let f0 = load(r0 + r);
+            let mut acc0 = zero();
+            for k in a..b {
+                term!(k, f0, acc0);
+            }
+            finish(r, f0, acc0);
+        }
+    }
+}
+
 /// Neighbours per row in the AVX2 kernel's fixed-length loop: the most
 /// common degree of a triangle mesh.
 #[cfg(target_arch = "x86_64")]
@@ -206,8 +341,8 @@ pub fn undo_rows(prev: &[f64], detail: &[f64], next: &mut [f64]) {
 mod tests {
     use super::*;
 
-    /// The dispatched kernel (AVX2 where the CPU has it) and the portable
-    /// one give the same bits, on rows of 0 to 11 neighbours (some at the
+    /// The dispatched kernel and each x86-64 one (pairs, and AVX2 where the
+    /// CPU has it) give the portable loop's bits, on rows of 0 to 11 neighbours (some at the
     /// very end of the entries, where the fixed-length loop cannot read
     /// ahead), at any start row.
     #[test]
@@ -231,14 +366,31 @@ mod tests {
         let f: Vec<f64> = (0..3 * n)
             .map(|i| ((i * 7919) % 1009) as f64 * 1e-3 - 0.4)
             .collect();
-        for (r0, rows) in [(0, n), (17, 100), (n - 5, 5)] {
+        for (r0, rows) in [(0, n), (17, 100), (3, 101), (n - 5, 5), (n - 1, 1)] {
             let mut want = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
             let mut got = want.clone();
             relax_rows_portable::<3>(&csr, &f, 0.7, r0, &mut want.0, &mut want.1);
-            relax_rows::<3>(&csr, &f, 0.7, r0, &mut got.0, &mut got.1);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            relax_rows::<3>(&csr, &f, 0.7, r0, &mut got.0, &mut got.1);
             assert_eq!(bits(&got.0), bits(&want.0));
             assert_eq!(bits(&got.1), bits(&want.1));
+            #[cfg(target_arch = "x86_64")]
+            {
+                let mut pairs = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
+                relax_rows_xyz_pairs(&csr, &f, 0.7, r0, &mut pairs.0, &mut pairs.1);
+                assert_eq!(bits(&pairs.0), bits(&want.0));
+                assert_eq!(bits(&pairs.1), bits(&want.1));
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    let mut avx2 = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
+                    // SAFETY: the CPU has AVX2, checked just above.
+                    #[allow(unsafe_code)]
+                    unsafe {
+                        relax_rows_xyz_avx2(&csr, &f, 0.7, r0, &mut avx2.0, &mut avx2.1)
+                    };
+                    assert_eq!(bits(&avx2.0), bits(&want.0));
+                    assert_eq!(bits(&avx2.1), bits(&want.1));
+                }
+            }
         }
     }
 
