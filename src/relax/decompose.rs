@@ -418,7 +418,7 @@ fn run(
                     return Err(e);
                 }
             };
-            if tx.send(ToWriter::Begin(lw)).is_err() {
+            if tx.send(ToWriter::Begin(Box::new(lw))).is_err() {
                 break;
             }
             let streamed = match &op {
@@ -702,7 +702,7 @@ struct Pools {
 
 /// Messages to the writer thread.
 enum ToWriter {
-    Begin(LevelWriter),
+    Begin(Box<LevelWriter>),
     Frame(EncodedFrame),
     End,
 }
@@ -725,20 +725,31 @@ fn write_levels(
         Ok(())
     });
     let mut current: Option<LevelWriter> = None;
+    let mut last_bytes = None;
     let written = (|| -> Result<(), StoreError> {
         for msg in rx {
             match msg {
-                ToWriter::Begin(w) => current = Some(w),
-                ToWriter::Frame(mut f) => {
+                ToWriter::Begin(mut w) => {
+                    // Reserved space lets the level's writes proceed side by
+                    // side; levels shrink slowly, so the one before is the
+                    // best guess of its size.
+                    w.preallocate(last_bytes.unwrap_or_else(|| w.shape().typical_bytes()));
+                    current = Some(*w);
+                }
+                ToWriter::Frame(f) => {
                     let w = current.as_mut().expect("Begin precedes frames");
-                    w.push(&mut f)?;
-                    // Hand the buffer back for a later frame; if the pool is
-                    // full it is simply freed.
-                    let _ = recycle.try_send(f.bytes);
+                    w.push(f)?;
+                    // Hand written buffers back for later frames; if the
+                    // pool is full they are simply freed.
+                    while let Some(bytes) = w.spare() {
+                        let _ = recycle.try_send(bytes);
+                    }
                 }
                 ToWriter::End => {
                     let w = current.take().expect("Begin precedes End");
-                    if sync_tx.send(w.seal()?).is_err() {
+                    let sealed = w.seal()?;
+                    last_bytes = Some(sealed.bytes);
+                    if sync_tx.send(sealed).is_err() {
                         // The syncer stopped on an error; it is reported below.
                         return Ok(());
                     }

@@ -9,8 +9,8 @@
 //! (tmpfs, some network file systems) the writer falls back to ordinary writes.
 
 use std::fs::File;
-use std::io::Write;
 use std::path::Path;
+use std::sync::Arc;
 
 /// A file page: the unit of O_DIRECT offsets, lengths and memory alignment.
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
@@ -89,17 +89,53 @@ const DIRECT_ALIGN: usize = 4096;
 /// Bytes gathered before one write call.
 const STAGE: usize = 8 << 20;
 
+/// Writes a file may have in flight at once. One at a time left the disk
+/// idle between a write's completion and the next call while both cores
+/// computed (4M lossless decompose on a 2-core EPYC VM: 1 MB frames went
+/// out at 300 MB/s to a disk that takes 550); with several queued, the
+/// device has the next one at hand.
+const IN_FLIGHT: usize = 4;
+
 /// Appends to a file in whole aligned pages, with O_DIRECT where the file
 /// system allows it and buffered writes where it refuses (the same writes
-/// either way).
+/// either way). The writes go to [`IN_FLIGHT`] threads as positional
+/// writes, so that several are queued at the device at once;
+/// [`SequentialWriter::finish`] waits for them all, and the first error is
+/// returned by the next call.
 pub struct SequentialWriter {
-    file: File,
-    /// Staging memory; `base` is the offset of its first aligned byte.
-    buf: Vec<u8>,
-    base: usize,
-    pending: usize,
-    /// Bytes handed to the file so far (a multiple of DIRECT_ALIGN).
+    file: Arc<File>,
+    /// Bytes not yet handed to a write (fewer than [`STAGE`] between
+    /// calls); they start at file offset `flushed`.
+    stage: AlignedBytes,
+    /// Bytes handed to writes so far (a multiple of DIRECT_ALIGN).
     flushed: u64,
+    /// The write threads, started with the first write.
+    writes: Option<Writes>,
+    /// Buffers of [`SequentialWriter::write_pages`] whose writes completed,
+    /// for the caller to reuse.
+    spare: Vec<AlignedBytes>,
+    /// Staging buffers whose writes completed (kept apart: they are much
+    /// larger than frames).
+    spare_stages: Vec<AlignedBytes>,
+    /// The first failed write's error, not yet returned.
+    failed: Option<std::io::Error>,
+}
+
+/// The write threads of one file, and how many writes they have not yet
+/// reported.
+struct Writes {
+    jobs: crossbeam_channel::Sender<Job>,
+    done: crossbeam_channel::Receiver<(Job, std::io::Result<()>)>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+    in_flight: usize,
+}
+
+/// A write: the bytes, their file offset, and whether they are a staging
+/// buffer.
+struct Job {
+    at: u64,
+    bytes: AlignedBytes,
+    stage: bool,
 }
 
 impl SequentialWriter {
@@ -115,26 +151,46 @@ impl SequentialWriter {
             Some(Ok(f)) => f,
             _ => File::options().write(true).open(path)?,
         };
-        let buf = vec![0u8; STAGE + DIRECT_ALIGN];
-        let base = buf.as_ptr().align_offset(DIRECT_ALIGN);
         Ok(SequentialWriter {
-            file,
-            buf,
-            base,
-            pending: 0,
+            file: Arc::new(file),
+            stage: AlignedBytes::default(),
             flushed: 0,
+            writes: None,
+            spare: Vec::new(),
+            spare_stages: Vec::new(),
+            failed: None,
         })
+    }
+
+    /// Reserves `bytes` of disk for the file where the file system can. A
+    /// hint: nothing fails if it cannot, and [`SequentialWriter::finish`]
+    /// cuts the file to the bytes written. Writes past the end of a file
+    /// are serialised by ext4; writes into reserved space are not, so the
+    /// queued writes proceed side by side.
+    pub fn preallocate(&mut self, bytes: u64) {
+        #[cfg(target_os = "linux")]
+        if let Ok(len) = libc::off_t::try_from(bytes)
+            && len > 0
+        {
+            use std::os::fd::AsRawFd;
+            // SAFETY: fallocate on a descriptor this writer owns; it only
+            // changes the file's allocation and size, and its failure
+            // (no space, no support) leaves the file as it was.
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::fallocate(self.file.as_raw_fd(), 0, 0, len)
+            };
+        }
+        #[cfg(not(target_os = "linux"))]
+        let _ = bytes;
     }
 
     pub fn write_all(&mut self, mut data: &[u8]) -> std::io::Result<()> {
         while !data.is_empty() {
-            let room = STAGE - self.pending;
-            let take = room.min(data.len());
-            let at = self.base + self.pending;
-            self.buf[at..at + take].copy_from_slice(&data[..take]);
-            self.pending += take;
+            let take = (STAGE - self.stage.len()).min(data.len());
+            self.stage.extend_from_slice(&data[..take]);
             data = &data[take..];
-            if self.pending == STAGE {
+            if self.stage.len() == STAGE {
                 self.flush_aligned()?;
             }
         }
@@ -151,47 +207,158 @@ impl SequentialWriter {
 
     /// Pads the staged bytes with zeros to a whole page and writes them all.
     fn flush_padded(&mut self) -> std::io::Result<()> {
-        let padded = self.pending.div_ceil(DIRECT_ALIGN) * DIRECT_ALIGN;
-        self.buf[self.base + self.pending..self.base + padded].fill(0);
-        self.pending = padded;
+        let pad = self.stage.len().next_multiple_of(DIRECT_ALIGN) - self.stage.len();
+        self.stage.append(pad).fill(0);
         self.flush_aligned()
     }
 
     /// Writes `bytes` at the current offset, which must be page-aligned
     /// (after [`SequentialWriter::align`] or a previous call), followed by
     /// zeros to the end of its last page; returns the next offset. The
-    /// pages go to the device straight from `bytes`, without a copy.
-    pub fn write_pages(&mut self, bytes: &mut AlignedBytes) -> std::io::Result<u64> {
-        debug_assert!(self.pending == 0, "aligned first");
-        let pages = bytes.padded();
-        self.file.write_all(pages)?;
-        self.flushed += pages.len() as u64;
+    /// pages go to the device straight from `bytes`, without a copy; the
+    /// buffer comes back from [`SequentialWriter::spare`] once written.
+    pub fn write_pages(&mut self, bytes: AlignedBytes) -> std::io::Result<u64> {
+        debug_assert!(self.stage.is_empty(), "aligned first");
+        self.submit(bytes, false)?;
         Ok(self.flushed)
     }
 
-    /// Writes the whole aligned blocks pending; keeps the tail.
+    /// A buffer whose write has completed (cleared), if there is one, for
+    /// the caller's next frame.
+    pub fn spare(&mut self) -> Option<AlignedBytes> {
+        self.poll();
+        let mut b = self.spare.pop()?;
+        b.clear();
+        Some(b)
+    }
+
+    /// Writes the staged whole pages; keeps the tail.
     fn flush_aligned(&mut self) -> std::io::Result<()> {
-        let whole = self.pending / DIRECT_ALIGN * DIRECT_ALIGN;
+        let whole = self.stage.len() / DIRECT_ALIGN * DIRECT_ALIGN;
         if whole == 0 {
             return Ok(());
         }
-        self.file
-            .write_all(&self.buf[self.base..self.base + whole])?;
-        self.flushed += whole as u64;
-        self.buf
-            .copy_within(self.base + whole..self.base + self.pending, self.base);
-        self.pending -= whole;
-        Ok(())
+        self.poll();
+        let mut tail = self.spare_stages.pop().unwrap_or_default();
+        tail.clear();
+        tail.extend_from_slice(&self.stage.as_slice()[whole..]);
+        let mut pages = std::mem::replace(&mut self.stage, tail);
+        pages.truncate(whole);
+        self.submit(pages, true)
     }
 
-    /// Writes everything pending; the file ends up exactly as long as the
-    /// bytes written. Returns that length.
+    /// Takes the replies of the writes that have completed.
+    fn poll(&mut self) {
+        while let Some(w) = &mut self.writes
+            && let Ok(reply) = w.done.try_recv()
+        {
+            self.completed(reply);
+        }
+    }
+
+    /// Queues the write of `bytes` (padded with zeros to a whole page) at
+    /// offset `flushed`, once fewer than [`IN_FLIGHT`] are in flight.
+    fn submit(&mut self, bytes: AlignedBytes, stage: bool) -> std::io::Result<()> {
+        if let Some(e) = self.failed.take() {
+            return Err(e);
+        }
+        let at = self.flushed;
+        self.flushed += bytes.len().next_multiple_of(DIRECT_ALIGN) as u64;
+        let file = &self.file;
+        let w = self.writes.get_or_insert_with(|| {
+            let (jobs, jobs_rx) = crossbeam_channel::bounded::<Job>(IN_FLIGHT);
+            let (done_tx, done) = crossbeam_channel::unbounded();
+            let threads = (0..IN_FLIGHT)
+                .map(|_| {
+                    let (file, jobs_rx, done_tx) = (file.clone(), jobs_rx.clone(), done_tx.clone());
+                    std::thread::spawn(move || {
+                        use std::os::unix::fs::FileExt;
+                        for mut job in jobs_rx {
+                            let result = file.write_all_at(job.bytes.padded(), job.at);
+                            if done_tx.send((job, result)).is_err() {
+                                return;
+                            }
+                        }
+                    })
+                })
+                .collect();
+            Writes {
+                jobs,
+                done,
+                threads,
+                in_flight: 0,
+            }
+        });
+        if w.in_flight == IN_FLIGHT {
+            let reply = w
+                .done
+                .recv()
+                .expect("a write thread for each write in flight");
+            self.completed(reply);
+        }
+        let w = self.writes.as_mut().expect("started above");
+        w.jobs
+            .send(Job { at, bytes, stage })
+            .expect("the write threads run until the writer is dropped");
+        w.in_flight += 1;
+        match self.failed.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Takes a write's reply: its buffer for reuse, its error for the next
+    /// call to return.
+    fn completed(&mut self, (job, result): (Job, std::io::Result<()>)) {
+        if let Some(w) = &mut self.writes {
+            w.in_flight -= 1;
+        }
+        if let Err(e) = result {
+            self.failed.get_or_insert(e);
+        }
+        // As many buffers are kept as can be in flight; more are freed.
+        let keep = if job.stage {
+            &mut self.spare_stages
+        } else {
+            &mut self.spare
+        };
+        if keep.len() < IN_FLIGHT {
+            keep.push(job.bytes);
+        }
+    }
+
+    /// Writes everything pending and waits for every write; the file ends
+    /// up exactly as long as the bytes written. Returns that length.
     pub fn finish(mut self) -> std::io::Result<u64> {
-        let total = self.flushed + self.pending as u64;
+        let total = self.flushed + self.stage.len() as u64;
         // The last block is padded to the alignment, then the file is cut back.
         self.flush_padded()?;
+        while let Some(w) = &mut self.writes
+            && w.in_flight > 0
+        {
+            let reply = w
+                .done
+                .recv()
+                .expect("a write thread for each write in flight");
+            self.completed(reply);
+        }
+        if let Some(e) = self.failed.take() {
+            return Err(e);
+        }
         self.file.set_len(total)?;
         Ok(total)
+    }
+}
+
+impl Drop for SequentialWriter {
+    /// Ends the write threads (after the writes they were given).
+    fn drop(&mut self) {
+        if let Some(w) = self.writes.take() {
+            drop(w.jobs);
+            for t in w.threads {
+                let _ = t.join();
+            }
+        }
     }
 }
 
@@ -263,7 +430,7 @@ mod tests {
                 let at = w.align().unwrap();
                 want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
                 assert_eq!(at, want.len() as u64);
-                let next = w.write_pages(&mut buf).unwrap();
+                let next = w.write_pages(buf).unwrap();
                 want.extend_from_slice(&frame);
                 want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
                 assert_eq!(next, want.len() as u64);
@@ -273,6 +440,58 @@ mod tests {
             }
             assert_eq!(w.finish().unwrap(), want.len() as u64);
             assert_eq!(std::fs::read(&path).unwrap(), want);
+        }
+    }
+
+    /// Many frames in flight at once land at their offsets, with a
+    /// preallocation both shorter and longer than the file; written
+    /// buffers come back for reuse.
+    #[test]
+    fn queued_frames_land_in_order_and_their_buffers_come_back() {
+        let dir = tempfile::tempdir().unwrap();
+        for (k, reserve) in [0u64, 100_000, 50 << 20].into_iter().enumerate() {
+            let path = dir.path().join(format!("q{k}"));
+            File::create(&path).unwrap();
+            let mut w = SequentialWriter::open(&path).unwrap();
+            w.preallocate(reserve);
+            let mut want = Vec::new();
+            let mut back = 0;
+            for f in 0..40usize {
+                let len = 70_000 + f * 4099;
+                let frame: Vec<u8> = (0..len).map(|i| (i * 13 + f) as u8).collect();
+                let mut buf = w.spare().inspect(|_| back += 1).unwrap_or_default();
+                assert!(buf.is_empty(), "a spare buffer comes back cleared");
+                buf.extend_from_slice(&frame);
+                want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
+                assert_eq!(w.align().unwrap(), want.len() as u64);
+                w.write_pages(buf).unwrap();
+                want.extend_from_slice(&frame);
+                want.resize(want.len().next_multiple_of(DIRECT_ALIGN), 0);
+                w.write_all(&[f as u8; 5]).unwrap();
+                want.extend_from_slice(&[f as u8; 5]);
+            }
+            assert!(back > 0, "written buffers are handed back");
+            assert_eq!(w.finish().unwrap(), want.len() as u64);
+            assert_eq!(std::fs::read(&path).unwrap(), want);
+        }
+    }
+
+    /// A failed write is reported by a later call or by finish, never lost.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_failed_write_is_reported() {
+        // Every write to /dev/full fails with "no space left on device".
+        let mut w = SequentialWriter::open_with(Path::new("/dev/full"), false).unwrap();
+        let mut failed = false;
+        for _ in 0..20 {
+            let mut buf = AlignedBytes::default();
+            buf.extend_from_slice(&[1; 5000]);
+            failed |= w.align().and_then(|_| w.write_pages(buf)).is_err();
+        }
+        let e = w.finish().err();
+        assert!(failed || e.is_some(), "the failure surfaced");
+        if let Some(e) = e {
+            assert_eq!(e.raw_os_error(), Some(libc::ENOSPC), "{e}");
         }
     }
 }

@@ -69,6 +69,17 @@ pub struct LevelShape {
 }
 
 impl LevelShape {
+    /// About the size of a level file of this shape, for preallocation: 5
+    /// bytes per value lossless, 1 quantised (5.1–5.7 and 0.9–1.1 measured on
+    /// grids and scans at a tolerance of 1e-6 of the diagonal).
+    pub fn typical_bytes(&self) -> u64 {
+        let per_value = match self.codec {
+            Codec::Lossless => 5,
+            Codec::Quantized { .. } => 1,
+        };
+        self.rows * self.width as u64 * per_value
+    }
+
     pub fn frame_count(&self) -> usize {
         self.rows.div_ceil(self.frame_rows) as usize
     }
@@ -182,6 +193,8 @@ pub struct LevelWriter {
     index: Vec<u8>,
     at: u64,
     frames: usize,
+    /// The buffer of the last frame copied into the stage, to be reused.
+    spare: Option<AlignedBytes>,
 }
 
 impl LevelWriter {
@@ -202,6 +215,7 @@ impl LevelWriter {
             index: Vec::with_capacity(shape.frame_count() * INDEX_ENTRY_LEN),
             at: head.len() as u64,
             frames: 0,
+            spare: None,
         })
     }
 
@@ -209,16 +223,17 @@ impl LevelWriter {
     /// the next page boundary (zeros fill the gap) and goes to the device
     /// straight from its buffer; a smaller one is copied on after the
     /// previous bytes, where padding would cost more than the copy.
-    pub fn push(&mut self, frame: &mut EncodedFrame) -> Result<(), StoreError> {
+    pub fn push(&mut self, frame: EncodedFrame) -> Result<(), StoreError> {
         let io = |e| StoreError::io(self.file.tmp_path(), e);
         let len = frame.bytes.len();
         let at = if len >= ALIGNED_FRAME {
             let at = self.out.align().map_err(io)?;
-            self.at = self.out.write_pages(&mut frame.bytes).map_err(io)?;
+            self.at = self.out.write_pages(frame.bytes).map_err(io)?;
             at
         } else {
             let at = self.at;
             self.out.write_all(frame.bytes.as_slice()).map_err(io)?;
+            self.spare = Some(frame.bytes);
             self.at += len as u64;
             at
         };
@@ -229,8 +244,24 @@ impl LevelWriter {
         Ok(())
     }
 
+    /// A frame buffer that has been written (cleared), if there is one, to
+    /// encode a later frame into.
+    pub fn spare(&mut self) -> Option<AlignedBytes> {
+        self.spare.take().or_else(|| self.out.spare())
+    }
+
+    /// Reserves about `bytes` of disk for the file (see
+    /// [`SequentialWriter::preallocate`]).
+    pub fn preallocate(&mut self, bytes: u64) {
+        self.out.preallocate(bytes);
+    }
+
     pub fn level(&self) -> u32 {
         self.shape.level
+    }
+
+    pub fn shape(&self) -> LevelShape {
+        self.shape
     }
 
     /// Writes the index and trailer and makes the file durable under its
@@ -440,7 +471,7 @@ mod tests {
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
             let frame = &values[r0 * width..r1 * width];
-            w.push(&mut encode_frame_into(
+            w.push(encode_frame_into(
                 frame,
                 width,
                 shape.codec,
