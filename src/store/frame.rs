@@ -52,12 +52,16 @@ fn unzigzag(u: u64) -> i64 {
     ((u >> 1) as i64) ^ -((u & 1) as i64)
 }
 
-/// `round(x)` for |x| < 2^51 without a libm call: adding and subtracting
-/// 1.5·2^52 rounds to an integer (ties to even) in the FPU's own rounding.
+/// `round(x) as i64` for |x| < 2^51 without a libm call or a float to
+/// integer conversion: adding 1.5·2^52 rounds to an integer (ties to even)
+/// in the FPU's own rounding, and in that binade the bits of the sum are
+/// those of 1.5·2^52 plus the integer. Integer operations only after the
+/// addition, so the block loops vectorise (AVX2 has no f64 → i64
+/// conversion); bitwise the words of `((x + M) − M) as i64`.
 #[inline(always)]
-fn round_small(x: f64) -> f64 {
+fn round_small(x: f64) -> i64 {
     const MAGIC: f64 = 6755399441055744.0;
-    (x + MAGIC) - MAGIC
+    ((x + MAGIC).to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64)
 }
 
 /// `f` of each value of a block of rows (at most [`BLOCK`] rows of
@@ -500,7 +504,7 @@ fn encode_blocks<const AVX2: bool>(
             // decompose checks that |value / step| < 2^51, so rounding and
             // the cast are exact and every zigzag word is below 2^52.
             let inv = 1.0 / step;
-            let word = |v: f64| zigzag(round_small(v * inv) as i64);
+            let word = |v: f64| zigzag(round_small(v * inv));
             pack_blocks(values, width, word, out, |col, len, out| {
                 pack_words(&col[..len], out)
             });
@@ -782,6 +786,35 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The integer-only rounding is round-half-to-even, as the float
+    /// rounding it replaced: halves, signs, zeros and magnitudes up to 2^51.
+    #[test]
+    fn rounding_by_bits_is_the_float_rounding() {
+        let mut rand = crate::testing::xorshift(99);
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+        ];
+        xs.extend([(1u64 << 51) as f64 - 0.5, -((1u64 << 51) as f64) + 0.5]);
+        for _ in 0..100_000 {
+            let r = rand();
+            let scale = 2f64.powi((r % 52) as i32);
+            let x = (rand() as f64 / u64::MAX as f64 - 0.5) * scale;
+            xs.extend([x, x.round() + 0.5, x.round() - 0.5]);
+        }
+        for x in xs {
+            const M: f64 = 6755399441055744.0;
+            assert_eq!(round_small(x), ((x + M) - M) as i64, "{x:e}");
         }
     }
 
