@@ -316,13 +316,14 @@ impl SequentialWriter {
         if let Err(e) = result {
             self.failed.get_or_insert(e);
         }
-        // As many buffers are kept as can be in flight; more are freed.
-        let keep = if job.stage {
-            &mut self.spare_stages
+        // As many frame buffers are kept as can be in flight, and one
+        // staging buffer (one is taken per flush); more are freed.
+        let (keep, most) = if job.stage {
+            (&mut self.spare_stages, 1)
         } else {
-            &mut self.spare
+            (&mut self.spare, IN_FLIGHT)
         };
-        if keep.len() < IN_FLIGHT {
+        if keep.len() < most {
             keep.push(job.bytes);
         }
     }

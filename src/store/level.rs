@@ -247,7 +247,11 @@ impl LevelWriter {
     /// A frame buffer that has been written (cleared), if there is one, to
     /// encode a later frame into.
     pub fn spare(&mut self) -> Option<AlignedBytes> {
-        self.spare.take().or_else(|| self.out.spare())
+        let mut mine = self.spare.take();
+        if let Some(b) = &mut mine {
+            b.clear();
+        }
+        mine.or_else(|| self.out.spare())
     }
 
     /// Reserves about `bytes` of disk for the file (see
