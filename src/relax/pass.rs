@@ -135,6 +135,7 @@ fn relax_rows_xyz_avx2(
     let (fp, cp, wp) = (f.as_ptr(), cols.as_ptr(), weights.as_ptr());
     let mask = _mm256_setr_epi64x(-1, -1, -1, 0);
     let vstep = _mm256_set1_pd(step);
+    let ahead = Ahead::new(csr, f, r0, rows);
     // SAFETY, for every access below: `CsrParts` guarantees that row_ptr
     // never decreases and ends at nnz and that every column is below the
     // row count, and relax_rows asserted f.len() == 3·rows: so entries
@@ -142,10 +143,7 @@ fn relax_rows_xyz_avx2(
     // i = r0 + r (row_ptr was sliced with bounds checks) and the output
     // rows r < next.len() / 3 == detail.len() / 3. A maskload or
     // maskstore of lane 3 is masked off: it neither reads nor writes that
-    // element, and masked lanes do not fault. Prefetched addresses are in
-    // bounds as well (checked against nnz and the row count, or clamped to
-    // the last offset), as pointer arithmetic requires; a prefetch itself
-    // never faults.
+    // element, and masked lanes do not fault.
     unsafe {
         // A macro, not a closure, so that it is compiled with AVX2 inline.
         macro_rules! load {
@@ -157,26 +155,7 @@ fn relax_rows_xyz_avx2(
             let (a, b) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
             let len = b - a;
             let i = r0 + r;
-            if b + PREFETCH <= nnz {
-                for k in a + PREFETCH..b + PREFETCH {
-                    _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * *cp.add(k) as usize) as *const i8);
-                }
-            }
-            // The streams too, a few pages ahead, every fourth row: the
-            // hardware prefetchers stop at each 4 KiB page, and the weights
-            // cross one every 85 rows. 4M decompose, 10 alternated runs:
-            // user time median 3.60 → 3.43 s, wall 2.20 → 2.16 s.
-            if r.is_multiple_of(4)
-                && a + STREAM_AHEAD + 8 <= nnz
-                && i + STREAM_AHEAD / 4 < f.len() / 3
-            {
-                _mm_prefetch::<_MM_HINT_T0>(wp.add(a + STREAM_AHEAD / 2) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(cp.add(a + STREAM_AHEAD) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(
-                    row_ptr.as_ptr().add((r + STREAM_AHEAD / 4).min(rows)) as *const i8
-                );
-            }
+            ahead.prefetch(r, a, b);
             let fi = load!(i);
             let mut acc = _mm256_setzero_pd();
             let mut k = a;
@@ -224,38 +203,17 @@ fn relax_rows_xyz_pairs(
     let rows = next.len() / 3;
     assert_eq!(f.len(), csr.rows() * 3, "the previous level has every row");
     let row_ptr = &csr.row_ptr()[r0..r0 + rows + 1];
-    let (cols, weights) = (csr.cols(), csr.weights());
-    let nnz = cols.len();
-    let (fp, cp, wp) = (f.as_ptr(), cols.as_ptr(), weights.as_ptr());
+    let (fp, cp, wp) = (f.as_ptr(), csr.cols().as_ptr(), csr.weights().as_ptr());
     let (np, dp) = (next.as_mut_ptr(), detail.as_mut_ptr());
     // SAFETY, for every access below: as in relax_rows_xyz_avx2, `CsrParts`
-    // guarantees entries a..b < nnz and columns j below the row count, so
-    // the three values at 3·j are in `f` (asserted to hold every row), as
-    // are the rows i = r0 + r (row_ptr was sliced with bounds checks); the
-    // output rows r < rows are in `next` and `detail` (relax_rows asserted
-    // their lengths); prefetched addresses are checked against nnz and the
-    // row count as pointer arithmetic requires, and never fault.
+    // guarantees entries a..b below the entry count and columns j below
+    // the row count, so the three values at 3·j are in `f` (asserted to
+    // hold every row), as are the rows i = r0 + r (row_ptr was sliced with
+    // bounds checks); the output rows r < rows are in `next` and `detail`
+    // (relax_rows asserted their lengths).
     unsafe {
         let vstep = _mm_set1_pd(step);
-        let prefetch = |r: usize, a: usize, b: usize| {
-            if b + PREFETCH <= nnz {
-                for k in a + PREFETCH..b + PREFETCH {
-                    _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * *cp.add(k) as usize) as *const i8);
-                }
-            }
-            let i = r0 + r;
-            if r.is_multiple_of(4)
-                && a + STREAM_AHEAD + 8 <= nnz
-                && i + STREAM_AHEAD / 4 < f.len() / 3
-            {
-                _mm_prefetch::<_MM_HINT_T0>(wp.add(a + STREAM_AHEAD / 2) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(cp.add(a + STREAM_AHEAD) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(
-                    row_ptr.as_ptr().add((r + STREAM_AHEAD / 4).min(rows)) as *const i8
-                );
-            }
-        };
+        let ahead = Ahead::new(csr, f, r0, rows);
         let load = |i: usize| (_mm_loadu_pd(fp.add(3 * i)), _mm_load_sd(fp.add(3 * i + 2)));
         // A macro, so that the accumulators stay in registers.
         macro_rules! term {
@@ -283,7 +241,7 @@ fn relax_rows_xyz_pairs(
                 row_ptr[r + 1] as usize,
                 row_ptr[r + 2] as usize,
             );
-            prefetch(r, a, b);
+            ahead.prefetch(r, a, b);
             let (f0, f1) = (load(r0 + r), load(r0 + r + 1));
             let (mut acc0, mut acc1) = (zero(), zero());
             let both = (m - a).min(b - m);
@@ -309,6 +267,59 @@ fn relax_rows_xyz_pairs(
                 term!(k, f0, acc0);
             }
             finish(r, f0, acc0);
+        }
+    }
+}
+
+/// What the x86-64 kernels prefetch ahead of row `r` (entries `a..b`): the
+/// neighbour values [`PREFETCH`] entries on, and every fourth row the
+/// column, weight, value and offset streams a few pages on, since the
+/// hardware prefetchers stop at each 4 KiB page and the weights cross one
+/// every 85 rows (4M decompose, 10 alternated runs: user time median 3.60 →
+/// 3.43 s, wall 2.20 → 2.16 s).
+#[cfg(target_arch = "x86_64")]
+struct Ahead<'a> {
+    csr: &'a CsrParts<'a>,
+    f: &'a [f64],
+    r0: usize,
+    rows: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<'a> Ahead<'a> {
+    fn new(csr: &'a CsrParts<'a>, f: &'a [f64], r0: usize, rows: usize) -> Ahead<'a> {
+        Ahead { csr, f, r0, rows }
+    }
+
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    fn prefetch(&self, r: usize, a: usize, b: usize) {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let (cols, weights, fp) = (self.csr.cols(), self.csr.weights(), self.f.as_ptr());
+        let nnz = cols.len();
+        let i = self.r0 + r;
+        // SAFETY: every address is in bounds (entries below nnz, columns
+        // below the row count, which `CsrParts` guarantees, values of rows
+        // below f.len() / 3, offsets up to the slice's end), as pointer
+        // arithmetic requires; a prefetch itself reads nothing and never
+        // faults.
+        unsafe {
+            if b + PREFETCH <= nnz {
+                for &j in &cols[a + PREFETCH..b + PREFETCH] {
+                    _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * j as usize) as *const i8);
+                }
+            }
+            if r.is_multiple_of(4)
+                && a + STREAM_AHEAD + 8 <= nnz
+                && i + STREAM_AHEAD / 4 < self.f.len() / 3
+            {
+                let offsets = self.csr.row_ptr().as_ptr();
+                let next_rows = (i + STREAM_AHEAD / 4).min(self.r0 + self.rows);
+                _mm_prefetch::<_MM_HINT_T0>(weights.as_ptr().add(a + STREAM_AHEAD / 2) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(cols.as_ptr().add(a + STREAM_AHEAD) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(offsets.add(next_rows) as *const i8);
+            }
         }
     }
 }
