@@ -501,8 +501,8 @@ fn encode_blocks<const AVX2: bool>(
             });
         }
         Codec::Quantized { step } => {
-            // decompose checks that |value / step| < 2^51, so rounding and
-            // the cast are exact and every zigzag word is below 2^52.
+            // decompose checks that |value / step| < 2^51, so the rounding
+            // is exact and every zigzag word is below 2^52.
             let inv = 1.0 / step;
             let word = |v: f64| zigzag(round_small(v * inv));
             pack_blocks(values, width, word, out, |col, len, out| {
