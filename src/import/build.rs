@@ -334,27 +334,39 @@ impl Building {
         // import at 4M), and the weights and the operator leave a core
         // mostly idle: it runs on its own thread alongside them, and is kept
         // if the mesh turns out to have a boundary. It uses mapped scratch
-        // files, not the memory budget.
+        // files, not the memory budget. The operator gets the other cores,
+        // not all of them: with one more thread than cores it took 4.7–4.8 s
+        // at 4M on 2 cores, on the one core left 4.1–4.3 s (the rim 3.4–3.7
+        // either way); import median 6.98 → 6.37 s, 6 alternated runs.
+        let operator_threads = rayon::ThreadPoolBuilder::new()
+            .num_threads(rayon::current_num_threads().saturating_sub(1).max(1))
+            .build()
+            .map_err(|e| ImportError::Io {
+                path: self.paths.root.clone(),
+                error: std::io::Error::other(e),
+            })?;
         let (plan, rim) = std::thread::scope(|sc| {
             let rim = sc.spawn(|| {
                 crate::rim::compute_rim_file(&rim_surface, self.scratch.dir(), &rim_path)
             });
-            let plan = operator::build(
-                &operator::Input {
-                    source: source.path,
-                    faces: faces.view(),
-                    input_to_store: order.section(1),
-                    // A residual store filters heights on the nominal surface.
-                    positions: residual.as_ref().map_or(rel, |r| r.foot()),
-                    weights: cfg.weights,
-                    boundary: cfg.boundary,
-                },
-                &self.paths,
-                &self.scratch,
-                &self.budget,
-                &mut stats,
-                progress,
-            );
+            let plan = operator_threads.install(|| {
+                operator::build(
+                    &operator::Input {
+                        source: source.path,
+                        faces: faces.view(),
+                        input_to_store: order.section(1),
+                        // A residual store filters heights on the nominal surface.
+                        positions: residual.as_ref().map_or(rel, |r| r.foot()),
+                        weights: cfg.weights,
+                        boundary: cfg.boundary,
+                    },
+                    &self.paths,
+                    &self.scratch,
+                    &self.budget,
+                    &mut stats,
+                    progress,
+                )
+            });
             (plan, rim.join().expect("rim distance thread panicked"))
         });
         let plan = plan?;
