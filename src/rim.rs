@@ -382,6 +382,31 @@ fn planar_update(pv: [f64; 3], pu: [f64; 3], du: f64, pw: [f64; 3], dw: f64) -> 
     (c1 <= 0.0 && c2 <= 0.0).then_some(du + sv)
 }
 
+/// Asks the cache for vertex `v`'s incidence row and position (a hint: it
+/// changes no result).
+#[inline]
+fn prefetch_row(inc: &Incidence, pos: &[[f64; 3]], v: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let off = inc.offsets.slice::<u64>();
+        let pairs = inc.pairs.slice::<[u32; 2]>();
+        if let (Some(&start), Some(p)) = (off.get(v), pos.get(v))
+            && let Some(row) = pairs.get(start as usize)
+        {
+            // SAFETY: both pointers come from references to elements in
+            // bounds; a prefetch reads nothing and never faults.
+            #[allow(unsafe_code)]
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(row as *const [u32; 2] as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(p as *const [f64; 3] as *const i8);
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (inc, pos, v);
+}
+
 /// Fast marching from the rim (`out` is 0 there, `+inf` elsewhere).
 fn march(s: &Surface, inc: &Incidence, scratch: &Path, out: &mut [f64]) -> Result<(), StoreError> {
     let n = out.len();
@@ -403,6 +428,14 @@ fn march(s: &Surface, inc: &Incidence, scratch: &Path, out: &mut [f64]) -> Resul
         }
     }
     while let Some(top) = heap.pop() {
+        // The next pops are likely the new top and its children, anywhere
+        // in the store along the front: their rows are fetched now, while
+        // this one is processed. 4M grid, beside the operator: marching
+        // 2.89–2.92 → 2.25–2.39 s (3 alternated runs); the top 7 were no
+        // better than the top 3.
+        for q in &heap.items[..heap.len.min(3)] {
+            prefetch_row(inc, pos, q.vertex as usize);
+        }
         let u = top.vertex as usize;
         let (pu, du) = (pos[u], top.d);
         for &[a, b] in inc.row(u) {
