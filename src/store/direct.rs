@@ -138,6 +138,34 @@ struct Job {
     stage: bool,
 }
 
+impl Writes {
+    /// Starts [`IN_FLIGHT`] threads writing `file` at the jobs' offsets.
+    fn start(file: &Arc<File>) -> Writes {
+        let (jobs, jobs_rx) = crossbeam_channel::bounded::<Job>(IN_FLIGHT);
+        let (done_tx, done) = crossbeam_channel::unbounded();
+        let threads = (0..IN_FLIGHT)
+            .map(|_| {
+                let (file, jobs_rx, done_tx) = (file.clone(), jobs_rx.clone(), done_tx.clone());
+                std::thread::spawn(move || {
+                    use std::os::unix::fs::FileExt;
+                    for mut job in jobs_rx {
+                        let result = file.write_all_at(job.bytes.padded(), job.at);
+                        if done_tx.send((job, result)).is_err() {
+                            return;
+                        }
+                    }
+                })
+            })
+            .collect();
+        Writes {
+            jobs,
+            done,
+            threads,
+            in_flight: 0,
+        }
+    }
+}
+
 impl SequentialWriter {
     /// Opens `path` (which must exist, empty) for appending.
     pub fn open(path: &Path) -> std::io::Result<SequentialWriter> {
@@ -259,52 +287,36 @@ impl SequentialWriter {
     /// Queues the write of `bytes` (padded with zeros to a whole page) at
     /// offset `flushed`, once fewer than [`IN_FLIGHT`] are in flight.
     fn submit(&mut self, bytes: AlignedBytes, stage: bool) -> std::io::Result<()> {
+        let file = &self.file;
+        if self
+            .writes
+            .get_or_insert_with(|| Writes::start(file))
+            .in_flight
+            == IN_FLIGHT
+        {
+            self.wait_one();
+        }
         if let Some(e) = self.failed.take() {
             return Err(e);
         }
         let at = self.flushed;
         self.flushed += bytes.len().next_multiple_of(DIRECT_ALIGN) as u64;
-        let file = &self.file;
-        let w = self.writes.get_or_insert_with(|| {
-            let (jobs, jobs_rx) = crossbeam_channel::bounded::<Job>(IN_FLIGHT);
-            let (done_tx, done) = crossbeam_channel::unbounded();
-            let threads = (0..IN_FLIGHT)
-                .map(|_| {
-                    let (file, jobs_rx, done_tx) = (file.clone(), jobs_rx.clone(), done_tx.clone());
-                    std::thread::spawn(move || {
-                        use std::os::unix::fs::FileExt;
-                        for mut job in jobs_rx {
-                            let result = file.write_all_at(job.bytes.padded(), job.at);
-                            if done_tx.send((job, result)).is_err() {
-                                return;
-                            }
-                        }
-                    })
-                })
-                .collect();
-            Writes {
-                jobs,
-                done,
-                threads,
-                in_flight: 0,
-            }
-        });
-        if w.in_flight == IN_FLIGHT {
-            let reply = w
-                .done
-                .recv()
-                .expect("a write thread for each write in flight");
-            self.completed(reply);
-        }
         let w = self.writes.as_mut().expect("started above");
         w.jobs
             .send(Job { at, bytes, stage })
             .expect("the write threads run until the writer is dropped");
         w.in_flight += 1;
-        match self.failed.take() {
-            Some(e) => Err(e),
-            None => Ok(()),
-        }
+        Ok(())
+    }
+
+    /// Waits for one write in flight and takes its reply.
+    fn wait_one(&mut self) {
+        let w = self.writes.as_ref().expect("a write is in flight");
+        let reply = w
+            .done
+            .recv()
+            .expect("a write thread for each write in flight");
+        self.completed(reply);
     }
 
     /// Takes a write's reply: its buffer for reuse, its error for the next
@@ -334,14 +346,8 @@ impl SequentialWriter {
         let total = self.flushed + self.stage.len() as u64;
         // The last block is padded to the alignment, then the file is cut back.
         self.flush_padded()?;
-        while let Some(w) = &mut self.writes
-            && w.in_flight > 0
-        {
-            let reply = w
-                .done
-                .recv()
-                .expect("a write thread for each write in flight");
-            self.completed(reply);
+        while self.writes.as_ref().is_some_and(|w| w.in_flight > 0) {
+            self.wait_one();
         }
         if let Some(e) = self.failed.take() {
             return Err(e);
