@@ -21,6 +21,19 @@
 //! the heap positions (8 bytes per vertex). The result is written into a
 //! mapped `rim.mb`. The heap orders by (distance, input vertex number), so
 //! the distances are the same bits in any store order.
+//!
+//! Bands need the distance only to compare it with their end-effect
+//! distances, half a cut-off: a few edge lengths for the default relax
+//! levels. Import follows the front only up to a [`Reach`] of
+//! [`IMPORT_REACH_RIM_EDGES`] rim edges (farther vertices get `+inf`, and
+//! `rim.mb` records the reach), which at 100M vertices is a thin band along
+//! the rim instead of the whole surface: the march is bound by memory
+//! latency (each pop lands somewhere new along a front that runs all round
+//! the rim), and it was import's longest step. Every update is at least the
+//! distance of the vertex it expands from, so vertices come off the heap in
+//! order of distance and the distances below the reach are the same bits as
+//! those of the whole march. A band whose end effects reach farther makes
+//! `bands` compute the whole march once and store it.
 
 use std::path::Path;
 
@@ -41,33 +54,68 @@ pub struct Surface<'a> {
 }
 
 /// What [`rim_distance`] found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RimCounts {
     pub rim_vertices: u64,
-    /// Vertices with no path to the rim (closed pieces, isolated vertices).
+    /// Vertices left at `+inf`: with no path to the rim (closed pieces,
+    /// isolated vertices), or farther than `reach`.
     pub unreachable: u64,
+    /// Distances below this are exact; `+inf` for the whole march.
+    pub reach: f64,
 }
 
+/// How far [`rim_distance`] follows the front.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reach {
+    /// To every vertex a path reaches.
+    Whole,
+    /// Up to this many times the median length of the rim's edges (rounded
+    /// down to three significant bits, so that it does not depend on the
+    /// order the lengths are met in).
+    RimEdges(f64),
+}
+
+/// The reach of the rim distance that import computes, in rim edges: the
+/// default 32 relax levels need 9.5 mean edge lengths (half of a cut-off
+/// of 3.37 ē √32), and 128 covers relax decompositions of up to about
+/// 5,000 levels.
+pub const IMPORT_REACH_RIM_EDGES: f64 = 128.0;
+
 /// Fills `out` (n, store order) with each vertex's distance to the rim
-/// (`+inf` where none is reachable), using `scratch` for unlinked mapped
-/// work files.
-pub fn rim_distance(s: &Surface, scratch: &Path, out: &mut [f64]) -> Result<RimCounts, StoreError> {
+/// (`+inf` where none is reachable, or, with [`Reach::RimEdges`], where it
+/// is not below the reach), using `scratch` for unlinked mapped work files.
+pub fn rim_distance(
+    s: &Surface,
+    scratch: &Path,
+    out: &mut [f64],
+    reach: Reach,
+) -> Result<RimCounts, StoreError> {
     let n = s.input_to_store.len();
     assert_eq!(out.len(), n, "one distance per vertex");
     let incidence = Incidence::build(s, scratch)?;
-    let rim_vertices = mark_rim(&incidence, out);
-    march(s, &incidence, scratch, out)?;
+    let rim = mark_rim(&incidence, s.positions, out);
+    let reach = match (reach, rim.typical_edge()) {
+        (Reach::RimEdges(k), Some(edge)) if edge > 0.0 => k * edge,
+        _ => f64::INFINITY,
+    };
+    march(s, &incidence, scratch, out, reach)?;
     let unreachable = out.par_iter().filter(|d| d.is_infinite()).count() as u64;
     Ok(RimCounts {
-        rim_vertices,
+        rim_vertices: rim.vertices,
         unreachable,
+        reach,
     })
 }
 
 /// Computes the rim distance of `s` into a new `rim.mb` at `dest`
 /// (atomically: written under a temporary name, then renamed).
-pub fn write_rim_file(s: &Surface, scratch: &Path, dest: &Path) -> Result<RimCounts, StoreError> {
-    let pending = compute_rim_file(s, scratch, dest)?;
+pub fn write_rim_file(
+    s: &Surface,
+    scratch: &Path,
+    dest: &Path,
+    reach: Reach,
+) -> Result<RimCounts, StoreError> {
+    let pending = compute_rim_file(s, scratch, dest, reach)?;
     let counts = pending.counts;
     pending.commit()?;
     Ok(counts)
@@ -92,17 +140,19 @@ pub fn compute_rim_file(
     s: &Surface,
     scratch: &Path,
     dest: &Path,
+    reach: Reach,
 ) -> Result<PendingRim, StoreError> {
     let n = s.input_to_store.len();
     let mut file = store::rim_mapped(dest, n)?;
     let counts = {
         let mut sections = file.sections_mut::<f64>();
-        rim_distance(s, scratch, sections[0])?
+        rim_distance(s, scratch, sections[0], reach)?
     };
     file.set_header(store::rim_header(
         n,
         counts.rim_vertices,
         counts.unreachable,
+        counts.reach,
     ));
     Ok(PendingRim { file, counts })
 }
@@ -221,27 +271,77 @@ fn for_each_triangle(s: &Surface, mut f: impl FnMut([u32; 3])) -> Result<(), Sto
     }
 }
 
-/// Sets `out` to 0 on the rim and `+inf` elsewhere; returns the rim's size.
-fn mark_rim(inc: &Incidence, out: &mut [f64]) -> u64 {
+/// Bins of boundary edge lengths: the f64 bits above the low 49, i.e. the
+/// exponent and the top three mantissa bits (lengths are positive).
+const LENGTH_BIN_SHIFT: u32 = 49;
+const LENGTH_BINS: usize = 1 << (63 - LENGTH_BIN_SHIFT);
+
+/// The rim [`mark_rim`] found.
+struct Rim {
+    vertices: u64,
+    /// Boundary edge lengths, each counted from both ends, binned: integer
+    /// counts, so the same for any store order and thread count.
+    lengths: Vec<u64>,
+}
+
+impl Rim {
+    fn new() -> Rim {
+        Rim {
+            vertices: 0,
+            lengths: vec![0; LENGTH_BINS],
+        }
+    }
+
+    /// The median boundary edge length, rounded down to its bin (three
+    /// significant bits); `None` without boundary edges.
+    fn typical_edge(&self) -> Option<f64> {
+        let total: u64 = self.lengths.iter().sum();
+        let mut seen = 0;
+        for (bin, &count) in self.lengths.iter().enumerate() {
+            seen += count;
+            if total > 0 && 2 * seen >= total {
+                return Some(f64::from_bits((bin as u64) << LENGTH_BIN_SHIFT));
+            }
+        }
+        None
+    }
+}
+
+/// Sets `out` to 0 on the rim and `+inf` elsewhere.
+fn mark_rim(inc: &Incidence, pos: &[[f64; 3]], out: &mut [f64]) -> Rim {
     const ROWS: usize = 1 << 14;
     out.par_chunks_mut(ROWS)
         .enumerate()
-        .map(|(c, chunk)| {
+        .fold(Rim::new, |mut rim, (c, chunk)| {
             let mut corners: Vec<u32> = Vec::new();
-            let mut rim = 0u64;
             for (k, d) in chunk.iter_mut().enumerate() {
+                let v = c * ROWS + k;
                 corners.clear();
-                corners.extend(inc.row(c * ROWS + k).iter().flatten());
+                corners.extend(inc.row(v).iter().flatten());
                 corners.sort_unstable();
                 // A neighbour met in exactly one triangle is across a
                 // boundary edge.
-                let on_rim = corners.chunk_by(|a, b| a == b).any(|run| run.len() == 1);
+                let mut on_rim = false;
+                for run in corners.chunk_by(|a, b| a == b).filter(|run| run.len() == 1) {
+                    let e = sub(pos[run[0] as usize], pos[v]);
+                    let bits = dot(e, e).sqrt().to_bits() >> LENGTH_BIN_SHIFT;
+                    // NaN or infinite lengths (damaged positions) go to the
+                    // last bin.
+                    rim.lengths[(bits as usize).min(LENGTH_BINS - 1)] += 1;
+                    on_rim = true;
+                }
                 *d = if on_rim { 0.0 } else { f64::INFINITY };
-                rim += u64::from(on_rim);
+                rim.vertices += u64::from(on_rim);
             }
             rim
         })
-        .sum()
+        .reduce(Rim::new, |mut a, b| {
+            a.vertices += b.vertices;
+            for (x, y) in a.lengths.iter_mut().zip(&b.lengths) {
+                *x += y;
+            }
+            a
+        })
 }
 
 /// A queued vertex: ordered by distance, then input number.
@@ -407,8 +507,15 @@ fn prefetch_row(inc: &Incidence, pos: &[[f64; 3]], v: usize) {
     let _ = (inc, pos, v);
 }
 
-/// Fast marching from the rim (`out` is 0 there, `+inf` elsewhere).
-fn march(s: &Surface, inc: &Incidence, scratch: &Path, out: &mut [f64]) -> Result<(), StoreError> {
+/// Fast marching from the rim (`out` is 0 there, `+inf` elsewhere), until
+/// the next vertex is `reach` or farther; those not final then get `+inf`.
+fn march(
+    s: &Surface,
+    inc: &Incidence,
+    scratch: &Path,
+    out: &mut [f64],
+    reach: f64,
+) -> Result<(), StoreError> {
     let n = out.len();
     let mut items = ScratchMap::zeroed::<Queued>(scratch, "rim-heap", n)?;
     let mut slot = ScratchMap::zeroed::<u64>(scratch, "rim-slots", n)?;
@@ -428,6 +535,11 @@ fn march(s: &Surface, inc: &Incidence, scratch: &Path, out: &mut [f64]) -> Resul
         }
     }
     while let Some(top) = heap.pop() {
+        // Vertices come off in order of distance (no update is below the
+        // distance it expands from): all the rest are at least as far.
+        if top.d >= reach {
+            break;
+        }
         // The next pops are likely the new top and its children, anywhere
         // in the store along the front: their rows are fetched now, while
         // this one is processed. 4M grid, beside the operator: marching
@@ -466,6 +578,13 @@ fn march(s: &Surface, inc: &Incidence, scratch: &Path, out: &mut [f64]) -> Resul
                         vertex: v,
                     });
                 }
+            }
+        }
+    }
+    if reach.is_finite() {
+        for (d, &at) in out.iter_mut().zip(heap.slot.iter()) {
+            if at != DONE || *d >= reach {
+                *d = f64::INFINITY;
             }
         }
     }
@@ -511,6 +630,15 @@ mod tests {
     }
 
     fn distances(p: &[[f64; 3]], f: &FaceBuf, order: &[u32]) -> (Vec<f64>, RimCounts) {
+        distances_within(p, f, order, Reach::Whole)
+    }
+
+    fn distances_within(
+        p: &[[f64; 3]],
+        f: &FaceBuf,
+        order: &[u32],
+        reach: Reach,
+    ) -> (Vec<f64>, RimCounts) {
         // order: store_to_input.
         let n = p.len();
         let mut i2s = vec![0u32; n];
@@ -530,6 +658,7 @@ mod tests {
             },
             dir.path(),
             &mut out,
+            reach,
         )
         .unwrap();
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
@@ -569,6 +698,48 @@ mod tests {
             .filter(|(q, got)| (*got - to_square(**q, l)).abs() < 1e-12)
             .count();
         assert!(exact as f64 > 0.9 * p.len() as f64, "{exact} exact");
+    }
+
+    #[test]
+    fn a_reach_keeps_the_bits_below_it_and_puts_the_rest_at_infinity() {
+        // Jittered, so distances are irregular, in a shuffled store order.
+        let (g, h) = (61, 0.5);
+        let (p, f) = grid(g, h, 0.6);
+        let n = p.len();
+        let mut next = crate::testing::xorshift(7);
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        for i in (1..n).rev() {
+            order.swap(i, (next() % (i as u64 + 1)) as usize);
+        }
+        let (whole, cw) = distances(&p, &f, &order);
+        assert_eq!(cw.reach, f64::INFINITY);
+        let (near, cn) = distances_within(&p, &f, &order, Reach::RimEdges(6.0));
+        // The rim is straight and unjittered: its edges are h long.
+        assert!((cn.reach - 6.0 * h).abs() < 1e-12, "reach {}", cn.reach);
+        assert_eq!(cn.rim_vertices, cw.rim_vertices);
+        let mut below = 0;
+        for (w, c) in whole.iter().zip(&near) {
+            if *w < cn.reach {
+                assert_eq!(w.to_bits(), c.to_bits());
+                below += 1;
+            } else {
+                assert_eq!(*c, f64::INFINITY);
+            }
+        }
+        assert_eq!(cn.unreachable, (n - below) as u64);
+        // A band of about 6 cells along each side of a 60-cell square.
+        assert!(
+            below > n / 4 && below < n / 2,
+            "{below} of {n} below the reach"
+        );
+        // A reach beyond the farthest vertex is the whole march.
+        let (far, cf) = distances_within(&p, &f, &order, Reach::RimEdges(1000.0));
+        assert_eq!(cf.unreachable, 0);
+        assert!(
+            far.iter()
+                .zip(&whole)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
     }
 
     /// Shortest paths along the edges from the rim (Dijkstra in memory):
@@ -683,6 +854,7 @@ mod tests {
             },
             dir.path(),
             &mut out,
+            Reach::Whole,
         )
         .unwrap_err()
         .to_string();

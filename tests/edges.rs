@@ -354,10 +354,22 @@ fn a_store_without_rim_file_gets_one_from_bands() {
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     band_run(&new, &a, &specs, EndEffects::Exclude);
     band_run(&old, &b, &specs, EndEffects::Exclude);
-    assert_eq!(
-        std::fs::read(old.join("rim.mb")).unwrap(),
-        std::fs::read(new.join("rim.mb")).unwrap(),
-        "the cached rim.mb is import's"
+    // The same distances as import's; bands computes the whole march, import
+    // stops at its reach (128 rim edges, beyond every vertex here).
+    let n = s.mesh.positions.len();
+    let (imported, cached) = (
+        RimFile::open(&new.join("rim.mb"), n).unwrap(),
+        RimFile::open(&old.join("rim.mb"), n).unwrap(),
+    );
+    assert!(imported.reach.is_finite() && cached.reach == f64::INFINITY);
+    assert_eq!(imported.unreachable, 0);
+    assert!(
+        imported
+            .distances()
+            .iter()
+            .zip(cached.distances())
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "the cached rim distances are import's"
     );
     for f in ["r.ply", "f.ply"] {
         let (x, y) = (read_ply_table(&a.join(f)), read_ply_table(&b.join(f)));
@@ -383,6 +395,64 @@ fn a_store_without_rim_file_gets_one_from_bands() {
     );
     assert!(x.rows == y.rows);
     assert!(temporaries(&c).is_empty(), "{:?}", temporaries(&c));
+}
+
+#[test]
+fn a_rim_file_that_does_not_reach_a_bands_end_effects_is_computed_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ply, rim) = flat_patch(dir.path());
+    let store = dir.path().join("flat.store");
+    import_with(&ply, &store, Some("t"), VertexOrder::Hilbert);
+    let rim_path = store.join("rim.mb");
+    // Import follows the front 128 rim edges (unit length here) far: past
+    // every vertex of the patch.
+    let imported = RimFile::open(&rim_path, G * G).unwrap();
+    assert_eq!(imported.reach, 128.0);
+    assert_eq!(imported.unreachable, 0);
+    drop(imported);
+    decompose_with(
+        &store,
+        Scheme::Gaussian {
+            cutoffs: vec![5.0, 9.0],
+            units: LengthUnit::Mm,
+        },
+        2,
+    );
+    // What import writes on a patch wider than its reach: distances up to
+    // 3.5 units (between grid distances), the rest +inf.
+    {
+        let s = Store::open(&store).unwrap();
+        let faces_path = store.join("faces.mb");
+        let surface = rim_surface(&s, &faces_path);
+        let reach = meshbands::rim::Reach::RimEdges(3.5);
+        meshbands::rim::write_rim_file(&surface, dir.path(), &rim_path, reach).unwrap();
+    }
+    let short = RimFile::open(&rim_path, G * G).unwrap();
+    assert_eq!(short.reach, 3.5);
+    let beyond = rim.iter().filter(|&&d| d >= 3.5).count() as u64;
+    assert_eq!(short.unreachable, beyond);
+    drop(short);
+    let short_bytes = std::fs::read(&rim_path).unwrap();
+    let flags_of =
+        |out: &Path, band: &str| read_ply_table(&out.join(format!("{band}.ply"))).col("edge");
+    let want = |d: f64| -> Vec<f64> { rim.iter().map(|&r| f64::from(u8::from(r < d))).collect() };
+    // A band whose end effects (2.5) lie within the reach uses the file
+    // as it is.
+    let a = dir.path().join("a");
+    let sa = band_run(&store, &a, &["r=1"], EndEffects::Exclude);
+    assert_eq!(sa.bands[0].end_effects.distance, 2.5);
+    assert_eq!(flags_of(&a, "r"), want(2.5));
+    assert_eq!(std::fs::read(&rim_path).unwrap(), short_bytes);
+    // One reaching 4.5 gets the whole march, which replaces the file.
+    let b = dir.path().join("b");
+    let sb = band_run(&store, &b, &["r=1", "w=2"], EndEffects::Exclude);
+    assert_eq!(sb.bands[1].end_effects.distance, 4.5);
+    assert_eq!(flags_of(&b, "r"), want(2.5));
+    assert_eq!(flags_of(&b, "w"), want(4.5));
+    let whole = RimFile::open(&rim_path, G * G).unwrap();
+    assert_eq!(whole.reach, f64::INFINITY);
+    assert_eq!(whole.unreachable, 0);
+    assert!(temporaries(&b).is_empty() && temporaries(&store).is_empty());
 }
 
 #[test]

@@ -51,12 +51,40 @@ fn real_scans_import_with_the_documented_counts_and_reconstruct() {
             (loops, isolated),
             "{file}"
         );
-        // Open scans carry their rim distances, with import's rim.
+        // Open scans carry their rim distances, with import's rim, up to
+        // import's reach: the same bits as the whole march below it, +inf
+        // beyond it and on pieces without a rim.
         match RimFile::open(&s.paths.rim(), v as usize) {
             Ok(rim) => {
                 assert!(loops > 0, "{file}: rim.mb for a closed surface");
                 assert_eq!(rim.rim_vertices, m.stats.boundary_vertices, "{file}");
-                assert_eq!(rim.unreachable, isolated, "{file}: pieces without a rim");
+                assert!(rim.reach.is_finite() && rim.reach > 0.0, "{file}");
+                let faces_path = s.paths.faces();
+                let surface = rim_surface(&s, &faces_path);
+                let mut whole = vec![0.0; v as usize];
+                let all = meshbands::rim::rim_distance(
+                    &surface,
+                    dir.path(),
+                    &mut whole,
+                    meshbands::rim::Reach::Whole,
+                )
+                .unwrap();
+                assert_eq!(all.unreachable, isolated, "{file}: pieces without a rim");
+                let mut beyond = 0;
+                for (w, d) in whole.iter().zip(rim.distances()) {
+                    if *w < rim.reach {
+                        assert_eq!(w.to_bits(), d.to_bits(), "{file}");
+                    } else {
+                        assert_eq!(*d, f64::INFINITY, "{file}");
+                        beyond += 1;
+                    }
+                }
+                assert_eq!(rim.unreachable, beyond, "{file}");
+                eprintln!(
+                    "{file}: rim distances up to {:.3e} ({:.1}% of the vertices beyond)",
+                    rim.reach,
+                    100.0 * (beyond - isolated) as f64 / v as f64
+                );
             }
             Err(e) => assert_eq!(loops, 0, "{file}: {e}"),
         }

@@ -3,10 +3,12 @@
 //! left out of its areal parameters, as ISO 16610 discards a filter's run-in
 //! and run-out.
 //!
-//! The distance to the rim comes from `rim.mb` (written by import); a store
-//! imported before that file existed gets it computed here once and cached
-//! in the store (atomically), or, if the store cannot be written, kept in an
-//! unlinked map in the output directory. A closed surface (no boundary edge
+//! The distance to the rim comes from `rim.mb` (written by import, up to
+//! its reach: `crate::rim`); a store imported before that file existed, or
+//! whose file does not reach as far as a band's end effects, gets the whole
+//! march computed here once and cached in the store (atomically), or, if
+//! the store cannot be written, kept in an unlinked map in the output
+//! directory. A closed surface (no boundary edge
 //! in the manifest) has no rim and flags nothing, without any file.
 
 use std::path::Path;
@@ -69,9 +71,12 @@ pub(super) enum RimDistance {
 }
 
 impl RimDistance {
+    /// The distances, exact wherever they are below `limit` (the largest
+    /// end-effect distance of the bands).
     pub fn open(
         store: &Store,
         out: &Path,
+        limit: f64,
         progress: &dyn Progress,
     ) -> Result<RimDistance, StoreError> {
         if store.manifest.stats.boundary_edges == 0 {
@@ -80,7 +85,15 @@ impl RimDistance {
         let n = store.vertex_count();
         let path = store.paths.rim();
         if path.exists() {
-            return Ok(RimDistance::Stored(RimFile::open(&path, n)?));
+            let file = RimFile::open(&path, n)?;
+            if limit <= file.reach {
+                return Ok(RimDistance::Stored(file));
+            }
+            progress.note(&format!(
+                "{}: distances to the rim up to {:.4e}, end effects reach {limit:.4e}: computing them all",
+                path.display(),
+                file.reach
+            ));
         }
         progress.stage("rim distance");
         let faces_path = store.paths.faces();
@@ -93,7 +106,7 @@ impl RimDistance {
         };
         // Scratch work files go to the output directory, which bands writes
         // anyway; they are unlinked as soon as they are mapped.
-        match rim::write_rim_file(&surface, out, &path) {
+        match rim::write_rim_file(&surface, out, &path, rim::Reach::Whole) {
             Ok(_) => Ok(RimDistance::Stored(RimFile::open(&path, n)?)),
             Err(StoreError::Io { path: p, error }) => {
                 progress.note(&format!(
@@ -101,7 +114,7 @@ impl RimDistance {
                     p.display()
                 ));
                 let mut map = ScratchMap::zeroed::<f64>(out, "rim-distance", n)?;
-                rim::rim_distance(&surface, out, map.slice_mut())?;
+                rim::rim_distance(&surface, out, map.slice_mut(), rim::Reach::Whole)?;
                 Ok(RimDistance::Scratch(map))
             }
             Err(e) => Err(e),
@@ -126,27 +139,28 @@ pub(super) struct EdgeRule<'a> {
     pub exclude: bool,
 }
 
+/// Each band's end-effect distance; `have`: the decomposition's last
+/// level, which bounds bands with `approx`.
+pub(super) fn end_effect_limits(
+    bands: &[Band],
+    decomp: &Decomposition,
+    store: &Store,
+    have: u32,
+) -> Vec<f64> {
+    bands
+        .iter()
+        .map(|b| {
+            let last = match (b.approx, b.levels.last()) {
+                (false, Some(&l)) => l,
+                _ => have,
+            };
+            cutoff::end_effect_distance(decomp, &store.manifest.stats, last)
+        })
+        .collect()
+}
+
 impl<'a> EdgeRule<'a> {
-    /// `have`: the decomposition's last level, which bounds bands with
-    /// `approx`.
-    pub fn new(
-        rim: &'a RimDistance,
-        bands: &[Band],
-        decomp: &Decomposition,
-        store: &Store,
-        have: u32,
-        policy: EndEffects,
-    ) -> EdgeRule<'a> {
-        let limits = bands
-            .iter()
-            .map(|b| {
-                let last = match (b.approx, b.levels.last()) {
-                    (false, Some(&l)) => l,
-                    _ => have,
-                };
-                cutoff::end_effect_distance(decomp, &store.manifest.stats, last)
-            })
-            .collect();
+    pub fn new(rim: &'a RimDistance, limits: Vec<f64>, policy: EndEffects) -> EdgeRule<'a> {
         EdgeRule {
             rim: rim.distances(),
             limits,

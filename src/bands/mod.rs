@@ -224,8 +224,10 @@ pub fn bands(
 
     progress.stage("form normals");
     let form = FormGeometry::build(&store, &approx, out)?;
-    let rim = RimDistance::open(&store, out, progress)?;
-    let edge = EdgeRule::new(&rim, &bands, &decomp, &store, have, cfg.end_effects);
+    let limits = edge::end_effect_limits(&bands, &decomp, &store, have);
+    let farthest = limits.iter().copied().fold(0.0, f64::max);
+    let rim = RimDistance::open(&store, out, farthest, progress)?;
+    let edge = EdgeRule::new(&rim, limits, cfg.end_effects);
 
     let xyz = store.manifest.field == Field::Xyz;
     let reference = store.reference();

@@ -167,6 +167,26 @@ pub fn import_mesh(
 
 /// Refuses a field together with a reference: the reference's heights are
 /// the field.
+/// Takes one thread of `pool` (of two or more) until the returned sender
+/// is dropped: the pool's other threads share its work meanwhile, and the
+/// held thread joins them afterwards. Returns once the thread is held, so
+/// that the job cannot be picked up later by a thread that is waiting for
+/// part of the pool's work (it would stall that work until the release).
+fn hold_thread_while(pool: &rayon::ThreadPool) -> Option<crossbeam_channel::Sender<()>> {
+    if pool.current_num_threads() < 2 {
+        return None;
+    }
+    let (held_tx, held_rx) = crossbeam_channel::bounded::<()>(1);
+    let (release_tx, release_rx) = crossbeam_channel::bounded::<()>(0);
+    pool.spawn(move || {
+        let _ = held_tx.send(());
+        // Returns when the sender is dropped.
+        let _ = release_rx.recv();
+    });
+    let _ = held_rx.recv();
+    Some(release_tx)
+}
+
 fn check_options(source: &Path, cfg: &ImportConfig) -> Result<(), ImportError> {
     match (&cfg.field, cfg.reference) {
         (Some(name), Some(kind)) => Err(ImportError::Options {
@@ -330,24 +350,30 @@ impl Building {
             store_to_input: order.section(0),
             positions: rel,
         };
-        // The rim distance is single-threaded fast marching (2.6 s of a 7 s
-        // import at 4M), and the weights and the operator leave a core
-        // mostly idle: it runs on its own thread alongside them, and is kept
-        // if the mesh turns out to have a boundary. It uses mapped scratch
-        // files, not the memory budget. The operator gets the other cores,
-        // not all of them: with one more thread than cores it took 4.7–4.8 s
-        // at 4M on 2 cores, on the one core left 4.1–4.3 s (the rim 3.4–3.7
-        // either way); import median 6.98 → 6.37 s, 6 alternated runs.
+        // The rim distance is single-threaded fast marching; it runs on its
+        // own thread alongside the weights and the operator, and is kept if
+        // the mesh turns out to have a boundary. It uses mapped scratch
+        // files, not the memory budget. While it runs, the operator has one
+        // thread fewer than the cores (with one more thread than cores it
+        // took 4.7–4.8 s at 4M on 2 cores, on the one core left 4.1–4.3 s):
+        // a job of its pool holds the last thread until the rim is done,
+        // and then that thread joins the operator's work. The march stops
+        // at IMPORT_REACH_RIM_EDGES rim edges from the rim (crate::rim).
         let operator_threads = rayon::ThreadPoolBuilder::new()
-            .num_threads(rayon::current_num_threads().saturating_sub(1).max(1))
+            .num_threads(rayon::current_num_threads())
             .build()
             .map_err(|e| ImportError::Io {
                 path: self.paths.root.clone(),
                 error: std::io::Error::other(e),
             })?;
+        let rim_done = hold_thread_while(&operator_threads);
+        let scratch_dir = self.scratch.dir();
         let (plan, rim) = std::thread::scope(|sc| {
-            let rim = sc.spawn(|| {
-                crate::rim::compute_rim_file(&rim_surface, self.scratch.dir(), &rim_path)
+            let rim = sc.spawn(move || {
+                let reach = crate::rim::Reach::RimEdges(crate::rim::IMPORT_REACH_RIM_EDGES);
+                let rim = crate::rim::compute_rim_file(&rim_surface, scratch_dir, &rim_path, reach);
+                drop(rim_done);
+                rim
             });
             let plan = operator_threads.install(|| {
                 operator::build(

@@ -384,3 +384,18 @@ pub fn xorshift(mut seed: u64) -> impl FnMut() -> u64 {
         seed
     }
 }
+
+/// The rim distance's view of a store (`faces_path` names its faces in
+/// errors).
+pub fn rim_surface<'a>(
+    s: &'a meshbands::store::Store,
+    faces_path: &'a Path,
+) -> meshbands::rim::Surface<'a> {
+    meshbands::rim::Surface {
+        faces: s.faces(),
+        faces_path,
+        input_to_store: s.input_to_store(),
+        store_to_input: s.store_to_input(),
+        positions: bytemuck::cast_slice(s.positions()),
+    }
+}
