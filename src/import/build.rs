@@ -165,8 +165,6 @@ pub fn import_mesh(
     building.finish(read, false, field, &src, cfg, progress)
 }
 
-/// Refuses a field together with a reference: the reference's heights are
-/// the field.
 /// Takes one thread of `pool` (of two or more) until the returned sender
 /// is dropped: the pool's other threads share its work meanwhile, and the
 /// held thread joins them afterwards. Returns once the thread is held, so
@@ -187,6 +185,8 @@ fn hold_thread_while(pool: &rayon::ThreadPool) -> Option<crossbeam_channel::Send
     Some(release_tx)
 }
 
+/// Refuses a field together with a reference: the reference's heights are
+/// the field.
 fn check_options(source: &Path, cfg: &ImportConfig) -> Result<(), ImportError> {
     match (&cfg.field, cfg.reference) {
         (Some(name), Some(kind)) => Err(ImportError::Options {
