@@ -297,13 +297,11 @@ impl Rim {
     fn typical_edge(&self) -> Option<f64> {
         let total: u64 = self.lengths.iter().sum();
         let mut seen = 0;
-        for (bin, &count) in self.lengths.iter().enumerate() {
+        let bin = self.lengths.iter().position(|&count| {
             seen += count;
-            if total > 0 && 2 * seen >= total {
-                return Some(f64::from_bits((bin as u64) << LENGTH_BIN_SHIFT));
-            }
-        }
-        None
+            total > 0 && 2 * seen >= total
+        })?;
+        Some(f64::from_bits((bin as u64) << LENGTH_BIN_SHIFT))
     }
 }
 

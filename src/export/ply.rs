@@ -29,6 +29,7 @@ use rayon::prelude::*;
 
 use super::ExportError;
 use crate::mesh::FaceView;
+use crate::store::reserve;
 
 // The vertex table is handed out as `&mut [f64]` over the file's bytes, which are
 // little-endian by the PLY format line: only correct on a little-endian host.
@@ -447,31 +448,6 @@ fn write_at(mut file: &File, bytes: &[u8], at: u64) -> std::io::Result<()> {
     use std::io::Seek;
     file.seek(std::io::SeekFrom::Start(at))?;
     file.write_all(bytes)
-}
-
-/// Allocates disk blocks for `len` bytes at `offset` without writing them.
-#[cfg(target_os = "linux")]
-#[allow(unsafe_code)]
-fn reserve(file: &File, offset: u64, len: u64) -> std::io::Result<()> {
-    use std::os::fd::AsRawFd;
-    if len == 0 {
-        return Ok(());
-    }
-    // SAFETY: posix_fallocate only reads its integer arguments; the fd is
-    // open for writing and owned by `file` for the duration of the call.
-    let rc = unsafe {
-        libc::posix_fallocate(file.as_raw_fd(), offset as libc::off_t, len as libc::off_t)
-    };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::from_raw_os_error(rc))
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-fn reserve(_file: &File, _offset: u64, _len: u64) -> std::io::Result<()> {
-    Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
 }
 
 #[cfg(test)]

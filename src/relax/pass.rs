@@ -379,27 +379,23 @@ mod tests {
             .collect();
         for (r0, rows) in [(0, n), (17, 100), (3, 101), (n - 5, 5), (n - 1, 1)] {
             let mut want = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
-            let mut got = want.clone();
             relax_rows_portable::<3>(&csr, &f, 0.7, r0, &mut want.0, &mut want.1);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            relax_rows::<3>(&csr, &f, 0.7, r0, &mut got.0, &mut got.1);
-            assert_eq!(bits(&got.0), bits(&want.0));
-            assert_eq!(bits(&got.1), bits(&want.1));
+            // Runs a kernel into fresh outputs: it must give the portable bits.
+            let check = |kernel: &dyn Fn(&mut [f64], &mut [f64])| {
+                let mut got = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
+                kernel(&mut got.0, &mut got.1);
+                assert_eq!(bits(&got.0), bits(&want.0));
+                assert_eq!(bits(&got.1), bits(&want.1));
+            };
+            check(&|n, d| relax_rows::<3>(&csr, &f, 0.7, r0, n, d));
             #[cfg(target_arch = "x86_64")]
             {
-                let mut pairs = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
-                relax_rows_xyz_pairs(&csr, &f, 0.7, r0, &mut pairs.0, &mut pairs.1);
-                assert_eq!(bits(&pairs.0), bits(&want.0));
-                assert_eq!(bits(&pairs.1), bits(&want.1));
+                check(&|n, d| relax_rows_xyz_pairs(&csr, &f, 0.7, r0, n, d));
                 if std::arch::is_x86_feature_detected!("avx2") {
-                    let mut avx2 = (vec![0.0; 3 * rows], vec![0.0; 3 * rows]);
                     // SAFETY: the CPU has AVX2, checked just above.
                     #[allow(unsafe_code)]
-                    unsafe {
-                        relax_rows_xyz_avx2(&csr, &f, 0.7, r0, &mut avx2.0, &mut avx2.1)
-                    };
-                    assert_eq!(bits(&avx2.0), bits(&want.0));
-                    assert_eq!(bits(&avx2.1), bits(&want.1));
+                    check(&|n, d| unsafe { relax_rows_xyz_avx2(&csr, &f, 0.7, r0, n, d) });
                 }
             }
         }

@@ -196,21 +196,7 @@ impl SequentialWriter {
     /// are serialised by ext4; writes into reserved space are not, so the
     /// queued writes proceed side by side.
     pub fn preallocate(&mut self, bytes: u64) {
-        #[cfg(target_os = "linux")]
-        if let Ok(len) = libc::off_t::try_from(bytes)
-            && len > 0
-        {
-            use std::os::fd::AsRawFd;
-            // SAFETY: fallocate on a descriptor this writer owns; it only
-            // changes the file's allocation and size, and its failure
-            // (no space, no support) leaves the file as it was.
-            #[allow(unsafe_code)]
-            unsafe {
-                libc::fallocate(self.file.as_raw_fd(), 0, 0, len)
-            };
-        }
-        #[cfg(not(target_os = "linux"))]
-        let _ = bytes;
+        let _ = reserve(&self.file, 0, bytes);
     }
 
     pub fn write_all(&mut self, mut data: &[u8]) -> std::io::Result<()> {
@@ -367,6 +353,34 @@ impl Drop for SequentialWriter {
             }
         }
     }
+}
+
+/// Allocates disk blocks for `len` bytes at `offset` without writing them,
+/// extending the file if needed; an error where the file system cannot
+/// (callers fall back or go on without).
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+pub(crate) fn reserve(file: &File, offset: u64, len: u64) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    if len == 0 {
+        return Ok(());
+    }
+    let (Ok(offset), Ok(len)) = (libc::off_t::try_from(offset), libc::off_t::try_from(len)) else {
+        return Err(std::io::Error::from(std::io::ErrorKind::InvalidInput));
+    };
+    // SAFETY: fallocate only reads its integer arguments; the fd is open for
+    // writing and owned by `file` for the duration of the call, and a
+    // failure (no space, no support) leaves the file as it was.
+    if unsafe { libc::fallocate(file.as_raw_fd(), 0, offset, len) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+pub(crate) fn reserve(_file: &File, _offset: u64, _len: u64) -> std::io::Result<()> {
+    Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
 }
 
 #[cfg(target_os = "linux")]
