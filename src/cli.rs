@@ -194,8 +194,13 @@ pub struct BandsArgs {
 #[derive(Args, Debug)]
 pub struct InfoArgs {
     pub store: PathBuf,
+    /// Print the description as JSON (the same fields as the text)
     #[arg(long)]
     pub json: bool,
+    /// Also measure each level's 50% cut-off wavelength on a regular grid
+    /// of the store's mean edge length (takes about a second)
+    #[arg(long)]
+    pub measure: bool,
 }
 
 #[derive(Args, Debug)]
@@ -369,7 +374,7 @@ pub fn run(cli: Cli) -> Result<()> {
             print_table(&s, cli.quiet);
         }
         Command::Info(a) => {
-            let info = meshbands::info::info(&a.store)?;
+            let info = meshbands::info::info(&a.store, a.measure)?;
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&info)?);
             } else {

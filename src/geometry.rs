@@ -4,10 +4,9 @@
 use rayon::prelude::*;
 
 use crate::mesh::FaceView;
-use crate::store::{Header, MAGIC_VALUES, MappedSections, Store, StoreError, ValuesFile};
-
-/// Values per vertex in `levels/form.mb`: nx, ny, nz, area.
-pub const FORM_WIDTH: usize = 4;
+pub use crate::store::form::FORM_WIDTH;
+use crate::store::form::FormWriter;
+use crate::store::{Store, StoreError, ValuesFile};
 
 /// Fills `out` (n × 4, store order) with the unit area-weighted vertex
 /// normal and the vertex area (a third of the incident triangle areas) of
@@ -114,40 +113,16 @@ pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
     }
 }
 
-/// Flags bit of `levels/form.mb`: p3 holds the CRC-32 of its values. The
-/// file is a cache of what `bands` can compute itself, so it is not made
-/// durable (at 4M vertices its fsync was 0.08 s of decompose's serial
-/// tail; over 8 alternated runs the median fell from 2.53 to 2.38 s): after
-/// a power loss it may be torn, which the checksum tells.
-const FORM_CHECKSUMMED: u32 = 1;
-
-/// Writes `levels/form.mb` (MBVALS, width 4, level `level`, checksummed)
-/// for the form surface, computing in a mapped file so memory does not grow
-/// with the mesh, and renames it into place (not synced: see
-/// [`FORM_CHECKSUMMED`]).
+/// Writes `levels/form.mb` for the form surface of level `level`,
+/// computing in a mapped file so memory does not grow with the mesh.
 pub fn write_form_geometry(store: &Store, approx: &[f64], level: u32) -> Result<(), StoreError> {
-    let n = store.vertex_count();
-    let h = Header::new(MAGIC_VALUES, 0, [n as u64, FORM_WIDTH as u64, 0, 0, 0]);
-    let mut file = MappedSections::create(&store.paths.form(), h, &[8 * FORM_WIDTH * n])?;
-    let crc = {
-        let mut sections = file.sections_mut::<f64>();
-        vertex_normals_and_areas(store, form_surface(store, approx), sections[0])
-    };
-    file.set_header(Header::new(
-        MAGIC_VALUES,
-        FORM_CHECKSUMMED,
-        [n as u64, FORM_WIDTH as u64, level as u64, crc as u64, 0],
-    ));
-    file.commit_unsynced()
+    let mut file = FormWriter::create(&store.paths, store.vertex_count())?;
+    let crc = vertex_normals_and_areas(store, form_surface(store, approx), file.values_mut());
+    file.commit(level, crc)
 }
 
-/// `levels/form.mb` if it describes level `level` of this store.
-/// A checksummed file (see [`FORM_CHECKSUMMED`]) is checked; one of an
-/// earlier release (flags 0) was made durable when written and is trusted.
+/// `levels/form.mb` if it describes level `level` of this store (and is
+/// intact).
 pub fn open_form_geometry(store: &Store, level: u32) -> Option<ValuesFile> {
-    let f = ValuesFile::open(&store.paths.form()).ok()?;
-    let intact = f.flags & FORM_CHECKSUMMED == 0
-        || crc32fast::hash(bytemuck::cast_slice(f.values())) as u64 == f.params[3];
-    (f.rows == store.vertex_count() && f.width == FORM_WIDTH && f.level == level && intact)
-        .then_some(f)
+    crate::store::form::open_form(&store.paths, store.vertex_count(), level)
 }

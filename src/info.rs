@@ -36,11 +36,14 @@ pub struct LevelCutoff {
     /// The schedule's cut-off (`gaussian`), mesh units.
     pub scheduled: Option<f64>,
     /// Measured by `transmission` on a regular flat grid of this mesh's mean
-    /// edge length, mesh units.
-    pub measured: f64,
+    /// edge length, mesh units (with `measure` only: it takes 0.3–1.5 s).
+    pub measured: Option<f64>,
 }
 
-pub fn info(root: &Path) -> Result<Info, StoreError> {
+/// Describes the store at `root`. `measure`: also measure each level's
+/// cut-off with the transmission harness (a second or so; without it,
+/// only a Gaussian schedule's cut-offs are listed).
+pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
     let store = Store::open(root)?;
     let paths = &store.paths;
     let levels = ValuesFile::open(&paths.approx()).map_or(0, |a| a.level);
@@ -72,29 +75,45 @@ pub fn info(root: &Path) -> Result<Info, StoreError> {
         Some(Scheme::Gaussian { units, .. }) => Some(*units),
         _ => None,
     };
+    let scheduled = |d: &crate::store::Decomposition, k: usize| match &d.scheme {
+        Scheme::Gaussian { cutoffs, .. } => cutoffs.get(k).copied(),
+        Scheme::Relax { .. } => None,
+    };
     if let Some(d) = &decomp
         && levels > 0
     {
-        match crate::transmission::measured_level_cutoffs(
-            &d.scheme,
-            store.manifest.stats.mean_edge_length,
-            levels,
-        ) {
-            Ok(m) => {
-                cutoffs = m
-                    .into_iter()
-                    .enumerate()
-                    .map(|(k, measured)| LevelCutoff {
-                        level: k as u32 + 1,
-                        scheduled: match &d.scheme {
-                            Scheme::Gaussian { cutoffs, .. } => cutoffs.get(k).copied(),
-                            Scheme::Relax { .. } => None,
-                        },
-                        measured,
-                    })
-                    .collect()
+        if measure {
+            match crate::transmission::measured_level_cutoffs(
+                &d.scheme,
+                store.manifest.stats.mean_edge_length,
+                levels,
+            ) {
+                Ok(m) => {
+                    cutoffs = m
+                        .into_iter()
+                        .enumerate()
+                        .map(|(k, measured)| LevelCutoff {
+                            level: k as u32 + 1,
+                            scheduled: scheduled(d, k),
+                            measured: Some(measured),
+                        })
+                        .collect()
+                }
+                Err(e) => cutoffs_unavailable = Some(e.to_string()),
             }
-            Err(e) => cutoffs_unavailable = Some(e.to_string()),
+        } else {
+            cutoffs = (0..levels as usize)
+                .filter_map(|k| {
+                    scheduled(d, k).map(|c| LevelCutoff {
+                        level: k as u32 + 1,
+                        scheduled: Some(c),
+                        measured: None,
+                    })
+                })
+                .collect();
+            if cutoffs.is_empty() {
+                cutoffs_unavailable = Some("not measured (info --measure measures them)".into());
+            }
         }
     }
     let scheme = decomp.map(|d| match d.tolerance {
@@ -210,11 +229,11 @@ impl Info {
                     "                 {:>5}  {:<14} {}",
                     c.level,
                     c.scheduled.map_or("-".into(), show),
-                    show(c.measured)
+                    c.measured.map_or("-".into(), show)
                 );
             }
         } else if let Some(why) = &self.cutoffs_unavailable {
-            let _ = writeln!(o, "cut-offs         not measured: {why}");
+            let _ = writeln!(o, "cut-offs         {why}");
         }
         let _ = writeln!(o, "files");
         for (name, size) in &self.files {

@@ -428,7 +428,17 @@ fn info_shows_the_schedule_and_each_levels_measured_cut_off() {
     let g = import_into(dir.path(), "g", &mesh, BoundaryPolicy::Free);
     let cutoffs = schedule(&g, &[12.0, 24.0]);
     decompose_gaussian(&g, &cutoffs, 2, 8192, None);
+    // Without --measure, info only describes: the schedule, nothing measured.
     let (code, out, err) = run(&["info", p(&g), "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = v["cutoffs"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{out}");
+    for (row, want) in rows.iter().zip(&cutoffs) {
+        assert_eq!(row["scheduled"].as_f64().unwrap(), *want);
+        assert!(row["measured"].is_null(), "{out}");
+    }
+    let (code, out, err) = run(&["info", p(&g), "--json", "--measure"]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let rows = v["cutoffs"].as_array().unwrap();
@@ -441,7 +451,7 @@ fn info_shows_the_schedule_and_each_levels_measured_cut_off() {
         assert_eq!(s, *want);
         assert!((m / s - 1.0).abs() < 0.02, "measured {m} for {s}");
     }
-    let (code, out, _) = run(&["info", p(&g)]);
+    let (code, out, _) = run(&["info", p(&g), "--measure"]);
     assert_eq!(code, 0);
     assert!(out.contains("cut-offs") && out.contains(" mm"), "{out}");
     // relax: measured, about 3.37 mean edges times √level.
@@ -449,6 +459,9 @@ fn info_shows_the_schedule_and_each_levels_measured_cut_off() {
     decompose_store(&r, 8, 2, 8192);
     let h = Store::open(&r).unwrap().manifest.stats.mean_edge_length;
     let (_, out, _) = run(&["info", p(&r), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["cutoffs"].as_array().unwrap().is_empty(), "{out}");
+    let (_, out, _) = run(&["info", p(&r), "--json", "--measure"]);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let rows = v["cutoffs"].as_array().unwrap();
     assert_eq!(rows.len(), 8);

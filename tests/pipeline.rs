@@ -325,7 +325,7 @@ fn a_second_decompose_on_a_locked_store_refuses() {
     let mesh = synth_mesh(Surface::Sphere, |_| {}).mesh;
     let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
     let store = Store::open(&s).unwrap();
-    let lock = meshbands::relax::lock_store(&store).unwrap();
+    let lock = meshbands::store::lock::lock_store(&store.paths.root).unwrap();
     let (code, _, err) = run(&["decompose", p(&s), "--levels", "4"]);
     assert_eq!(code, 1);
     assert!(err.contains("locked"), "{err}");
@@ -448,4 +448,55 @@ fn a_scalar_field_is_relaxed_and_written_under_its_own_name() {
     assert_eq!(r.names, ["x", "y", "z", "rough_z", "edge"]);
     assert_eq!(summary.field, "rough_z");
     assert!(summary.bands[1].parameters.unwrap().sq > 0.0);
+}
+
+/// Every check of a decompose comes before its first write: a refused call
+/// (no levels; a tolerance too small for the values) leaves the store as
+/// import made it, so a different decomposition can still be asked for.
+#[test]
+fn a_refused_decompose_leaves_the_store_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 31).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Fixed);
+    // Everything but the lock file, which taking the lock creates.
+    let contents = |root: &Path| {
+        let mut all = Vec::new();
+        let mut dirs = vec![root.to_path_buf()];
+        while let Some(d) = dirs.pop() {
+            for e in std::fs::read_dir(&d).unwrap().flatten() {
+                let rel = e.path().strip_prefix(root).unwrap().display().to_string();
+                if e.path().is_dir() {
+                    all.push((rel, Vec::new()));
+                    dirs.push(e.path());
+                } else if rel != "lock" {
+                    all.push((rel, std::fs::read(e.path()).unwrap()));
+                }
+            }
+        }
+        all.sort();
+        all
+    };
+    let before = contents(&s);
+    // The CLI refuses no levels as a usage error; the library refuses it too.
+    let none = meshbands::relax::DecomposeConfig {
+        levels: 0,
+        ..Default::default()
+    };
+    let err = meshbands::relax::decompose(&s, &none, &Silent).unwrap_err();
+    assert!(err.to_string().contains(p(&s)), "{err}");
+    assert!(contents(&s) == before, "no levels wrote nothing");
+    for args in [
+        &["decompose", p(&s), "--levels", "4", "--tolerance", "1e-16"][..],
+        &["decompose", p(&s), "--levels", "4", "--step", "1.5"],
+    ] {
+        let (code, _, err) = run(args);
+        assert_ne!(code, 0, "{args:?} is refused");
+        // A usage error (exit 2) names the option; a refusal the store.
+        assert!(code == 2 || err.contains(p(&s)), "{err}");
+        assert!(contents(&s) == before, "{args:?} wrote nothing");
+    }
+    let (code, _, err) = run(&["-q", "decompose", p(&s), "--scheme", "gaussian"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = run(&["-q", "bands", p(&s), "-o", p(&dir.path().join("b"))]);
+    assert_eq!(code, 0, "{err}");
 }

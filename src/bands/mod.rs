@@ -6,7 +6,9 @@ pub mod params;
 mod residual;
 pub mod spec;
 
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -21,9 +23,9 @@ use crate::export::{ExportError, PlyOut, PlyType};
 use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
+use crate::store::work::ScratchValues;
 use crate::store::{
-    Field, HEADER_LEN, MappedMut, Scheme, Store, StoreError, ValuesFile, read_decomposition,
-    write_atomic,
+    Field, Scheme, Store, StoreError, ValuesFile, read_decomposition, write_atomic,
 };
 use edge::{EdgeCounts, EdgeRule, RimDistance};
 
@@ -92,46 +94,81 @@ struct FrameOut {
     counts: Vec<EdgeCounts>,
 }
 
-/// The bands' PLY vertex tables while the frame tasks fill them: store row
-/// r goes to input row `s2i[r]`, a permutation ([`check_permutation`]), so
-/// no two tasks write the same bytes.
-struct RowTables {
+/// The bands' PLY vertex tables while the frame tasks fill them, in
+/// parallel: store row r goes to input row `order[r]`. The order is checked
+/// to be a permutation and each frame's rows may be written once per band,
+/// so no two tasks write the same bytes; the tables borrow the `PlyOut`s,
+/// so nothing else touches them meanwhile.
+struct RowTables<'o> {
     /// Per band: the table's start, its length and its row size.
     tables: Vec<(*mut u8, usize, usize)>,
+    order: &'o [u32],
+    frame_rows: usize,
+    /// Per band and frame: whether its rows were handed out.
+    written: Vec<AtomicBool>,
+    _outs: PhantomData<&'o mut [PlyOut]>,
 }
 
-// SAFETY: the pointers are into the maps of `PlyOut`s that outlive the
-// `RowTables` (it is dropped before they are touched again) and are written
-// only by `write`, at rows of a permutation that each task owns.
+// SAFETY: the pointers are into the maps of the `PlyOut`s that the tables
+// borrow mutably for their whole life, and are written only by `write`,
+// which writes each (band, frame) once, at the input rows of that frame's
+// store rows: distinct rows of a permutation.
 #[allow(unsafe_code)]
-unsafe impl Sync for RowTables {}
+unsafe impl Sync for RowTables<'_> {}
 
-impl RowTables {
-    fn new(outs: &mut [PlyOut]) -> RowTables {
-        let tables = outs
+impl<'o> RowTables<'o> {
+    /// Refuses an order (`order.mb`, at `path`) that is not a permutation
+    /// of the rows (order.mb is checked for size only on open).
+    fn new(
+        outs: &'o mut [PlyOut],
+        order: &'o [u32],
+        frame_rows: usize,
+        path: &Path,
+    ) -> Result<RowTables<'o>, StoreError> {
+        check_permutation(order, path)?;
+        let frames = order.len().div_ceil(frame_rows.max(1));
+        let tables: Vec<_> = outs
             .iter_mut()
             .map(|o| {
                 let stride = o.row_bytes();
                 let t = o.vertex_bytes_mut();
+                assert_eq!(t.len(), order.len() * stride, "one row per vertex");
                 (t.as_mut_ptr(), t.len(), stride)
             })
             .collect();
-        RowTables { tables }
+        let written = (0..tables.len() * frames)
+            .map(|_| AtomicBool::new(false))
+            .collect();
+        Ok(RowTables {
+            tables,
+            order,
+            frame_rows: frame_rows.max(1),
+            written,
+            _outs: PhantomData,
+        })
     }
 
     /// Writes band `bi`'s rows (of `p` f64) and edge flags for the store
-    /// rows whose input numbers are `inputs`.
-    fn write(&self, bi: usize, inputs: &[u32], rows: &[f64], p: usize, flags: &[u8]) {
+    /// rows of frame `frame`.
+    fn write(&self, bi: usize, frame: usize, rows: &[f64], p: usize, flags: &[u8]) {
         let (table, len, stride) = self.tables[bi];
         assert_eq!(stride, 8 * p + 1, "p doubles and the edge flag");
+        let frames = self.written.len() / self.tables.len();
+        assert!(frame < frames, "frame {frame} of {frames}");
+        let first = !self.written[bi * frames + frame].swap(true, Ordering::AcqRel);
+        assert!(first, "band {bi}, frame {frame} written twice");
+        let r0 = frame * self.frame_rows;
+        let r1 = (r0 + self.frame_rows).min(self.order.len());
+        let inputs = &self.order[r0..r1];
+        assert_eq!(rows.len(), inputs.len() * p, "a frame's rows");
         for ((&x, row), &flag) in inputs.iter().zip(rows.chunks_exact(p)).zip(flags) {
             let dst = x as usize * stride;
             assert!(dst + stride <= len, "input row {x} in the table");
             // SAFETY: dst..dst + stride is inside the table (asserted), and
-            // input row x belongs to this store row alone (the order is a
-            // permutation), so no other thread writes these bytes. The
-            // target is little-endian (export::ply), so the f64 bytes are the
-            // file's.
+            // input row x belongs to store row r of this frame alone (the
+            // order is a permutation), whose rows are written once (the
+            // flag above), so no other thread writes these bytes. The target
+            // is little-endian (export::ply), so the f64 bytes are the file's.
             #[allow(unsafe_code)]
             unsafe {
                 std::ptr::copy_nonoverlapping(row.as_ptr().cast::<u8>(), table.add(dst), 8 * p);
@@ -141,9 +178,8 @@ impl RowTables {
     }
 }
 
-/// Refuses an order that is not a permutation of the rows (order.mb is
-/// checked for size only on open): the bands' rows are written in parallel
-/// at these positions.
+/// Refuses an order that is not a permutation of the rows: the bands'
+/// rows are written in parallel at these positions.
 fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
     let n = s2i.len();
     let mut seen = vec![0u64; n.div_ceil(64)];
@@ -285,8 +321,7 @@ pub fn bands(
     let approx_v = approx.values();
     let s2i = store.store_to_input();
     let form_g = form.data();
-    check_permutation(s2i, &paths.order())?;
-    let tables = RowTables::new(&mut outs);
+    let tables = RowTables::new(&mut outs, s2i, frame_rows, &paths.order())?;
     let mut totals = vec![Moments::default(); bands.len()];
     let mut edge_totals = vec![EdgeCounts::default(); bands.len()];
     for lf in &levels {
@@ -319,7 +354,7 @@ pub fn bands(
                             for (bi, p) in props.iter().map(Vec::len).enumerate() {
                                 let rows = &fo.rows[at..at + (r1 - r0) * p];
                                 let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
-                                tables.write(bi, &s2i[r0..r1], rows, p, flags);
+                                tables.write(bi, f, rows, p, flags);
                                 at += (r1 - r0) * p;
                             }
                             Ok(FrameOut {
@@ -496,7 +531,7 @@ fn band_frame(
 /// directory (unlinked at once, so nothing is left behind).
 enum FormGeometry {
     Stored(ValuesFile),
-    Scratch(MappedMut, usize),
+    Scratch(ScratchValues),
 }
 
 impl FormGeometry {
@@ -504,23 +539,17 @@ impl FormGeometry {
         if let Some(f) = geometry::open_form_geometry(store, approx.level) {
             return Ok(FormGeometry::Stored(f));
         }
-        let n = store.vertex_count();
-        let path = out.join(format!(".form-geometry.tmp-{}", std::process::id()));
-        // A new file, so its pages are zero (a killed run of a process with
-        // this id may have left one).
-        let _ = std::fs::remove_file(&path);
-        let mut map = MappedMut::create(&path, HEADER_LEN + 32 * n)?;
-        let _ = std::fs::remove_file(&path);
+        let mut scratch = crate::store::form::form_scratch(out, store.vertex_count())?;
         let surface = geometry::form_surface(store, approx.values());
-        geometry::vertex_normals_and_areas(store, surface, map.f64s_mut(HEADER_LEN, 4 * n));
-        Ok(FormGeometry::Scratch(map, n))
+        geometry::vertex_normals_and_areas(store, surface, scratch.values_mut());
+        Ok(FormGeometry::Scratch(scratch))
     }
 
     /// Rows of (nx, ny, nz, area), store order.
     fn data(&self) -> &[f64] {
         match self {
             FormGeometry::Stored(f) => f.values(),
-            FormGeometry::Scratch(map, n) => map.f64s(HEADER_LEN, 4 * n),
+            FormGeometry::Scratch(s) => s.values(),
         }
     }
 }

@@ -7,7 +7,6 @@
 //! (`approx.mb`, or the input) by replaying the detail files after it, and
 //! reaches the same bits an uninterrupted run would have had.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -20,9 +19,11 @@ use crate::progress::Progress;
 use crate::store::level::{
     Codec, EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
 };
+use crate::store::lock::lock_store;
+use crate::store::work::{ScratchValues, WorkBuffers};
 use crate::store::{
-    AlignedBytes, Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store,
-    StoreError, ValuesFile, read_decomposition, sync_dir, write_decomposition,
+    AlignedBytes, Decomposition, Scheme, Store, StoreError, ValuesFile, read_decomposition,
+    write_decomposition,
 };
 
 /// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
@@ -87,104 +88,65 @@ pub enum DecomposeError {
     },
 }
 
-/// Holds the store's lock file for the life of a decompose.
-pub struct StoreLock {
-    _file: File,
-}
-
-pub fn lock_store(store: &Store) -> Result<StoreLock, StoreError> {
-    use std::io::Write;
-    let path = store.paths.lock();
-    let mut file = File::options()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(|e| StoreError::io(&path, e))?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => return Err(StoreError::Locked { path }),
-        Err(std::fs::TryLockError::Error(e)) => return Err(StoreError::io(&path, e)),
-    }
-    let _ = file.set_len(0);
-    let _ = writeln!(file, "{}", std::process::id());
-    Ok(StoreLock { _file: file })
-}
-
 /// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
+///
+/// Three steps: [`plan`] makes every check and writes nothing, so a refused
+/// call leaves the store as it was; [`replay`] restores the resume point
+/// from what a killed run left; [`compute_levels`] runs the level pipeline.
 pub fn decompose(
     root: &Path,
     cfg: &DecomposeConfig,
     progress: &dyn Progress,
 ) -> Result<DecomposeReport, DecomposeError> {
     let store = Store::open(root)?;
-    let _lock = lock_store(&store)?;
+    let _lock = lock_store(&store.paths.root)?;
     let (_, pool) = crate::thread_pool(cfg.threads).map_err(|e| DecomposeError::Threads {
         path: root.to_path_buf(),
         threads: cfg.threads.unwrap_or(0),
         msg: e.to_string(),
     })?;
-    pool.install(|| run(&store, cfg, progress))
+    pool.install(|| {
+        let plan = plan(&store, cfg)?;
+        execute(&store, cfg, plan, progress)
+    })
 }
 
-fn run(
-    store: &Store,
-    cfg: &DecomposeConfig,
-    progress: &dyn Progress,
-) -> Result<DecomposeReport, DecomposeError> {
+/// What a decompose will do, decided before anything is written.
+struct Plan {
+    /// The decomposition the store will record.
+    decomp: Decomposition,
+    /// Whether `decomp.mb` must be written (new, or a longer schedule).
+    record: bool,
+    /// A Gaussian scheme's spectral bound, if checking the scheme computed it.
+    bound: Option<f64>,
+    /// `approx.mb`, if it is a level of this store.
+    approx: Option<ValuesFile>,
+    approx_level: u32,
+    /// Detail files `approx_level+1..=have` are present and of this store.
+    have: u32,
+    codec: Codec,
+}
+
+/// Every check of a decompose, in the store's terms, before any write.
+fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
     let paths = &store.paths;
-    std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
-    remove_stale_temporaries(&paths.levels());
+    if cfg.levels == 0 {
+        return Err(DecomposeError::Conflict {
+            path: paths.root.clone(),
+            msg: "--levels must be at least 1".into(),
+        });
+    }
     let dpath = paths.decomposition();
-    // A gaussian scheme's spectral bound, if checking the scheme computed it.
     let mut bound = None;
-    let decomp = if dpath.exists() {
+    let (decomp, record) = if dpath.exists() {
         let existing = read_decomposition(&dpath)?;
-        let mut wanted = existing.clone();
-        // A Gaussian schedule may be extended by longer cut-offs.
-        if let (
-            Scheme::Gaussian {
-                cutoffs: have,
-                units: hu,
-            },
-            Scheme::Gaussian {
-                cutoffs: want,
-                units: wu,
-            },
-        ) = (&existing.scheme, &cfg.scheme)
-            && hu == wu
-            && want.len() > have.len()
-            && want.starts_with(have)
-        {
-            wanted.scheme = cfg.scheme.clone();
-        }
-        if wanted.scheme != cfg.scheme {
-            return Err(DecomposeError::Conflict {
-                path: dpath,
-                msg: format!(
-                    "store was decomposed with {}, not {}; import again to decompose differently",
-                    existing.scheme, cfg.scheme
-                ),
-            });
-        }
-        if cfg.tolerance.is_some() && cfg.tolerance != existing.tolerance {
-            return Err(DecomposeError::Conflict {
-                path: dpath,
-                msg: format!(
-                    "store was decomposed with tolerance {:?}, not {:?}; import again to change it",
-                    existing.tolerance, cfg.tolerance
-                ),
-            });
-        }
-        if wanted != existing {
-            // Checked in full before the longer schedule is recorded, so a
-            // refused extension leaves the store as it was.
+        let wanted = check_against_recorded(&dpath, &existing, cfg)?;
+        let record = wanted != existing;
+        if record {
             refuse_quantised_extension(&dpath, &existing)?;
             bound = check_scheme(store, &wanted.scheme, cfg.levels)?;
-            write_decomposition(&dpath, &wanted)?;
         }
-        wanted
+        (wanted, record)
     } else {
         bound = check_scheme(store, &cfg.scheme, cfg.levels)?;
         let d = Decomposition {
@@ -192,18 +154,9 @@ fn run(
             frame_rows: FRAME_ROWS,
             tolerance: cfg.tolerance,
         };
-        write_decomposition(&dpath, &d)?;
-        d
+        (d, true)
     };
-    let n = store.vertex_count();
-    let width = store.width();
-
-    if cfg.levels == 0 {
-        return Err(DecomposeError::Conflict {
-            path: paths.root.clone(),
-            msg: "--levels must be at least 1".into(),
-        });
-    }
+    let (n, width) = (store.vertex_count(), store.width());
     // approx.mb is durable and self-sufficient: levels below it may even have
     // been deleted. Detail files after it (from a killed run) are replayed.
     let approx = match ValuesFile::open(&paths.approx()) {
@@ -236,23 +189,6 @@ fn run(
             }
         }
     }
-    let mut report = DecomposeReport {
-        levels: cfg.levels,
-        resumed_from: approx_level,
-        vertices: n as u64,
-        width: width as u32,
-        ..Default::default()
-    };
-    if approx_level == cfg.levels {
-        report.levels = approx_level;
-        // A run killed after approx.mb but before form.mb left it stale.
-        if let Some(a) = &approx
-            && crate::geometry::open_form_geometry(store, approx_level).is_none()
-        {
-            crate::geometry::write_form_geometry(store, a.values(), approx_level)?;
-        }
-        return Ok(report);
-    }
     if approx_level > cfg.levels {
         return Err(DecomposeError::Conflict {
             path: paths.approx(),
@@ -261,19 +197,119 @@ fn run(
             ),
         });
     }
+    let codec = match decomp.tolerance {
+        None => Codec::Lossless,
+        // Each level's error is at most step/2 and a band sums at most
+        // `levels` of them: step = 2T / levels keeps every band within T.
+        Some(t) => Codec::Quantized {
+            step: 2.0 * t / cfg.levels as f64,
+        },
+    };
+    if let Some(t) = decomp.tolerance
+        && approx_level < cfg.levels
+    {
+        let base = approx
+            .as_ref()
+            .map_or(store.values.values(), |a| a.values());
+        check_tolerance(store, t, cfg.levels, base)?;
+    }
+    Ok(Plan {
+        decomp,
+        record,
+        bound,
+        approx,
+        approx_level,
+        have,
+        codec,
+    })
+}
 
-    let data_len = n * width;
-    let file_len = HEADER_LEN + 8 * data_len;
-    // Three work buffers in rotation: the previous level, the current one,
-    // and the one being written. With quantised details a level's buffer may
-    // only be overwritten once the level after it is durable, and the third
-    // buffer lets that fsync overlap the next level's computation.
-    let mut bufs = (0..WORK_BUFFERS)
-        .map(|w| MappedMut::create(&paths.work(w), file_len))
-        .collect::<Result<Vec<_>, _>>()?;
+/// The decomposition a store decomposed before will record if `cfg` runs
+/// on it: the same, or a Gaussian schedule extended by longer cut-offs.
+/// Anything else is refused.
+fn check_against_recorded(
+    dpath: &Path,
+    existing: &Decomposition,
+    cfg: &DecomposeConfig,
+) -> Result<Decomposition, DecomposeError> {
+    let mut wanted = existing.clone();
+    if let (
+        Scheme::Gaussian {
+            cutoffs: have,
+            units: hu,
+        },
+        Scheme::Gaussian {
+            cutoffs: want,
+            units: wu,
+        },
+    ) = (&existing.scheme, &cfg.scheme)
+        && hu == wu
+        && want.len() > have.len()
+        && want.starts_with(have)
+    {
+        wanted.scheme = cfg.scheme.clone();
+    }
+    if wanted.scheme != cfg.scheme {
+        return Err(DecomposeError::Conflict {
+            path: dpath.to_path_buf(),
+            msg: format!(
+                "store was decomposed with {}, not {}; import again to decompose differently",
+                existing.scheme, cfg.scheme
+            ),
+        });
+    }
+    if cfg.tolerance.is_some() && cfg.tolerance != existing.tolerance {
+        return Err(DecomposeError::Conflict {
+            path: dpath.to_path_buf(),
+            msg: format!(
+                "store was decomposed with tolerance {:?}, not {:?}; import again to change it",
+                existing.tolerance, cfg.tolerance
+            ),
+        });
+    }
+    Ok(wanted)
+}
+
+/// Carries out a plan: records the decomposition, replays what a killed
+/// run left, computes the remaining levels and makes the last one
+/// `approx.mb`.
+fn execute(
+    store: &Store,
+    cfg: &DecomposeConfig,
+    plan: Plan,
+    progress: &dyn Progress,
+) -> Result<DecomposeReport, DecomposeError> {
+    let paths = &store.paths;
+    std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
+    remove_stale_temporaries(&paths.levels());
+    if plan.record {
+        write_decomposition(&paths.decomposition(), &plan.decomp)?;
+    }
+    let (n, width) = (store.vertex_count(), store.width());
+    let mut report = DecomposeReport {
+        levels: cfg.levels,
+        resumed_from: plan.approx_level,
+        vertices: n as u64,
+        width: width as u32,
+        ..Default::default()
+    };
+    if plan.approx_level == cfg.levels {
+        // A run killed after approx.mb but before form.mb left it stale.
+        if let Some(a) = &plan.approx
+            && crate::geometry::open_form_geometry(store, plan.approx_level).is_none()
+        {
+            crate::geometry::write_form_geometry(store, a.values(), plan.approx_level)?;
+        }
+        return Ok(report);
+    }
+    let mut work = WorkBuffers::open(paths, n, width, plan.have)?;
+    let base: &[f64] = match &plan.approx {
+        Some(a) => a.values(),
+        None => store.values.values(),
+    };
+    let start = replay(store, &plan, cfg.levels, &mut work, base, &mut report)?;
     store.advise_sequential();
-    let csr = store.csr()?;
-    let op = LevelOp::new(store, &decomp.scheme, bound)?;
+    let op = LevelOp::new(store, &plan.decomp.scheme, plan.bound)?;
     if let LevelOp::Gaussian { scale, .. } = &op {
         let capped = scale.capped_rows();
         if capped > 0 {
@@ -283,121 +319,158 @@ fn run(
             ));
         }
     }
-    // The Chebyshev terms of a Gaussian level live in two scratch buffers.
-    // Removed however the run ends (they are never read after a kill).
-    let _scratch = RemoveOnDrop((0..2).map(|w| paths.chebyshev(w)).collect());
-    let mut terms = match op {
-        LevelOp::Relax { .. } => Vec::new(),
-        LevelOp::Gaussian { .. } => (0..2)
-            .map(|w| MappedMut::create(&paths.chebyshev(w), file_len))
-            .collect::<Result<Vec<_>, _>>()?,
-    };
-
-    // Where to start: the newest of approx.mb and a work buffer whose header
-    // names a level with its detail file present and whose checksum holds
-    // (a buffer is valid after a kill; after a power loss it fails the
-    // checksum and is not used).
-    let mut held: Vec<Option<u32>> = bufs
-        .iter()
-        .map(|b| valid_work_level(b, n, width).filter(|&l| l <= have))
-        .collect();
-    let mut cur: Option<usize> = None;
-    let mut start = approx_level;
-    for (w, level) in held.iter().enumerate() {
-        if let Some(level) = *level
-            && level > start
-        {
-            start = level;
-            cur = Some(w);
-        }
-    }
-    report.resumed_from = start;
-    let base: &[f64] = match &approx {
-        Some(a) => a.values(),
-        None => store.values.values(),
-    };
-
-    // Lossless details define the chain, so the levels after `start` whose
-    // files survived are replayed rather than recomputed. Quantised details
-    // do not: those levels are recomputed (to the same bits).
-    if decomp.tolerance.is_none() {
-        let frame_len = decomp.frame_rows as usize * width;
-        let mut detail = vec![0.0; frame_len];
-        for level in start + 1..=have.min(cfg.levels) {
-            let lf = LevelFile::open(&paths.level(level))?;
-            let nxt = next_buffer(&held, cur);
-            let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
-            for f in 0..lf.shape.frame_count() {
-                let (r0, r1) = lf.shape.frame_range(f);
-                let d = &mut detail[..(r1 - r0) * width];
-                lf.read_frame(f, d)?;
-                undo_rows(
-                    &prev[r0 * width..r1 * width],
-                    d,
-                    &mut next[r0 * width..r1 * width],
-                );
-            }
-            let crc = crc32fast::hash(bytemuck::cast_slice(&next[..]));
-            mark_work_level(&mut bufs[nxt], n, width, level, crc);
-            held[nxt] = Some(level);
-            cur = Some(nxt);
-            report.replayed += 1;
-        }
-        start += report.replayed;
-    }
-
-    let codec = match decomp.tolerance {
-        None => Codec::Lossless,
-        // Each level's error is at most step/2 and a band sums at most
-        // `levels` of them: step = 2T / levels keeps every band within T.
-        Some(t) => Codec::Quantized {
-            step: 2.0 * t / cfg.levels as f64,
-        },
-    };
-    if let Some(t) = decomp.tolerance {
-        check_tolerance(store, t, cfg.levels, base)?;
-    }
     let shape = |level| LevelShape {
         level,
         rows: n as u64,
         width: width as u32,
-        frame_rows: decomp.frame_rows,
-        codec,
+        frame_rows: plan.decomp.frame_rows,
+        codec: plan.codec,
     };
-    // One writer thread for the whole run: it appends frames, and finishes
-    // each level file (fsync, rename) while the next level computes.
+    let run = LevelRun {
+        store,
+        op: &op,
+        shape: &shape,
+        start,
+        levels: cfg.levels,
+        quantised: plan.decomp.tolerance.is_some(),
+        chunk_rows: cfg.chunk_rows,
+        progress,
+    };
+    let computed = compute_levels(&run, &mut work, base, &mut report)?;
+    let sizes: Vec<u64> = computed
+        .iter()
+        .map(|(l, _)| std::fs::metadata(paths.level(*l)).map_or(0, |m| m.len()))
+        .collect();
+    report.computed = computed
+        .iter()
+        .zip(sizes)
+        .map(|(&(l, t), b)| (l, t, b))
+        .collect();
+    // The last approximation becomes approx.mb: its work header also reads
+    // as a values file of its level, synced before the rename, so approx.mb
+    // is always a complete, durable level.
+    work.into_approx(paths)?
+        .expect("at least one level ran or was replayed");
+    report.levels = cfg.levels;
+    Ok(report)
+}
+
+/// Restores the resume point: the newest of `approx.mb` (or the input) and
+/// a work buffer that holds a finished level; then, for lossless details,
+/// which define the chain, replays the detail files after it that a killed
+/// run left. Quantised details do not define it: those levels are
+/// recomputed (to the same bits). Returns the level to continue from.
+fn replay(
+    store: &Store,
+    plan: &Plan,
+    levels: u32,
+    work: &mut WorkBuffers,
+    base: &[f64],
+    report: &mut DecomposeReport,
+) -> Result<u32, DecomposeError> {
+    let start = work.resume_above(plan.approx_level);
+    report.resumed_from = start;
+    if plan.decomp.tolerance.is_some() {
+        return Ok(start);
+    }
+    let width = store.width();
+    let mut detail = vec![0.0; plan.decomp.frame_rows as usize * width];
+    for level in start + 1..=plan.have.min(levels) {
+        let lf = LevelFile::open(&store.paths.level(level))?;
+        let (slot, prev, next) = work.next(base);
+        for f in 0..lf.shape.frame_count() {
+            let (r0, r1) = lf.shape.frame_range(f);
+            let d = &mut detail[..(r1 - r0) * width];
+            lf.read_frame(f, d)?;
+            undo_rows(
+                &prev[r0 * width..r1 * width],
+                d,
+                &mut next[r0 * width..r1 * width],
+            );
+        }
+        let crc = crc32fast::hash(bytemuck::cast_slice(&next[..]));
+        work.finish(slot, level, crc);
+        report.replayed += 1;
+    }
+    Ok(start + report.replayed)
+}
+
+/// What [`compute_levels`] computes: levels `start+1..=levels` of `op`.
+struct LevelRun<'a> {
+    store: &'a Store,
+    op: &'a LevelOp<'a>,
+    shape: &'a (dyn Fn(u32) -> LevelShape + Sync),
+    start: u32,
+    levels: u32,
+    /// Quantised details: a level's buffer is overwritten only once the
+    /// level after it is durable.
+    quantised: bool,
+    chunk_rows: usize,
+    progress: &'a dyn Progress,
+}
+
+/// The level pipeline, the same for every scheme: rayon computes and
+/// encodes each level's frames ([`Pipeline::stream`]); one writer thread
+/// appends them to the level file and finishes each file (fsync, rename)
+/// while the next level computes. Returns each computed level's seconds.
+fn compute_levels(
+    run: &LevelRun<'_>,
+    work: &mut WorkBuffers,
+    base: &[f64],
+    report: &mut DecomposeReport,
+) -> Result<Vec<(u32, f64)>, DecomposeError> {
+    let store = run.store;
+    let paths = &store.paths;
+    let (n, width) = (store.vertex_count(), store.width());
     let (tx, rx) = bounded::<ToWriter>(FRAMES_QUEUED);
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
     // Frame buffers go back from the writer to the encoders, so steady state
     // allocates (and page-faults) nothing per frame.
     let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(FRAMES_QUEUED);
     let (details_back, details) = bounded(16);
-    let pools = Pools {
-        frames: recycle_rx,
-        details,
-        details_back,
+    let pipe = Pipeline {
+        tx,
+        pools: Pools {
+            frames: recycle_rx,
+            details,
+            details_back,
+        },
+        width,
+        chunk_rows: run.chunk_rows,
+        progress: run.progress,
+    };
+    // A Gaussian level's Chebyshev terms, in two scratch maps unlinked at
+    // once (they are never read after a kill).
+    let mut terms = match run.op {
+        LevelOp::Relax { .. } => Vec::new(),
+        LevelOp::Gaussian { .. } => (0..2)
+            .map(|w| ScratchValues::create(&paths.chebyshev(w), n * width, true))
+            .collect::<Result<Vec<_>, _>>()?,
     };
     // When the work buffers are more than the page cache lets stay dirty,
     // it writes them back anyway, throttling the level being written; a
     // finished level's buffer is then better written back at once, while
     // the next two levels only read it. Smaller buffers are overwritten
     // before writeback would reach them, and are left alone.
-    let write_back_early = crate::store::dirty_background_bytes()
-        .is_some_and(|limit| (WORK_BUFFERS * file_len) as u64 > limit);
+    let write_back_early =
+        crate::store::dirty_background_bytes().is_some_and(|limit| work.bytes() > limit);
+    let csr = store.csr()?;
     let mut passes = 0u64;
+    let levels = run.levels;
     let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
         let mut secs: Vec<(u32, f64)> = Vec::new();
-        let mut committed = start;
+        let mut committed = run.start;
         let report_done = |l: u32, bytes: u64, secs: &[(u32, f64)]| {
-            progress.level_done(l, cfg.levels, secs[(l - start - 1) as usize].1, bytes);
+            run.progress
+                .level_done(l, levels, secs[(l - run.start - 1) as usize].1, bytes);
         };
-        for level in start + 1..=cfg.levels {
+        for level in run.start + 1..=levels {
             // With quantised details the exact approximations exist only in
             // the work buffers: the buffer about to be overwritten holds
             // M_{level-3}, so levels up to level-2 must be durable first; a
             // resume then always finds the buffer of its last durable level.
-            while decomp.tolerance.is_some() && committed + 2 < level {
+            while run.quantised && committed + 2 < level {
                 match done_rx.recv() {
                     Ok((l, bytes)) => {
                         committed = l;
@@ -407,39 +480,28 @@ fn run(
                 }
             }
             let t0 = Instant::now();
-            let sh = shape(level);
-            let nxt = next_buffer(&held, cur);
-            let (prev, next) = split_bufs(&mut bufs, cur, nxt, base, data_len);
+            let sh = (run.shape)(level);
+            let (slot, prev, next) = work.next(base);
             let lw = match LevelWriter::create(&paths.level(level), sh) {
                 Ok(w) => w,
                 Err(e) => {
-                    drop(tx);
+                    drop(pipe);
                     let _ = writer.join();
                     return Err(e);
                 }
             };
-            if tx.send(ToWriter::Begin(Box::new(lw))).is_err() {
+            if pipe.tx.send(ToWriter::Begin(Box::new(lw))).is_err() {
                 break;
             }
-            let streamed = match &op {
+            let streamed = match run.op {
                 LevelOp::Relax { step } => {
                     passes += 1;
-                    progress.level_start(level, cfg.levels, sh.frame_count());
+                    run.progress.level_start(level, levels, sh.frame_count());
                     let step = *step;
-                    stream_level(
-                        prev,
-                        next,
-                        width,
-                        sh,
-                        cfg.chunk_rows,
-                        &tx,
-                        &pools,
-                        progress,
-                        &|r0, o, d| match width {
-                            3 => relax_rows::<3>(&csr, prev, step, r0, o, d),
-                            _ => relax_rows::<1>(&csr, prev, step, r0, o, d),
-                        },
-                    )
+                    pipe.stream(sh, prev, next, &|r0, o, d| match width {
+                        3 => relax_rows::<3>(&csr, prev, step, r0, o, d),
+                        _ => relax_rows::<1>(&csr, prev, step, r0, o, d),
+                    })
                 }
                 LevelOp::Gaussian {
                     scale,
@@ -455,61 +517,46 @@ fn run(
                         - gauss::heat_time(from))
                         * bound
                         / 2.0;
-                    let coeffs = gauss::chebyshev_coefficients(beta);
-                    passes += coeffs.len() as u64 - 1;
-                    progress.note(&format!(
-                        "level {level}: cut-off {:.4e}, {} passes (spectral bound {bound:.4e})",
-                        cutoffs[level as usize - 1],
-                        coeffs.len() - 1
-                    ));
-                    progress.level_start(level, cfg.levels, sh.frame_count() * (coeffs.len() - 1));
-                    gaussian_level(
+                    let step = GaussStep {
                         scale,
-                        *bound,
-                        &coeffs,
-                        prev,
-                        next,
-                        &mut terms,
-                        width,
-                        sh,
-                        cfg.chunk_rows,
-                        &tx,
-                        &pools,
-                        progress,
-                    )
+                        bound: *bound,
+                        coeffs: gauss::chebyshev_coefficients(beta),
+                    };
+                    let terms_m = step.coeffs.len() - 1;
+                    passes += terms_m as u64;
+                    run.progress.note(&format!(
+                        "level {level}: cut-off {:.4e}, {terms_m} passes (spectral bound {bound:.4e})",
+                        cutoffs[level as usize - 1],
+                    ));
+                    run.progress
+                        .level_start(level, levels, sh.frame_count() * terms_m);
+                    pipe.gaussian(&step, &mut terms, sh, prev, next)
                 }
             };
             let Some(crc) = streamed else {
                 break;
             };
-            if tx.send(ToWriter::End).is_err() {
+            if pipe.tx.send(ToWriter::End).is_err() {
                 break;
             }
-            mark_work_level(&mut bufs[nxt], n, width, level, crc);
+            work.finish(slot, level, crc);
             if write_back_early {
-                bufs[nxt].start_writeback();
+                work.start_writeback(slot);
             }
-            held[nxt] = Some(level);
-            cur = Some(nxt);
             secs.push((level, t0.elapsed().as_secs_f64()));
             for (l, bytes) in done_rx.try_iter() {
                 committed = l;
                 report_done(l, bytes, &secs);
             }
         }
-        drop(tx);
+        drop(pipe);
         // The form's normals and areas, once per decomposition rather than
         // per `bands` run, computed while the writer finishes the last
         // level; written before approx.mb so that a finished store always
         // has them (a kill in between is repaired by the next decompose).
-        let form = cur.map(|last| {
-            bufs[last].start_writeback();
-            crate::geometry::write_form_geometry(
-                store,
-                bufs[last].f64s(HEADER_LEN, data_len),
-                cfg.levels,
-            )
-        });
+        let form = work
+            .current()
+            .map(|last| crate::geometry::write_form_geometry(store, last, levels));
         // A failed send above means the writer stopped on an error: this
         // join returns it.
         writer.join().expect("level writer thread panicked")?;
@@ -519,110 +566,15 @@ fn run(
         }
         Ok(secs)
     });
-    let computed = computed?;
     report.passes = passes;
-    let sizes: Vec<u64> = computed
-        .iter()
-        .map(|(l, _)| std::fs::metadata(paths.level(*l)).map_or(0, |m| m.len()))
-        .collect();
-    report.computed = computed
-        .iter()
-        .zip(sizes)
-        .map(|(&(l, t), b)| (l, t, b))
-        .collect();
-
-    // The last approximation becomes approx.mb: header first, then sync, then
-    // rename, so approx.mb is always a complete, durable level.
-    let last = cur.expect("at least one level ran or was replayed");
-    // The buffer keeps its work header (level, checksum), which also reads as
-    // a values file of that level: sync it, then rename it to approx.mb.
-    bufs[last].sync()?;
-    drop(bufs);
-    std::fs::rename(paths.work(last), paths.approx())
-        .map_err(|e| StoreError::io(paths.approx(), e))?;
-    sync_dir(&paths.approx());
-    for w in (0..WORK_BUFFERS).filter(|&w| w != last) {
-        let _ = std::fs::remove_file(paths.work(w));
-    }
-    drop(terms);
-    report.levels = cfg.levels;
-    Ok(report)
+    Ok(computed?)
 }
-
-const WORK_BUFFERS: usize = 3;
 
 /// Messages (frames, level starts and ends) queued for the writer, and
 /// frame buffers kept for reuse. Room for many frames (about 1 MB each,
-/// lossless) lets computing run on through the disk's stalls; 32 and 64
-/// took the same time (4M lossless, medians of 8 alternated runs 2.04 and
-/// 2.08 s), and 64 let the peak anonymous memory reach 150 MiB.
+/// lossless) lets computing run on through the disk's stalls; twice as many
+/// took the same time and raised the peak anonymous memory past 128 MiB.
 const FRAMES_QUEUED: usize = 32;
-
-/// Removes its files when dropped.
-struct RemoveOnDrop(Vec<PathBuf>);
-
-impl Drop for RemoveOnDrop {
-    fn drop(&mut self) {
-        for p in &self.0 {
-            let _ = std::fs::remove_file(p);
-        }
-    }
-}
-
-/// The buffer to write next: not the current one, and of the others the one
-/// holding the oldest level (or none).
-fn next_buffer(held: &[Option<u32>], cur: Option<usize>) -> usize {
-    (0..held.len())
-        .filter(|&w| Some(w) != cur)
-        .min_by_key(|&w| held[w].map_or(-1, |l| l as i64))
-        .expect("at least two work buffers")
-}
-
-/// The previous level (`cur`, or `base` while no level is in a buffer) and
-/// the buffer `nxt` to write.
-fn split_bufs<'a>(
-    bufs: &'a mut [MappedMut],
-    cur: Option<usize>,
-    nxt: usize,
-    base: &'a [f64],
-    data_len: usize,
-) -> (&'a [f64], &'a mut [f64]) {
-    match cur {
-        Some(c) => {
-            let [src, dst] = bufs.get_disjoint_mut([c, nxt]).expect("distinct buffers");
-            (
-                src.f64s(HEADER_LEN, data_len),
-                dst.f64s_mut(HEADER_LEN, data_len),
-            )
-        }
-        None => (base, bufs[nxt].f64s_mut(HEADER_LEN, data_len)),
-    }
-}
-
-/// Flags bit of a work buffer header: p2 holds a finished level, p3 the
-/// CRC-32 of its values.
-const WORK_VALID: u32 = 1;
-
-fn mark_work_level(buf: &mut MappedMut, n: usize, width: usize, level: u32, crc: u32) {
-    let h = Header::new(
-        MAGIC_VALUES,
-        WORK_VALID,
-        [n as u64, width as u64, level as u64, crc as u64, 0],
-    );
-    buf.bytes_mut()[..HEADER_LEN].copy_from_slice(&h.encode());
-}
-
-/// The level a work buffer holds, if its header says so and its checksum
-/// matches its values.
-fn valid_work_level(buf: &MappedMut, n: usize, width: usize) -> Option<u32> {
-    let h = Header::decode(buf.bytes(), MAGIC_VALUES, buf.path()).ok()?;
-    let [rows, w, level, crc, _] = h.params;
-    if h.flags != WORK_VALID || rows as usize != n || w as usize != width {
-        return None;
-    }
-    let data = buf.f64s(HEADER_LEN, n * width);
-    (crc32fast::hash(bytemuck::cast_slice(data)) as u64 == crc).then_some(level as u32)
-}
 
 /// Refuses a tolerance so small that quantised details would not fit the
 /// integers they are stored as (or that is not a positive number).
@@ -763,109 +715,216 @@ fn write_levels(
     written.and(synced)
 }
 
-/// Computes one level: each rayon thread takes the next frame (in order),
-/// computes and compresses it, and whoever completes the oldest pending
-/// frame hands it, and the ones after it that are done, to the writer
-/// thread, in order. No thread waits for a batch of frames to complete
-/// (windows of 16 frames left 5.5% of the threads' time idle at 4M); a
-/// thread waits only when [`FRAMES_AHEAD`] frames are done or in progress
-/// past the oldest unsent one, so memory is a few frames whatever the mesh
-/// size, and when the writer's queue is full. `rows(r0, next, detail)`
-/// fills the rows from `r0` of the new level and their detail. Returns the
-/// CRC-32 of the new approximation, or `None` if the writer stopped (it
-/// reports why).
-#[allow(clippy::too_many_arguments)]
-fn stream_level(
-    prev: &[f64],
-    next: &mut [f64],
+/// The level pipeline's shared ends: the writer's queue, the buffer
+/// pools, and how frames are cut into tasks.
+struct Pipeline<'a> {
+    tx: crossbeam_channel::Sender<ToWriter>,
+    pools: Pools,
     width: usize,
-    shape: LevelShape,
     chunk_rows: usize,
-    tx: &crossbeam_channel::Sender<ToWriter>,
-    pools: &Pools,
-    progress: &dyn Progress,
-    rows: &RowsFn<'_>,
-) -> Option<u32> {
-    debug_assert_eq!(prev.len(), next.len());
-    let frame_len = shape.frame_rows as usize * width;
-    // Chunks are whole blocks of the frame codec, so each is encoded (and
-    // its rows and bytes checksummed) as soon as it is computed, while it is
-    // in cache: a frame is its blocks in order.
-    let chunk_rows = chunk_rows.max(1).next_multiple_of(FRAME_BLOCK);
-    let chunk_len = chunk_rows * width;
-    let order = std::sync::Mutex::new(InOrder {
-        frames: next.chunks_mut(frame_len),
-        sent: 0,
-        taken: 0,
-        done: std::collections::BTreeMap::new(),
-        crc: crc32fast::Hasher::new(),
-        stopped: false,
-    });
-    let moved = std::sync::Condvar::new();
-    let worker = || {
-        // A panicking thread may hold the oldest frame: the others must not
-        // wait for it forever, but stop, so that the panic reaches the
-        // caller.
-        let _stop_on_panic = StopOnPanic(&order, &moved);
-        loop {
-            let (k, out) = {
-                let mut o = order.lock().expect("no panic holds it");
-                while !o.stopped && o.taken >= o.sent + FRAMES_AHEAD {
-                    o = moved.wait(o).expect("no panic holds it");
-                }
-                if o.stopped {
-                    return;
-                }
-                let Some(out) = o.frames.next() else {
-                    return;
-                };
-                o.taken += 1;
-                (o.taken - 1, out)
-            };
-            let r0 = k * shape.frame_rows as usize;
-            let mut det = pools.details.try_recv().unwrap_or_default();
-            det.resize(chunk_len, 0.0);
-            let mut h = crc32fast::Hasher::new();
-            let mut frame = FrameEncoder::new(
-                width,
-                shape.codec,
-                pools.frames.try_recv().unwrap_or_default(),
-            );
-            for (c, o) in out.chunks_mut(chunk_len).enumerate() {
-                let d = &mut det[..o.len()];
-                rows(r0 + c * chunk_rows, o, d);
-                h.update(bytemuck::cast_slice(&o[..]));
-                frame.push(d);
-            }
-            let _ = pools.details_back.try_send(det);
-            let mut guard = order.lock().expect("no panic holds it");
-            let o = &mut *guard;
-            o.done.insert(k, (frame.finish(), h));
-            // The writer gets frames in order, so they are sent under the
-            // lock; a full queue holds the others back as it should.
-            while let Some((f, h)) = o.done.remove(&o.sent) {
-                o.crc.combine(&h);
-                progress.frame_done();
-                if tx.send(ToWriter::Frame(f)).is_err() {
-                    o.stopped = true;
-                    break;
-                }
-                o.sent += 1;
-            }
-            drop(guard);
-            moved.notify_all();
-        }
-    };
-    rayon::scope(|s| {
-        for _ in 0..rayon::current_num_threads().max(1) {
-            s.spawn(|_| worker());
-        }
-    });
-    let o = order.into_inner().expect("no panic holds it");
-    (!o.stopped).then(|| o.crc.finalize())
+    progress: &'a dyn Progress,
 }
 
-/// Stops [`stream_level`]'s other threads if the one holding it panics.
+impl Pipeline<'_> {
+    /// Computes one level: each rayon thread takes the next frame (in order),
+    /// computes and compresses it, and whoever completes the oldest pending
+    /// frame hands it, and the ones after it that are done, to the writer
+    /// thread, in order. No thread waits for a batch of frames to complete
+    /// (windows of 16 frames left 5.5% of the threads' time idle at 4M); a
+    /// thread waits only when [`FRAMES_AHEAD`] frames are done or in progress
+    /// past the oldest unsent one, so memory is a few frames whatever the mesh
+    /// size, and when the writer's queue is full. `rows(r0, next, detail)`
+    /// fills the rows from `r0` of the new level and their detail. Returns the
+    /// CRC-32 of the new approximation, or `None` if the writer stopped (it
+    /// reports why).
+    fn stream(
+        &self,
+        shape: LevelShape,
+        prev: &[f64],
+        next: &mut [f64],
+        rows: &RowsFn<'_>,
+    ) -> Option<u32> {
+        let (width, pools, progress, tx) = (self.width, &self.pools, self.progress, &self.tx);
+        debug_assert_eq!(prev.len(), next.len());
+        let frame_len = shape.frame_rows as usize * width;
+        // Chunks are whole blocks of the frame codec, so each is encoded (and
+        // its rows and bytes checksummed) as soon as it is computed, while it is
+        // in cache: a frame is its blocks in order.
+        let chunk_rows = self.chunk_rows.max(1).next_multiple_of(FRAME_BLOCK);
+        let chunk_len = chunk_rows * width;
+        let order = std::sync::Mutex::new(InOrder {
+            frames: next.chunks_mut(frame_len),
+            sent: 0,
+            taken: 0,
+            done: std::collections::BTreeMap::new(),
+            crc: crc32fast::Hasher::new(),
+            stopped: false,
+        });
+        let moved = std::sync::Condvar::new();
+        let worker = || {
+            // A panicking thread may hold the oldest frame: the others must not
+            // wait for it forever, but stop, so that the panic reaches the
+            // caller.
+            let _stop_on_panic = StopOnPanic(&order, &moved);
+            loop {
+                let (k, out) = {
+                    let mut o = order.lock().expect("no panic holds it");
+                    while !o.stopped && o.taken >= o.sent + FRAMES_AHEAD {
+                        o = moved.wait(o).expect("no panic holds it");
+                    }
+                    if o.stopped {
+                        return;
+                    }
+                    let Some(out) = o.frames.next() else {
+                        return;
+                    };
+                    o.taken += 1;
+                    (o.taken - 1, out)
+                };
+                let r0 = k * shape.frame_rows as usize;
+                let mut det = pools.details.try_recv().unwrap_or_default();
+                det.resize(chunk_len, 0.0);
+                let mut h = crc32fast::Hasher::new();
+                let mut frame = FrameEncoder::new(
+                    width,
+                    shape.codec,
+                    pools.frames.try_recv().unwrap_or_default(),
+                );
+                for (c, o) in out.chunks_mut(chunk_len).enumerate() {
+                    let d = &mut det[..o.len()];
+                    rows(r0 + c * chunk_rows, o, d);
+                    h.update(bytemuck::cast_slice(&o[..]));
+                    frame.push(d);
+                }
+                let _ = pools.details_back.try_send(det);
+                let mut guard = order.lock().expect("no panic holds it");
+                let o = &mut *guard;
+                o.done.insert(k, (frame.finish(), h));
+                // The writer gets frames in order, so they are sent under the
+                // lock; a full queue holds the others back as it should.
+                while let Some((f, h)) = o.done.remove(&o.sent) {
+                    o.crc.combine(&h);
+                    progress.frame_done();
+                    if tx.send(ToWriter::Frame(f)).is_err() {
+                        o.stopped = true;
+                        break;
+                    }
+                    o.sent += 1;
+                }
+                drop(guard);
+                moved.notify_all();
+            }
+        };
+        rayon::scope(|s| {
+            for _ in 0..rayon::current_num_threads().max(1) {
+                s.spawn(|_| worker());
+            }
+        });
+        let o = order.into_inner().expect("no panic holds it");
+        (!o.stopped).then(|| o.crc.finalize())
+    }
+    /// One Gaussian level: the Chebyshev passes of `coeffs` over `prev`, the
+    /// running sum kept in `next`, the terms alternating between the two
+    /// scratch buffers; the last pass is streamed to the writer like a relax
+    /// level.
+    fn gaussian(
+        &self,
+        step: &GaussStep<'_>,
+        terms: &mut [ScratchValues],
+        shape: LevelShape,
+        prev: &[f64],
+        next: &mut [f64],
+    ) -> Option<u32> {
+        let (scale, bound, coeffs) = (step.scale, step.bound, &step.coeffs[..]);
+        use gauss::{Older, chebyshev_pass};
+        let (width, progress) = (self.width, self.progress);
+        let inv = if bound > 0.0 { 1.0 / bound } else { 0.0 };
+        let m = coeffs.len() - 1;
+        let chunk_len = self.chunk_rows.max(1) * width;
+        let [ta, tb] = terms else {
+            unreachable!("two scratch buffers")
+        };
+        // T_j is in `a` for odd j and in `b` for even j ≥ 2; T_0 is `prev`.
+        let frames = shape.frame_count();
+        for j in 0..m - 1 {
+            // This pass makes T_{j+1} from T_j and T_{j−1}.
+            let (src, dst): (&[f64], &mut [f64]) = if j % 2 == 0 {
+                let src = if j == 0 { prev } else { tb.values() };
+                (src, ta.values_mut())
+            } else {
+                (ta.values(), tb.values_mut())
+            };
+            let coeff = coeffs[j + 1];
+            next.par_chunks_mut(chunk_len)
+                .zip(dst.par_chunks_mut(chunk_len))
+                .enumerate()
+                .for_each(|(c, (sum, t))| {
+                    let r0 = c * chunk_len / width;
+                    let rows = r0 * width..r0 * width + sum.len();
+                    let (older, first) = match j {
+                        0 => (Older::None, Some((&prev[rows], coeffs[0]))),
+                        1 => (Older::Rows(&prev[rows]), None),
+                        _ => (Older::InPlace, None),
+                    };
+                    chebyshev_pass(
+                        width,
+                        scale,
+                        inv,
+                        src,
+                        older,
+                        first,
+                        coeff,
+                        r0,
+                        Some(t),
+                        sum,
+                    );
+                });
+            (0..frames).for_each(|_| progress.frame_done());
+        }
+        // The last pass: T_m from T_{m−1} and T_{m−2}, added to the sum, then
+        // settled against prev into the level and its detail.
+        let (x, older): (&[f64], &[f64]) = match m {
+            1 => (prev, &[]),
+            2 => (ta.values(), prev),
+            _ if m.is_multiple_of(2) => (ta.values(), tb.values()),
+            _ => (tb.values(), ta.values()),
+        };
+        let last = coeffs[m];
+        self.stream(shape, prev, next, &|r0, o, d| {
+            let rows = r0 * width..r0 * width + o.len();
+            if m == 1 {
+                chebyshev_pass(
+                    width,
+                    scale,
+                    inv,
+                    x,
+                    Older::None,
+                    Some((&prev[rows.clone()], coeffs[0])),
+                    last,
+                    r0,
+                    None,
+                    o,
+                );
+            } else {
+                chebyshev_pass(
+                    width,
+                    scale,
+                    inv,
+                    x,
+                    Older::Rows(&older[rows.clone()]),
+                    None,
+                    last,
+                    r0,
+                    None,
+                    o,
+                );
+            }
+            gauss::settle_rows(&scale.csr, r0, width, &prev[rows], o, d);
+        })
+    }
+}
+
+/// Stops [`Pipeline::stream`]'s other threads if the one holding it panics.
 struct StopOnPanic<'a, 'b>(&'a std::sync::Mutex<InOrder<'b>>, &'a std::sync::Condvar);
 
 impl Drop for StopOnPanic<'_, '_> {
@@ -886,7 +945,7 @@ impl Drop for StopOnPanic<'_, '_> {
 /// handed to the writer.
 const FRAMES_AHEAD: usize = 16;
 
-/// [`stream_level`]'s frames, taken in order, completed out of order and
+/// [`Pipeline::stream`]'s frames, taken in order, completed out of order and
 /// handed on in order.
 struct InOrder<'a> {
     /// The level's frames not yet taken (the next is frame `taken`).
@@ -935,6 +994,14 @@ impl<'a> LevelOp<'a> {
             }
         })
     }
+}
+
+/// One Gaussian level's operator: the heat kernel of the level's step in
+/// heat time, as Chebyshev coefficients of the scaled operator.
+struct GaussStep<'a> {
+    scale: &'a gauss::RowScale<'a>,
+    bound: f64,
+    coeffs: Vec<f64>,
 }
 
 /// The longest gaussian cut-off, in bounding-box diagonals.
@@ -1029,129 +1096,6 @@ fn check_scheme(
     }
 }
 
-/// One Gaussian level: the Chebyshev passes of `coeffs` over `prev`, the
-/// running sum kept in `next`, the terms alternating between the two
-/// scratch buffers; the last pass is streamed to the writer like a relax
-/// level.
-#[allow(clippy::too_many_arguments)]
-fn gaussian_level(
-    scale: &gauss::RowScale<'_>,
-    bound: f64,
-    coeffs: &[f64],
-    prev: &[f64],
-    next: &mut [f64],
-    terms: &mut [MappedMut],
-    width: usize,
-    shape: LevelShape,
-    chunk_rows: usize,
-    tx: &crossbeam_channel::Sender<ToWriter>,
-    pools: &Pools,
-    progress: &dyn Progress,
-) -> Option<u32> {
-    use gauss::{Older, chebyshev_pass};
-    let inv = if bound > 0.0 { 1.0 / bound } else { 0.0 };
-    let m = coeffs.len() - 1;
-    let data_len = prev.len();
-    let chunk_len = chunk_rows.max(1) * width;
-    let [ta, tb] = terms else {
-        unreachable!("two scratch buffers")
-    };
-    // T_j is in `a` for odd j and in `b` for even j ≥ 2; T_0 is `prev`.
-    let frames = shape.frame_count();
-    for j in 0..m - 1 {
-        // This pass makes T_{j+1} from T_j and T_{j−1}.
-        let (src, dst): (&[f64], &mut [f64]) = if j % 2 == 0 {
-            let src = if j == 0 {
-                prev
-            } else {
-                tb.f64s(HEADER_LEN, data_len)
-            };
-            (src, ta.f64s_mut(HEADER_LEN, data_len))
-        } else {
-            (
-                ta.f64s(HEADER_LEN, data_len),
-                tb.f64s_mut(HEADER_LEN, data_len),
-            )
-        };
-        let coeff = coeffs[j + 1];
-        next.par_chunks_mut(chunk_len)
-            .zip(dst.par_chunks_mut(chunk_len))
-            .enumerate()
-            .for_each(|(c, (sum, t))| {
-                let r0 = c * chunk_len / width;
-                let rows = r0 * width..r0 * width + sum.len();
-                let (older, first) = match j {
-                    0 => (Older::None, Some((&prev[rows], coeffs[0]))),
-                    1 => (Older::Rows(&prev[rows]), None),
-                    _ => (Older::InPlace, None),
-                };
-                chebyshev_pass(
-                    width,
-                    scale,
-                    inv,
-                    src,
-                    older,
-                    first,
-                    coeff,
-                    r0,
-                    Some(t),
-                    sum,
-                );
-            });
-        (0..frames).for_each(|_| progress.frame_done());
-    }
-    // The last pass: T_m from T_{m−1} and T_{m−2}, added to the sum, then
-    // settled against prev into the level and its detail.
-    let (x, older): (&[f64], &[f64]) = match m {
-        1 => (prev, &[]),
-        2 => (ta.f64s(HEADER_LEN, data_len), prev),
-        _ if m.is_multiple_of(2) => (ta.f64s(HEADER_LEN, data_len), tb.f64s(HEADER_LEN, data_len)),
-        _ => (tb.f64s(HEADER_LEN, data_len), ta.f64s(HEADER_LEN, data_len)),
-    };
-    let last = coeffs[m];
-    stream_level(
-        prev,
-        next,
-        width,
-        shape,
-        chunk_rows,
-        tx,
-        pools,
-        progress,
-        &|r0, o, d| {
-            let rows = r0 * width..r0 * width + o.len();
-            if m == 1 {
-                chebyshev_pass(
-                    width,
-                    scale,
-                    inv,
-                    x,
-                    Older::None,
-                    Some((&prev[rows.clone()], coeffs[0])),
-                    last,
-                    r0,
-                    None,
-                    o,
-                );
-            } else {
-                chebyshev_pass(
-                    width,
-                    scale,
-                    inv,
-                    x,
-                    Older::Rows(&older[rows.clone()]),
-                    None,
-                    last,
-                    r0,
-                    None,
-                    o,
-                );
-            }
-            gauss::settle_rows(&scale.csr, r0, width, &prev[rows], o, d);
-        },
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1196,14 +1140,18 @@ mod tests {
             .num_threads(3)
             .build()
             .unwrap();
-        let (pools, _recycle) = pools();
         let mut next = vec![0.0; rows];
         let level =
             |next: &mut [f64], tx: &crossbeam_channel::Sender<ToWriter>, rows: &RowsFn<'_>| {
-                pool.install(|| {
-                    let silent = &crate::progress::Silent;
-                    stream_level(&prev, next, 1, shape, 64, tx, &pools, silent, rows)
-                })
+                let (pools, _recycle) = pools();
+                let pipe = Pipeline {
+                    tx: tx.clone(),
+                    pools,
+                    width: 1,
+                    chunk_rows: 64,
+                    progress: &crate::progress::Silent,
+                };
+                pool.install(|| pipe.stream(shape, &prev, next, rows))
             };
         let (tx, rx) = bounded::<ToWriter>(64);
         let crc = level(&mut next, &tx, &fill);

@@ -6,6 +6,5 @@ pub mod gauss;
 pub mod pass;
 
 pub use decompose::{
-    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, StoreLock,
-    decompose, lock_store,
+    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, decompose,
 };

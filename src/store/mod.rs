@@ -2,10 +2,13 @@
 //! This module is the only one that knows byte layouts on disk (FORMAT.md).
 
 mod direct;
+pub mod form;
 mod frame;
 mod header;
 pub mod level;
+pub mod lock;
 mod mapped;
+pub mod work;
 
 use std::path::{Path, PathBuf};
 
