@@ -1,4 +1,4 @@
-//! The boundary study (issue 5, "Boundaries measured"): for each `--boundary`
+//! The boundary study (docs/boundaries.md): for each `--boundary`
 //! policy and each scheme, how far the form `M_L` is distorted near the rim
 //! of open patches, against the interior, by distance from the rim.
 //!

@@ -13,7 +13,7 @@ pub const ISO_SERIES_MM: [f64; 15] = [
 /// The shortest default cut-off, in mean edge lengths: the discrete
 /// Laplacian's dispersion moves the measured 50% point by about 1% at ten
 /// edges and by more as the cut-off shortens (as (h/λc)²; measured by
-/// `meshbands transmission`, README "Which scheme, which cut-offs").
+/// `meshbands transmission`, docs/transmission.md).
 pub const MIN_CUTOFF_EDGES: f64 = 10.0;
 
 /// The `relax` scheme's n levels of step s act like a Gaussian whose 50%
@@ -22,9 +22,10 @@ pub const MIN_CUTOFF_EDGES: f64 = 10.0;
 /// Measured by `meshbands transmission` (mean over five directions, 32
 /// levels): 3.32 on the regular grid and 3.37 on the irregular plane
 /// (jittered points, Delaunay), the same within 1.5% for s = 1, 2/3 and
-/// 1/2; higher for few levels (3.63 for one level at s = 1). Issue 5's
-/// estimate, 3.77 = π/√ln 2, is the constant per grid spacing h: the grid's
-/// mean edge is 1.138 h, as a third of its edges are diagonals.
+/// 1/2; higher for few levels (3.63 for one level at s = 1). Per grid
+/// spacing h the grid's constant is 3.32 × 1.138 ≈ 3.78, close to
+/// π/√ln 2 ≈ 3.77: the grid's mean edge is 1.138 h, as a third of its edges
+/// are diagonals.
 pub const RELAX_CUTOFF_PER_SQRT_LEVEL: f64 = 3.37;
 
 /// The part of the ISO series that fits the mesh, in mesh units: from

@@ -29,11 +29,12 @@
 //! `rim.mb` records the reach), which at 100M vertices is a thin band along
 //! the rim instead of the whole surface: the march is bound by memory
 //! latency (each pop lands somewhere new along a front that runs all round
-//! the rim), and it was import's longest step. Every update is at least the
-//! distance of the vertex it expands from, so vertices come off the heap in
-//! order of distance and the distances below the reach are the same bits as
-//! those of the whole march. A band whose end effects reach farther makes
-//! `bands` compute the whole march once and store it.
+//! the rim), and over the whole surface it is import's longest step at that
+//! size. Every update is at least the distance of the vertex it expands
+//! from, so vertices come off the heap in order of distance and the
+//! distances below the reach are the same bits as those of the whole march.
+//! A band whose end effects reach farther makes `bands` compute the whole
+//! march once and store it.
 
 use std::path::Path;
 
@@ -540,9 +541,8 @@ fn march(
         }
         // The next pops are likely the new top and its children, anywhere
         // in the store along the front: their rows are fetched now, while
-        // this one is processed. 4M grid, beside the operator: marching
-        // 2.89–2.92 → 2.25–2.39 s (3 alternated runs); the top 7 were no
-        // better than the top 3.
+        // this one is processed, since the march waits on memory, not on
+        // arithmetic. Fetching for the top 7 was no better than the top 3.
         for q in &heap.items[..heap.len.min(3)] {
             prefetch_row(inc, pos, q.vertex as usize);
         }

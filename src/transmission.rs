@@ -1,5 +1,5 @@
 //! `transmission`: the amplitude transmission of a level scheme, measured on
-//! flat meshes rather than assumed (issue 5).
+//! flat meshes rather than assumed.
 //!
 //! A sinusoid `cos(2π u·x/λ)` (unit direction `u`) on a plane is filtered
 //! level after level by the kernels `decompose` streams

@@ -1,4 +1,4 @@
-//! Form without shrinkage (issue 5, item 4): `import --reference` fits a
+//! Form without shrinkage: `import --reference` fits a
 //! nominal form and relaxes the heights over it, so the form band keeps the
 //! nominal form where relaxing positions shrinks it.
 //!

@@ -3,7 +3,7 @@
 //! component, as a fraction of that component's RMS.
 //!
 //! The bounds are the values measured with 32 levels and the default bands
-//! (README "Separation"), plus a margin; they pin the behaviour of the
+//! (docs/separation.md), plus a margin; they pin the behaviour of the
 //! paper's operator, which is far from a sharp filter.
 
 use meshbands::bands::{BandsConfig, bands};
@@ -86,7 +86,7 @@ fn measure(surface: Surface, name: &'static str, boundary: BoundaryPolicy) -> Ro
 #[test]
 fn bands_separate_the_textured_surfaces_as_measured() {
     // (surface, boundary, bounds on rough, wave, form, rough interior, wave interior)
-    // Bounds: the measured value (README "Separation") plus 5%.
+    // Bounds: the measured value (docs/separation.md) plus 5%.
     let cases: [(Surface, &str, BoundaryPolicy, [f64; 7]); 5] = [
         (
             Surface::Saddle,

@@ -1,4 +1,4 @@
-//! Issue 5, item 1: transmission measured, not assumed. The gaussian's 50%
+//! Transmission measured, not assumed. The gaussian's 50%
 //! cut-off is where it was asked for on any sampling; relax's follows the
 //! local spacing; which relax steps are monotone in wavelength; the relax
 //! constant; `measured_level_cutoffs`; the command.

@@ -48,7 +48,7 @@ pub struct ImportConfig {
     /// (`import --reference`); not with `field`.
     pub reference: Option<ReferenceKind>,
     pub weights: WeightScheme,
-    /// Default `Fixed`, measured best for positions (README "Boundaries");
+    /// Default `Fixed`, measured best for positions (docs/boundaries.md);
     /// for heights (`reference`, `field`) `Free` is better and is what the
     /// CLI picks when `--boundary` is not given.
     pub boundary: BoundaryPolicy,
@@ -354,9 +354,9 @@ impl Building {
         // own thread alongside the weights and the operator, and is kept if
         // the mesh turns out to have a boundary. It uses mapped scratch
         // files, not the memory budget. While it runs, the operator has one
-        // thread fewer than the cores (with one more thread than cores it
-        // took 4.7–4.8 s at 4M on 2 cores, on the one core left 4.1–4.3 s):
-        // a job of its pool holds the last thread until the rim is done,
+        // thread fewer than the cores (one thread more than the cores made
+        // the operator slower than running it on the cores left): a job of
+        // its pool holds the last thread until the rim is done,
         // and then that thread joins the operator's work. The march stops
         // at IMPORT_REACH_RIM_EDGES rim edges from the rim (crate::rim).
         let operator_threads = rayon::ThreadPoolBuilder::new()

@@ -57,10 +57,10 @@ pub fn relax_rows<const W: usize>(
 
 /// Whether the AVX2 kernel, whose row loads and stores are masked moves,
 /// is the one to use: on Intel CPUs with AVX2 it is. AMD's Zen cores run
-/// masked moves (`vmaskmovpd`) as microcode; there the AVX2 kernel took 2.9
-/// s for 32 levels of the 4M grid on 2 threads (EPYC, family 23, 2 GHz),
-/// the portable loop 1.7–1.8 s and [`relax_rows_xyz_pairs`] 1.5–1.6 s
-/// (`examples/kernel_bench`, alternated).
+/// masked moves (`vmaskmovpd`) as microcode; on a first-generation Zen the
+/// AVX2 kernel is slower than the portable loop, and
+/// [`relax_rows_xyz_pairs`] faster than both (`examples/kernel_bench`
+/// times the kernels on a store).
 #[cfg(target_arch = "x86_64")]
 fn masked_moves_are_fast() -> bool {
     static FAST: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -114,8 +114,8 @@ fn relax_rows_portable<const W: usize>(
 /// −0 + −0), and every lane does the scalar loop's operations in its order,
 /// without fused multiply-adds: the result is bitwise the scalar loop's, on
 /// any CPU. The neighbour values [`PREFETCH`] entries ahead are prefetched.
-/// Measured against the scalar loop on the 4M grid, 2 threads
-/// (`examples/kernel_bench`): 96–118 against 92–94 M v-l/s.
+/// On Intel CPUs it is faster than the scalar loop (`examples/kernel_bench`
+/// times both).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(unsafe_code)]
@@ -275,8 +275,7 @@ fn relax_rows_xyz_pairs(
 /// neighbour values [`PREFETCH`] entries on, and every fourth row the
 /// column, weight, value and offset streams a few pages on, since the
 /// hardware prefetchers stop at each 4 KiB page and the weights cross one
-/// every 85 rows (4M decompose, 10 alternated runs: user time median 3.60 →
-/// 3.43 s, wall 2.20 → 2.16 s).
+/// every 85 rows; without it, each page's first access waits on memory.
 #[cfg(target_arch = "x86_64")]
 struct Ahead<'a> {
     csr: &'a CsrParts<'a>,

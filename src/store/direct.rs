@@ -89,11 +89,10 @@ const DIRECT_ALIGN: usize = 4096;
 /// Bytes gathered before one write call.
 const STAGE: usize = 8 << 20;
 
-/// Writes a file may have in flight at once. One at a time left the disk
-/// idle between a write's completion and the next call while both cores
-/// computed (4M lossless decompose on a 2-core EPYC VM: 1 MB frames went
-/// out at 300 MB/s to a disk that takes 550); with several queued, the
-/// device has the next one at hand.
+/// Writes a file may have in flight at once. One at a time leaves the disk
+/// idle between a write's completion and the next call while the cores
+/// compute, so frames go out well below the rate the disk takes; with
+/// several queued, the device has the next one at hand.
 const IN_FLIGHT: usize = 4;
 
 /// Appends to a file in whole aligned pages, with O_DIRECT where the file
