@@ -24,18 +24,6 @@ fn run_bands(
     bands(store, out, &cfg, &Silent).expect("bands")
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            copy_dir(&p, &to.join(e.file_name()));
-        } else {
-            std::fs::copy(&p, to.join(e.file_name())).unwrap();
-        }
-    }
-}
-
 #[test]
 fn all_levels_plus_approximation_give_the_input_back() {
     let dir = tempfile::tempdir().unwrap();

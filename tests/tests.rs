@@ -2,6 +2,7 @@
 
 mod util;
 
+mod compat;
 mod edges;
 mod form;
 mod gaussian;

@@ -300,6 +300,19 @@ pub fn temporaries(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+/// Copies the tree `from` to `to` (created).
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            copy_dir(&p, &to.join(e.file_name()));
+        } else {
+            std::fs::copy(&p, to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
 /// Copies a store's imported files (not its levels) to a new store `to`.
 pub fn copy_imported_store(from: &Path, to: &Path) {
     std::fs::create_dir_all(to.join("levels")).unwrap();

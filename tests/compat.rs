@@ -1,0 +1,145 @@
+//! Stores written by earlier releases read to the same bands.
+//!
+//! The rule: every later release must read the stores under
+//! `tests/data/compat/` to the same bands — the same PLY bodies, byte for
+//! byte, and the same `summary.json`. A format change adds a set written by
+//! the new version (`scripts/make-compat-fixtures tests/data/compat/vN`,
+//! listed in [`SETS`]) and keeps the old ones; an expected output is never
+//! rewritten to make this test pass. FORMAT.md, "Versions", says what each
+//! set's files are.
+
+use std::path::{Path, PathBuf};
+
+use meshbands::bands::{BandsConfig, EndEffects, bands};
+use meshbands::progress::Silent;
+use sha2::{Digest, Sha256};
+
+use crate::util::*;
+
+/// The sets, by store format version, and their cases.
+const SETS: [(&str, &[&str]); 1] = [(
+    "v1",
+    &[
+        "gaussian",
+        "relax-lossless",
+        "relax-tolerance",
+        "residual-plane",
+        "scalar-field",
+    ],
+)];
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/compat")
+}
+
+/// `bands.args`: the arguments `meshbands bands` was given for the
+/// expected outputs.
+fn bands_config(case: &Path) -> BandsConfig {
+    let path = case.join("bands.args");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let words: Vec<&str> = text.split_whitespace().collect();
+    let mut cfg = BandsConfig {
+        threads: Some(2),
+        ..Default::default()
+    };
+    for pair in words.chunks(2) {
+        match pair {
+            ["--band", spec] => cfg.bands.push(spec.to_string()),
+            ["--end-effects", "include"] => cfg.end_effects = EndEffects::Include,
+            ["--end-effects", "exclude"] => cfg.end_effects = EndEffects::Exclude,
+            _ => panic!("{}: cannot read {pair:?}", path.display()),
+        }
+    }
+    cfg
+}
+
+/// `SHA256SUMS` lines (`HEX  NAME`, by name) of the bodies of the PLY files
+/// in `out`: the bytes after `end_header`, since the header names the
+/// release and the store's path.
+fn ply_body_sums(out: &Path) -> String {
+    let mut lines: Vec<String> = files_of(out)
+        .into_iter()
+        .filter(|(name, _)| name.ends_with(".ply"))
+        .map(|(name, bytes)| {
+            let end = bytes
+                .windows(11)
+                .position(|w| w == b"end_header\n")
+                .unwrap_or_else(|| panic!("{name}: no end_header"))
+                + 11;
+            let hex: String = Sha256::digest(&bytes[end..])
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            format!("{hex}  {name}\n")
+        })
+        .collect();
+    lines.sort_by(|a, b| a[66..].cmp(&b[66..]));
+    lines.concat()
+}
+
+/// Bands of a copy of `case`'s store (bands may cache files in a store, and
+/// the fixture must stay as its release wrote it); returns what differs.
+fn check_case(case: &Path) -> Vec<String> {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    copy_dir(&case.join("store"), &store);
+    let out = dir.path().join("out");
+    bands(&store, &out, &bands_config(case), &Silent)
+        .unwrap_or_else(|e| panic!("{}: {e}", case.display()));
+
+    let mut differences = Vec::new();
+    let expected = |name: &str| std::fs::read_to_string(case.join("expected").join(name)).unwrap();
+    let written = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    // The expected summary was written for the store path `store`.
+    let given = serde_json::to_string(p(&store)).unwrap();
+    let summary = written.replacen(&format!("\"store\": {given},"), "\"store\": \"store\",", 1);
+    if summary != expected("summary.json") {
+        differences.push(format!(
+            "{}: summary.json differs from expected/summary.json:\n{summary}",
+            case.display()
+        ));
+    }
+    let sums = ply_body_sums(&out);
+    if sums != expected("SHA256SUMS") {
+        differences.push(format!(
+            "{}: band PLY bodies differ from expected/SHA256SUMS:\n{sums}",
+            case.display()
+        ));
+    }
+    differences
+}
+
+#[test]
+fn stores_of_every_format_version_read_to_their_recorded_bands() {
+    let root = root();
+    let mut on_disk: Vec<String> = std::fs::read_dir(&root)
+        .unwrap_or_else(|e| panic!("{}: {e}", root.display()))
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    on_disk.sort();
+    let listed: Vec<&str> = SETS.iter().map(|s| s.0).collect();
+    assert_eq!(
+        on_disk,
+        listed,
+        "every set under {} is listed",
+        root.display()
+    );
+
+    let mut differences = Vec::new();
+    for (set, cases) in SETS {
+        let mut found: Vec<String> = std::fs::read_dir(root.join(set))
+            .unwrap()
+            .flatten()
+            .filter(|e| e.path().is_dir())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        found.sort();
+        assert_eq!(found, *cases, "the cases of {set} are listed");
+        for case in cases {
+            differences.extend(check_case(&root.join(set).join(case)));
+        }
+    }
+    assert!(differences.is_empty(), "{}", differences.join("\n"));
+}
