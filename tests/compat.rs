@@ -16,17 +16,16 @@ use sha2::{Digest, Sha256};
 
 use crate::util::*;
 
-/// The sets, by store format version, and their cases.
-const SETS: [(&str, &[&str]); 1] = [(
-    "v1",
-    &[
-        "gaussian",
-        "relax-lossless",
-        "relax-tolerance",
-        "residual-plane",
-        "scalar-field",
-    ],
-)];
+/// The sets, by store format version, and their cases (the same in both:
+/// v1 and v2 differ only in `rim.mb`'s version).
+const CASES: &[&str] = &[
+    "gaussian",
+    "relax-lossless",
+    "relax-tolerance",
+    "residual-plane",
+    "scalar-field",
+];
+const SETS: [(&str, &[&str]); 2] = [("v1", CASES), ("v2", CASES)];
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/compat")

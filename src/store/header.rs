@@ -2,16 +2,25 @@
 
 use std::fs::File;
 use std::io::Write;
+use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 
 use super::StoreError;
 
-/// Format version written by this release.
+/// Format version of the kinds of file whose meaning has not changed since
+/// the first format: every kind but `rim.mb` (see `versions`, FORMAT.md
+/// "Versions").
 pub const FORMAT_VERSION: u32 = 1;
-/// Oldest format version this release reads.
+/// Oldest format version this release reads, of every kind of file.
 pub const OLDEST_SUPPORTED_VERSION: u32 = 1;
+/// `rim.mb` version 2: p3 holds the reach, beyond which distances are
+/// `+inf`. A reader of version 1 would take those vertices for far from
+/// the rim; version 1 files read the same (their p3 is 0, the whole march,
+/// or the reach where a build before the bump wrote one).
+const RIM_VERSION: u32 = 2;
+
 /// Bytes in a header; data sections start here and every section starts on a
-/// multiple of [`ALIGN`].
+/// multiple of `ALIGN`.
 pub const HEADER_LEN: usize = 64;
 pub const ALIGN: usize = 64;
 
@@ -24,6 +33,21 @@ pub const MAGIC_FACES: [u8; 8] = *b"MBFACES\0";
 pub const MAGIC_LEVEL: [u8; 8] = *b"MBLEVEL\0";
 pub const MAGIC_REFERENCE: [u8; 8] = *b"MBREF\0\0\0";
 pub const MAGIC_RIM: [u8; 8] = *b"MBRIM\0\0\0";
+
+/// The versions of each kind of file: this release writes the last and
+/// reads the whole range. A kind's version is bumped when a reader of the
+/// previous one would misread the file, not only when its layout changes.
+fn versions(magic: [u8; 8]) -> RangeInclusive<u32> {
+    match magic {
+        MAGIC_RIM => OLDEST_SUPPORTED_VERSION..=RIM_VERSION,
+        MAGIC_META | MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES
+        | MAGIC_LEVEL | MAGIC_REFERENCE => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
+        _ => panic!(
+            "no format version for magic {:?}",
+            String::from_utf8_lossy(&magic)
+        ),
+    }
+}
 
 /// The fixed header: magic, version, flags, five kind-specific u64 parameters,
 /// and a CRC-32 of the first 60 bytes.
@@ -39,7 +63,7 @@ impl Header {
     pub fn new(magic: [u8; 8], flags: u32, params: [u64; 5]) -> Self {
         Header {
             magic,
-            version: FORMAT_VERSION,
+            version: *versions(magic).end(),
             flags,
             params,
         }
@@ -58,7 +82,8 @@ impl Header {
         b
     }
 
-    /// Decodes and checks a header: length, magic, checksum, version range.
+    /// Decodes and checks a header: length, magic, checksum, and the version
+    /// range of its kind.
     pub fn decode(bytes: &[u8], expect: [u8; 8], path: &Path) -> Result<Header, StoreError> {
         let corrupt = |msg: String| StoreError::Corrupt {
             path: path.to_path_buf(),
@@ -84,7 +109,7 @@ impl Header {
             return Err(corrupt("byte 60: header checksum mismatch".into()));
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if !(OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION).contains(&version) {
+        if !versions(expect).contains(&version) {
             return Err(StoreError::Version {
                 path: path.to_path_buf(),
                 found: version,
@@ -119,7 +144,7 @@ fn kind_name(magic: [u8; 8]) -> &'static str {
     }
 }
 
-/// Rounds `n` up to the next multiple of [`ALIGN`].
+/// Rounds `n` up to the next multiple of `ALIGN`.
 pub fn align_up(n: usize) -> usize {
     n.div_ceil(ALIGN) * ALIGN
 }
@@ -220,5 +245,45 @@ mod tests {
         let e = Header::decode(&b, MAGIC_CSR, p).unwrap_err().to_string();
         assert!(e.contains("checksum") && e.contains("x.mb"), "{e}");
         assert!(Header::decode(&b[..10], MAGIC_CSR, p).is_err());
+    }
+
+    /// A header of `magic` claiming `version`, checksum and all.
+    fn with_version(magic: [u8; 8], version: u32) -> [u8; HEADER_LEN] {
+        Header {
+            version,
+            ..Header::new(magic, 0, [5, 0, 0, 0, 0])
+        }
+        .encode()
+    }
+
+    #[test]
+    fn each_kind_writes_its_version_and_reads_its_range() {
+        let p = Path::new("store/rim.mb");
+        assert_eq!(Header::new(MAGIC_RIM, 0, [0; 5]).version, 2);
+        assert_eq!(Header::new(MAGIC_CSR, 0, [0; 5]).version, 1);
+        for v in [1, 2] {
+            let h = Header::decode(&with_version(MAGIC_RIM, v), MAGIC_RIM, p).unwrap();
+            assert_eq!(h.version, v);
+        }
+        for (magic, v) in [
+            (MAGIC_RIM, 3),
+            (MAGIC_RIM, 0),
+            (MAGIC_CSR, 2),
+            (MAGIC_META, 2),
+        ] {
+            match Header::decode(&with_version(magic, v), magic, p) {
+                Err(e @ StoreError::Version { .. }) => {
+                    let msg = e.to_string();
+                    assert!(
+                        msg.contains("store/rim.mb") && msg.contains(&format!("version {v}")),
+                        "{msg}"
+                    );
+                }
+                other => panic!(
+                    "{:?} version {v}: {other:?}",
+                    String::from_utf8_lossy(&magic)
+                ),
+            }
+        }
     }
 }
