@@ -307,7 +307,7 @@ pub fn builtin() -> Synth {
     generate(&SynthConfig::new(Surface::Saddle))
 }
 
-/// The vertex properties [`write`] produces, in order.
+/// The vertex properties [`write()`] produces, in order.
 pub const PLY_PROPS: [&str; 15] = [
     "x", "y", "z", "form_x", "form_y", "form_z", "wave_x", "wave_y", "wave_z", "rough_x",
     "rough_y", "rough_z", "nx", "ny", "nz",

@@ -15,8 +15,8 @@ use memmap2::{Mmap, MmapMut};
 use super::StoreError;
 use super::header::{HEADER_LEN, Header, align_up};
 
-/// Byte offsets of consecutive sections after the header, each aligned to
-/// [`super::header::ALIGN`].
+/// Byte offsets of consecutive sections after the header, each starting at
+/// a multiple of `ALIGN` (64 bytes).
 pub fn section_offsets(lengths: &[usize]) -> (Vec<usize>, usize) {
     let mut offsets = Vec::with_capacity(lengths.len());
     let mut at = HEADER_LEN;
