@@ -1,4 +1,4 @@
-//! Stores written by earlier releases read to the same bands.
+//! Stores written by every format version read to the same bands.
 //!
 //! The rule: every later release must read the stores under
 //! `tests/data/compat/` to the same bands — the same PLY bodies, byte for
