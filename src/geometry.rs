@@ -22,11 +22,9 @@ use crate::store::{Store, StoreError, ValuesFile};
 /// depend on the thread count, and no triangle list is kept. A triangle
 /// with corners in two ranges is computed by both threads, the same way.
 /// The walk itself (faces and the order map, read in sequence) is what each
-/// thread repeats. On the 4M grid, 2 threads, this takes 0.09–0.10 s, against
-/// 0.23–0.27 s for computing every triangle once into batches that each
-/// thread then scanned for its corners, and keeps no batches (about 25 MB
-/// of anonymous memory). Sorting each batch's triangles by vertex range
-/// first, so that a range's positions and sums stay in cache, was no faster.
+/// thread repeats: measured faster than computing every triangle once into
+/// batches that each thread then scans for its corners, and it keeps no
+/// batches (tens of MB of anonymous memory at millions of vertices).
 ///
 /// Returns the CRC-32 of `out`'s bytes, computed by each thread over its
 /// range while it is in cache.

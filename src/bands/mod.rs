@@ -287,7 +287,7 @@ pub fn bands(
     let props: Vec<Vec<String>> = bands.iter().map(props_of).collect();
     // The PLYs are created now; their faces (13 bytes per triangle, the same
     // in every band's file) are written on a thread of their own while the
-    // bands compute: at 4M they took 0.16 s per band before the bands stage.
+    // bands compute, instead of serially before them.
     progress.stage("outputs");
     let mut outs = Vec::with_capacity(bands.len());
     let mut pending = Vec::with_capacity(bands.len());

@@ -90,9 +90,9 @@ pub enum DecomposeError {
 
 /// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
 ///
-/// Three steps: [`plan`] makes every check and writes nothing, so a refused
-/// call leaves the store as it was; [`replay`] restores the resume point
-/// from what a killed run left; [`compute_levels`] runs the level pipeline.
+/// Three steps: `plan` makes every check and writes nothing, so a refused
+/// call leaves the store as it was; `replay` restores the resume point
+/// from what a killed run left; `compute_levels` runs the level pipeline.
 pub fn decompose(
     root: &Path,
     cfg: &DecomposeConfig,
@@ -730,7 +730,7 @@ impl Pipeline<'_> {
     /// computes and compresses it, and whoever completes the oldest pending
     /// frame hands it, and the ones after it that are done, to the writer
     /// thread, in order. No thread waits for a batch of frames to complete
-    /// (windows of 16 frames left 5.5% of the threads' time idle at 4M); a
+    /// (windows of frames left threads idle while the slowest finished); a
     /// thread waits only when [`FRAMES_AHEAD`] frames are done or in progress
     /// past the oldest unsent one, so memory is a few frames whatever the mesh
     /// size, and when the writer's queue is full. `rows(r0, next, detail)`

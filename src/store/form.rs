@@ -4,7 +4,7 @@
 //!
 //! The file is a cache of what `bands` can compute, so it is not made
 //! durable: after a power loss it may be torn, which its checksum tells
-//! (flags [`FORM_CHECKSUMMED`], p2 the level, p3 the CRC-32 of the values).
+//! (flags `FORM_CHECKSUMMED`, p2 the level, p3 the CRC-32 of the values).
 
 use std::path::Path;
 
