@@ -5,6 +5,7 @@ mod util;
 mod compat;
 mod edges;
 mod form;
+mod full_disk;
 mod gaussian;
 mod import_cli;
 mod import_scale;

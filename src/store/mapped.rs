@@ -133,8 +133,10 @@ impl MappedMut {
             .truncate(false)
             .open(path)
             .map_err(|e| StoreError::io(path, e))?;
+        let had = file.metadata().map_err(|e| StoreError::io(path, e))?.len();
         file.set_len(len as u64)
             .map_err(|e| StoreError::io(path, e))?;
+        allocate(&file, path, had.min(len as u64), len as u64)?;
         // SAFETY: the file is private to this store and only this process
         // (which holds the store's lock) writes it; its length was just set and
         // nothing truncates it while mapped.
@@ -189,6 +191,48 @@ impl MappedMut {
 
     pub fn f64s(&self, offset: usize, count: usize) -> &[f64] {
         bytemuck::cast_slice(&self.map[offset..offset + 8 * count])
+    }
+}
+
+/// Gives the file's first `len` bytes disk blocks before they are written
+/// through a map: a store on a full disk then fails here with an error
+/// naming the file, where a write into a hole of the map would kill the
+/// process with SIGBUS. Bytes already in the file keep their values (a
+/// work buffer a resumed run reads); where the file system cannot reserve
+/// space, the new bytes from `keep` on are written as zeros instead.
+fn allocate(file: &File, path: &Path, keep: u64, len: u64) -> Result<(), StoreError> {
+    let no_space = |e: std::io::Error| {
+        if matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT)) {
+            StoreError::io(
+                path,
+                std::io::Error::new(
+                    std::io::ErrorKind::StorageFull,
+                    format!(
+                        "no space left on the device for this file's {len} bytes ({:.1} MiB); free space and run again",
+                        len as f64 / (1u64 << 20) as f64
+                    ),
+                ),
+            )
+        } else {
+            StoreError::io(path, e)
+        }
+    };
+    match super::reserve(file, 0, len) {
+        Ok(()) => Ok(()),
+        Err(e) if matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT)) => {
+            Err(no_space(e))
+        }
+        Err(_) => {
+            use std::os::unix::fs::FileExt;
+            const ZEROS: [u8; 1 << 16] = [0; 1 << 16];
+            let mut at = keep;
+            while at < len {
+                let n = (len - at).min(ZEROS.len() as u64) as usize;
+                file.write_all_at(&ZEROS[..n], at).map_err(no_space)?;
+                at += n as u64;
+            }
+            Ok(())
+        }
     }
 }
 
