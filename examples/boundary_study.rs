@@ -22,10 +22,9 @@ use meshbands::geometry;
 use meshbands::import::{ImportConfig, import, import_mesh};
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{
-    BoundaryPolicy, LengthUnit, RimFile, Scheme, Store, ValuesFile, read_decomposition,
-};
+use meshbands::store::{RimFile, Store, ValuesFile, read_decomposition};
 use meshbands::synth::{self, Surface, SynthConfig};
+use meshbands::vocab::{BoundaryPolicy, LengthUnit, Scheme};
 
 /// Bin edges in units of D: rim (0), then (0, ½), [½, 1), [1, 2), [2, ∞).
 const BINS: [&str; 5] = ["rim", "<D/2", "D/2-D", "D-2D", ">=2D"];

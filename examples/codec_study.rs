@@ -12,7 +12,8 @@
 //! first quantised layout, codec 2).
 use meshbands::relax::pass::relax_rows;
 use meshbands::store::Store;
-use meshbands::store::level::{Codec, decode_frame, encode_frame_into};
+use meshbands::store::codec::Codec;
+use meshbands::store::level::{decode_frame, encode_frame_into};
 use std::time::Instant;
 
 /// zstd level 1 of the nonzero byte planes of `words`.

@@ -16,8 +16,8 @@ use meshbands::import::{self, ImportConfig, Weld};
 use meshbands::progress::Progress;
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
-use meshbands::store::{BoundaryPolicy, LengthUnit, Scheme, WeightScheme};
 use meshbands::synth;
+use meshbands::vocab::{BoundaryPolicy, LengthUnit, Scheme, WeightScheme};
 
 #[derive(Parser, Debug)]
 #[command(

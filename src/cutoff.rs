@@ -1,7 +1,9 @@
 //! Cut-off wavelengths: the ISO series, the default Gaussian schedule of a
 //! mesh, and the cut-off of each level of a decomposition.
 
-use crate::store::{Decomposition, LengthUnit, MeshStats, Scheme};
+use crate::store::Decomposition;
+
+use crate::vocab::{LengthUnit, MeshStats, Scheme};
 
 /// The ISO 16610 / ISO 3274 series of cut-off wavelengths (λs and λc), in
 /// millimetres: ratios of about √10 alternating 3.2× and 3.125×.

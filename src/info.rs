@@ -6,9 +6,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::store::level::LevelFile;
-use crate::store::{
-    LengthUnit, Manifest, Scheme, Store, StoreError, ValuesFile, read_decomposition,
-};
+use crate::store::{Manifest, Store, StoreError, ValuesFile, read_decomposition};
+use crate::vocab::{LengthUnit, Scheme};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Info {
@@ -150,7 +149,7 @@ impl Info {
             m.weights, m.boundary, s.clamped_weights, s.fallback_rows, s.nonzeros
         );
         match &m.field {
-            crate::store::Field::Residual(r) => {
+            crate::vocab::Field::Residual(r) => {
                 let f = &r.fit;
                 let _ = writeln!(
                     o,

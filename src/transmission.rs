@@ -38,8 +38,9 @@ use crate::import::weights::{self, Operator};
 use crate::progress::Progress;
 use crate::relax::gauss::{self, RowScale};
 use crate::relax::pass::relax_rows;
-use crate::store::{self, BoundaryPolicy, CsrParts, MeshStats, Scheme, StoreError, WeightScheme};
+use crate::store::{self, CsrParts, StoreError};
 use crate::synth::{self, Surface, SynthConfig};
+use crate::vocab::{BoundaryPolicy, MeshStats, Scheme, WeightScheme};
 
 /// Side of the square, centred in each half, over which transmissions are
 /// fitted (h). 24 h holds 625 vertices at spacing h, 169 at 2h.

@@ -10,8 +10,9 @@ use meshbands::import::{ImportConfig, import};
 use meshbands::mesh::FaceBuf;
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{LengthUnit, RimFile, Scheme, Store, VertexOrder};
+use meshbands::store::{RimFile, Store};
 use meshbands::synth::Surface;
+use meshbands::vocab::{LengthUnit, Scheme, VertexOrder};
 
 use crate::util::*;
 

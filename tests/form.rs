@@ -17,8 +17,9 @@ use meshbands::mesh::{FaceBuf, Mesh};
 use meshbands::progress::Silent;
 use meshbands::reference::{FitError, ReferenceKind, Surface as RefSurface};
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{BoundaryPolicy, Field, LengthUnit, Scheme, Store, VertexOrder};
+use meshbands::store::Store;
 use meshbands::synth::Surface;
+use meshbands::vocab::{BoundaryPolicy, Field, LengthUnit, Scheme, VertexOrder};
 
 use crate::util::*;
 

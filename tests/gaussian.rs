@@ -8,8 +8,9 @@ use std::path::Path;
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{BoundaryPolicy, LengthUnit, Scheme, Store};
+use meshbands::store::Store;
 use meshbands::synth::Surface;
+use meshbands::vocab::{BoundaryPolicy, LengthUnit, Scheme};
 
 use crate::util::*;
 

@@ -371,7 +371,7 @@ fn info_reports_what_import_found() {
         dir.path(),
         "awk",
         &awkward_mesh(),
-        meshbands::store::BoundaryPolicy::Free,
+        meshbands::vocab::BoundaryPolicy::Free,
     );
     let (code, text, err) = run(&["info", p(&store)]);
     assert_eq!(code, 0, "{err}");

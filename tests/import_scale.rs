@@ -10,8 +10,9 @@ use meshbands::import::{ImportConfig, import, import_mesh, read_mesh};
 use meshbands::mesh::{FaceBuf, Mesh};
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{Store, VertexOrder};
+use meshbands::store::Store;
 use meshbands::synth::Surface;
+use meshbands::vocab::VertexOrder;
 
 use crate::util::*;
 

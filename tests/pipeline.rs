@@ -5,8 +5,9 @@ use std::path::Path;
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
-use meshbands::store::{BoundaryPolicy, Store};
+use meshbands::store::Store;
 use meshbands::synth::Surface;
+use meshbands::vocab::BoundaryPolicy;
 
 use crate::util::*;
 

@@ -4,8 +4,9 @@
 #![allow(clippy::needless_range_loop)] // dense matrices read clearest indexed
 
 use meshbands::mesh::Mesh;
+use meshbands::store::Store;
 use meshbands::store::level::LevelFile;
-use meshbands::store::{BoundaryPolicy, Store};
+use meshbands::vocab::BoundaryPolicy;
 
 use crate::util::*;
 
@@ -198,7 +199,7 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
             levels: 12,
             threads: Some(2),
             chunk_rows: 7,
-            scheme: meshbands::store::Scheme::Relax { step },
+            scheme: meshbands::vocab::Scheme::Relax { step },
             tolerance: None,
         };
         meshbands::relax::decompose(&store_path, &cfg, &meshbands::progress::Silent).unwrap();
@@ -335,7 +336,7 @@ fn dense_heat_kernel(l: &[Vec<f64>], tau: f64) -> Vec<Vec<f64>> {
 #[test]
 fn gaussian_levels_equal_the_dense_heat_kernel() {
     use meshbands::relax::gauss::heat_time;
-    use meshbands::store::{LengthUnit, Scheme};
+    use meshbands::vocab::{LengthUnit, Scheme};
     let dir = tempfile::tempdir().unwrap();
     let irregular = synth_mesh(meshbands::synth::Surface::Saddle, |c| {
         c.grid = 13;

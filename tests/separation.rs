@@ -8,8 +8,8 @@
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
-use meshbands::store::BoundaryPolicy;
 use meshbands::synth::Surface;
+use meshbands::vocab::BoundaryPolicy;
 
 use crate::util::*;
 

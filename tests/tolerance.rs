@@ -8,8 +8,9 @@ use meshbands::bands::{BandsConfig, bands};
 use meshbands::mesh::Mesh;
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{BoundaryPolicy, Store};
+use meshbands::store::Store;
 use meshbands::synth::Surface;
+use meshbands::vocab::BoundaryPolicy;
 
 use crate::util::*;
 

@@ -5,10 +5,10 @@
 
 use meshbands::cutoff::RELAX_CUTOFF_PER_SQRT_LEVEL;
 use meshbands::progress::Silent;
-use meshbands::store::{LengthUnit, Scheme};
 use meshbands::transmission::{
     Config, Filter, Plane, REGULAR_EDGE_PER_SPACING, Report, Sweep, measure, measured_level_cutoffs,
 };
+use meshbands::vocab::{LengthUnit, Scheme};
 
 use crate::util::{p, run};
 

@@ -22,9 +22,9 @@ use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::{
-    Field, HEADER_LEN, MappedMut, Scheme, Store, StoreError, ValuesFile, read_decomposition,
-    write_atomic,
+    HEADER_LEN, MappedMut, Store, StoreError, ValuesFile, read_decomposition, write_atomic,
 };
+use crate::vocab::{Field, Scheme};
 use edge::{EdgeCounts, EdgeRule, RimDistance};
 
 #[derive(Debug, thiserror::Error)]

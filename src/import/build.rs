@@ -35,10 +35,8 @@ use super::{ImportError, Place, operator, residual, weld};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::reference::ReferenceKind;
-use crate::store::{
-    self, BoundaryPolicy, FacesFile, FacesWriter, Field, Manifest, MeshStats, StorePaths,
-    VertexOrder, WeightScheme,
-};
+use crate::store::{self, FacesFile, FacesWriter, Manifest, StorePaths};
+use crate::vocab::{BoundaryPolicy, Field, MeshStats, VertexOrder, WeightScheme};
 
 #[derive(Debug, Clone, Default)]
 pub struct ImportConfig {

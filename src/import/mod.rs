@@ -24,10 +24,10 @@ pub use error::{ImportError, Place};
 pub use read::{ReadOptions, Weld, read_mesh};
 
 /// Parses `input` or `hilbert` (for `--order`).
-pub fn parse_order(s: &str) -> Result<crate::store::VertexOrder, String> {
+pub fn parse_order(s: &str) -> Result<crate::vocab::VertexOrder, String> {
     match s {
-        "input" => Ok(crate::store::VertexOrder::Input),
-        "hilbert" => Ok(crate::store::VertexOrder::Hilbert),
+        "input" => Ok(crate::vocab::VertexOrder::Input),
+        "hilbert" => Ok(crate::vocab::VertexOrder::Hilbert),
         _ => Err(format!("`{s}`: expected `input` or `hilbert`")),
     }
 }

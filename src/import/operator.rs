@@ -29,7 +29,8 @@ use super::weights::{HalfEdge, RowReducer, TriangleEdges, add_area, triangle_edg
 use super::{ImportError, Place};
 use crate::mesh::FaceView;
 use crate::progress::Progress;
-use crate::store::{self, BoundaryPolicy, CsrWriter, MeshStats, StorePaths, WeightScheme};
+use crate::store::{self, CsrWriter, StorePaths};
+use crate::vocab::{BoundaryPolicy, MeshStats, WeightScheme};
 
 /// Bucket files written at once.
 pub(super) const OPEN_BUCKETS: usize = 256;

@@ -11,7 +11,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::store::{BoundaryPolicy, MeshStats, WeightScheme};
+use crate::vocab::{BoundaryPolicy, MeshStats, WeightScheme};
 
 /// One directed edge (i → j) seen in one triangle, carrying the cotangent of
 /// the triangle's angle opposite the edge (0 for a degenerate triangle).

@@ -17,13 +17,15 @@ use rayon::prelude::*;
 use super::gauss;
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
+use crate::store::codec::Codec;
 use crate::store::level::{
-    Codec, EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
+    EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
 };
 use crate::store::{
-    AlignedBytes, Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Scheme, Store,
-    StoreError, ValuesFile, read_decomposition, sync_dir, write_decomposition,
+    AlignedBytes, Decomposition, HEADER_LEN, Header, MAGIC_VALUES, MappedMut, Store, StoreError,
+    ValuesFile, read_decomposition, sync_dir, write_decomposition,
 };
+use crate::vocab::Scheme;
 
 /// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
 /// level files are byte-identical whatever chunk size or thread count made them.

@@ -26,8 +26,8 @@
 //! bits left over, so that each field or group of eight is one unaligned
 //! store at a fixed stride (FORMAT.md).
 
+use super::codec::Codec;
 use super::direct::AlignedBytes;
-use super::level::Codec;
 
 /// Rows of one component per bit-packed block.
 pub const BLOCK: usize = 64;

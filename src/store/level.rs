@@ -5,52 +5,11 @@
 use std::path::{Path, PathBuf};
 
 use super::StoreError;
+use super::codec::{CODEC_LOSSLESS, CODEC_QUANTIZED, Codec, RETIRED_CODECS};
 use super::direct::{AlignedBytes, SequentialWriter};
 use super::header::{AtomicFile, HEADER_LEN, Header, MAGIC_LEVEL};
 use super::mapped::MappedFile;
 
-/// Codec ids of earlier layouts, no longer written or read, and what they
-/// were.
-const RETIRED_CODECS: [(u32, &str); 4] = [
-    (1, "lossless, zstd planes"),
-    (2, "quantised, zstd planes"),
-    (3, "lossless, raw low bytes"),
-    (4, "quantised, bit-packed"),
-];
-/// Codec id: lossless f64, each block's values as integer multiples of its
-/// smallest unit in the last place, bit-packed (see store/frame.rs).
-pub const CODEC_LOSSLESS: u32 = 5;
-/// Codec id in the header flags: quantised integers packed per block like
-/// codec 5's fields, each value rounded to the nearest multiple of a step
-/// (stored as an f64 right after the header). Error per value at most
-/// step / 2.
-pub const CODEC_QUANTIZED: u32 = 6;
-
-/// How a level's values are represented.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Codec {
-    /// Every f64 bit.
-    Lossless,
-    /// Multiples of `step`; decoded values are within `step / 2`.
-    Quantized { step: f64 },
-}
-
-impl Codec {
-    fn id(&self) -> u32 {
-        match self {
-            Codec::Lossless => CODEC_LOSSLESS,
-            Codec::Quantized { .. } => CODEC_QUANTIZED,
-        }
-    }
-
-    /// The largest error a decoded value can have.
-    pub fn max_error(&self) -> f64 {
-        match self {
-            Codec::Lossless => 0.0,
-            Codec::Quantized { step } => 0.5 * step,
-        }
-    }
-}
 const INDEX_ENTRY_LEN: usize = 16;
 /// Frames of at least this many bytes start on a 4 KiB page of the file
 /// (padding costs at most 6% there, and saves copying the frame).

@@ -10,8 +10,8 @@ use meshbands::import::{ImportConfig, import};
 use meshbands::mesh::{FaceBuf, Mesh};
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::BoundaryPolicy;
 use meshbands::synth::{self, Surface, SynthConfig};
+use meshbands::vocab::BoundaryPolicy;
 
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_meshbands"))

@@ -1,0 +1,47 @@
+//! The store's error type: every variant names the file, most the place in it.
+
+use std::path::{Path, PathBuf};
+
+use super::header::{FORMAT_VERSION, OLDEST_SUPPORTED_VERSION};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    // The I/O error's text is part of the message, so it is not also
+    // returned as `source()` (a reporter would print it twice).
+    #[error("{}: {error}", path.display())]
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{}: {msg}", path.display())]
+    Corrupt { path: PathBuf, msg: String },
+    #[error("{}: format version {found} is not readable by this release (reads {OLDEST_SUPPORTED_VERSION}..={FORMAT_VERSION}); use the meshbands release that wrote it, or re-import", path.display())]
+    Version { path: PathBuf, found: u32 },
+    #[error("{}: frame {frame} (byte {offset}): {msg}", path.display())]
+    Frame {
+        path: PathBuf,
+        frame: usize,
+        offset: u64,
+        msg: String,
+    },
+    #[error("{}: not a meshbands store (no manifest.mb)", path.display())]
+    NotAStore { path: PathBuf },
+    #[error("{}: store is locked by another decompose (pid in the lock file); wait for it to finish", path.display())]
+    Locked { path: PathBuf },
+}
+
+impl StoreError {
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        StoreError::Io {
+            path: path.into(),
+            error: source,
+        }
+    }
+
+    pub(super) fn corrupt(path: &Path, msg: impl Into<String>) -> Self {
+        StoreError::Corrupt {
+            path: path.to_path_buf(),
+            msg: msg.into(),
+        }
+    }
+}

@@ -1,0 +1,117 @@
+//! `manifest.mb` and `levels/decomp.mb`: the store's two metadata records,
+//! bincode 2 payloads (serde) behind a store header with their length and
+//! CRC-32. bincode is kept to these small records and pinned `>=2,<3`
+//! (Cargo.toml); bulk arrays are raw little-endian so they can be mapped.
+
+use std::path::Path;
+
+use bincode::config::{Configuration, Fixint, LittleEndian, NoLimit};
+use serde::{Deserialize, Serialize};
+
+use super::StoreError;
+use super::header::{HEADER_LEN, Header, MAGIC_META, write_atomic};
+use crate::vocab::{BoundaryPolicy, Field, MeshStats, Scheme, VertexOrder, WeightScheme};
+
+/// The store's description, written once by import.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub tool_version: String,
+    pub source_path: String,
+    pub source_format: String,
+    pub source_bytes: u64,
+    pub vertex_count: u64,
+    pub face_count: u64,
+    pub triangle_count: u64,
+    pub field: Field,
+    /// Subtracted from positions at import (the bounding-box centre) so that
+    /// relaxation works on small numbers wherever the mesh lies; added back on
+    /// output. Zero for scalar fields' values.
+    pub origin: [f64; 3],
+    pub weights: WeightScheme,
+    pub boundary: BoundaryPolicy,
+    pub order: VertexOrder,
+    pub stats: MeshStats,
+}
+
+/// The decomposition's parameters, fixed by the first `decompose` of a store.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Decomposition {
+    pub scheme: Scheme,
+    pub frame_rows: u64,
+    /// Absolute error bound of every band against lossless details, when
+    /// details are quantised.
+    pub tolerance: Option<f64>,
+}
+
+const META_MANIFEST: u32 = 1;
+const META_DECOMPOSITION: u32 = 2;
+
+/// The one bincode configuration of every metadata payload: little-endian,
+/// integers at their full fixed width. Changing it changes the bytes of
+/// `manifest.mb` and `decomp.mb` (FORMAT.md).
+const BINCODE: Configuration<LittleEndian, Fixint, NoLimit> = bincode::config::standard()
+    .with_little_endian()
+    .with_fixed_int_encoding();
+
+fn encode_meta<T: Serialize>(kind: u32, value: &T) -> Vec<u8> {
+    let payload = bincode::serde::encode_to_vec(value, BINCODE).expect("in-memory encode");
+    let h = Header::new(
+        MAGIC_META,
+        kind,
+        [
+            payload.len() as u64,
+            crc32fast::hash(&payload) as u64,
+            0,
+            0,
+            0,
+        ],
+    );
+    let mut out = h.encode().to_vec();
+    out.extend_from_slice(&payload);
+    out
+}
+
+fn decode_meta<T: for<'de> Deserialize<'de>>(path: &Path, kind: u32) -> Result<T, StoreError> {
+    let bytes = std::fs::read(path).map_err(|e| StoreError::io(path, e))?;
+    let h = Header::decode(&bytes, MAGIC_META, path)?;
+    if h.flags != kind {
+        return Err(StoreError::corrupt(
+            path,
+            format!("byte 12: metadata kind {} is not {kind}", h.flags),
+        ));
+    }
+    let len = h.params[0] as usize;
+    let payload = bytes
+        .get(HEADER_LEN..HEADER_LEN.saturating_add(len))
+        .ok_or_else(|| {
+            StoreError::corrupt(
+                path,
+                format!("byte {HEADER_LEN}: payload of {len} bytes truncated"),
+            )
+        })?;
+    if crc32fast::hash(payload) as u64 != h.params[1] {
+        return Err(StoreError::corrupt(
+            path,
+            format!("byte {HEADER_LEN}: payload checksum mismatch"),
+        ));
+    }
+    let (v, _) = bincode::serde::decode_from_slice(payload, BINCODE)
+        .map_err(|e| StoreError::corrupt(path, format!("byte {HEADER_LEN}: cannot decode: {e}")))?;
+    Ok(v)
+}
+
+pub fn write_manifest(path: &Path, m: &Manifest) -> Result<(), StoreError> {
+    write_atomic(path, &encode_meta(META_MANIFEST, m))
+}
+
+pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
+    decode_meta(path, META_MANIFEST)
+}
+
+pub fn write_decomposition(path: &Path, d: &Decomposition) -> Result<(), StoreError> {
+    write_atomic(path, &encode_meta(META_DECOMPOSITION, d))
+}
+
+pub fn read_decomposition(path: &Path) -> Result<Decomposition, StoreError> {
+    decode_meta(path, META_DECOMPOSITION)
+}

@@ -1,0 +1,181 @@
+//! The domain's vocabulary: what is relaxed per vertex, by which weights,
+//! boundary policy, vertex order and scheme, in which length unit, and what
+//! import found in the mesh. The store records these (store/meta.rs); it
+//! does not define them.
+
+use serde::{Deserialize, Serialize};
+
+/// What value is relaxed per vertex.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Field {
+    /// The vertex position (3 values).
+    Xyz,
+    /// A per-vertex scalar property of the input, by name.
+    Scalar(String),
+    /// The signed height of each vertex over a reference surface fitted at
+    /// import (foot points and normals in `reference.mb`).
+    Residual(crate::reference::Reference),
+}
+
+impl Field {
+    pub fn width(&self) -> usize {
+        match self {
+            Field::Xyz => 3,
+            Field::Scalar(_) | Field::Residual(_) => 1,
+        }
+    }
+}
+
+/// How a row's weights are computed from the mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum WeightScheme {
+    /// Eq. (6): cot α + cot β, row-normalised.
+    #[default]
+    Cotan,
+    /// 1 / valence.
+    Uniform,
+}
+
+/// How boundary vertices are relaxed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum BoundaryPolicy {
+    /// Eq. (6) as written, boundary rows included.
+    Free,
+    /// Boundary vertices keep their value. The default: it distorts the
+    /// form least near the rim (README, "Boundaries"; `scripts/boundary-study`).
+    #[default]
+    Fixed,
+    /// Boundary vertices relax along the boundary curve only, by their
+    /// boundary neighbours weighted by inverse edge length.
+    Rim,
+}
+
+/// How vertices are ordered inside the store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum VertexOrder {
+    /// The input's order.
+    #[default]
+    Input,
+    /// Along a 3-D Hilbert curve over the quantised positions (ties by input
+    /// number), for locality of the CSR gather.
+    Hilbert,
+}
+
+/// What import found in the mesh (reported by `info`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshStats {
+    pub edges: u64,
+    pub boundary_edges: u64,
+    pub boundary_vertices: u64,
+    pub boundary_loops: u64,
+    pub nonmanifold_edges: u64,
+    pub isolated_vertices: u64,
+    pub degenerate_faces: u64,
+    pub clamped_weights: u64,
+    pub fallback_rows: u64,
+    pub nonzeros: u64,
+    pub bbox_min: [f64; 3],
+    pub bbox_max: [f64; 3],
+    pub mean_edge_length: f64,
+}
+
+impl MeshStats {
+    /// Adds the counters (not the bounding box or edge length) of `other`.
+    pub fn add_counts(&mut self, other: &MeshStats) {
+        self.edges += other.edges;
+        self.boundary_edges += other.boundary_edges;
+        self.boundary_vertices += other.boundary_vertices;
+        self.nonmanifold_edges += other.nonmanifold_edges;
+        self.isolated_vertices += other.isolated_vertices;
+        self.clamped_weights += other.clamped_weights;
+        self.fallback_rows += other.fallback_rows;
+        self.nonzeros += other.nonzeros;
+    }
+
+    pub fn bbox_diagonal(&self) -> f64 {
+        let d: f64 = (0..3)
+            .map(|i| (self.bbox_max[i] - self.bbox_min[i]).powi(2))
+            .sum();
+        d.sqrt()
+    }
+}
+
+/// The level operator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Scheme {
+    /// `M_k = M_{k-1} + step · (R M_{k-1} − M_{k-1})`; step 1 is eq. (5).
+    Relax { step: f64 },
+    /// `M_k = G(λ_k) M_0`: the heat kernel of the Laplace–Beltrami operator
+    /// (cotangent weights over vertex areas) whose 50% amplitude cut-off is
+    /// `cutoffs[k-1]` (mesh units, increasing), applied to `M_{k-1}` as the
+    /// Chebyshev polynomial of `G(λ_k)·G(λ_{k-1})⁻¹`.
+    Gaussian {
+        cutoffs: Vec<f64>,
+        /// What one mesh unit is; cut-offs are shown and band limits read in it.
+        units: LengthUnit,
+    },
+}
+
+impl std::fmt::Display for Scheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Scheme::Relax { step } => write!(f, "relax (step {step})"),
+            Scheme::Gaussian { cutoffs, units } => {
+                let mm: Vec<String> = cutoffs
+                    .iter()
+                    .map(|c| format!("{}", c * units.millimetres()))
+                    .collect();
+                write!(
+                    f,
+                    "gaussian (cut-offs {} mm; one mesh unit is 1 {})",
+                    mm.join(", "),
+                    units.symbol()
+                )
+            }
+        }
+    }
+}
+
+impl Scheme {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Scheme::Relax { .. } => "relax",
+            Scheme::Gaussian { .. } => "gaussian",
+        }
+    }
+}
+
+/// A length unit for cut-off wavelengths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum LengthUnit {
+    M,
+    #[default]
+    Mm,
+    Um,
+}
+
+impl LengthUnit {
+    /// Millimetres in one unit.
+    pub fn millimetres(self) -> f64 {
+        match self {
+            LengthUnit::M => 1000.0,
+            LengthUnit::Mm => 1.0,
+            LengthUnit::Um => 0.001,
+        }
+    }
+    pub fn symbol(self) -> &'static str {
+        match self {
+            LengthUnit::M => "m",
+            LengthUnit::Mm => "mm",
+            LengthUnit::Um => "um",
+        }
+    }
+    pub fn parse(s: &str) -> Option<LengthUnit> {
+        match s {
+            "m" => Some(LengthUnit::M),
+            "mm" => Some(LengthUnit::Mm),
+            "um" | "µm" => Some(LengthUnit::Um),
+            _ => None,
+        }
+    }
+}
