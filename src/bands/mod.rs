@@ -24,9 +24,8 @@ use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
-use crate::store::{
-    Field, Scheme, Store, StoreError, ValuesFile, read_decomposition, write_atomic,
-};
+use crate::store::{Store, StoreError, ValuesFile, read_decomposition, write_atomic};
+use crate::vocab::{Field, Scheme};
 use edge::{EdgeCounts, EdgeRule, RimDistance};
 
 #[derive(Debug, thiserror::Error)]

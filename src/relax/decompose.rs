@@ -16,15 +16,17 @@ use rayon::prelude::*;
 use super::gauss;
 use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
+use crate::store::codec::Codec;
 use crate::store::level::{
-    Codec, EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
+    EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
 };
 use crate::store::lock::lock_store;
 use crate::store::work::{ScratchValues, WorkBuffers};
 use crate::store::{
-    AlignedBytes, Decomposition, Scheme, Store, StoreError, ValuesFile, read_decomposition,
+    AlignedBytes, Decomposition, Store, StoreError, ValuesFile, read_decomposition,
     write_decomposition,
 };
+use crate::vocab::Scheme;
 
 /// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
 /// level files are byte-identical whatever chunk size or thread count made them.
