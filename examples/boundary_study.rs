@@ -22,7 +22,7 @@ use meshbands::geometry;
 use meshbands::import::{ImportConfig, import, import_mesh};
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
-use meshbands::store::{RimFile, Store, ValuesFile, read_decomposition};
+use meshbands::store::{RimFile, Store, ValuesFile};
 use meshbands::synth::{self, Surface, SynthConfig};
 use meshbands::vocab::{BoundaryPolicy, LengthUnit, Scheme};
 
@@ -247,7 +247,7 @@ fn measure(
 
     let store = Store::open(&store_path).expect("store");
     let n = store.vertex_count();
-    let decomp = read_decomposition(&store.paths.decomposition()).expect("decomp.mb");
+    let decomp = store.decomposition().expect("decomp.mb");
     let big_d = cutoff::end_effect_distance(&decomp, &store.manifest.stats, levels);
     let rim = RimFile::open(&store.paths.rim(), n).expect("an open surface has rim.mb");
     let dist = rim.distances();

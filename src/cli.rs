@@ -45,6 +45,9 @@ pub enum Command {
     Bands(BandsArgs),
     /// Describe a store.
     Info(InfoArgs),
+    /// Check every byte of a store against its checksums (a full scrub, for
+    /// archives): one line per file; exit 1 naming every damaged file.
+    Verify(VerifyArgs),
     /// Write one of the paper's test surfaces (section 6.1), a plane or a cylinder as PLY.
     Synth(SynthArgs),
     /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg}.
@@ -201,6 +204,14 @@ pub struct InfoArgs {
     /// of the store's mean edge length (takes about a second)
     #[arg(long)]
     pub measure: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct VerifyArgs {
+    pub store: PathBuf,
+    /// Print the report as JSON
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -379,6 +390,24 @@ pub fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&info)?);
             } else {
                 print!("{}", info.text());
+            }
+        }
+        Command::Verify(a) => {
+            let report = meshbands::verify::verify(&a.store)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else if !cli.quiet {
+                print!("{}", report.text());
+            }
+            let damaged: Vec<&str> = report.damaged().map(|f| f.file.as_str()).collect();
+            if !damaged.is_empty() {
+                anyhow::bail!(
+                    "{}: {} damaged file{}: {}",
+                    a.store.display(),
+                    damaged.len(),
+                    if damaged.len() == 1 { "" } else { "s" },
+                    damaged.join(", ")
+                );
             }
         }
         Command::Synth(a) => {

@@ -114,7 +114,7 @@ pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
 /// Writes `levels/form.mb` for the form surface of level `level`,
 /// computing in a mapped file so memory does not grow with the mesh.
 pub fn write_form_geometry(store: &Store, approx: &[f64], level: u32) -> Result<(), StoreError> {
-    let mut file = FormWriter::create(&store.paths, store.vertex_count())?;
+    let mut file = FormWriter::create(&store.paths, store.vertex_count(), store.id)?;
     let crc = vertex_normals_and_areas(store, form_surface(store, approx), file.values_mut());
     file.commit(level, crc)
 }
@@ -122,5 +122,5 @@ pub fn write_form_geometry(store: &Store, approx: &[f64], level: u32) -> Result<
 /// `levels/form.mb` if it describes level `level` of this store (and is
 /// intact).
 pub fn open_form_geometry(store: &Store, level: u32) -> Option<ValuesFile> {
-    crate::store::form::open_form(&store.paths, store.vertex_count(), level)
+    crate::store::form::open_form(&store.paths, store.vertex_count(), level, store.id)
 }

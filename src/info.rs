@@ -5,8 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::store::level::LevelFile;
-use crate::store::{Manifest, Store, StoreError, ValuesFile, read_decomposition};
+use crate::store::{Manifest, Store, StoreError, ValuesFile};
 use crate::vocab::{LengthUnit, Scheme};
 
 #[derive(Debug, Clone, Serialize)]
@@ -61,13 +60,13 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
             .collect();
         found.sort_unstable();
         for l in found {
-            if let Ok(lf) = LevelFile::open(&paths.level(l)) {
+            if let Ok(lf) = store.level_file(l) {
                 detail_bytes += lf.file_len();
                 detail_levels.push(l);
             }
         }
     }
-    let decomp = read_decomposition(&paths.decomposition()).ok();
+    let decomp = store.decomposition().ok();
     let mut cutoffs = Vec::new();
     let mut cutoffs_unavailable = None;
     let units = match decomp.as_ref().map(|d| &d.scheme) {

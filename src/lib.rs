@@ -15,6 +15,7 @@ pub mod rim;
 pub mod store;
 pub mod synth;
 pub mod transmission;
+pub mod verify;
 pub mod vocab;
 
 #[cfg(test)]

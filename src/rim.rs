@@ -108,16 +108,19 @@ pub fn rim_distance(
     })
 }
 
-/// Computes the rim distance of `s` into a new `rim.mb` at `dest`
-/// (atomically: written under a temporary name, then renamed).
+/// Computes the rim distance of `s` into a new `rim.mb` at `dest` of store
+/// `store` (its identity; the file is sealed with its checksum),
+/// atomically: written under a temporary name, then renamed.
 pub fn write_rim_file(
     s: &Surface,
     scratch: &Path,
     dest: &Path,
     reach: Reach,
+    store: u32,
 ) -> Result<RimCounts, StoreError> {
-    let pending = compute_rim_file(s, scratch, dest, reach)?;
+    let mut pending = compute_rim_file(s, scratch, dest, reach)?;
     let counts = pending.counts;
+    pending.file.seal(store);
     pending.commit()?;
     Ok(counts)
 }

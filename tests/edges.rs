@@ -426,7 +426,7 @@ fn a_rim_file_that_does_not_reach_a_bands_end_effects_is_computed_whole() {
         let faces_path = store.join("faces.mb");
         let surface = rim_surface(&s, &faces_path);
         let reach = meshbands::rim::Reach::RimEdges(3.5);
-        meshbands::rim::write_rim_file(&surface, dir.path(), &rim_path, reach).unwrap();
+        meshbands::rim::write_rim_file(&surface, dir.path(), &rim_path, reach, 0).unwrap();
     }
     let short = RimFile::open(&rim_path, G * G).unwrap();
     assert_eq!(short.reach, 3.5);

@@ -292,7 +292,7 @@ fn gaussian_options_are_checked_before_anything_is_written() {
     // the mesh's size (2.8 mm).
     let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--scheme", "gaussian"]);
     assert_eq!(code, 0, "{err}");
-    let d = meshbands::store::read_decomposition(&s.join("levels").join("decomp.mb")).unwrap();
+    let d = meshbands::store::read_decomposition(&s.join("levels").join("decomp.mb"), 0).unwrap();
     assert_eq!(
         d.scheme,
         Scheme::Gaussian {

@@ -9,6 +9,7 @@ mod full_disk;
 mod gaussian;
 mod import_cli;
 mod import_scale;
+mod integrity;
 mod pipeline;
 mod realdata;
 mod reference;

@@ -106,7 +106,7 @@ impl RimDistance {
         };
         // Scratch work files go to the output directory, which bands writes
         // anyway; they are unlinked as soon as they are mapped.
-        match rim::write_rim_file(&surface, out, &path, rim::Reach::Whole) {
+        match rim::write_rim_file(&surface, out, &path, rim::Reach::Whole, store.id) {
             Ok(_) => Ok(RimDistance::Stored(RimFile::open(&path, n)?)),
             Err(StoreError::Io { path: p, error }) => {
                 progress.note(&format!(

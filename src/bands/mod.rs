@@ -24,7 +24,7 @@ use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
-use crate::store::{Store, StoreError, ValuesFile, read_decomposition, write_atomic};
+use crate::store::{Store, StoreError, ValuesFile, write_atomic};
 use crate::vocab::{Field, Scheme};
 use edge::{EdgeCounts, EdgeRule, RimDistance};
 
@@ -203,6 +203,16 @@ fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
     Ok(())
 }
 
+/// The store files a bands run reads besides the levels.
+const BANDS_READS: [&str; 6] = [
+    "values.mb",
+    "positions.mb",
+    "reference.mb",
+    "order.mb",
+    "faces.mb",
+    "rim.mb",
+];
+
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
 pub fn bands(
     root: &Path,
@@ -217,9 +227,15 @@ pub fn bands(
             path: root.to_path_buf(),
         });
     }
-    let approx = ValuesFile::open(&paths.approx())?;
+    let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
+        path: paths.approx(),
+        msg: "byte 16: not a level of this store's shape".into(),
+    })?;
     let have = approx.level;
-    let decomp = read_decomposition(&paths.decomposition())?;
+    let decomp = store.decomposition()?;
+    // Everything the bands are computed from is checked before it is used
+    // (the levels' frames are checked as they are read).
+    store.verify(&BANDS_READS)?;
     let schedule = match &decomp.scheme {
         Scheme::Gaussian { cutoffs, units } => Some(Schedule {
             cutoffs_mm: cutoffs[..have as usize]
@@ -239,7 +255,7 @@ pub fn bands(
     needed.dedup();
     let levels: Vec<LevelFile> = needed
         .iter()
-        .map(|&l| LevelFile::open(&paths.level(l)))
+        .map(|&l| store.level_file(l))
         .collect::<Result<_, _>>()?;
     let n = store.vertex_count();
     let width = store.width();

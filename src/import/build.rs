@@ -546,7 +546,10 @@ impl Building {
     /// only now that the new one is complete.
     fn commit(mut self, manifest: &Manifest) -> Result<(), ImportError> {
         let _ = std::fs::remove_file(self.tmp.path.join(OWNER));
-        store::write_manifest(&self.paths.manifest(), manifest)?;
+        // Every array gets its checksum and the store's identity, which the
+        // manifest carries too.
+        let id = store::integrity::seal_store(&self.tmp.path)?;
+        store::write_manifest(&self.paths.manifest(), manifest, id)?;
         let store_path = &self.store_path;
         if store_path.exists() {
             // A store that a decompose is working on is not replaced under

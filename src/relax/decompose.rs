@@ -18,13 +18,12 @@ use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::codec::Codec;
 use crate::store::level::{
-    EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
+    EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelShape, LevelWriter, SealedLevel,
 };
 use crate::store::lock::lock_store;
 use crate::store::work::{ScratchValues, WorkBuffers};
 use crate::store::{
-    AlignedBytes, Decomposition, Store, StoreError, ValuesFile, read_decomposition,
-    write_decomposition,
+    AlignedBytes, Decomposition, Store, StoreError, ValuesFile, write_decomposition,
 };
 use crate::vocab::Scheme;
 
@@ -113,6 +112,18 @@ pub fn decompose(
     })
 }
 
+/// The store files a decompose reads (the operator, the input values, the
+/// faces and order for the form's geometry).
+const DECOMPOSE_READS: [&str; 7] = [
+    "csr.mb",
+    "geom.mb",
+    "values.mb",
+    "positions.mb",
+    "reference.mb",
+    "order.mb",
+    "faces.mb",
+];
+
 /// What a decompose will do, decided before anything is written.
 struct Plan {
     /// The decomposition the store will record.
@@ -141,7 +152,7 @@ fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
     let dpath = paths.decomposition();
     let mut bound = None;
     let (decomp, record) = if dpath.exists() {
-        let existing = read_decomposition(&dpath)?;
+        let existing = store.decomposition()?;
         let wanted = check_against_recorded(&dpath, &existing, cfg)?;
         let record = wanted != existing;
         if record {
@@ -158,13 +169,10 @@ fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
         };
         (d, true)
     };
-    let (n, width) = (store.vertex_count(), store.width());
+    let width = store.width();
     // approx.mb is durable and self-sufficient: levels below it may even have
     // been deleted. Detail files after it (from a killed run) are replayed.
-    let approx = match ValuesFile::open(&paths.approx()) {
-        Ok(a) if a.rows == n && a.width == width => Some(a),
-        _ => None,
-    };
+    let approx = store.approx()?;
     let approx_level = approx.as_ref().map_or(0, |a| a.level);
     if approx.is_some() && cfg.levels > approx_level {
         refuse_quantised_extension(&dpath, &decomp)?;
@@ -178,7 +186,7 @@ fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
         && have > 0
     {
         let first = paths.level(1);
-        if let Codec::Quantized { step } = LevelFile::open(&first)?.shape.codec {
+        if let Codec::Quantized { step } = store.level_file(1)?.shape.codec {
             let want = 2.0 * t / cfg.levels as f64;
             if (step - want).abs() > 1e-12 * want {
                 return Err(DecomposeError::Conflict {
@@ -198,6 +206,10 @@ fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
                 "store already has {approx_level} levels; ask for --levels {approx_level} or more (bands can use any subset)"
             ),
         });
+    }
+    if approx_level < cfg.levels {
+        // What the levels are computed from is checked before it is used.
+        store.verify(&DECOMPOSE_READS)?;
     }
     let codec = match decomp.tolerance {
         None => Codec::Lossless,
@@ -285,7 +297,7 @@ fn execute(
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
     remove_stale_temporaries(&paths.levels());
     if plan.record {
-        write_decomposition(&paths.decomposition(), &plan.decomp)?;
+        write_decomposition(&paths.decomposition(), &plan.decomp, store.id)?;
     }
     let (n, width) = (store.vertex_count(), store.width());
     let mut report = DecomposeReport {
@@ -304,7 +316,7 @@ fn execute(
         }
         return Ok(report);
     }
-    let mut work = WorkBuffers::open(paths, n, width, plan.have)?;
+    let mut work = WorkBuffers::open(paths, n, width, plan.have, store.id)?;
     let base: &[f64] = match &plan.approx {
         Some(a) => a.values(),
         None => store.values.values(),
@@ -378,7 +390,7 @@ fn replay(
     let width = store.width();
     let mut detail = vec![0.0; plan.decomp.frame_rows as usize * width];
     for level in start + 1..=plan.have.min(levels) {
-        let lf = LevelFile::open(&store.paths.level(level))?;
+        let lf = store.level_file(level)?;
         let (slot, prev, next) = work.next(base);
         for f in 0..lf.shape.frame_count() {
             let (r0, r1) = lf.shape.frame_range(f);
@@ -484,7 +496,7 @@ fn compute_levels(
             let t0 = Instant::now();
             let sh = (run.shape)(level);
             let (slot, prev, next) = work.next(base);
-            let lw = match LevelWriter::create(&paths.level(level), sh) {
+            let lw = match LevelWriter::create(&paths.level(level), sh, store.id) {
                 Ok(w) => w,
                 Err(e) => {
                     drop(pipe);
@@ -630,13 +642,11 @@ fn remove_stale_temporaries(dir: &Path) {
 fn contiguous_levels(store: &Store, after: u32, frame_rows: u64, width: usize) -> u32 {
     let mut k = after;
     loop {
-        let p = store.paths.level(k + 1);
-        match LevelFile::open(&p) {
+        match store.level_file(k + 1) {
             Ok(lf)
                 if lf.shape.rows == store.vertex_count() as u64
                     && lf.shape.width as usize == width
-                    && lf.shape.frame_rows == frame_rows
-                    && lf.shape.level == k + 1 =>
+                    && lf.shape.frame_rows == frame_rows =>
             {
                 k += 1
             }

@@ -15,20 +15,21 @@ use super::{Header, MAGIC_VALUES, MappedSections, StoreError, StorePaths, Values
 pub const FORM_WIDTH: usize = 4;
 
 /// Flags bit of `levels/form.mb`: p3 holds the CRC-32 of its values.
-const FORM_CHECKSUMMED: u32 = 1;
+const FORM_CHECKSUMMED: u32 = super::values::VALUES_CHECKSUMMED;
 
 /// `levels/form.mb` being written under a temporary name.
 pub struct FormWriter {
     file: MappedSections,
     rows: usize,
+    store: u32,
 }
 
 impl FormWriter {
     /// A new form file for `rows` vertices; its values start at zero.
-    pub fn create(paths: &StorePaths, rows: usize) -> Result<FormWriter, StoreError> {
+    pub fn create(paths: &StorePaths, rows: usize, store: u32) -> Result<FormWriter, StoreError> {
         let h = Header::new(MAGIC_VALUES, 0, [rows as u64, FORM_WIDTH as u64, 0, 0, 0]);
         let file = MappedSections::create(&paths.form(), h, &[8 * FORM_WIDTH * rows])?;
-        Ok(FormWriter { file, rows })
+        Ok(FormWriter { file, rows, store })
     }
 
     /// The rows to fill (zero on creation).
@@ -39,17 +40,20 @@ impl FormWriter {
     /// Records the level and the values' CRC-32 and renames the file into
     /// place, not synced (the checksum catches a torn file).
     pub fn commit(mut self, level: u32, crc: u32) -> Result<(), StoreError> {
-        self.file.set_header(Header::new(
-            MAGIC_VALUES,
-            FORM_CHECKSUMMED,
-            [
-                self.rows as u64,
-                FORM_WIDTH as u64,
-                level as u64,
-                crc as u64,
-                0,
-            ],
-        ));
+        self.file.set_header(
+            Header::new(
+                MAGIC_VALUES,
+                FORM_CHECKSUMMED,
+                [
+                    self.rows as u64,
+                    FORM_WIDTH as u64,
+                    level as u64,
+                    crc as u64,
+                    0,
+                ],
+            )
+            .with_store(self.store),
+        );
         self.file.commit_unsynced()
     }
 }
@@ -57,8 +61,11 @@ impl FormWriter {
 /// `levels/form.mb` if it describes level `level` of a store of `rows`
 /// vertices. A checksummed file is checked; one of an earlier release
 /// (flags 0) was made durable when written and is trusted.
-pub fn open_form(paths: &StorePaths, rows: usize, level: u32) -> Option<ValuesFile> {
+pub fn open_form(paths: &StorePaths, rows: usize, level: u32, store: u32) -> Option<ValuesFile> {
     let f = ValuesFile::open(&paths.form()).ok()?;
+    if store != 0 && f.store != store {
+        return None;
+    }
     let intact = f.flags & FORM_CHECKSUMMED == 0
         || crc32fast::hash(bytemuck::cast_slice(f.values())) as u64 == f.params[3];
     (f.rows == rows && f.width == FORM_WIDTH && f.level == level && intact).then_some(f)

@@ -18,6 +18,11 @@ pub const OLDEST_SUPPORTED_VERSION: u32 = 1;
 /// the rim; version 1 files read the same (their p3 is 0, the whole march,
 /// or the reach where a build before the bump wrote one).
 const RIM_VERSION: u32 = 2;
+/// Detail level version 2: the trailer's checksum covers the codec's
+/// parameters (the quantisation step) as well as the frame index. A reader
+/// of version 1 would refuse such a file as damaged; version 1 files read
+/// the same.
+const LEVEL_VERSION: u32 = 2;
 
 /// Bytes in a header; data sections start here and every section starts on a
 /// multiple of `ALIGN`.
@@ -40,8 +45,9 @@ pub const MAGIC_RIM: [u8; 8] = *b"MBRIM\0\0\0";
 fn versions(magic: [u8; 8]) -> RangeInclusive<u32> {
     match magic {
         MAGIC_RIM => OLDEST_SUPPORTED_VERSION..=RIM_VERSION,
+        MAGIC_LEVEL => OLDEST_SUPPORTED_VERSION..=LEVEL_VERSION,
         MAGIC_META | MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES
-        | MAGIC_LEVEL | MAGIC_REFERENCE => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
+        | MAGIC_REFERENCE => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
         _ => panic!(
             "no format version for magic {:?}",
             String::from_utf8_lossy(&magic)
@@ -50,13 +56,17 @@ fn versions(magic: [u8; 8]) -> RangeInclusive<u32> {
 }
 
 /// The fixed header: magic, version, flags, five kind-specific u64 parameters,
-/// and a CRC-32 of the first 60 bytes.
+/// the identity of the store the file belongs to, and a CRC-32 of the first
+/// 60 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Header {
     pub magic: [u8; 8],
     pub version: u32,
     pub flags: u32,
     pub params: [u64; 5],
+    /// Bytes 56..60: the store's identity (see `store::integrity`); 0 in
+    /// files written before stores had one, and until a file is sealed.
+    pub store: u32,
 }
 
 impl Header {
@@ -66,7 +76,13 @@ impl Header {
             version: *versions(magic).end(),
             flags,
             params,
+            store: 0,
         }
+    }
+
+    /// The same header, bound to store `id`.
+    pub fn with_store(self, id: u32) -> Self {
+        Header { store: id, ..self }
     }
 
     pub fn encode(&self) -> [u8; HEADER_LEN] {
@@ -77,6 +93,7 @@ impl Header {
         for (i, p) in self.params.iter().enumerate() {
             b[16 + 8 * i..24 + 8 * i].copy_from_slice(&p.to_le_bytes());
         }
+        b[56..60].copy_from_slice(&self.store.to_le_bytes());
         let crc = crc32fast::hash(&b[0..60]);
         b[60..64].copy_from_slice(&crc.to_le_bytes());
         b
@@ -125,6 +142,7 @@ impl Header {
             version,
             flags,
             params,
+            store: u32::from_le_bytes(bytes[56..60].try_into().expect("4 bytes")),
         })
     }
 }

@@ -157,14 +157,13 @@ pub struct LevelWriter {
 }
 
 impl LevelWriter {
-    pub fn create(path: &Path, shape: LevelShape) -> Result<LevelWriter, StoreError> {
+    /// A level file of `shape` for store `store` (its identity).
+    pub fn create(path: &Path, shape: LevelShape, store: u32) -> Result<LevelWriter, StoreError> {
         let file = AtomicFile::create(path)?;
         let mut out = SequentialWriter::open(file.tmp_path())
             .map_err(|e| StoreError::io(file.tmp_path(), e))?;
-        let mut head = shape.header().encode().to_vec();
-        if let Codec::Quantized { step } = shape.codec {
-            head.extend_from_slice(&step.to_le_bytes());
-        }
+        let mut head = shape.header().with_store(store).encode().to_vec();
+        head.extend_from_slice(&codec_params(shape.codec));
         out.write_all(&head)
             .map_err(|e| StoreError::io(file.tmp_path(), e))?;
         Ok(LevelWriter {
@@ -243,7 +242,7 @@ impl LevelWriter {
         assert_eq!(self.frames, self.shape.frame_count(), "every frame pushed");
         let mut trailer = Vec::with_capacity(TRAILER_LEN);
         trailer.extend_from_slice(&self.at.to_le_bytes());
-        trailer.extend_from_slice(&crc32fast::hash(&self.index).to_le_bytes());
+        trailer.extend_from_slice(&index_crc(self.shape.codec, &self.index).to_le_bytes());
         trailer.extend_from_slice(&TRAILER_MAGIC);
         let tmp = self.file.tmp_path().to_path_buf();
         self.out
@@ -281,6 +280,8 @@ impl SealedLevel {
 pub struct LevelFile {
     map: MappedFile,
     pub shape: LevelShape,
+    /// The store the level is bound to (0: none, as in version 1 files).
+    pub store: u32,
     index: Vec<(u64, u32, u32)>,
 }
 
@@ -357,7 +358,14 @@ impl LevelFile {
             )));
         }
         let raw = &b[index_at..index_at + index_len];
-        if crc32fast::hash(raw) != index_crc {
+        // Version 2 covers the codec's parameters (a quantisation step)
+        // too; version 1 covered the index alone.
+        let covered = if h.version >= 2 {
+            self::index_crc(codec, raw)
+        } else {
+            crc32fast::hash(raw)
+        };
+        if covered != index_crc {
             return Err(corrupt(format!(
                 "byte {index_at}: frame index checksum mismatch"
             )));
@@ -374,7 +382,12 @@ impl LevelFile {
             }
             index.push((off, len, crc));
         }
-        Ok(LevelFile { map, shape, index })
+        Ok(LevelFile {
+            map,
+            shape,
+            store: h.store,
+            index,
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -418,6 +431,22 @@ impl LevelFile {
     }
 }
 
+/// The bytes after the header that parameterise the codec.
+fn codec_params(codec: Codec) -> Vec<u8> {
+    match codec {
+        Codec::Quantized { step } => step.to_le_bytes().to_vec(),
+        Codec::Lossless => Vec::new(),
+    }
+}
+
+/// The trailer's checksum: the codec's parameters, then the frame index.
+fn index_crc(codec: Codec, index: &[u8]) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&codec_params(codec));
+    h.update(index);
+    h.finalize()
+}
+
 /// The path of detail level `level` in a store's `levels/` directory.
 pub fn level_path(levels_dir: &Path, level: u32) -> PathBuf {
     levels_dir.join(format!("detail-{level:04}.mbl"))
@@ -430,7 +459,7 @@ mod tests {
     /// Writes `values` (the whole level) as a level file of `shape`.
     fn write_level(path: &Path, shape: LevelShape, values: &[f64]) {
         let width = shape.width as usize;
-        let mut w = LevelWriter::create(path, shape).unwrap();
+        let mut w = LevelWriter::create(path, shape, 0).unwrap();
         for f in 0..shape.frame_count() {
             let (r0, r1) = shape.frame_range(f);
             let frame = &values[r0 * width..r1 * width];

@@ -53,7 +53,7 @@ const BINCODE: Configuration<LittleEndian, Fixint, NoLimit> = bincode::config::s
     .with_little_endian()
     .with_fixed_int_encoding();
 
-fn encode_meta<T: Serialize>(kind: u32, value: &T) -> Vec<u8> {
+fn encode_meta<T: Serialize>(kind: u32, value: &T, store: u32) -> Vec<u8> {
     let payload = bincode::serde::encode_to_vec(value, BINCODE).expect("in-memory encode");
     let h = Header::new(
         MAGIC_META,
@@ -65,13 +65,17 @@ fn encode_meta<T: Serialize>(kind: u32, value: &T) -> Vec<u8> {
             0,
             0,
         ],
-    );
+    )
+    .with_store(store);
     let mut out = h.encode().to_vec();
     out.extend_from_slice(&payload);
     out
 }
 
-fn decode_meta<T: for<'de> Deserialize<'de>>(path: &Path, kind: u32) -> Result<T, StoreError> {
+fn decode_meta<T: for<'de> Deserialize<'de>>(
+    path: &Path,
+    kind: u32,
+) -> Result<(T, u32), StoreError> {
     let bytes = std::fs::read(path).map_err(|e| StoreError::io(path, e))?;
     let h = Header::decode(&bytes, MAGIC_META, path)?;
     if h.flags != kind {
@@ -97,21 +101,39 @@ fn decode_meta<T: for<'de> Deserialize<'de>>(path: &Path, kind: u32) -> Result<T
     }
     let (v, _) = bincode::serde::decode_from_slice(payload, BINCODE)
         .map_err(|e| StoreError::corrupt(path, format!("byte {HEADER_LEN}: cannot decode: {e}")))?;
-    Ok(v)
+    Ok((v, h.store))
 }
 
-pub fn write_manifest(path: &Path, m: &Manifest) -> Result<(), StoreError> {
-    write_atomic(path, &encode_meta(META_MANIFEST, m))
+/// Writes `manifest.mb` of store `store` (its identity; 0 for none).
+pub fn write_manifest(path: &Path, m: &Manifest, store: u32) -> Result<(), StoreError> {
+    write_atomic(path, &encode_meta(META_MANIFEST, m, store))
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
+    decode_meta(path, META_MANIFEST).map(|(m, _)| m)
+}
+
+/// The manifest and the store identity its header carries.
+pub fn read_manifest_and_id(path: &Path) -> Result<(Manifest, u32), StoreError> {
     decode_meta(path, META_MANIFEST)
 }
 
-pub fn write_decomposition(path: &Path, d: &Decomposition) -> Result<(), StoreError> {
-    write_atomic(path, &encode_meta(META_DECOMPOSITION, d))
+/// Writes `levels/decomp.mb`, bound to store `store`.
+pub fn write_decomposition(path: &Path, d: &Decomposition, store: u32) -> Result<(), StoreError> {
+    write_atomic(path, &encode_meta(META_DECOMPOSITION, d, store))
 }
 
-pub fn read_decomposition(path: &Path) -> Result<Decomposition, StoreError> {
-    decode_meta(path, META_DECOMPOSITION)
+/// Reads `levels/decomp.mb`; `store`: the identity it must be bound to
+/// (0 accepts any, as for stores without one).
+pub fn read_decomposition(path: &Path, store: u32) -> Result<Decomposition, StoreError> {
+    let (d, id) = decode_meta(path, META_DECOMPOSITION)?;
+    if store != 0 && id != store {
+        return Err(StoreError::corrupt(
+            path,
+            format!(
+                "byte 56: belongs to store {id:08x}, not to this store ({store:08x}): a file from another store"
+            ),
+        ));
+    }
+    Ok(d)
 }

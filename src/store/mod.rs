@@ -10,6 +10,7 @@ mod faces;
 pub mod form;
 mod frame;
 mod header;
+pub mod integrity;
 pub mod level;
 pub mod lock;
 mod mapped;

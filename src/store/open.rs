@@ -7,8 +7,9 @@ use super::StoreError;
 use super::arrays::open_reference;
 use super::csr::CsrParts;
 use super::header::{MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_ORDER};
+use super::integrity;
 use super::mapped::{MappedFile, section_offsets};
-use super::meta::{Manifest, read_manifest};
+use super::meta::{Manifest, read_manifest_and_id};
 use super::paths::StorePaths;
 use super::sections::SectionsFile;
 use super::values::ValuesFile;
@@ -20,6 +21,9 @@ use crate::vocab::Field;
 pub struct Store {
     pub paths: StorePaths,
     pub manifest: Manifest,
+    /// The store's identity (0 for stores written before it existed): every
+    /// file it writes is bound to it.
+    pub id: u32,
     csr: MappedFile,
     csr_rows: usize,
     csr_nnz: usize,
@@ -45,7 +49,7 @@ impl Store {
                 path: root.to_path_buf(),
             });
         }
-        let manifest = read_manifest(&paths.manifest())?;
+        let (manifest, id) = read_manifest_and_id(&paths.manifest())?;
         let n = manifest.vertex_count as usize;
 
         let csr = MappedFile::open(&paths.csr())?;
@@ -99,9 +103,19 @@ impl Store {
         let fh = faces.header(MAGIC_FACES)?;
         let faces_triangles = fh.flags == 1;
         let (face_count, corner_count) = (fh.params[0] as usize, fh.params[1] as usize);
+        // Every array must be this store's (a header check: cheap); their
+        // bodies are checked by `verify` before a command trusts them.
+        for path in integrity::sealed_paths(&paths) {
+            if path.exists() {
+                let map = MappedFile::open(&path)?;
+                let magic = map.bytes()[..8].try_into().expect("a header was checked");
+                integrity::check_store(&path, &map.header(magic)?, id)?;
+            }
+        }
         let s = Store {
             paths,
             manifest,
+            id,
             csr,
             csr_rows: rows,
             csr_nnz: nnz,
@@ -119,6 +133,70 @@ impl Store {
         };
         s.try_faces()?;
         Ok(s)
+    }
+
+    /// Checks the bodies of the named store files (of
+    /// [`integrity::SEALED`], where present) against their checksums, in
+    /// parallel chunks: what a command reads is verified before its result
+    /// is trusted.
+    pub fn verify(&self, names: &[&str]) -> Result<(), StoreError> {
+        for name in names {
+            let path = self.paths.root.join(name);
+            if !path.exists() {
+                continue;
+            }
+            let map = MappedFile::open(&path)?;
+            let magic = map.bytes()[..8].try_into().expect("a header was checked");
+            let h = map.header(magic)?;
+            integrity::check_store(&path, &h, self.id)?;
+            integrity::check_body(&path, &h, map.bytes())?;
+        }
+        Ok(())
+    }
+
+    /// Detail level `level`'s file, checked to be that level of this store.
+    pub fn level_file(&self, level: u32) -> Result<super::level::LevelFile, StoreError> {
+        let path = self.paths.level(level);
+        let lf = super::level::LevelFile::open(&path)?;
+        if lf.shape.level != level {
+            return Err(StoreError::corrupt(
+                &path,
+                format!(
+                    "byte 16: holds level {}, not level {level} (renamed or copied)",
+                    lf.shape.level
+                ),
+            ));
+        }
+        if self.id != 0 && lf.store != self.id {
+            return Err(StoreError::corrupt(
+                &path,
+                format!(
+                    "byte 56: belongs to store {:08x}, not to this store ({:08x}): a file from another store",
+                    lf.store, self.id
+                ),
+            ));
+        }
+        Ok(lf)
+    }
+
+    /// `levels/decomp.mb`, checked to be this store's.
+    pub fn decomposition(&self) -> Result<super::meta::Decomposition, StoreError> {
+        super::meta::read_decomposition(&self.paths.decomposition(), self.id)
+    }
+
+    /// `levels/approx.mb` if it is a level of this store, its values checked
+    /// against the checksum its header carries.
+    pub fn approx(&self) -> Result<Option<ValuesFile>, StoreError> {
+        let path = self.paths.approx();
+        if !path.exists() {
+            return Ok(None);
+        }
+        let a = ValuesFile::open(&path)?;
+        if a.rows != self.vertex_count() || a.width != self.width() {
+            return Ok(None);
+        }
+        a.check(self.id)?;
+        Ok(Some(a))
     }
 
     pub fn vertex_count(&self) -> usize {

@@ -168,6 +168,20 @@ impl MappedSections {
         self.map.bytes_mut()[..HEADER_LEN].copy_from_slice(&header.encode());
     }
 
+    /// Seals the file for store `store`: its header gets the body checksum
+    /// and the store's identity (see `store::integrity`).
+    pub fn seal(&mut self, store: u32) {
+        let bytes = self.map.bytes();
+        let mut h = Header::decode(
+            bytes,
+            bytes[..8].try_into().expect("a header"),
+            &self.tmp.path,
+        )
+        .expect("a header this writer wrote");
+        h.params[4] = super::integrity::body_param(&bytes[HEADER_LEN..]);
+        self.set_header(h.with_store(store));
+    }
+
     /// Renames the file into place without making it durable, for files
     /// whose readers check them (a torn one after a power loss is refused,
     /// not read).

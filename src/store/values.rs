@@ -11,6 +11,10 @@ use super::mapped::MappedFile;
 use super::sections::write_sections;
 use super::sections::{MappedSections, SectionWriter};
 
+/// Flags bit of a values file whose p3 is the CRC-32 of its values (work
+/// buffers holding a finished level, `approx.mb`, `form.mb`).
+pub const VALUES_CHECKSUMMED: u32 = 1;
+
 /// A values file opened for reading.
 pub struct ValuesFile {
     map: MappedFile,
@@ -21,6 +25,8 @@ pub struct ValuesFile {
     /// (work buffers, form.mb).
     pub flags: u32,
     pub params: [u64; 5],
+    /// The store the file is bound to (0: none).
+    pub store: u32,
 }
 
 impl ValuesFile {
@@ -35,9 +41,36 @@ impl ValuesFile {
             level: level as u32,
             flags: h.flags,
             params: h.params,
+            store: h.store,
         };
         v.map.section::<f64>(HEADER_LEN, v.rows * v.width)?;
         Ok(v)
+    }
+
+    /// Checks that the file is bound to store `id` (if the store has one)
+    /// and, where its header carries one (flags bit [`VALUES_CHECKSUMMED`]:
+    /// `approx.mb`, `form.mb`, work buffers), the CRC-32 of its values.
+    pub fn check(&self, id: u32) -> Result<(), StoreError> {
+        let path = self.map.path();
+        if id != 0 && self.store != id {
+            return Err(StoreError::corrupt(
+                path,
+                format!(
+                    "byte 56: belongs to store {:08x}, not to this store ({id:08x}): a file from another store",
+                    self.store
+                ),
+            ));
+        }
+        if self.flags & VALUES_CHECKSUMMED != 0
+            && super::integrity::body_crc(bytemuck::cast_slice(self.values())) as u64
+                != self.params[3]
+        {
+            return Err(StoreError::corrupt(
+                path,
+                format!("bytes {HEADER_LEN}..: values checksum mismatch (the file is damaged)"),
+            ));
+        }
+        Ok(())
     }
 
     pub fn values(&self) -> &[f64] {

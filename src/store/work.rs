@@ -21,7 +21,7 @@ pub const WORK_BUFFERS: usize = 3;
 
 /// Flags bit of a work buffer header: p2 holds a finished level, p3 the
 /// CRC-32 of its values.
-const WORK_VALID: u32 = 1;
+const WORK_VALID: u32 = super::values::VALUES_CHECKSUMMED;
 
 /// The three work buffers of a store and which level each holds.
 pub struct WorkBuffers {
@@ -32,6 +32,7 @@ pub struct WorkBuffers {
     cur: Option<usize>,
     rows: usize,
     width: usize,
+    store: u32,
 }
 
 impl WorkBuffers {
@@ -43,6 +44,7 @@ impl WorkBuffers {
         rows: usize,
         width: usize,
         usable: u32,
+        store: u32,
     ) -> Result<WorkBuffers, StoreError> {
         let len = HEADER_LEN + 8 * rows * width;
         let bufs = (0..WORK_BUFFERS)
@@ -50,7 +52,7 @@ impl WorkBuffers {
             .collect::<Result<Vec<_>, _>>()?;
         let held = bufs
             .iter()
-            .map(|b| valid_level(b, rows, width).filter(|&l| l <= usable))
+            .map(|b| valid_level(b, rows, width, store).filter(|&l| l <= usable))
             .collect();
         Ok(WorkBuffers {
             bufs,
@@ -58,6 +60,7 @@ impl WorkBuffers {
             cur: None,
             rows,
             width,
+            store,
         })
     }
 
@@ -118,7 +121,8 @@ impl WorkBuffers {
                 crc as u64,
                 0,
             ],
-        );
+        )
+        .with_store(self.store);
         self.bufs[slot.0].bytes_mut()[..HEADER_LEN].copy_from_slice(&h.encode());
         self.held[slot.0] = Some(level);
         self.cur = Some(slot.0);
@@ -161,10 +165,10 @@ pub struct Slot(usize);
 
 /// The level a work buffer holds, if its header says so and its checksum
 /// matches its values.
-fn valid_level(buf: &MappedMut, rows: usize, width: usize) -> Option<u32> {
+fn valid_level(buf: &MappedMut, rows: usize, width: usize, store: u32) -> Option<u32> {
     let h = Header::decode(buf.bytes(), MAGIC_VALUES, buf.path()).ok()?;
     let [r, w, level, crc, _] = h.params;
-    if h.flags != WORK_VALID || r as usize != rows || w as usize != width {
+    if h.flags != WORK_VALID || r as usize != rows || w as usize != width || h.store != store {
         return None;
     }
     let data = buf.f64s(HEADER_LEN, rows * width);

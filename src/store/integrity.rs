@@ -1,0 +1,164 @@
+//! What protects each byte of a store: the body checksum of the files
+//! import writes, the store identity every file is bound to, and the full
+//! scrub of `meshbands verify`.
+//!
+//! A sealed file's header carries, in p4, [`BODY_CRC`] | the CRC-32 of
+//! every byte after the header (sections and padding alike), and in bytes
+//! 56..60 the store's identity. The identity is derived from the body
+//! checksums of the arrays import wrote, so importing the same mesh with
+//! the same settings gives the same bytes, while a file of another store
+//! (or another decomposition's levels, once bound) is refused. Files
+//! written before stores were sealed have p4 = 0 and identity 0, and read
+//! as they always did.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use super::StoreError;
+use super::header::{HEADER_LEN, Header};
+use super::mapped::MappedFile;
+use super::paths::StorePaths;
+
+/// Marks p4 as holding a body checksum (in its low 32 bits).
+pub const BODY_CRC: u64 = 1 << 32;
+
+/// The body checksum parameter of bytes `body`.
+pub fn body_param(body: &[u8]) -> u64 {
+    BODY_CRC | body_crc(body) as u64
+}
+
+/// CRC-32 of `bytes`, in parallel chunks combined in order (the same value
+/// as one pass: crc32fast's combine).
+pub fn body_crc(bytes: &[u8]) -> u32 {
+    const CHUNK: usize = 4 << 20;
+    bytes
+        .par_chunks(CHUNK)
+        .map(|c| {
+            let mut h = crc32fast::Hasher::new();
+            h.update(c);
+            h
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold(crc32fast::Hasher::new(), |mut acc, h| {
+            acc.combine(&h);
+            acc
+        })
+        .finalize()
+}
+
+/// The files import seals, in the order their checksums make the identity.
+pub const SEALED: [&str; 8] = [
+    "csr.mb",
+    "geom.mb",
+    "values.mb",
+    "positions.mb",
+    "order.mb",
+    "faces.mb",
+    "reference.mb",
+    "rim.mb",
+];
+
+/// Seals the store files of a store being built at `root`: each present
+/// file of [`SEALED`] gets its body checksum and the store's identity,
+/// which this returns. Made durable by the caller's commit.
+pub fn seal_store(root: &Path) -> Result<u32, StoreError> {
+    let mut sums = Vec::new();
+    let mut present = Vec::new();
+    for name in SEALED {
+        let path = root.join(name);
+        if !path.exists() {
+            continue;
+        }
+        let map = MappedFile::open(&path)?;
+        let h = Header::decode(map.bytes(), magic_of(map.bytes()), &path)?;
+        let p4 = body_param(&map.bytes()[HEADER_LEN..]);
+        sums.extend_from_slice(name.as_bytes());
+        sums.extend_from_slice(&p4.to_le_bytes());
+        present.push((path, h, p4));
+    }
+    // Never 0, which means "not bound".
+    let id = crc32fast::hash(&sums).max(1);
+    for (path, h, p4) in present {
+        let mut params = h.params;
+        params[4] = p4;
+        rewrite_header(&path, Header { params, ..h }.with_store(id))?;
+    }
+    Ok(id)
+}
+
+/// Seals one file (a `rim.mb` that `bands` replaces) for store `id`.
+pub fn seal_file(path: &Path, id: u32) -> Result<(), StoreError> {
+    let map = MappedFile::open(path)?;
+    let h = Header::decode(map.bytes(), magic_of(map.bytes()), path)?;
+    let mut params = h.params;
+    params[4] = body_param(&map.bytes()[HEADER_LEN..]);
+    drop(map);
+    rewrite_header(path, Header { params, ..h }.with_store(id))
+}
+
+fn magic_of(bytes: &[u8]) -> [u8; 8] {
+    bytes
+        .get(0..8)
+        .and_then(|m| m.try_into().ok())
+        .unwrap_or([0; 8])
+}
+
+fn rewrite_header(path: &Path, h: Header) -> Result<(), StoreError> {
+    use std::os::unix::fs::FileExt;
+    let f = std::fs::File::options()
+        .write(true)
+        .open(path)
+        .map_err(|e| StoreError::io(path, e))?;
+    f.write_all_at(&h.encode(), 0)
+        .and_then(|_| f.sync_data())
+        .map_err(|e| StoreError::io(path, e))
+}
+
+/// Checks a sealed file's body against its checksum (files sealed by no
+/// release, p4 = 0, pass).
+pub fn check_body(path: &Path, h: &Header, bytes: &[u8]) -> Result<(), StoreError> {
+    let p4 = h.params[4];
+    if p4 & BODY_CRC == 0 {
+        return Ok(());
+    }
+    let got = body_crc(&bytes[HEADER_LEN.min(bytes.len())..]);
+    if got as u64 != p4 & 0xffff_ffff {
+        return Err(StoreError::corrupt(
+            path,
+            format!(
+                "bytes {HEADER_LEN}..{}: checksum mismatch (the file is damaged)",
+                bytes.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses a file bound to another store than `id` (0: the store has no
+/// identity, as stores written before it existed).
+pub fn check_store(path: &Path, h: &Header, id: u32) -> Result<(), StoreError> {
+    if id != 0 && h.store != id {
+        return Err(StoreError::corrupt(
+            path,
+            format!(
+                "byte 56: belongs to store {:08x}, not to this store ({id:08x}): a file from another store",
+                h.store
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The checksum-carrying files of a store directory, for the scrub.
+pub fn sealed_paths(paths: &StorePaths) -> Vec<std::path::PathBuf> {
+    SEALED.iter().map(|n| paths.root.join(n)).collect()
+}
+
+/// Whether the file at `path` carries a body checksum.
+pub fn is_sealed(path: &Path) -> Result<bool, StoreError> {
+    let map = MappedFile::open(path)?;
+    let h = Header::decode(map.bytes(), magic_of(map.bytes()), path)?;
+    Ok(h.params[4] & BODY_CRC != 0)
+}
