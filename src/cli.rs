@@ -111,7 +111,7 @@ pub struct ImportArgs {
     pub mesh: PathBuf,
     #[arg(short, long, value_name = "STORE")]
     pub out: PathBuf,
-    /// Replace an existing store (only after the new one is complete).
+    /// Replace an existing store: only a store (a directory with a valid manifest.mb) that no decompose holds, and only once the new one is complete.
     #[arg(long)]
     pub force: bool,
     #[command(flatten)]

@@ -323,14 +323,19 @@ fn bad_input_is_named_with_its_place_and_leaves_no_store() {
     assert!(err.contains("missing.ply"), "{err}");
 }
 
+/// Writes the small mesh to DIR/m.ply and imports it into DIR/s.
+fn imported_small_mesh(d: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (mesh, store) = (d.join("m.ply"), d.join("s"));
+    write_mesh(&mesh, &small_mesh());
+    assert_eq!(run(&["--quiet", "import", p(&mesh), "-o", p(&store)]).0, 0);
+    (mesh, store)
+}
+
 #[test]
 fn an_existing_store_is_refused_without_force_and_never_damaged() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let mesh = d.join("m.ply");
-    write_mesh(&mesh, &small_mesh());
-    let store = d.join("s");
-    assert_eq!(run(&["--quiet", "import", p(&mesh), "-o", p(&store)]).0, 0);
+    let (mesh, store) = imported_small_mesh(d);
     let before = store_bytes(&store);
     let (code, _, err) = run(&["import", p(&mesh), "-o", p(&store)]);
     assert_eq!(code, 1);
@@ -394,4 +399,106 @@ fn info_reports_what_import_found() {
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["levels"], 3);
     assert!(v["detail_bytes_per_vertex_level"].as_f64().unwrap() > 0.0);
+}
+
+/// Names beside `store` that an import leaves while it runs (`.NAME.tmp-PID`,
+/// `.NAME.scratch-PID`, `.NAME.old-PID`).
+fn import_temporaries(store: &Path) -> Vec<std::path::PathBuf> {
+    let name = store.file_name().unwrap().to_string_lossy().into_owned();
+    std::fs::read_dir(store.parent().unwrap())
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with(&format!(".{name}."))
+        })
+        .collect()
+}
+
+#[test]
+fn import_force_replaces_only_a_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mesh = d.join("m.ply");
+    write_mesh(&mesh, &small_mesh());
+    let photos = d.join("photos");
+    std::fs::create_dir(&photos).unwrap();
+    std::fs::write(photos.join("a.jpg"), b"precious").unwrap();
+    let file = d.join("notes.txt");
+    std::fs::write(&file, b"precious").unwrap();
+    let fake = d.join("fake");
+    std::fs::create_dir(&fake).unwrap();
+    std::fs::write(fake.join("manifest.mb"), [b'M'; 64]).unwrap();
+    let cases = [
+        (&photos, "a directory without manifest.mb"),
+        (&file, "a file"),
+        (&fake, "manifest.mb: byte 0"),
+    ];
+    for (target, why) in cases {
+        let before = files_of(d);
+        let (code, _, err) = run(&["import", p(&mesh), "-o", p(target), "--force"]);
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains(&format!("{}: not a meshbands store", target.display()))
+                && err.contains(why),
+            "{err}"
+        );
+        assert_eq!(files_of(d), before, "{}: changed", target.display());
+        assert!(files_of(&photos) == [("a.jpg".to_string(), b"precious".to_vec())]);
+        assert!(import_temporaries(target).is_empty(), "{err}");
+    }
+    // `run` imports with --force into OUT/store: the same rule.
+    let out = d.join("out");
+    std::fs::create_dir_all(out.join("store")).unwrap();
+    std::fs::write(out.join("store").join("a.jpg"), b"precious").unwrap();
+    let (code, _, err) = run(&["--quiet", "run", p(&mesh), "-o", p(&out), "--levels", "2"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("not a meshbands store"), "{err}");
+    assert_eq!(
+        std::fs::read(out.join("store").join("a.jpg")).unwrap(),
+        b"precious"
+    );
+    // A store is replaced.
+    let (_, store) = imported_small_mesh(d);
+    let (code, _, err) = run(&["--quiet", "import", p(&mesh), "-o", p(&store), "--force"]);
+    assert_eq!(code, 0, "{err}");
+}
+
+#[test]
+fn import_force_refuses_a_locked_store_before_reading_the_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (mesh, store) = imported_small_mesh(d);
+    let before = store_bytes(&store);
+    // Held as a running decompose holds it.
+    let lock = std::fs::File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(store.join("lock"))
+        .unwrap();
+    lock.try_lock().unwrap();
+    // The mesh is valid, or missing: either way the refusal is about the
+    // store, so the mesh was not opened.
+    for m in [mesh.clone(), d.join("missing.ply")] {
+        let (code, _, err) = run(&["import", p(&m), "-o", p(&store), "--force"]);
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains(&format!("{}: store is locked", store.display())),
+            "{err}"
+        );
+        assert!(
+            !err.lines().any(|l| l.ends_with("] read")),
+            "stage `read` started: {err}"
+        );
+        assert!(import_temporaries(&store).is_empty(), "{err}");
+        assert!(store_bytes(&store) == before, "store changed");
+    }
+    drop(lock);
+    let (code, _, err) = run(&["--quiet", "import", p(&mesh), "-o", p(&store), "--force"]);
+    assert_eq!(code, 0, "{err}");
 }

@@ -73,16 +73,12 @@ pub fn import(
     cfg: &ImportConfig,
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
-    if store_path.exists() && !cfg.force {
-        return Err(ImportError::StoreExists {
-            path: store_path.to_path_buf(),
-        });
-    }
     check_options(mesh_path, cfg)?;
+    let target = claim_target(store_path, cfg.force)?;
     progress.stage("read");
     let input = Input::open(mesh_path)?;
     let weld = cfg.weld == Weld::Always || (cfg.weld == Weld::Auto && input.is_stl());
-    let building = Building::begin(store_path, cfg, progress)?;
+    let building = Building::begin(store_path, target, cfg, progress)?;
     let opts = ReadOptions {
         field: cfg.field.clone(),
         weld: cfg.weld,
@@ -116,6 +112,7 @@ pub fn import_mesh(
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
     check_options(source, cfg)?;
+    let target = claim_target(store_path, cfg.force)?;
     let field = match (&cfg.field, &mesh.field) {
         (None, _) => Field::Xyz,
         (Some(name), Some((got, _))) if got == name => Field::Scalar(name.clone()),
@@ -137,7 +134,7 @@ pub fn import_mesh(
         );
         return Err(ImportError::invalid(source, Place::File, msg));
     }
-    let building = Building::begin(store_path, cfg, progress)?;
+    let building = Building::begin(store_path, target, cfg, progress)?;
     let name = match &field {
         Field::Scalar(name) => Some(name.as_str()),
         Field::Xyz | Field::Residual(_) => None,
@@ -199,6 +196,41 @@ fn check_options(source: &Path, cfg: &ImportConfig) -> Result<(), ImportError> {
     }
 }
 
+/// What was at the store path when the import began.
+enum Target {
+    Absent,
+    /// A store (`--force`), with its lock file held if it could be opened:
+    /// no decompose starts on it while it is being replaced.
+    Store {
+        _lock: Option<std::fs::File>,
+    },
+}
+
+/// Looks at the store path before anything is read or written: nothing
+/// there is fine; a store may be replaced with `force`, unless a decompose
+/// holds it; anything else is refused.
+fn claim_target(store_path: &Path, force: bool) -> Result<Target, ImportError> {
+    match std::fs::symlink_metadata(store_path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Target::Absent),
+        Err(e) => return Err(ImportError::io(store_path, e)),
+        Ok(_) if !force => {
+            return Err(ImportError::StoreExists {
+                path: store_path.to_path_buf(),
+            });
+        }
+        Ok(_) => {}
+    }
+    if let Some(why) = store::not_a_store(store_path)? {
+        return Err(ImportError::NotAStore {
+            path: store_path.to_path_buf(),
+            why,
+        });
+    }
+    Ok(Target::Store {
+        _lock: lock_existing(store_path)?,
+    })
+}
+
 /// What the manifest says about the input file.
 struct Source<'a> {
     path: &'a Path,
@@ -225,6 +257,8 @@ impl Drop for TempDir {
 /// on drop unless the store was committed.
 struct Building {
     store_path: PathBuf,
+    target: Target,
+    force: bool,
     name: String,
     tmp: TempDir,
     paths: StorePaths,
@@ -235,6 +269,7 @@ struct Building {
 impl Building {
     fn begin(
         store_path: &Path,
+        target: Target,
         cfg: &ImportConfig,
         progress: &dyn Progress,
     ) -> Result<Building, ImportError> {
@@ -272,6 +307,8 @@ impl Building {
         Ok(Building {
             paths: StorePaths::new(&tmp.path),
             store_path: store_path.to_path_buf(),
+            target,
+            force: cfg.force,
             name,
             tmp,
             scratch,
@@ -550,11 +587,15 @@ impl Building {
         let _ = std::fs::remove_file(self.tmp.path.join(OWNER));
         store::write_manifest(&self.paths.manifest(), manifest)?;
         let store_path = &self.store_path;
-        if store_path.exists() {
-            // A store that a decompose is working on is not replaced under
-            // it: hold its lock across the swap (the lock file moves aside
-            // with the old store).
-            let _held = lock_existing(store_path)?;
+        // Whatever appeared at the store path during the import is held to
+        // the same rules as what was there at its start.
+        let target = match std::mem::replace(&mut self.target, Target::Absent) {
+            Target::Absent => claim_target(store_path, self.force)?,
+            claimed => claimed,
+        };
+        if matches!(target, Target::Store { .. }) {
+            // The old store's lock (in `target`, dropped on return) is held
+            // across the swap; the lock file moves aside with the old store.
             let old =
                 store_path.with_file_name(format!(".{}.old-{}", self.name, std::process::id()));
             std::fs::rename(store_path, &old).map_err(|e| ImportError::io(store_path, e))?;
@@ -571,15 +612,28 @@ impl Building {
     }
 }
 
-/// Takes the lock of an existing store directory, if it has a lock file;
-/// refuses if another process (a running decompose) holds it.
+/// Takes the lock of an existing store directory (creating the lock file,
+/// as decompose does, so that a decompose started later finds it held);
+/// refuses if another process (a running decompose) holds it. `None` if
+/// the lock file cannot be opened (a read-only store).
 fn lock_existing(store_path: &Path) -> Result<Option<std::fs::File>, ImportError> {
+    use std::io::Write;
     let lock = store_path.join("lock");
-    let Ok(file) = std::fs::File::options().read(true).write(true).open(&lock) else {
+    let Ok(mut file) = std::fs::File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&lock)
+    else {
         return Ok(None);
     };
     match file.try_lock() {
-        Ok(()) => Ok(Some(file)),
+        Ok(()) => {
+            let _ = file.set_len(0);
+            let _ = writeln!(file, "{}", std::process::id());
+            Ok(Some(file))
+        }
         Err(std::fs::TryLockError::WouldBlock) => {
             Err(ImportError::Store(store::StoreError::Locked {
                 path: store_path.to_path_buf(),

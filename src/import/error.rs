@@ -60,6 +60,9 @@ pub enum ImportError {
     Options { path: PathBuf, msg: String },
     #[error("{}: store already exists (use --force to replace it)", path.display())]
     StoreExists { path: PathBuf },
+    /// `--force` found something at the store path that is not a store.
+    #[error("{}: not a meshbands store ({why}); --force replaces only a store", path.display())]
+    NotAStore { path: PathBuf, why: String },
     #[error(transparent)]
     Store(#[from] crate::store::StoreError),
 }

@@ -118,8 +118,11 @@ pub fn decompose(
     cfg: &DecomposeConfig,
     progress: &dyn Progress,
 ) -> Result<DecomposeReport, DecomposeError> {
+    let _lock = lock_store(&Store::open(root)?)?;
+    // An `import --force` holds the old store's lock until its new store is
+    // in place, so the store opened to find the lock may be the old one;
+    // opened again, it is the one the lock guards.
     let store = Store::open(root)?;
-    let _lock = lock_store(&store)?;
     let (_, pool) = crate::thread_pool(cfg.threads).map_err(|e| DecomposeError::Threads {
         path: root.to_path_buf(),
         threads: cfg.threads.unwrap_or(0),

@@ -45,7 +45,7 @@ pub enum StoreError {
     },
     #[error("{}: not a meshbands store (no manifest.mb)", path.display())]
     NotAStore { path: PathBuf },
-    #[error("{}: store is locked by another decompose (pid in the lock file); wait for it to finish", path.display())]
+    #[error("{}: store is locked by another decompose, or by an import replacing it (pid in the lock file); wait for it to finish", path.display())]
     Locked { path: PathBuf },
 }
 
@@ -400,6 +400,51 @@ pub fn write_manifest(path: &Path, m: &Manifest) -> Result<(), StoreError> {
 
 pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
     decode_meta(path, META_MANIFEST)
+}
+
+/// Why `root` is not a store, or `None` if it is one: a directory whose
+/// `manifest.mb` is a regular file starting with a valid metadata header of
+/// the manifest kind. Any format version counts (a store of another release
+/// is still a store), and only the 64 header bytes are read.
+pub fn not_a_store(root: &Path) -> Result<Option<String>, StoreError> {
+    use std::io::Read;
+    let meta = match std::fs::metadata(root) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && root.is_symlink() => {
+            return Ok(Some("a symbolic link to nothing".into()));
+        }
+        Err(e) => return Err(StoreError::io(root, e)),
+    };
+    if !meta.is_dir() {
+        return Ok(Some(if meta.is_file() {
+            "a file".into()
+        } else {
+            "not a directory".into()
+        }));
+    }
+    let path = StorePaths::new(root).manifest();
+    match std::fs::metadata(&path) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => return Ok(Some("manifest.mb is not a regular file".into())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(Some("a directory without manifest.mb".into()));
+        }
+        Err(e) => return Err(StoreError::io(&path, e)),
+    }
+    let mut head = Vec::with_capacity(HEADER_LEN);
+    std::fs::File::open(&path)
+        .and_then(|f| f.take(HEADER_LEN as u64).read_to_end(&mut head))
+        .map_err(|e| StoreError::io(&path, e))?;
+    match Header::decode(&head, MAGIC_META, &path) {
+        Ok(h) if h.flags == META_MANIFEST => Ok(None),
+        Ok(h) => Ok(Some(format!(
+            "manifest.mb: byte 12: metadata kind {} is not a manifest's ({META_MANIFEST})",
+            h.flags
+        ))),
+        Err(StoreError::Version { .. }) => Ok(None),
+        Err(StoreError::Corrupt { msg, .. }) => Ok(Some(format!("manifest.mb: {msg}"))),
+        Err(e) => Err(e),
+    }
 }
 
 pub fn write_decomposition(path: &Path, d: &Decomposition) -> Result<(), StoreError> {
