@@ -502,3 +502,63 @@ fn import_force_refuses_a_locked_store_before_reading_the_mesh() {
     let (code, _, err) = run(&["--quiet", "import", p(&mesh), "-o", p(&store), "--force"]);
     assert_eq!(code, 0, "{err}");
 }
+
+/// Runs the binary under `ulimit -v` (2 GB of address space) and kills it
+/// after `secs`; returns (exit code, stderr), code -1 if it was killed.
+fn run_limited(args: &[&str], secs: u64) -> (i32, String) {
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 2000000 && exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_meshbands"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let code = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status.code().unwrap_or(-1);
+        }
+        if t0.elapsed() > std::time::Duration::from_secs(secs) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            break -1;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    (code, err)
+}
+
+#[test]
+fn import_refuses_devices_pipes_and_directories_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let fifo = d.join("mesh.ply");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    let mut cases = vec![
+        ("/dev/zero".into(), "a character device"),
+        ("/dev/urandom".into(), "a character device"),
+        (d.to_path_buf(), "a directory"),
+        (
+            std::path::PathBuf::from("-"),
+            "reading a mesh from standard input is not supported",
+        ),
+    ];
+    if made.is_ok_and(|s| s.success()) {
+        cases.push((fifo, "a pipe (FIFO)"));
+    }
+    for (input, what) in cases {
+        let store = d.join("s");
+        let (code, err) = run_limited(&["import", p(&input), "-o", p(&store)], 20);
+        assert_eq!(code, 1, "{}: {err}", input.display());
+        assert!(
+            err.contains(&format!("{}: file: {what}", input.display())),
+            "{err}"
+        );
+        assert!(!store.exists());
+        assert!(import_temporaries(&store).is_empty(), "{err}");
+    }
+}

@@ -360,18 +360,66 @@ impl Deref for FileBytes {
     }
 }
 
-/// Maps a regular non-empty file; reads anything else (empty files, pipes).
+/// Maps a regular non-empty file. Anything else is refused before it is
+/// read: a device such as `/dev/zero` or a pipe may never end, and
+/// standard input is not read. A file of length 0 is read as empty (a
+/// kernel file such as `/proc/self/pagemap` claims 0 and never ends).
 fn load(path: &Path) -> Result<FileBytes, ImportError> {
     let io = |e| ImportError::io(path, e);
+    let meta = std::fs::metadata(path).map_err(|e| {
+        if path == Path::new("-") && e.kind() == std::io::ErrorKind::NotFound {
+            let msg = "reading a mesh from standard input is not supported: give its file name";
+            return ImportError::invalid(path, Place::File, msg);
+        }
+        io(e)
+    })?;
+    refuse_unless_regular(path, &meta)?;
     let file = File::open(path).map_err(io)?;
+    // Checked again on what was opened: the path may have changed since.
     let meta = file.metadata().map_err(io)?;
-    if meta.is_file() && meta.len() > 0 {
-        let map = map_file(&file).map_err(io)?;
-        #[cfg(unix)]
-        let _ = map.advise(memmap2::Advice::Sequential);
-        return Ok(FileBytes::Mapped(map));
+    refuse_unless_regular(path, &meta)?;
+    if meta.len() == 0 {
+        return Ok(FileBytes::Owned(Vec::new()));
     }
-    std::fs::read(path).map(FileBytes::Owned).map_err(io)
+    let map = map_file(&file).map_err(io)?;
+    #[cfg(unix)]
+    let _ = map.advise(memmap2::Advice::Sequential);
+    Ok(FileBytes::Mapped(map))
+}
+
+fn refuse_unless_regular(path: &Path, meta: &std::fs::Metadata) -> Result<(), ImportError> {
+    let ty = meta.file_type();
+    if ty.is_file() {
+        return Ok(());
+    }
+    let what = if ty.is_dir() {
+        "a directory"
+    } else {
+        special_file_kind(&ty)
+    };
+    let msg = format!("{what}, not a regular file: import reads mesh files only");
+    Err(ImportError::invalid(path, Place::File, msg))
+}
+
+#[cfg(unix)]
+fn special_file_kind(ty: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if ty.is_fifo() {
+        "a pipe (FIFO)"
+    } else if ty.is_char_device() {
+        "a character device"
+    } else if ty.is_block_device() {
+        "a block device"
+    } else if ty.is_socket() {
+        "a socket"
+    } else {
+        "a special file"
+    }
+}
+
+#[cfg(not(unix))]
+fn special_file_kind(_: &std::fs::FileType) -> &'static str {
+    "a special file"
 }
 
 #[allow(unsafe_code)]
