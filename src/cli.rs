@@ -92,7 +92,8 @@ pub struct RunArgs {
     /// NAME=SPEC, e.g. roughness=1-2 (repeatable; default the paper's split).
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
-    #[arg(long)]
+    /// Worker threads (default: one per core; at most 4 per core).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
     pub threads: Option<usize>,
     /// Edge vertices in the areal parameters: exclude or include (see `bands`).
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
@@ -152,6 +153,12 @@ fn parse_reference(s: &str) -> Result<ReferenceKind, String> {
         .ok_or_else(|| format!("`{s}`: expected plane, sphere, cylinder or quadric"))
 }
 
+fn parse_threads(s: &str) -> Result<usize, String> {
+    let n: usize = s.parse().map_err(|e| format!("`{s}`: {e}"))?;
+    meshbands::check_threads(n)?;
+    Ok(n)
+}
+
 fn parse_units(s: &str) -> Result<LengthUnit, String> {
     LengthUnit::parse(s).ok_or_else(|| format!("unknown unit `{s}`: use m, mm or um"))
 }
@@ -162,7 +169,8 @@ pub struct DecomposeArgs {
     /// Levels (relax; default 32). gaussian has one level per cut-off.
     #[arg(long)]
     pub levels: Option<u32>,
-    #[arg(long)]
+    /// Worker threads (default: one per core; at most 4 per core).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
     pub threads: Option<usize>,
     /// Rows per parallel task (results do not depend on it).
     #[arg(long, default_value_t = DEFAULT_CHUNK_ROWS)]
@@ -182,7 +190,8 @@ pub struct BandsArgs {
     pub bands: Vec<String>,
     #[arg(short, long)]
     pub out: PathBuf,
-    #[arg(long)]
+    /// Worker threads (default: one per core; at most 4 per core).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
     pub threads: Option<usize>,
     /// Vertices closer to the rim than a band's end-effect distance (half
     /// the cut-off of its longest level), flagged `edge` in its PLY: left out

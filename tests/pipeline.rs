@@ -449,3 +449,46 @@ fn a_scalar_field_is_relaxed_and_written_under_its_own_name() {
     assert_eq!(summary.field, "rough_z");
     assert!(summary.bands[1].parameters.unwrap().sq > 0.0);
 }
+
+#[test]
+fn threads_beyond_four_per_core_are_refused_on_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Plane, |c| c.grid = 41).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Free);
+    let max = meshbands::max_threads();
+    assert_eq!(
+        max,
+        meshbands::MAX_THREADS_PER_CORE * std::thread::available_parallelism().unwrap().get()
+    );
+    let (out, ply) = (dir.path().join("o"), dir.path().join("s.ply"));
+    let too_many = (max + 1).to_string();
+    let commands: [&[&str]; 3] = [
+        &["decompose", p(&s), "--levels", "2"],
+        &["bands", p(&s), "-o", p(&out)],
+        &["run", p(&ply), "-o", p(&out), "--levels", "2"],
+    ];
+    for args in commands {
+        for threads in [too_many.as_str(), "100000"] {
+            let mut a = args.to_vec();
+            a.extend(["--threads", threads]);
+            let (code, _, err) = run(&a);
+            assert_eq!(code, 2, "{a:?}: {err}");
+            assert!(
+                err.contains(&format!("'{threads}' for '--threads")) && err.contains("allowed"),
+                "{err}"
+            );
+        }
+    }
+    assert!(!out.exists(), "output written");
+    assert!(!s.join("levels").join("decomp.mb").exists(), "decomposed");
+    // The library refuses too; the most allowed works.
+    let cfg = |threads| meshbands::relax::DecomposeConfig {
+        levels: 2,
+        threads: Some(threads),
+        ..Default::default()
+    };
+    let e = meshbands::relax::decompose(&s, &cfg(max + 1), &Silent).unwrap_err();
+    assert!(e.to_string().contains("more than the"), "{e}");
+    meshbands::relax::decompose(&s, &cfg(max), &Silent).unwrap();
+    run_bands(&s, &out, &[], max);
+}

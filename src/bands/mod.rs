@@ -43,6 +43,7 @@ pub enum BandsError {
 pub struct BandsConfig {
     /// `NAME=SPEC` arguments; empty means the default split.
     pub bands: Vec<String>,
+    /// Worker threads, at most [`crate::max_threads`]; `None` uses every core.
     pub threads: Option<usize>,
     /// Whether vertices within a band's end effects count in its parameters.
     pub end_effects: EndEffects,
@@ -220,7 +221,7 @@ pub fn bands(
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
 
     let (threads, pool) = crate::thread_pool(cfg.threads)
-        .map_err(|e| StoreError::io(out, std::io::Error::other(e.to_string())))?;
+        .map_err(|e| StoreError::io(out, std::io::Error::other(e)))?;
 
     progress.stage("form normals");
     let form = FormGeometry::build(&store, &approx, out)?;

@@ -34,7 +34,7 @@ pub const DEFAULT_CHUNK_ROWS: usize = 8192;
 #[derive(Debug, Clone)]
 pub struct DecomposeConfig {
     pub levels: u32,
-    /// Worker threads; `None` uses every core.
+    /// Worker threads, at most [`crate::max_threads`]; `None` uses every core.
     pub threads: Option<usize>,
     pub chunk_rows: usize,
     pub scheme: Scheme,
@@ -79,12 +79,8 @@ pub enum DecomposeError {
     Store(#[from] StoreError),
     #[error("{}: {msg}", path.display())]
     Conflict { path: PathBuf, msg: String },
-    #[error("{}: cannot start {threads} worker threads: {msg}", path.display())]
-    Threads {
-        path: PathBuf,
-        threads: usize,
-        msg: String,
-    },
+    #[error("{}: {msg}", path.display())]
+    Threads { path: PathBuf, msg: String },
 }
 
 /// Holds the store's lock file for the life of a decompose.
@@ -123,10 +119,9 @@ pub fn decompose(
     // in place, so the store opened to find the lock may be the old one;
     // opened again, it is the one the lock guards.
     let store = Store::open(root)?;
-    let (_, pool) = crate::thread_pool(cfg.threads).map_err(|e| DecomposeError::Threads {
+    let (_, pool) = crate::thread_pool(cfg.threads).map_err(|msg| DecomposeError::Threads {
         path: root.to_path_buf(),
-        threads: cfg.threads.unwrap_or(0),
-        msg: e.to_string(),
+        msg,
     })?;
     pool.install(|| run(&store, cfg, progress))
 }
