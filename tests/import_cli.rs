@@ -562,3 +562,93 @@ fn import_refuses_devices_pipes_and_directories_before_reading() {
         assert!(import_temporaries(&store).is_empty(), "{err}");
     }
 }
+
+#[test]
+fn coordinates_beyond_1e48_are_refused_and_up_to_it_every_parameter_is_finite() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut mesh = synth_mesh(meshbands::synth::Surface::Saddle, |c| c.grid = 41).mesh;
+    let largest = mesh
+        .positions
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, c| m.max(c.abs()));
+    let obj = |name: &str, scale: f64| {
+        let mut s = String::new();
+        for p in &mesh.positions {
+            let q = p.map(|c| c / largest * scale);
+            s += &format!("v {:e} {:e} {:e}\n", q[0], q[1], q[2]);
+        }
+        for f in tris(&mesh) {
+            s += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        }
+        let path = d.join(name);
+        std::fs::write(&path, s).unwrap();
+        path
+    };
+    let summary = |mesh: &Path, out: &str| {
+        let out = d.join(out);
+        let args = ["--quiet", "run", p(mesh), "-o", p(&out), "--levels", "6"];
+        let (code, _, err) = run(&[&args[..], &["--end-effects", "include"]].concat());
+        assert_eq!(code, 0, "{err}");
+        let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["bands"].as_array().unwrap().clone()
+    };
+    let (unit, huge) = (
+        summary(&obj("unit.obj", 1.0), "unit"),
+        summary(&obj("huge.obj", 1e48), "huge"),
+    );
+    for (a, b) in unit.iter().zip(&huge) {
+        if a["parameters"].is_null() {
+            continue;
+        }
+        for k in ["Sa", "Sq", "Sp", "Sv", "Sz", "Ssk", "Sku"] {
+            let (x, y) = (a["parameters"][k].as_f64(), b["parameters"][k].as_f64());
+            let (x, y) = (x.unwrap(), y.unwrap_or(f64::NAN));
+            let scale = if matches!(k, "Ssk" | "Sku") {
+                1.0
+            } else {
+                1e48
+            };
+            assert!(
+                (y / scale - x).abs() <= 1e-9 * x.abs().max(1e-3),
+                "{}.{k}: {x} at unit scale, {y} at 1e48",
+                a["name"]
+            );
+        }
+    }
+    // Beyond: refused, naming the file, line and vertex.
+    let mut lines: Vec<String> = std::fs::read_to_string(d.join("huge.obj"))
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    lines[7] = "v 0 0 1.5e48".into();
+    std::fs::write(d.join("beyond.obj"), lines.join("\n") + "\n").unwrap();
+    let store = d.join("beyond.store");
+    let (code, _, err) = run(&["import", p(&d.join("beyond.obj")), "-o", p(&store)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("beyond.obj: line 8: vertex 7: coordinate z = 1.5e48 is beyond ±1e48"),
+        "{err}"
+    );
+    assert!(!store.exists());
+    // A mesh in memory: the vertex.
+    mesh.positions[5][1] = -1e60;
+    let cfg = meshbands::import::ImportConfig::default();
+    let e = meshbands::import::import_mesh(
+        &mesh,
+        Path::new("mem"),
+        "synth",
+        0,
+        &store,
+        &cfg,
+        &meshbands::progress::Silent,
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "mem: vertex 5: coordinate y = -1e60 is beyond ±1e48 (the areal parameters would overflow)"
+    );
+}

@@ -141,11 +141,11 @@ pub fn import_mesh(
     };
     let mut sink = StoreSink::new(&building, source, name, false)?;
     {
-        let mut out = Emit::new(&mut sink, name.is_some());
+        let mut out = Emit::new(&mut sink, source, name);
         let values = mesh.field.as_ref().map_or(&[][..], |(_, v)| v.as_slice());
         for (k, chunk) in mesh.positions.chunks(1 << 16).enumerate() {
             let f = values.get(k << 16..(k << 16) + chunk.len()).unwrap_or(&[]);
-            out.vertex_batch(chunk, f)?;
+            out.vertex_batch(chunk, f, |i| Place::Vertex(((k << 16) + i) as u64))?;
         }
         let view = mesh.faces.view();
         for f in 0..view.len() {
@@ -783,12 +783,9 @@ struct ReadOut {
 /// once the whole file is read).
 struct StoreSink<'b> {
     source: &'b Path,
-    field_name: Option<String>,
     positions: SpillWriter<[f64; 3]>,
     field: Option<SpillWriter<f64>>,
     faces: FacesWriter,
-    bad_vertex: Option<(u64, [f64; 3])>,
-    bad_field: Option<(u64, f64)>,
     short_face: Option<(u64, u64)>,
     triangles: u64,
 }
@@ -809,15 +806,12 @@ impl<'b> StoreSink<'b> {
         };
         Ok(StoreSink {
             source,
-            field_name: field.map(String::from),
             positions: SpillWriter::create(b.scratch.path("positions-input"), buffer)?,
             field: match field {
                 Some(_) => Some(SpillWriter::create(b.scratch.path("field-input"), buffer)?),
                 None => None,
             },
             faces: FacesWriter::create(&faces_path, b.scratch.dir())?,
-            bad_vertex: None,
-            bad_field: None,
             short_face: None,
             triangles: 0,
         })
@@ -842,14 +836,6 @@ impl<'b> StoreSink<'b> {
         if self.faces.face_count() == 0 {
             return Err(bad(Place::File, "no faces".into()));
         }
-        if let Some((i, p)) = self.bad_vertex {
-            let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
-            return Err(bad(Place::Vertex(i), msg));
-        }
-        if let (Some((i, v)), Some(name)) = (self.bad_field, &self.field_name) {
-            let msg = format!("field `{name}` is {v}, not a finite number");
-            return Err(bad(Place::Vertex(i), msg));
-        }
         if let Some((f, n)) = self.short_face {
             let msg = format!("{n} corners, a face needs at least 3");
             return Err(bad(Place::Face(f), msg));
@@ -868,20 +854,8 @@ impl<'b> StoreSink<'b> {
 
 impl MeshSink for StoreSink<'_> {
     fn vertices(&mut self, positions: &[[f64; 3]], field: &[f64]) -> Result<(), ImportError> {
-        let first = self.positions.len();
-        if self.bad_vertex.is_none() {
-            let finite = |p: &[f64; 3]| p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
-            if let Some(k) = positions.iter().position(|p| !finite(p)) {
-                self.bad_vertex = Some((first + k as u64, positions[k]));
-            }
-        }
         self.positions.push_slice(positions)?;
         if let Some(w) = &mut self.field {
-            if self.bad_field.is_none()
-                && let Some(k) = field.iter().position(|v| !v.is_finite())
-            {
-                self.bad_field = Some((first + k as u64, field[k]));
-            }
             w.push_slice(field)?;
         }
         Ok(())

@@ -62,7 +62,7 @@ fn statement(path: &Path, n: u64, line: &[u8], out: &mut Emit) -> Result<(), Imp
                 })?;
                 *c = parse_f64(path, n, tok)?;
             }
-            out.vertex(xyz, 0.0)?;
+            out.vertex(xyz, 0.0, Place::Line(n))?;
         }
         Some(b"f") => {
             let f = out.face_count();

@@ -91,7 +91,7 @@ pub(super) fn read(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), Impor
                 .ok_or_else(|| bad(n, format!("vertex {i} needs 3 coordinates")))?;
             *c = parse_f64(path, n, tok)?;
         }
-        out.vertex(xyz, 0.0)?;
+        out.vertex(xyz, 0.0, Place::Line(n))?;
     }
 
     for f in 0..nf {

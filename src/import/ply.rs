@@ -571,7 +571,8 @@ fn binary_vertices(
         )
     };
     // Batches of rows decoded in parallel, handed on in order.
-    for batch in body.chunks(VERTEX_BATCH * stride.max(1)) {
+    let rows = VERTEX_BATCH * stride.max(1);
+    for (b, batch) in body.chunks(rows).enumerate() {
         let positions: Option<Vec<[f64; 3]>> = if parallel {
             batch.par_chunks_exact(stride).map(coords).collect()
         } else {
@@ -582,9 +583,11 @@ fn binary_vertices(
             (Some(_), true) => batch.par_chunks_exact(stride).map(field).collect(),
             (Some(_), false) => batch.chunks_exact(stride).map(field).collect(),
         };
+        let row = |k: usize| Place::Byte((pos + b * rows + k * stride) as u64);
         out.vertex_batch(
             &positions.ok_or_else(internal)?,
             &values.ok_or_else(internal)?,
+            row,
         )?;
     }
     Ok(end)
@@ -601,6 +604,7 @@ fn binary_vertices_by_row(
     let Binary { path, data, order } = *bin;
     let mut cur = Cursor { data, pos, order };
     for i in 0..el.count {
+        let row = Place::Byte(cur.pos as u64);
         let mut xyz = [0.0; 3];
         let mut fv = 0.0;
         for (pi, p) in el.props.iter().enumerate() {
@@ -624,7 +628,7 @@ fn binary_vertices_by_row(
                 }
             }
         }
-        out.vertex(xyz, fv)?;
+        out.vertex(xyz, fv, row)?;
     }
     check_vertex_count(path, el.count)?;
     Ok(cur.pos)
@@ -821,7 +825,7 @@ fn read_ascii(
                 return Err(bad(msg));
             }
             match role {
-                Role::Vertices(_) => out.vertex(xyz, fv)?,
+                Role::Vertices(_) => out.vertex(xyz, fv, Place::Line(n))?,
                 Role::Faces(_) => out.end_face()?,
                 Role::Skip => {}
             }
@@ -1166,7 +1170,12 @@ mod tests {
         let two = with(27, "1 2 0 2 -7");
         fixture::error("two.ply", two.as_bytes(), &ok, &["face 1", "2 corners"]);
         let nan = with(20, "1 202 1 nan 0.25");
-        fixture::error("nan.ply", nan.as_bytes(), &ok, &["vertex 2", "NaN"]);
+        fixture::error(
+            "nan.ply",
+            nan.as_bytes(),
+            &ok,
+            &["line 21", "vertex 2", "NaN"],
+        );
         let fnan = with(20, "1 202 1 0.25 NaN");
         let f = opts(Some("confidence"), Weld::Auto);
         fixture::error(
@@ -1263,6 +1272,48 @@ mod tests {
             &ok,
             &["file", "no vertices"],
         );
+    }
+
+    #[test]
+    fn values_beyond_1e48_name_the_vertex_and_the_line_or_byte() {
+        let ok = ReadOptions::default();
+        let f = opts(Some("confidence"), Weld::Auto);
+        let text = ascii();
+        let with = |line: &str| {
+            let mut l: Vec<&str> = text.lines().collect();
+            l[20] = line;
+            l.join("\n") + "\n"
+        };
+        let big = with("1 202 1 -1e49 0.25");
+        let want = ["line 21", "vertex 2: coordinate z = -1e49 is beyond ±1e48"];
+        fixture::error("big.ply", big.as_bytes(), &ok, &want);
+        let fbig = with("1 202 1 0.25 2e48");
+        let want = [
+            "line 21",
+            "vertex 2: field `confidence` is 2e48, beyond ±1e48",
+        ];
+        fixture::error("fbig.ply", fbig.as_bytes(), &f, &want);
+        fixture::read(&Dir::new().write("fbig_ok.ply", fbig.as_bytes()), &ok).unwrap();
+        // At the limit is fine.
+        let edge = with("1 202 1 -1e48 1e48");
+        fixture::read(&Dir::new().write("edge.ply", edge.as_bytes()), &f).unwrap();
+        // Binary, by fixed offsets and row by row: the byte where the row starts.
+        for vertex_list in [false, true] {
+            let mut s = Spec::new(Enc::Le, "double", "uchar", "int");
+            s.vertex_list = vertex_list;
+            let mut bytes = write(s);
+            let header = bytes
+                .windows(11)
+                .position(|w| w == b"end_header\n")
+                .unwrap()
+                + 11;
+            // Rows of 29 bytes, and with the list 1 + 2 (i % 3) more.
+            let row = header + if vertex_list { 30 + 32 } else { 2 * 29 };
+            bytes[row + 17..row + 25].copy_from_slice(&1e49f64.to_le_bytes());
+            let at = format!("byte {row}");
+            let want = [at.as_str(), "vertex 2: coordinate z = 1e49 is beyond ±1e48"];
+            fixture::error("big.ply", &bytes, &ok, &want);
+        }
     }
 
     #[test]

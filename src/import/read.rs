@@ -2,8 +2,10 @@
 //! reader's output, and welding of coincident vertices.
 //!
 //! The readers (`ply`, `stl`, `obj`, `off`) only parse; everything that holds
-//! for every format (no NaN, indices in range, faces of 3+ corners, a non-empty
-//! mesh) is checked here once, after any reader.
+//! for every format (indices in range, faces of 3+ corners, a non-empty
+//! mesh) is checked here once, after any reader. Coordinates and field values
+//! are checked as the readers emit them (`sink::Emit`), where the reader
+//! knows the line or byte.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -139,7 +141,7 @@ fn parse_as(
         );
         return Err(ImportError::invalid(path, Place::File, msg));
     }
-    let mut out = Emit::new(sink, opts.field.is_some());
+    let mut out = Emit::new(sink, path, opts.field.as_deref());
     match format {
         Format::Ply => ply::read(path, data, opts.field.as_deref(), &mut out)?,
         Format::StlBinary => stl::read_binary(path, data, &mut out)?,
@@ -206,24 +208,14 @@ fn validate(path: &Path, mesh: &Mesh) -> Result<(), ImportError> {
     if mesh.faces.is_empty() {
         return Err(bad(Place::File, "no faces".into()));
     }
-    let finite = |p: &[f64; 3]| p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
-    if let Some(i) = mesh.positions.iter().position(|p| !finite(p)) {
-        let p = mesh.positions[i];
-        let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
-        return Err(bad(Place::Vertex(i as u64), msg));
-    }
-    if let Some((name, values)) = &mesh.field {
-        if values.len() != nv {
-            let msg = format!(
-                "field `{name}` has {} values for {nv} vertices",
-                values.len()
-            );
-            return Err(bad(Place::File, msg));
-        }
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            let msg = format!("field `{name}` is {}, not a finite number", values[i]);
-            return Err(bad(Place::Vertex(i as u64), msg));
-        }
+    if let Some((name, values)) = &mesh.field
+        && values.len() != nv
+    {
+        let msg = format!(
+            "field `{name}` has {} values for {nv} vertices",
+            values.len()
+        );
+        return Err(bad(Place::File, msg));
     }
     // Two cheap whole-array passes; the failing face is searched only on failure.
     let faces = &mesh.faces;
@@ -696,13 +688,19 @@ mod tests {
             "nan.obj",
             format!("{tri}v 1 nan 0\nf 1 2 3\n").as_bytes(),
             &ok,
-            &["vertex 3", "NaN"],
+            &["line 4", "vertex 3", "NaN"],
         );
         fixture::error(
             "inf.obj",
             format!("v 0 0 inf\n{tri}f 1 2 3\n").as_bytes(),
             &ok,
-            &["vertex 0", "inf"],
+            &["line 1", "vertex 0", "inf"],
+        );
+        fixture::error(
+            "big.obj",
+            format!("{tri}v 0 -2e48 1e49\nf 1 2 3\n").as_bytes(),
+            &ok,
+            &["line 4", "vertex 3: coordinate z = 1e49 is beyond ±1e48"],
         );
         fixture::error(
             "two.obj",

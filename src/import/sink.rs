@@ -3,8 +3,17 @@
 //! ([`MeshBuilder`], for `read_mesh`) or the streaming import that writes
 //! them to disk as they come (`build.rs`).
 
-use super::ImportError;
+use std::path::Path;
+
+use super::{ImportError, Place};
 use crate::mesh::{FaceBuf, Mesh};
+
+/// The largest magnitude a coordinate or field value may have. The areal
+/// parameters sum vertex areas times fourth powers of heights: sixth
+/// powers of lengths up to twice the largest coordinate, over up to 2^32
+/// vertices, which stay finite below this. (Past 1e53 a mesh's kurtosis
+/// was measured infinite; past 1e100, every height NaN.)
+pub(super) const MAX_MAGNITUDE: f64 = 1e48;
 
 /// Receives a mesh in chunks, in file order. Vertex and face chunks may
 /// arrive interleaved in any order (PLY elements come in any order).
@@ -22,9 +31,14 @@ const CHUNK: usize = 1 << 16;
 
 /// A reader's output: buffers vertices and faces and hands them to the sink
 /// in chunks, so a reader never holds more than a chunk.
+///
+/// Every vertex is checked as it comes (finite, within [`MAX_MAGNITUDE`]),
+/// so that the error can name where the reader found it.
 pub(super) struct Emit<'a> {
     sink: &'a mut dyn MeshSink,
-    with_field: bool,
+    path: &'a Path,
+    /// The requested field's name, if any.
+    field_name: Option<&'a str>,
     positions: Vec<[f64; 3]>,
     field: Vec<f64>,
     offsets: Vec<u64>,
@@ -34,11 +48,17 @@ pub(super) struct Emit<'a> {
 }
 
 impl<'a> Emit<'a> {
-    /// `with_field`: keep the field values passed with each vertex.
-    pub(super) fn new(sink: &'a mut dyn MeshSink, with_field: bool) -> Emit<'a> {
+    /// `field`: the name of the field whose values come with each vertex
+    /// (kept, and named in errors); `path` names the input in errors.
+    pub(super) fn new(
+        sink: &'a mut dyn MeshSink,
+        path: &'a Path,
+        field: Option<&'a str>,
+    ) -> Emit<'a> {
         Emit {
             sink,
-            with_field,
+            path,
+            field_name: field,
             positions: Vec::new(),
             field: Vec::new(),
             offsets: vec![0],
@@ -58,9 +78,18 @@ impl<'a> Emit<'a> {
         self.face_count
     }
 
-    pub(super) fn vertex(&mut self, p: [f64; 3], field: f64) -> Result<(), ImportError> {
+    /// The next vertex, found by the reader at `place`.
+    pub(super) fn vertex(
+        &mut self,
+        p: [f64; 3],
+        field: f64,
+        place: Place,
+    ) -> Result<(), ImportError> {
+        if !(in_range(&p) && (self.field_name.is_none() || value_in_range(field))) {
+            return Err(self.out_of_range(self.vertex_count, p, field, place));
+        }
         self.positions.push(p);
-        if self.with_field {
+        if self.field_name.is_some() {
             self.field.push(field);
         }
         self.vertex_count += 1;
@@ -71,16 +100,53 @@ impl<'a> Emit<'a> {
     }
 
     /// A batch of vertices decoded elsewhere (in parallel); `field` is empty
-    /// or as long as `positions`.
+    /// or as long as `positions`; `place(k)` is where vertex `k` of the
+    /// batch is in the input.
     pub(super) fn vertex_batch(
         &mut self,
         positions: &[[f64; 3]],
         field: &[f64],
+        place: impl Fn(usize) -> Place,
     ) -> Result<(), ImportError> {
         self.flush_vertices()?;
-        let field = if self.with_field { field } else { &[] };
+        let field = if self.field_name.is_some() {
+            field
+        } else {
+            &[]
+        };
+        let bad = positions.iter().position(|p| !in_range(p)).into_iter();
+        let bad_field = field.iter().position(|&v| !value_in_range(v));
+        if let Some(k) = bad.chain(bad_field).min() {
+            let v = field.get(k).copied().unwrap_or(0.0);
+            let vertex = self.vertex_count + k as u64;
+            return Err(self.out_of_range(vertex, positions[k], v, place(k)));
+        }
         self.vertex_count += positions.len() as u64;
         self.sink.vertices(positions, field)
+    }
+
+    /// The error of vertex `vertex` at `place`, whose position `p` or field
+    /// value `v` is not finite or beyond [`MAX_MAGNITUDE`].
+    fn out_of_range(&self, vertex: u64, p: [f64; 3], v: f64, place: Place) -> ImportError {
+        let beyond = format!("beyond ±{MAX_MAGNITUDE:e} (the areal parameters would overflow)");
+        let name = self.field_name.unwrap_or_default();
+        let what = if !p.iter().all(|c| c.is_finite()) {
+            format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2])
+        } else if !in_range(&p) {
+            let k = (0..3)
+                .max_by(|&a, &b| p[a].abs().total_cmp(&p[b].abs()))
+                .expect("three coordinates");
+            format!("coordinate {} = {:e} is {beyond}", ["x", "y", "z"][k], p[k])
+        } else if !v.is_finite() {
+            format!("field `{name}` is {v}, not a finite number")
+        } else {
+            format!("field `{name}` is {v:e}, {beyond}")
+        };
+        let msg = match place {
+            Place::Vertex(_) => what,
+            _ => format!("vertex {vertex}: {what}"),
+        };
+        ImportError::invalid(self.path, place, msg)
     }
 
     /// The corner list of the face being built; close it with [`Emit::end_face`].
@@ -132,6 +198,16 @@ impl<'a> Emit<'a> {
         }
         Ok(())
     }
+}
+
+/// Whether `v` is finite and within [`MAX_MAGNITUDE`].
+fn value_in_range(v: f64) -> bool {
+    v.abs() <= MAX_MAGNITUDE
+}
+
+/// Whether every coordinate is finite and within [`MAX_MAGNITUDE`].
+fn in_range(p: &[f64; 3]) -> bool {
+    p.iter().all(|&c| value_in_range(c))
 }
 
 /// Collects a whole [`Mesh`] in memory.

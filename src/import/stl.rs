@@ -72,7 +72,7 @@ pub(super) fn read_binary(path: &Path, data: &[u8], out: &mut Emit) -> Result<()
     }
     check_vertex_count(path, u64::from(count))?;
     let body = data.get(HEADER..).unwrap_or_default();
-    for facet in body.chunks_exact(FACET) {
+    for (i, facet) in body.chunks_exact(FACET).enumerate() {
         let f = |k: usize| {
             let b = &facet[4 * k..4 * k + 4];
             f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
@@ -80,7 +80,9 @@ pub(super) fn read_binary(path: &Path, data: &[u8], out: &mut Emit) -> Result<()
         // Floats 0..3 are the normal; 3..12 the corners.
         let first = out.vertex_count() as u32;
         for c in 1..4 {
-            out.vertex([f(3 * c), f(3 * c + 1), f(3 * c + 2)], 0.0)?;
+            let at = HEADER + FACET * i + 12 * c;
+            let p = [f(3 * c), f(3 * c + 1), f(3 * c + 2)];
+            out.vertex(p, 0.0, Place::Byte(at as u64))?;
         }
         // Each facet's own three vertices, `(0 1 2) (3 4 5) ...`.
         out.face(&[first, first + 1, first + 2])?;
@@ -159,7 +161,7 @@ pub(super) fn read_ascii(path: &Path, data: &[u8], out: &mut Emit) -> Result<(),
         loop {
             match toks.next() {
                 None => return Err(eof(&toks, &format!("inside facet {f}"))),
-                Some((_, t)) if t.eq_ignore_ascii_case(b"vertex") => {
+                Some((vn, t)) if t.eq_ignore_ascii_case(b"vertex") => {
                     if out.vertex_count() >= MAX_VERTICES {
                         return Err(ImportError::invalid(
                             path,
@@ -168,7 +170,7 @@ pub(super) fn read_ascii(path: &Path, data: &[u8], out: &mut Emit) -> Result<(),
                         ));
                     }
                     let p = [number(&mut toks)?, number(&mut toks)?, number(&mut toks)?];
-                    out.vertex(p, 0.0)?;
+                    out.vertex(p, 0.0, Place::Line(vn))?;
                 }
                 Some((_, t)) if t.eq_ignore_ascii_case(b"endloop") => break,
                 Some((n, t)) => return Err(unexpected(n, "`vertex` or `endloop`", t)),
@@ -396,7 +398,16 @@ mod tests {
         fixture::error("huge.stl", &huge, &ok, &["file too short", "of 4294967295"]);
         let mut nan = b.clone();
         nan[84 + 12 + 4..84 + 12 + 8].copy_from_slice(&f32::NAN.to_le_bytes());
-        fixture::error("nan.stl", &nan, &ok, &["vertex 0", "NaN"]);
+        fixture::error("nan.stl", &nan, &ok, &["byte 96", "vertex 0", "NaN"]);
+        let mut inf = b.clone();
+        let row = 84 + 50 + 12 + 2 * 12;
+        inf[row..row + 4].copy_from_slice(&f32::INFINITY.to_le_bytes());
+        fixture::error(
+            "inf.stl",
+            &inf,
+            &ok,
+            &[&format!("byte {row}"), "vertex 5", "inf"],
+        );
     }
 
     #[test]
