@@ -323,14 +323,19 @@ fn bad_input_is_named_with_its_place_and_leaves_no_store() {
     assert!(err.contains("missing.ply"), "{err}");
 }
 
+/// Writes the small mesh to DIR/m.ply and imports it into DIR/s.
+fn imported_small_mesh(d: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (mesh, store) = (d.join("m.ply"), d.join("s"));
+    write_mesh(&mesh, &small_mesh());
+    assert_eq!(run(&["--quiet", "import", p(&mesh), "-o", p(&store)]).0, 0);
+    (mesh, store)
+}
+
 #[test]
 fn an_existing_store_is_refused_without_force_and_never_damaged() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let mesh = d.join("m.ply");
-    write_mesh(&mesh, &small_mesh());
-    let store = d.join("s");
-    assert_eq!(run(&["--quiet", "import", p(&mesh), "-o", p(&store)]).0, 0);
+    let (mesh, store) = imported_small_mesh(d);
     let before = store_bytes(&store);
     let (code, _, err) = run(&["import", p(&mesh), "-o", p(&store)]);
     assert_eq!(code, 1);
@@ -394,4 +399,256 @@ fn info_reports_what_import_found() {
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["levels"], 3);
     assert!(v["detail_bytes_per_vertex_level"].as_f64().unwrap() > 0.0);
+}
+
+/// Names beside `store` that an import leaves while it runs (`.NAME.tmp-PID`,
+/// `.NAME.scratch-PID`, `.NAME.old-PID`).
+fn import_temporaries(store: &Path) -> Vec<std::path::PathBuf> {
+    let name = store.file_name().unwrap().to_string_lossy().into_owned();
+    std::fs::read_dir(store.parent().unwrap())
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with(&format!(".{name}."))
+        })
+        .collect()
+}
+
+#[test]
+fn import_force_replaces_only_a_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mesh = d.join("m.ply");
+    write_mesh(&mesh, &small_mesh());
+    let photos = d.join("photos");
+    std::fs::create_dir(&photos).unwrap();
+    std::fs::write(photos.join("a.jpg"), b"precious").unwrap();
+    let file = d.join("notes.txt");
+    std::fs::write(&file, b"precious").unwrap();
+    let fake = d.join("fake");
+    std::fs::create_dir(&fake).unwrap();
+    std::fs::write(fake.join("manifest.mb"), [b'M'; 64]).unwrap();
+    let cases = [
+        (&photos, "a directory without manifest.mb"),
+        (&file, "a file"),
+        (&fake, "manifest.mb: byte 0"),
+    ];
+    for (target, why) in cases {
+        let before = files_of(d);
+        let (code, _, err) = run(&["import", p(&mesh), "-o", p(target), "--force"]);
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains(&format!("{}: not a meshbands store", target.display()))
+                && err.contains(why),
+            "{err}"
+        );
+        assert_eq!(files_of(d), before, "{}: changed", target.display());
+        assert!(files_of(&photos) == [("a.jpg".to_string(), b"precious".to_vec())]);
+        assert!(import_temporaries(target).is_empty(), "{err}");
+    }
+    // `run` imports with --force into OUT/store: the same rule.
+    let out = d.join("out");
+    std::fs::create_dir_all(out.join("store")).unwrap();
+    std::fs::write(out.join("store").join("a.jpg"), b"precious").unwrap();
+    let (code, _, err) = run(&["--quiet", "run", p(&mesh), "-o", p(&out), "--levels", "2"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("not a meshbands store"), "{err}");
+    assert_eq!(
+        std::fs::read(out.join("store").join("a.jpg")).unwrap(),
+        b"precious"
+    );
+    // A store is replaced.
+    let (_, store) = imported_small_mesh(d);
+    let (code, _, err) = run(&["--quiet", "import", p(&mesh), "-o", p(&store), "--force"]);
+    assert_eq!(code, 0, "{err}");
+}
+
+#[test]
+fn import_force_refuses_a_locked_store_before_reading_the_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (mesh, store) = imported_small_mesh(d);
+    let before = store_bytes(&store);
+    // Held as a running decompose holds it.
+    let lock = std::fs::File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(store.join("lock"))
+        .unwrap();
+    lock.try_lock().unwrap();
+    // The mesh is valid, or missing: either way the refusal is about the
+    // store, so the mesh was not opened.
+    for m in [mesh.clone(), d.join("missing.ply")] {
+        let (code, _, err) = run(&["import", p(&m), "-o", p(&store), "--force"]);
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains(&format!("{}: store is locked", store.display())),
+            "{err}"
+        );
+        assert!(
+            !err.lines().any(|l| l.ends_with("] read")),
+            "stage `read` started: {err}"
+        );
+        assert!(import_temporaries(&store).is_empty(), "{err}");
+        assert!(store_bytes(&store) == before, "store changed");
+    }
+    drop(lock);
+    let (code, _, err) = run(&["--quiet", "import", p(&mesh), "-o", p(&store), "--force"]);
+    assert_eq!(code, 0, "{err}");
+}
+
+/// Runs the binary under `ulimit -v` (2 GB of address space) and kills it
+/// after `secs`; returns (exit code, stderr), code -1 if it was killed.
+fn run_limited(args: &[&str], secs: u64) -> (i32, String) {
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 2000000 && exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_meshbands"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let code = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status.code().unwrap_or(-1);
+        }
+        if t0.elapsed() > std::time::Duration::from_secs(secs) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            break -1;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    (code, err)
+}
+
+#[test]
+fn import_refuses_devices_pipes_and_directories_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let fifo = d.join("mesh.ply");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    let mut cases = vec![
+        ("/dev/zero".into(), "a character device"),
+        ("/dev/urandom".into(), "a character device"),
+        (d.to_path_buf(), "a directory"),
+        (
+            std::path::PathBuf::from("-"),
+            "reading a mesh from standard input is not supported",
+        ),
+    ];
+    if made.is_ok_and(|s| s.success()) {
+        cases.push((fifo, "a pipe (FIFO)"));
+    }
+    for (input, what) in cases {
+        let store = d.join("s");
+        let (code, err) = run_limited(&["import", p(&input), "-o", p(&store)], 20);
+        assert_eq!(code, 1, "{}: {err}", input.display());
+        assert!(
+            err.contains(&format!("{}: file: {what}", input.display())),
+            "{err}"
+        );
+        assert!(!store.exists());
+        assert!(import_temporaries(&store).is_empty(), "{err}");
+    }
+}
+
+#[test]
+fn coordinates_beyond_1e48_are_refused_and_up_to_it_every_parameter_is_finite() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut mesh = synth_mesh(meshbands::synth::Surface::Saddle, |c| c.grid = 41).mesh;
+    let largest = mesh
+        .positions
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, c| m.max(c.abs()));
+    let obj = |name: &str, scale: f64| {
+        let mut s = String::new();
+        for p in &mesh.positions {
+            let q = p.map(|c| c / largest * scale);
+            s += &format!("v {:e} {:e} {:e}\n", q[0], q[1], q[2]);
+        }
+        for f in tris(&mesh) {
+            s += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        }
+        let path = d.join(name);
+        std::fs::write(&path, s).unwrap();
+        path
+    };
+    let summary = |mesh: &Path, out: &str| {
+        let out = d.join(out);
+        let args = ["--quiet", "run", p(mesh), "-o", p(&out), "--levels", "6"];
+        let (code, _, err) = run(&[&args[..], &["--end-effects", "include"]].concat());
+        assert_eq!(code, 0, "{err}");
+        let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["bands"].as_array().unwrap().clone()
+    };
+    let (unit, huge) = (
+        summary(&obj("unit.obj", 1.0), "unit"),
+        summary(&obj("huge.obj", 1e48), "huge"),
+    );
+    for (a, b) in unit.iter().zip(&huge) {
+        if a["parameters"].is_null() {
+            continue;
+        }
+        for k in ["Sa", "Sq", "Sp", "Sv", "Sz", "Ssk", "Sku"] {
+            let (x, y) = (a["parameters"][k].as_f64(), b["parameters"][k].as_f64());
+            let (x, y) = (x.unwrap(), y.unwrap_or(f64::NAN));
+            let scale = if matches!(k, "Ssk" | "Sku") {
+                1.0
+            } else {
+                1e48
+            };
+            assert!(
+                (y / scale - x).abs() <= 1e-9 * x.abs().max(1e-3),
+                "{}.{k}: {x} at unit scale, {y} at 1e48",
+                a["name"]
+            );
+        }
+    }
+    // Beyond: refused, naming the file, line and vertex.
+    let mut lines: Vec<String> = std::fs::read_to_string(d.join("huge.obj"))
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    lines[7] = "v 0 0 1.5e48".into();
+    std::fs::write(d.join("beyond.obj"), lines.join("\n") + "\n").unwrap();
+    let store = d.join("beyond.store");
+    let (code, _, err) = run(&["import", p(&d.join("beyond.obj")), "-o", p(&store)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("beyond.obj: line 8: vertex 7: coordinate z = 1.5e48 is beyond ±1e48"),
+        "{err}"
+    );
+    assert!(!store.exists());
+    // A mesh in memory: the vertex.
+    mesh.positions[5][1] = -1e60;
+    let cfg = meshbands::import::ImportConfig::default();
+    let e = meshbands::import::import_mesh(
+        &mesh,
+        Path::new("mem"),
+        "synth",
+        0,
+        &store,
+        &cfg,
+        &meshbands::progress::Silent,
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "mem: vertex 5: coordinate y = -1e60 is beyond ±1e48 (the areal parameters would overflow)"
+    );
 }

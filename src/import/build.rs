@@ -71,16 +71,12 @@ pub fn import(
     cfg: &ImportConfig,
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
-    if store_path.exists() && !cfg.force {
-        return Err(ImportError::StoreExists {
-            path: store_path.to_path_buf(),
-        });
-    }
     check_options(mesh_path, cfg)?;
+    let target = claim_target(store_path, cfg.force)?;
     progress.stage("read");
     let input = Input::open(mesh_path)?;
     let weld = cfg.weld == Weld::Always || (cfg.weld == Weld::Auto && input.is_stl());
-    let building = Building::begin(store_path, cfg, progress)?;
+    let building = Building::begin(store_path, target, cfg, progress)?;
     let opts = ReadOptions {
         field: cfg.field.clone(),
         weld: cfg.weld,
@@ -114,6 +110,7 @@ pub fn import_mesh(
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
     check_options(source, cfg)?;
+    let target = claim_target(store_path, cfg.force)?;
     let field = match (&cfg.field, &mesh.field) {
         (None, _) => Field::Xyz,
         (Some(name), Some((got, _))) if got == name => Field::Scalar(name.clone()),
@@ -135,18 +132,18 @@ pub fn import_mesh(
         );
         return Err(ImportError::invalid(source, Place::File, msg));
     }
-    let building = Building::begin(store_path, cfg, progress)?;
+    let building = Building::begin(store_path, target, cfg, progress)?;
     let name = match &field {
         Field::Scalar(name) => Some(name.as_str()),
         Field::Xyz | Field::Residual(_) => None,
     };
     let mut sink = StoreSink::new(&building, source, name, false)?;
     {
-        let mut out = Emit::new(&mut sink, name.is_some());
+        let mut out = Emit::new(&mut sink, source, name);
         let values = mesh.field.as_ref().map_or(&[][..], |(_, v)| v.as_slice());
         for (k, chunk) in mesh.positions.chunks(1 << 16).enumerate() {
             let f = values.get(k << 16..(k << 16) + chunk.len()).unwrap_or(&[]);
-            out.vertex_batch(chunk, f)?;
+            out.vertex_batch(chunk, f, |i| Place::Vertex(((k << 16) + i) as u64))?;
         }
         let view = mesh.faces.view();
         for f in 0..view.len() {
@@ -197,6 +194,47 @@ fn check_options(source: &Path, cfg: &ImportConfig) -> Result<(), ImportError> {
     }
 }
 
+/// What was at the store path when the import began.
+enum Target {
+    Absent,
+    /// A store (`--force`), with its lock file held if it could be opened:
+    /// no decompose starts on it while it is being replaced.
+    Store {
+        _lock: Option<store::lock::StoreLock>,
+    },
+}
+
+/// Looks at the store path before anything is read or written: nothing
+/// there is fine; a store may be replaced with `force`, unless a decompose
+/// holds it; anything else is refused.
+fn claim_target(store_path: &Path, force: bool) -> Result<Target, ImportError> {
+    match std::fs::symlink_metadata(store_path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Target::Absent),
+        Err(e) => return Err(ImportError::io(store_path, e)),
+        Ok(_) if !force => {
+            return Err(ImportError::StoreExists {
+                path: store_path.to_path_buf(),
+            });
+        }
+        Ok(_) => {}
+    }
+    if let Some(why) = store::not_a_store(store_path)? {
+        return Err(ImportError::NotAStore {
+            path: store_path.to_path_buf(),
+            why,
+        });
+    }
+    // The lock file is created as decompose creates it, so that a
+    // decompose started later finds it held; a store whose lock file cannot
+    // be opened (read-only) is refused later, when it would be replaced.
+    let lock = match store::lock::lock_store(store_path) {
+        Ok(l) => Some(l),
+        Err(e @ store::StoreError::Locked { .. }) => return Err(ImportError::Store(e)),
+        Err(_) => None,
+    };
+    Ok(Target::Store { _lock: lock })
+}
+
 /// What the manifest says about the input file.
 struct Source<'a> {
     path: &'a Path,
@@ -223,6 +261,8 @@ impl Drop for TempDir {
 /// on drop unless the store was committed.
 struct Building {
     store_path: PathBuf,
+    target: Target,
+    force: bool,
     name: String,
     tmp: TempDir,
     paths: StorePaths,
@@ -233,6 +273,7 @@ struct Building {
 impl Building {
     fn begin(
         store_path: &Path,
+        target: Target,
         cfg: &ImportConfig,
         progress: &dyn Progress,
     ) -> Result<Building, ImportError> {
@@ -270,6 +311,8 @@ impl Building {
         Ok(Building {
             paths: StorePaths::new(&tmp.path),
             store_path: store_path.to_path_buf(),
+            target,
+            force: cfg.force,
             name,
             tmp,
             scratch,
@@ -551,11 +594,15 @@ impl Building {
         let id = store::integrity::seal_store(&self.tmp.path)?;
         store::write_manifest(&self.paths.manifest(), manifest, id)?;
         let store_path = &self.store_path;
-        if store_path.exists() {
-            // A store that a decompose is working on is not replaced under
-            // it: hold its lock across the swap (the lock file moves aside
-            // with the old store).
-            let _held = lock_existing(store_path)?;
+        // Whatever appeared at the store path during the import is held to
+        // the same rules as what was there at its start.
+        let target = match std::mem::replace(&mut self.target, Target::Absent) {
+            Target::Absent => claim_target(store_path, self.force)?,
+            claimed => claimed,
+        };
+        if matches!(target, Target::Store { .. }) {
+            // The old store's lock (in `target`, dropped on return) is held
+            // across the swap; the lock file moves aside with the old store.
             let old =
                 store_path.with_file_name(format!(".{}.old-{}", self.name, std::process::id()));
             std::fs::rename(store_path, &old).map_err(|e| ImportError::io(store_path, e))?;
@@ -569,24 +616,6 @@ impl Building {
         self.tmp.keep = true;
         store::sync_dir(store_path);
         Ok(())
-    }
-}
-
-/// Takes the lock of an existing store directory, if it has a lock file;
-/// refuses if another process (a running decompose) holds it.
-fn lock_existing(store_path: &Path) -> Result<Option<std::fs::File>, ImportError> {
-    let lock = store_path.join("lock");
-    let Ok(file) = std::fs::File::options().read(true).write(true).open(&lock) else {
-        return Ok(None);
-    };
-    match file.try_lock() {
-        Ok(()) => Ok(Some(file)),
-        Err(std::fs::TryLockError::WouldBlock) => {
-            Err(ImportError::Store(store::StoreError::Locked {
-                path: store_path.to_path_buf(),
-            }))
-        }
-        Err(std::fs::TryLockError::Error(e)) => Err(ImportError::io(&lock, e)),
     }
 }
 
@@ -730,12 +759,9 @@ struct ReadOut {
 /// once the whole file is read).
 struct StoreSink<'b> {
     source: &'b Path,
-    field_name: Option<String>,
     positions: SpillWriter<[f64; 3]>,
     field: Option<SpillWriter<f64>>,
     faces: FacesWriter,
-    bad_vertex: Option<(u64, [f64; 3])>,
-    bad_field: Option<(u64, f64)>,
     short_face: Option<(u64, u64)>,
     triangles: u64,
 }
@@ -756,15 +782,12 @@ impl<'b> StoreSink<'b> {
         };
         Ok(StoreSink {
             source,
-            field_name: field.map(String::from),
             positions: SpillWriter::create(b.scratch.path("positions-input"), buffer)?,
             field: match field {
                 Some(_) => Some(SpillWriter::create(b.scratch.path("field-input"), buffer)?),
                 None => None,
             },
             faces: FacesWriter::create(&faces_path, b.scratch.dir())?,
-            bad_vertex: None,
-            bad_field: None,
             short_face: None,
             triangles: 0,
         })
@@ -789,14 +812,6 @@ impl<'b> StoreSink<'b> {
         if self.faces.face_count() == 0 {
             return Err(bad(Place::File, "no faces".into()));
         }
-        if let Some((i, p)) = self.bad_vertex {
-            let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
-            return Err(bad(Place::Vertex(i), msg));
-        }
-        if let (Some((i, v)), Some(name)) = (self.bad_field, &self.field_name) {
-            let msg = format!("field `{name}` is {v}, not a finite number");
-            return Err(bad(Place::Vertex(i), msg));
-        }
         if let Some((f, n)) = self.short_face {
             let msg = format!("{n} corners, a face needs at least 3");
             return Err(bad(Place::Face(f), msg));
@@ -815,20 +830,8 @@ impl<'b> StoreSink<'b> {
 
 impl MeshSink for StoreSink<'_> {
     fn vertices(&mut self, positions: &[[f64; 3]], field: &[f64]) -> Result<(), ImportError> {
-        let first = self.positions.len();
-        if self.bad_vertex.is_none() {
-            let finite = |p: &[f64; 3]| p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
-            if let Some(k) = positions.iter().position(|p| !finite(p)) {
-                self.bad_vertex = Some((first + k as u64, positions[k]));
-            }
-        }
         self.positions.push_slice(positions)?;
         if let Some(w) = &mut self.field {
-            if self.bad_field.is_none()
-                && let Some(k) = field.iter().position(|v| !v.is_finite())
-            {
-                self.bad_field = Some((first + k as u64, field[k]));
-            }
             w.push_slice(field)?;
         }
         Ok(())

@@ -2,8 +2,10 @@
 //! reader's output, and welding of coincident vertices.
 //!
 //! The readers (`ply`, `stl`, `obj`, `off`) only parse; everything that holds
-//! for every format (no NaN, indices in range, faces of 3+ corners, a non-empty
-//! mesh) is checked here once, after any reader.
+//! for every format (indices in range, faces of 3+ corners, a non-empty
+//! mesh) is checked here once, after any reader. Coordinates and field values
+//! are checked as the readers emit them (`sink::Emit`), where the reader
+//! knows the line or byte.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -139,7 +141,7 @@ fn parse_as(
         );
         return Err(ImportError::invalid(path, Place::File, msg));
     }
-    let mut out = Emit::new(sink, opts.field.is_some());
+    let mut out = Emit::new(sink, path, opts.field.as_deref());
     match format {
         Format::Ply => ply::read(path, data, opts.field.as_deref(), &mut out)?,
         Format::StlBinary => stl::read_binary(path, data, &mut out)?,
@@ -206,24 +208,14 @@ fn validate(path: &Path, mesh: &Mesh) -> Result<(), ImportError> {
     if mesh.faces.is_empty() {
         return Err(bad(Place::File, "no faces".into()));
     }
-    let finite = |p: &[f64; 3]| p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
-    if let Some(i) = mesh.positions.iter().position(|p| !finite(p)) {
-        let p = mesh.positions[i];
-        let msg = format!("coordinates ({}, {}, {}) are not finite", p[0], p[1], p[2]);
-        return Err(bad(Place::Vertex(i as u64), msg));
-    }
-    if let Some((name, values)) = &mesh.field {
-        if values.len() != nv {
-            let msg = format!(
-                "field `{name}` has {} values for {nv} vertices",
-                values.len()
-            );
-            return Err(bad(Place::File, msg));
-        }
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            let msg = format!("field `{name}` is {}, not a finite number", values[i]);
-            return Err(bad(Place::Vertex(i as u64), msg));
-        }
+    if let Some((name, values)) = &mesh.field
+        && values.len() != nv
+    {
+        let msg = format!(
+            "field `{name}` has {} values for {nv} vertices",
+            values.len()
+        );
+        return Err(bad(Place::File, msg));
     }
     // Two cheap whole-array passes; the failing face is searched only on failure.
     let faces = &mesh.faces;
@@ -360,18 +352,66 @@ impl Deref for FileBytes {
     }
 }
 
-/// Maps a regular non-empty file; reads anything else (empty files, pipes).
+/// Maps a regular non-empty file. Anything else is refused before it is
+/// read: a device such as `/dev/zero` or a pipe may never end, and
+/// standard input is not read. A file of length 0 is read as empty (a
+/// kernel file such as `/proc/self/pagemap` claims 0 and never ends).
 fn load(path: &Path) -> Result<FileBytes, ImportError> {
     let io = |e| ImportError::io(path, e);
+    let meta = std::fs::metadata(path).map_err(|e| {
+        if path == Path::new("-") && e.kind() == std::io::ErrorKind::NotFound {
+            let msg = "reading a mesh from standard input is not supported: give its file name";
+            return ImportError::invalid(path, Place::File, msg);
+        }
+        io(e)
+    })?;
+    refuse_unless_regular(path, &meta)?;
     let file = File::open(path).map_err(io)?;
+    // Checked again on what was opened: the path may have changed since.
     let meta = file.metadata().map_err(io)?;
-    if meta.is_file() && meta.len() > 0 {
-        let map = map_file(&file).map_err(io)?;
-        #[cfg(unix)]
-        let _ = map.advise(memmap2::Advice::Sequential);
-        return Ok(FileBytes::Mapped(map));
+    refuse_unless_regular(path, &meta)?;
+    if meta.len() == 0 {
+        return Ok(FileBytes::Owned(Vec::new()));
     }
-    std::fs::read(path).map(FileBytes::Owned).map_err(io)
+    let map = map_file(&file).map_err(io)?;
+    #[cfg(unix)]
+    let _ = map.advise(memmap2::Advice::Sequential);
+    Ok(FileBytes::Mapped(map))
+}
+
+fn refuse_unless_regular(path: &Path, meta: &std::fs::Metadata) -> Result<(), ImportError> {
+    let ty = meta.file_type();
+    if ty.is_file() {
+        return Ok(());
+    }
+    let what = if ty.is_dir() {
+        "a directory"
+    } else {
+        special_file_kind(&ty)
+    };
+    let msg = format!("{what}, not a regular file: import reads mesh files only");
+    Err(ImportError::invalid(path, Place::File, msg))
+}
+
+#[cfg(unix)]
+fn special_file_kind(ty: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if ty.is_fifo() {
+        "a pipe (FIFO)"
+    } else if ty.is_char_device() {
+        "a character device"
+    } else if ty.is_block_device() {
+        "a block device"
+    } else if ty.is_socket() {
+        "a socket"
+    } else {
+        "a special file"
+    }
+}
+
+#[cfg(not(unix))]
+fn special_file_kind(_: &std::fs::FileType) -> &'static str {
+    "a special file"
 }
 
 #[allow(unsafe_code)]
@@ -648,13 +688,19 @@ mod tests {
             "nan.obj",
             format!("{tri}v 1 nan 0\nf 1 2 3\n").as_bytes(),
             &ok,
-            &["vertex 3", "NaN"],
+            &["line 4", "vertex 3", "NaN"],
         );
         fixture::error(
             "inf.obj",
             format!("v 0 0 inf\n{tri}f 1 2 3\n").as_bytes(),
             &ok,
-            &["vertex 0", "inf"],
+            &["line 1", "vertex 0", "inf"],
+        );
+        fixture::error(
+            "big.obj",
+            format!("{tri}v 0 -2e48 1e49\nf 1 2 3\n").as_bytes(),
+            &ok,
+            &["line 4", "vertex 3: coordinate z = 1e49 is beyond ±1e48"],
         );
         fixture::error(
             "two.obj",

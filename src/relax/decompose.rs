@@ -36,7 +36,7 @@ pub const DEFAULT_CHUNK_ROWS: usize = 8192;
 #[derive(Debug, Clone)]
 pub struct DecomposeConfig {
     pub levels: u32,
-    /// Worker threads; `None` uses every core.
+    /// Worker threads, at most [`crate::max_threads`]; `None` uses every core.
     pub threads: Option<usize>,
     pub chunk_rows: usize,
     pub scheme: Scheme,
@@ -81,12 +81,8 @@ pub enum DecomposeError {
     Store(#[from] StoreError),
     #[error("{}: {msg}", path.display())]
     Conflict { path: PathBuf, msg: String },
-    #[error("{}: cannot start {threads} worker threads: {msg}", path.display())]
-    Threads {
-        path: PathBuf,
-        threads: usize,
-        msg: String,
-    },
+    #[error("{}: {msg}", path.display())]
+    Threads { path: PathBuf, msg: String },
 }
 
 /// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
@@ -99,12 +95,14 @@ pub fn decompose(
     cfg: &DecomposeConfig,
     progress: &dyn Progress,
 ) -> Result<DecomposeReport, DecomposeError> {
+    let _lock = lock_store(&Store::open(root)?.paths.root)?;
+    // An `import --force` holds the old store's lock until its new store is
+    // in place, so the store opened to find the lock may be the old one;
+    // opened again, it is the one the lock guards.
     let store = Store::open(root)?;
-    let _lock = lock_store(&store.paths.root)?;
-    let (_, pool) = crate::thread_pool(cfg.threads).map_err(|e| DecomposeError::Threads {
+    let (_, pool) = crate::thread_pool(cfg.threads).map_err(|msg| DecomposeError::Threads {
         path: root.to_path_buf(),
-        threads: cfg.threads.unwrap_or(0),
-        msg: e.to_string(),
+        msg,
     })?;
     pool.install(|| {
         let plan = plan(&store, cfg)?;

@@ -26,7 +26,7 @@ pub enum StoreError {
     },
     #[error("{}: not a meshbands store (no manifest.mb)", path.display())]
     NotAStore { path: PathBuf },
-    #[error("{}: store is locked by another decompose (pid in the lock file); wait for it to finish", path.display())]
+    #[error("{}: store is locked by another decompose, or by an import replacing it (pid in the lock file); wait for it to finish", path.display())]
     Locked { path: PathBuf },
 }
 

@@ -30,18 +30,6 @@ pub fn lock_store(root: &Path) -> Result<StoreLock, StoreError> {
     Ok(StoreLock { _file: file })
 }
 
-/// Takes the lock of an existing store without creating a lock file
-/// (`None` if it has none, as a store nothing ever decomposed): for
-/// replacing a store, whose directory must not gain files meanwhile.
-pub fn lock_existing(root: &Path) -> Result<Option<StoreLock>, StoreError> {
-    let path = root.join(LOCK_FILE);
-    let Ok(file) = File::options().read(true).write(true).open(&path) else {
-        return Ok(None);
-    };
-    try_lock(&file, &path)?;
-    Ok(Some(StoreLock { _file: file }))
-}
-
 fn try_lock(file: &File, path: &Path) -> Result<(), StoreError> {
     match file.try_lock() {
         Ok(()) => Ok(()),

@@ -137,3 +137,48 @@ pub fn read_decomposition(path: &Path, store: u32) -> Result<Decomposition, Stor
     }
     Ok(d)
 }
+
+/// Why `root` is not a store, or `None` if it is one: a directory whose
+/// `manifest.mb` is a regular file starting with a valid metadata header of
+/// the manifest kind. Any format version counts (a store of another release
+/// is still a store), and only the 64 header bytes are read.
+pub fn not_a_store(root: &Path) -> Result<Option<String>, StoreError> {
+    use std::io::Read;
+    let meta = match std::fs::metadata(root) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && root.is_symlink() => {
+            return Ok(Some("a symbolic link to nothing".into()));
+        }
+        Err(e) => return Err(StoreError::io(root, e)),
+    };
+    if !meta.is_dir() {
+        return Ok(Some(if meta.is_file() {
+            "a file".into()
+        } else {
+            "not a directory".into()
+        }));
+    }
+    let path = super::paths::StorePaths::new(root).manifest();
+    match std::fs::metadata(&path) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => return Ok(Some("manifest.mb is not a regular file".into())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(Some("a directory without manifest.mb".into()));
+        }
+        Err(e) => return Err(StoreError::io(&path, e)),
+    }
+    let mut head = Vec::with_capacity(HEADER_LEN);
+    std::fs::File::open(&path)
+        .and_then(|f| f.take(HEADER_LEN as u64).read_to_end(&mut head))
+        .map_err(|e| StoreError::io(&path, e))?;
+    match Header::decode(&head, MAGIC_META, &path) {
+        Ok(h) if h.flags == META_MANIFEST => Ok(None),
+        Ok(h) => Ok(Some(format!(
+            "manifest.mb: byte 12: metadata kind {} is not a manifest's ({META_MANIFEST})",
+            h.flags
+        ))),
+        Err(StoreError::Version { .. }) => Ok(None),
+        Err(StoreError::Corrupt { msg, .. }) => Ok(Some(format!("manifest.mb: {msg}"))),
+        Err(e) => Err(e),
+    }
+}
