@@ -6,6 +6,7 @@ pub mod budget;
 mod build;
 mod error;
 pub mod hilbert;
+mod lex;
 mod obj;
 mod off;
 mod operator;

@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use super::read::{Lines, MAX_VERTICES, parse_f64, show, tokens};
+use super::lex::{Lines, parse_f64, show, tokens};
+use super::read::MAX_VERTICES;
 use super::sink::Emit;
 use super::{ImportError, Place};
 

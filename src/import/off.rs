@@ -5,7 +5,8 @@
 
 use std::path::Path;
 
-use super::read::{Lines, index_out_of_range, parse_f64, parse_int, show, tokens};
+use super::lex::{Lines, parse_f64, parse_int, show, tokens};
+use super::read::index_out_of_range;
 use super::sink::Emit;
 use super::{ImportError, Place};
 

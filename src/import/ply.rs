@@ -8,7 +8,8 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use super::read::{Lines, MAX_VERTICES, index_out_of_range, parse_f64, parse_int, show, tokens};
+use super::lex::{Lines, parse_f64, parse_int, show, tokens};
+use super::read::{MAX_VERTICES, index_out_of_range};
 use super::sink::Emit;
 use super::{ImportError, Place};
 
