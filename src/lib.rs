@@ -8,6 +8,7 @@ pub mod geometry;
 pub mod import;
 pub mod info;
 pub mod mesh;
+pub(crate) mod prefetch;
 pub mod progress;
 pub mod reference;
 pub mod relax;

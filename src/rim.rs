@@ -40,6 +40,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use crate::mesh::FaceView;
+use crate::prefetch::prefetch;
 use crate::store::{self, MappedMut, StoreError};
 
 /// The surface to measure on, in store order; faces in input numbering.
@@ -484,25 +485,10 @@ fn planar_update(pv: [f64; 3], pu: [f64; 3], du: f64, pw: [f64; 3], dw: f64) -> 
 /// changes no result).
 #[inline]
 fn prefetch_row(inc: &Incidence, pos: &[[f64; 3]], v: usize) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        let off = inc.offsets.slice::<u64>();
-        let pairs = inc.pairs.slice::<[u32; 2]>();
-        if let (Some(&start), Some(p)) = (off.get(v), pos.get(v))
-            && let Some(row) = pairs.get(start as usize)
-        {
-            // SAFETY: both pointers come from references to elements in
-            // bounds; a prefetch reads nothing and never faults.
-            #[allow(unsafe_code)]
-            unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(row as *const [u32; 2] as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(p as *const [f64; 3] as *const i8);
-            }
-        }
+    if let Some(&start) = inc.offsets.slice::<u64>().get(v) {
+        prefetch(inc.pairs.slice::<[u32; 2]>(), start as usize);
+        prefetch(pos, v);
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (inc, pos, v);
 }
 
 /// Fast marching from the rim (`out` is 0 there, `+inf` elsewhere), until

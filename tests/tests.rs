@@ -11,5 +11,6 @@ mod pipeline;
 mod realdata;
 mod reference;
 mod separation;
+mod tidy;
 mod tolerance;
 mod transmission;

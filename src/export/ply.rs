@@ -29,7 +29,7 @@ use rayon::prelude::*;
 
 use super::ExportError;
 use crate::mesh::FaceView;
-use crate::store::reserve;
+use crate::store::{map_writable, reserve};
 
 // The vertex table is handed out as `&mut [f64]` over the file's bytes, which are
 // little-endian by the PLY format line: only correct on a little-endian host.
@@ -163,13 +163,10 @@ impl PlyOut {
             path: path.to_path_buf(),
         };
 
-        // SAFETY: the file is ours: it was just created under a temporary name in
-        // this process and nothing else opens, truncates or resizes it while the
-        // map lives (the map is dropped before the file is renamed or removed).
-        // What can still go wrong: if another process truncates the file anyway,
-        // touching the lost pages raises SIGBUS.
-        #[allow(unsafe_code)]
-        let map = unsafe { MmapMut::map_mut(&file) }.map_err(io_err)?;
+        // The file is ours: it was just created under a temporary name in this
+        // process and nothing else opens, truncates or resizes it while the map
+        // lives (the map is dropped before the file is renamed or removed).
+        let map = map_writable(&file).map_err(io_err)?;
 
         let start = header.len();
         let out = PlyOut {

@@ -16,6 +16,7 @@ use memmap2::Mmap;
 use super::sink::{Emit, MeshBuilder, MeshSink};
 use super::{ImportError, Place, obj, off, ply, stl};
 use crate::mesh::Mesh;
+use crate::store::map_readonly;
 
 /// When to merge vertices whose coordinates are exactly equal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -366,22 +367,14 @@ fn load(path: &Path) -> Result<FileBytes, ImportError> {
     let file = File::open(path).map_err(io)?;
     let meta = file.metadata().map_err(io)?;
     if meta.is_file() && meta.len() > 0 {
-        let map = map_file(&file).map_err(io)?;
+        // The map lives only while the file is parsed, and meshbands never
+        // writes its input files.
+        let map = map_readonly(&file).map_err(io)?;
         #[cfg(unix)]
         let _ = map.advise(memmap2::Advice::Sequential);
         return Ok(FileBytes::Mapped(map));
     }
     std::fs::read(path).map(FileBytes::Owned).map_err(io)
-}
-
-#[allow(unsafe_code)]
-fn map_file(file: &File) -> std::io::Result<Mmap> {
-    // SAFETY: the map is read-only and lives only while the file is parsed;
-    // meshbands never writes its input files. If another program truncates the
-    // file meanwhile, the next access raises SIGBUS (the process dies; no Rust
-    // value is corrupted); if it rewrites bytes in place we read a mix of old
-    // and new bytes, which the parser treats like any other input.
-    unsafe { Mmap::map(file) }
 }
 
 #[cfg(test)]

@@ -2,6 +2,8 @@
 //! gathers with a fixed summation order, so the result does not depend on how
 //! rows are split between threads.
 
+#[cfg(target_arch = "x86_64")]
+use crate::prefetch::prefetch;
 use crate::store::CsrParts;
 
 /// Computes, for rows `r0..r0 + detail.len() / W`,
@@ -292,34 +294,24 @@ impl<'a> Ahead<'a> {
     }
 
     #[inline(always)]
-    #[allow(unsafe_code)]
     fn prefetch(&self, r: usize, a: usize, b: usize) {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        let (cols, weights, fp) = (self.csr.cols(), self.csr.weights(), self.f.as_ptr());
+        let (cols, weights) = (self.csr.cols(), self.csr.weights());
         let nnz = cols.len();
         let i = self.r0 + r;
-        // SAFETY: every address is in bounds (entries below nnz, columns
-        // below the row count, which `CsrParts` guarantees, values of rows
-        // below f.len() / 3, offsets up to the slice's end), as pointer
-        // arithmetic requires; a prefetch itself reads nothing and never
-        // faults.
-        unsafe {
-            if b + PREFETCH <= nnz {
-                for &j in &cols[a + PREFETCH..b + PREFETCH] {
-                    _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * j as usize) as *const i8);
-                }
+        if b + PREFETCH <= nnz {
+            for &j in &cols[a + PREFETCH..b + PREFETCH] {
+                prefetch(self.f, 3 * j as usize);
             }
-            if r.is_multiple_of(4)
-                && a + STREAM_AHEAD + 8 <= nnz
-                && i + STREAM_AHEAD / 4 < self.f.len() / 3
-            {
-                let offsets = self.csr.row_ptr().as_ptr();
-                let next_rows = (i + STREAM_AHEAD / 4).min(self.r0 + self.rows);
-                _mm_prefetch::<_MM_HINT_T0>(weights.as_ptr().add(a + STREAM_AHEAD / 2) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(cols.as_ptr().add(a + STREAM_AHEAD) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(fp.add(3 * (i + STREAM_AHEAD / 4)) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(offsets.add(next_rows) as *const i8);
-            }
+        }
+        if r.is_multiple_of(4)
+            && a + STREAM_AHEAD + 8 <= nnz
+            && i + STREAM_AHEAD / 4 < self.f.len() / 3
+        {
+            let next_rows = (i + STREAM_AHEAD / 4).min(self.r0 + self.rows);
+            prefetch(weights, a + STREAM_AHEAD / 2);
+            prefetch(cols, a + STREAM_AHEAD);
+            prefetch(self.f, 3 * (i + STREAM_AHEAD / 4));
+            prefetch(self.csr.row_ptr(), next_rows);
         }
     }
 }

@@ -12,6 +12,8 @@ use std::fs::File;
 use std::path::Path;
 use std::sync::Arc;
 
+use super::sys::reserve;
+
 /// A file page: the unit of O_DIRECT offsets, lengths and memory alignment.
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C, align(4096))]
@@ -353,34 +355,6 @@ impl Drop for SequentialWriter {
             }
         }
     }
-}
-
-/// Allocates disk blocks for `len` bytes at `offset` without writing them,
-/// extending the file if needed; an error where the file system cannot
-/// (callers fall back or go on without).
-#[cfg(target_os = "linux")]
-#[allow(unsafe_code)]
-pub(crate) fn reserve(file: &File, offset: u64, len: u64) -> std::io::Result<()> {
-    use std::os::fd::AsRawFd;
-    if len == 0 {
-        return Ok(());
-    }
-    let (Ok(offset), Ok(len)) = (libc::off_t::try_from(offset), libc::off_t::try_from(len)) else {
-        return Err(std::io::Error::from(std::io::ErrorKind::InvalidInput));
-    };
-    // SAFETY: fallocate only reads its integer arguments; the fd is open for
-    // writing and owned by `file` for the duration of the call, and a
-    // failure (no space, no support) leaves the file as it was.
-    if unsafe { libc::fallocate(file.as_raw_fd(), 0, offset, len) } == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-pub(crate) fn reserve(_file: &File, _offset: u64, _len: u64) -> std::io::Result<()> {
-    Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
 }
 
 #[cfg(target_os = "linux")]

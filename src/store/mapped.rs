@@ -1,7 +1,8 @@
 //! Memory maps of store files, and typed views of their sections.
 //!
-//! The one place that maps store files (the other maps: the PLY output table in
-//! export/ply.rs and the input mesh in import/read.rs).
+//! The one place that makes memory maps: of store files here, and for the
+//! input mesh (import/read.rs) and the PLY output table (export/ply.rs)
+//! through [`map_readonly`] and [`map_writable`].
 //! A map stays valid while the file exists; if another process truncates a
 //! mapped file the next access raises SIGBUS. Store files are only ever
 //! replaced by rename, never truncated in place, so readers of an old
@@ -14,6 +15,42 @@ use memmap2::{Mmap, MmapMut};
 
 use super::StoreError;
 use super::header::{HEADER_LEN, Header, align_up};
+
+/// Maps `file` read-only.
+///
+/// What every caller keeps: nothing in meshbands writes or truncates the
+/// file while the map lives (store files are written under a temporary
+/// name and renamed into place complete; input meshes are never written).
+/// What it cannot rule out: another program truncating the file raises
+/// SIGBUS at the next access to a lost page, and one rewriting it in place
+/// makes the map show a mix of old and new bytes, which every reader of a
+/// map treats like any other input (checked, never trusted).
+pub(crate) fn map_readonly(file: &File) -> std::io::Result<Mmap> {
+    // SAFETY: as documented above: the process never changes a file it has
+    // mapped read-only, so the bytes behind the slice do not change under
+    // us by any act of ours.
+    #[allow(unsafe_code)]
+    unsafe {
+        Mmap::map(file)
+    }
+}
+
+/// Maps `file` for writing.
+///
+/// What every caller keeps: the file is its own (created by this process,
+/// under a temporary name or inside a store it holds the lock of), its
+/// length is set before the map and not changed while the map lives, and
+/// nothing else writes it. As with [`map_readonly`], another program
+/// truncating it anyway raises SIGBUS.
+pub(crate) fn map_writable(file: &File) -> std::io::Result<MmapMut> {
+    // SAFETY: as documented above: no other handle of this process writes
+    // or resizes the file while it is mapped, so the map is the only
+    // writer of its bytes.
+    #[allow(unsafe_code)]
+    unsafe {
+        MmapMut::map_mut(file)
+    }
+}
 
 /// Byte offsets of consecutive sections after the header, each aligned to
 /// [`super::header::ALIGN`].
@@ -35,7 +72,6 @@ pub struct MappedFile {
 }
 
 impl MappedFile {
-    #[allow(unsafe_code)]
     pub fn open(path: &Path) -> Result<MappedFile, StoreError> {
         let file = File::open(path).map_err(|e| StoreError::io(path, e))?;
         let len = file.metadata().map_err(|e| StoreError::io(path, e))?.len();
@@ -45,12 +81,9 @@ impl MappedFile {
                 msg: "byte 0: file is empty".into(),
             });
         }
-        // SAFETY: store files are written under a temporary name and renamed
-        // into place complete; nothing in meshbands writes or truncates a
-        // file after the rename, so the mapped bytes do not change under us.
-        // Another program truncating it would raise SIGBUS, not UB in Rust terms
-        // we can prevent; that is documented in ARCHITECTURE.md.
-        let map = unsafe { Mmap::map(&file) }.map_err(|e| StoreError::io(path, e))?;
+        // Store files are written under a temporary name and renamed into
+        // place complete, and nothing writes them after the rename.
+        let map = map_readonly(&file).map_err(|e| StoreError::io(path, e))?;
         Ok(MappedFile {
             map,
             path: path.to_path_buf(),
@@ -124,7 +157,6 @@ pub struct MappedMut {
 
 impl MappedMut {
     /// Opens (creating if needed) `path` with exactly `len` bytes and maps it.
-    #[allow(unsafe_code)]
     pub fn create(path: &Path, len: usize) -> Result<MappedMut, StoreError> {
         let file = File::options()
             .read(true)
@@ -135,10 +167,10 @@ impl MappedMut {
             .map_err(|e| StoreError::io(path, e))?;
         file.set_len(len as u64)
             .map_err(|e| StoreError::io(path, e))?;
-        // SAFETY: the file is private to this store and only this process
-        // (which holds the store's lock) writes it; its length was just set and
+        // The file is private to this store and only this process (which
+        // holds the store's lock) writes it; its length was just set and
         // nothing truncates it while mapped.
-        let map = unsafe { MmapMut::map_mut(&file) }.map_err(|e| StoreError::io(path, e))?;
+        let map = map_writable(&file).map_err(|e| StoreError::io(path, e))?;
         Ok(MappedMut {
             map,
             file,
@@ -158,23 +190,14 @@ impl MappedMut {
         &self.path
     }
 
-    /// Writes dirty pages and the file's data to disk.
     /// Starts writing the file's dirty pages back without waiting, so that
     /// a later [`MappedMut::sync`] finds less to do (Linux; elsewhere a
     /// no-op). Purely a hint: errors surface in `sync`.
     pub fn start_writeback(&self) {
-        #[cfg(target_os = "linux")]
-        {
-            use std::os::fd::AsRawFd;
-            // SAFETY: sync_file_range only reads the descriptor, which
-            // `self.file` keeps open for the duration of the call.
-            #[allow(unsafe_code)]
-            unsafe {
-                libc::sync_file_range(self.file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE);
-            }
-        }
+        super::sys::start_writeback(&self.file);
     }
 
+    /// Writes dirty pages and the file's data to disk.
     pub fn sync(&self) -> Result<(), StoreError> {
         self.map
             .flush()

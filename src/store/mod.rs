@@ -18,12 +18,12 @@ mod rim_file;
 mod sections;
 #[cfg(test)]
 mod streaming_writer_tests;
+mod sys;
 mod values;
 
 pub use arrays::{geom_mapped, open_order, open_reference, order_mapped, reference_mapped};
 pub use csr::{CsrParts, CsrWriter};
 pub use direct::AlignedBytes;
-pub(crate) use direct::reserve;
 pub use error::StoreError;
 pub use faces::{FacesFile, FacesWriter};
 pub use header::{
@@ -32,6 +32,7 @@ pub use header::{
     sync_dir, temp_name, write_atomic,
 };
 pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, meminfo_bytes, section_offsets};
+pub(crate) use mapped::{map_readonly, map_writable};
 pub use meta::{
     Decomposition, Manifest, read_decomposition, read_manifest, write_decomposition, write_manifest,
 };
@@ -39,6 +40,7 @@ pub use open::Store;
 pub use paths::StorePaths;
 pub use rim_file::{RimFile, rim_header, rim_mapped};
 pub use sections::{MappedSections, SectionWriter, SectionsFile};
+pub(crate) use sys::reserve;
 pub use values::{ValuesFile, values_mapped, values_writer};
 
 // The vocabulary is `crate::vocab`'s; these four are named here too because
