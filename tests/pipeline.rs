@@ -300,6 +300,19 @@ fn a_csr_with_a_column_out_of_range_is_named_not_a_panic() {
     let at = off[1] + 4 * (nnz / 2);
     bytes[at..at + 4].copy_from_slice(&(rows as u32).to_le_bytes());
     std::fs::write(&path, &bytes).unwrap();
+    // The body checksum finds the damage first.
+    let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--levels", "2"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("csr.mb") && err.contains("checksum mismatch"),
+        "{err}"
+    );
+    // A store without body checksums (an older release's): the operator's
+    // own check names the entry.
+    bytes[48..56].fill(0);
+    let crc = crc32fast::hash(&bytes[0..60]);
+    bytes[60..64].copy_from_slice(&crc.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
     let (code, _, err) = run(&["--quiet", "decompose", p(&s), "--levels", "2"]);
     assert_eq!(code, 1, "{err}");
     assert!(

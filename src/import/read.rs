@@ -18,6 +18,7 @@ use memmap2::Mmap;
 use super::sink::{Emit, MeshBuilder, MeshSink};
 use super::{ImportError, Place, obj, off, ply, stl};
 use crate::mesh::Mesh;
+use crate::store::map_readonly;
 
 /// When to merge vertices whose coordinates are exactly equal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -373,7 +374,9 @@ fn load(path: &Path) -> Result<FileBytes, ImportError> {
     if meta.len() == 0 {
         return Ok(FileBytes::Owned(Vec::new()));
     }
-    let map = map_file(&file).map_err(io)?;
+    // The map lives only while the file is parsed, and meshbands never
+    // writes its input files.
+    let map = map_readonly(&file).map_err(io)?;
     #[cfg(unix)]
     let _ = map.advise(memmap2::Advice::Sequential);
     Ok(FileBytes::Mapped(map))
@@ -412,16 +415,6 @@ fn special_file_kind(ty: &std::fs::FileType) -> &'static str {
 #[cfg(not(unix))]
 fn special_file_kind(_: &std::fs::FileType) -> &'static str {
     "a special file"
-}
-
-#[allow(unsafe_code)]
-fn map_file(file: &File) -> std::io::Result<Mmap> {
-    // SAFETY: the map is read-only and lives only while the file is parsed;
-    // meshbands never writes its input files. If another program truncates the
-    // file meanwhile, the next access raises SIGBUS (the process dies; no Rust
-    // value is corrupted); if it rewrites bytes in place we read a mix of old
-    // and new bytes, which the parser treats like any other input.
-    unsafe { Mmap::map(file) }
 }
 
 #[cfg(test)]

@@ -24,17 +24,17 @@ pub fn lock_store(root: &Path) -> Result<StoreLock, StoreError> {
         .truncate(false)
         .open(&path)
         .map_err(|e| StoreError::io(&path, e))?;
-    try_lock(&file, &path)?;
+    try_lock(&file, root, &path)?;
     let _ = file.set_len(0);
     let _ = writeln!(file, "{}", std::process::id());
     Ok(StoreLock { _file: file })
 }
 
-fn try_lock(file: &File, path: &Path) -> Result<(), StoreError> {
+fn try_lock(file: &File, root: &Path, path: &Path) -> Result<(), StoreError> {
     match file.try_lock() {
         Ok(()) => Ok(()),
         Err(std::fs::TryLockError::WouldBlock) => Err(StoreError::Locked {
-            path: path.to_path_buf(),
+            path: root.to_path_buf(),
         }),
         Err(std::fs::TryLockError::Error(e)) => Err(StoreError::io(path, e)),
     }
