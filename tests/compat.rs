@@ -16,8 +16,9 @@ use sha2::{Digest, Sha256};
 
 use crate::util::*;
 
-/// The sets, by store format version, and their cases (the same in both:
-/// v1 and v2 differ only in `rim.mb`'s version).
+/// The sets, by store format version, and their cases (the same in all:
+/// v1 and v2 differ only in `rim.mb`'s version; v3 seals the arrays, binds
+/// every file to its store and writes level files of version 2).
 const CASES: &[&str] = &[
     "gaussian",
     "relax-lossless",
@@ -25,7 +26,7 @@ const CASES: &[&str] = &[
     "residual-plane",
     "scalar-field",
 ];
-const SETS: [(&str, &[&str]); 2] = [("v1", CASES), ("v2", CASES)];
+const SETS: [(&str, &[&str]); 3] = [("v1", CASES), ("v2", CASES), ("v3", CASES)];
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/compat")

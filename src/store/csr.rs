@@ -17,7 +17,7 @@ use super::sections::{TempPath, WRITE_BUF, create_rw};
 /// with weights summing to 1 (or no entries: the value is kept).
 ///
 /// Only [`CsrParts::new`] makes one (or reuses its verdict on the same
-/// slices, [`CsrParts::new_once`]), and it checks that `row_ptr` starts at
+/// slices, `CsrParts::new_once`), and it checks that `row_ptr` starts at
 /// 0, never decreases and ends at `cols.len() == weights.len()`, and that
 /// every column is below the row count: the relax kernel indexes by these
 /// without bounds checks.

@@ -52,7 +52,7 @@ impl FacesFile {
 }
 
 /// Writes `faces.mb` face by face, front to back: the bytes of
-/// [`write_faces`] of the same faces. Corners go straight to their place in
+/// `write_faces` of the same faces. Corners go straight to their place in
 /// the file; face offsets (kept only once a face is not a triangle) go to a
 /// side file in `scratch`, and a polygon file is assembled at the end.
 pub struct FacesWriter {

@@ -177,7 +177,7 @@ impl LevelWriter {
         })
     }
 
-    /// Appends a frame. One of at least [`ALIGNED_FRAME`] bytes starts at
+    /// Appends a frame. One of at least `ALIGNED_FRAME` bytes starts at
     /// the next page boundary (zeros fill the gap) and goes to the device
     /// straight from its buffer; a smaller one is copied on after the
     /// previous bytes, where padding would cost more than the copy.
@@ -213,7 +213,7 @@ impl LevelWriter {
     }
 
     /// Reserves about `bytes` of disk for the file (see
-    /// [`SequentialWriter::preallocate`]).
+    /// `SequentialWriter::preallocate`).
     pub fn preallocate(&mut self, bytes: u64) {
         self.out.preallocate(bytes);
     }

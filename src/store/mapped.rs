@@ -53,7 +53,7 @@ pub(crate) fn map_writable(file: &File) -> std::io::Result<MmapMut> {
 }
 
 /// Byte offsets of consecutive sections after the header, each aligned to
-/// [`super::header::ALIGN`].
+/// `ALIGN` (64 bytes).
 pub fn section_offsets(lengths: &[usize]) -> (Vec<usize>, usize) {
     let mut offsets = Vec::with_capacity(lengths.len());
     let mut at = HEADER_LEN;
@@ -247,7 +247,7 @@ fn allocate(file: &File, path: &Path, keep: u64, len: u64) -> Result<(), StoreEr
         }
         Err(_) => {
             use std::os::unix::fs::FileExt;
-            const ZEROS: [u8; 1 << 16] = [0; 1 << 16];
+            static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
             let mut at = keep;
             while at < len {
                 let n = (len - at).min(ZEROS.len() as u64) as usize;

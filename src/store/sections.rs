@@ -14,7 +14,7 @@ use super::header::{AtomicFile, HEADER_LEN, Header, sync_dir, temp_name};
 use super::mapped::{MappedFile, MappedMut, section_offsets};
 
 /// Writes a store file whose section lengths (bytes) are known up front,
-/// front to back: the bytes of [`write_sections`] without holding them.
+/// front to back: the bytes of `write_sections` without holding them.
 pub struct SectionWriter {
     file: AtomicFile,
     w: std::io::BufWriter<std::fs::File>,

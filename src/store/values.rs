@@ -48,7 +48,7 @@ impl ValuesFile {
     }
 
     /// Checks that the file is bound to store `id` (if the store has one)
-    /// and, where its header carries one (flags bit [`VALUES_CHECKSUMMED`]:
+    /// and, where its header carries one (flags bit `VALUES_CHECKSUMMED`:
     /// `approx.mb`, `form.mb`, work buffers), the CRC-32 of its values.
     pub fn check(&self, id: u32) -> Result<(), StoreError> {
         let path = self.map.path();

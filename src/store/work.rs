@@ -101,7 +101,7 @@ impl WorkBuffers {
                     .bufs
                     .get_disjoint_mut([c, nxt])
                     .expect("distinct buffers");
-                (&*src.f64s(HEADER_LEN, n), dst.f64s_mut(HEADER_LEN, n))
+                (src.f64s(HEADER_LEN, n), dst.f64s_mut(HEADER_LEN, n))
             }
             None => (base, self.bufs[nxt].f64s_mut(HEADER_LEN, n)),
         };
