@@ -77,7 +77,7 @@ pub struct ImportOpts {
     pub memory: Option<u64>,
     /// Vertex order inside the store: hilbert (a space-filling curve, for locality) or input. Outputs are in input order either way.
     #[arg(long, value_name = "input|hilbert", default_value = "hilbert", value_parser = import::parse_order)]
-    pub order: meshbands::store::VertexOrder,
+    pub order: meshbands::vocab::VertexOrder,
     /// Directory for import's temporary files (default: beside the store).
     #[arg(long, value_name = "DIR")]
     pub tmp: Option<PathBuf>,

@@ -105,9 +105,9 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
 /// whose areas do not depend on the heights).
 pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
     match store.manifest.field {
-        crate::store::Field::Xyz => approx,
-        crate::store::Field::Scalar(_) => store.positions(),
-        crate::store::Field::Residual(_) => store.reference().expect("opened with the store").0,
+        crate::vocab::Field::Xyz => approx,
+        crate::vocab::Field::Scalar(_) => store.positions(),
+        crate::vocab::Field::Residual(_) => store.reference().expect("opened with the store").0,
     }
 }
 

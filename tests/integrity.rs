@@ -7,8 +7,8 @@ use std::path::Path;
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
-use meshbands::store::BoundaryPolicy;
 use meshbands::synth::Surface;
+use meshbands::vocab::BoundaryPolicy;
 
 use crate::util::*;
 

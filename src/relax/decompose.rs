@@ -1049,7 +1049,7 @@ fn check_scheme(
         }
         Scheme::Relax { .. } => Ok(None),
         Scheme::Gaussian { cutoffs, .. } => {
-            if store.manifest.weights != crate::store::WeightScheme::Cotan {
+            if store.manifest.weights != crate::vocab::WeightScheme::Cotan {
                 return Err(conflict(
                     "the gaussian scheme needs cotangent weights; this store was imported with --weights uniform".into(),
                 ));
@@ -1058,7 +1058,7 @@ fn check_scheme(
             // lengths: a 1-D operator with no vertex area to scale it, so
             // under the heat kernel they would never move (fixed in all but
             // name).
-            if store.manifest.boundary == crate::store::BoundaryPolicy::Rim
+            if store.manifest.boundary == crate::vocab::BoundaryPolicy::Rim
                 && store.manifest.stats.boundary_vertices > 0
             {
                 return Err(conflict(

@@ -47,7 +47,3 @@ pub use rim_file::{RimFile, rim_header, rim_mapped};
 pub use sections::{MappedSections, SectionWriter, SectionsFile};
 pub(crate) use sys::reserve;
 pub use values::{ValuesFile, values_mapped, values_writer};
-
-// The vocabulary is `crate::vocab`'s; these four are named here too because
-// some callers still spell them `store::…`.
-pub use crate::vocab::{BoundaryPolicy, Field, VertexOrder, WeightScheme};
