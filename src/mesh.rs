@@ -1,5 +1,9 @@
 //! The in-memory polygon mesh every reader produces and every writer consumes.
 
+/// The most corners a face may have: the PLY files the bands are written to
+/// count a face's corners in a `uchar`.
+pub const MAX_FACE_CORNERS: usize = u8::MAX as usize;
+
 /// Faces of a mesh: face `f` has corners `indices[offsets[f]..offsets[f + 1]]`.
 ///
 /// Indices are vertex numbers in the file's vertex order (0-based). `offsets` has

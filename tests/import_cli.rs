@@ -652,3 +652,79 @@ fn coordinates_beyond_1e48_are_refused_and_up_to_it_every_parameter_is_finite() 
         "mem: vertex 5: coordinate y = -1e60 is beyond ±1e48 (the areal parameters would overflow)"
     );
 }
+
+#[test]
+fn faces_of_more_than_255_corners_and_ambiguous_ply_headers_are_refused_at_import() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // An n-gon: n vertices on a circle, one face.
+    let ngon = |n: usize| {
+        let mut s = String::new();
+        for k in 0..n {
+            let a = k as f64 / n as f64 * std::f64::consts::TAU;
+            s += &format!("v {} {} {}\n", a.cos(), a.sin(), 0.01 * (7.0 * a).sin());
+        }
+        let corners: Vec<String> = (1..=n).map(|k| k.to_string()).collect();
+        s + "f " + &corners.join(" ") + "\n"
+    };
+    assert_refused(
+        d,
+        "ngon.obj",
+        ngon(256).as_bytes(),
+        &[],
+        "face 0: 256 corners",
+    );
+    // 255 corners go all the way to the bands' PLY.
+    std::fs::write(d.join("ok.obj"), ngon(255)).unwrap();
+    let out = d.join("out");
+    let (code, _, err) = run(&[
+        "--quiet",
+        "run",
+        p(&d.join("ok.obj")),
+        "-o",
+        p(&out),
+        "--levels",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        read_ply_table(&out.join("roughness.ply")).faces[0].len(),
+        255
+    );
+
+    let ply = |vertex_props: &str, face_props: &str, faces: &str| {
+        format!(
+            "ply\nformat ascii 1.0\nelement vertex 3\n{vertex_props}element face 1\n{face_props}end_header\n0 0 0\n1 0 0\n0 1 0\n{faces}\n"
+        )
+    };
+    let xyz = "property float x\nproperty float y\nproperty float z\n";
+    let list = "property list uchar int vertex_indices\n";
+    // A count beyond its type: 256 in a uchar.
+    let many: Vec<&str> = ["0", "1", "2"].iter().cycle().take(256).copied().collect();
+    let text = ply(xyz, list, &format!("256 {}", many.join(" ")));
+    assert_refused(
+        d,
+        "uchar.ply",
+        text.as_bytes(),
+        &[],
+        "line 13: list length 256",
+    );
+    // The same property twice.
+    let twice = "property float x\nproperty float x\nproperty float z\n";
+    let text = ply(twice, list, "3 0 1 2");
+    assert_refused(
+        d,
+        "x.ply",
+        text.as_bytes(),
+        &[],
+        "line 5: second property `x`",
+    );
+    let text = ply(xyz, &format!("{list}{list}"), "3 0 1 2 3 0 2 1");
+    assert_refused(
+        d,
+        "list.ply",
+        text.as_bytes(),
+        &[],
+        "line 9: second property `vertex_indices`",
+    );
+}

@@ -324,7 +324,7 @@ fn check_faces(path: &Path, vertex_count: usize, faces: FaceView<'_>) -> Result<
     let limit = vertex_count.min(i32::MAX as usize + 1);
     for f in 0..faces.len() {
         let corners = faces.face(f);
-        if corners.len() > u8::MAX as usize {
+        if corners.len() > crate::mesh::MAX_FACE_CORNERS {
             return Err(ExportError::FaceTooLarge {
                 path: path.to_path_buf(),
                 face: f,

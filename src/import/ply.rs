@@ -75,6 +75,33 @@ impl Ty {
     fn is_int(self) -> bool {
         !matches!(self, Ty::F32 | Ty::F64)
     }
+
+    /// The largest value of an integer type (of a float type: `i64::MAX`).
+    fn max(self) -> i64 {
+        match self {
+            Ty::I8 => i8::MAX.into(),
+            Ty::U8 => u8::MAX.into(),
+            Ty::I16 => i16::MAX.into(),
+            Ty::U16 => u16::MAX.into(),
+            Ty::I32 => i32::MAX.into(),
+            Ty::U32 => u32::MAX.into(),
+            Ty::F32 | Ty::F64 => i64::MAX,
+        }
+    }
+
+    /// The PLY name of the type.
+    fn name(self) -> &'static str {
+        match self {
+            Ty::I8 => "char",
+            Ty::U8 => "uchar",
+            Ty::I16 => "short",
+            Ty::U16 => "ushort",
+            Ty::I32 => "int",
+            Ty::U32 => "uint",
+            Ty::F32 => "float",
+            Ty::F64 => "double",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -227,8 +254,16 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header, ImportError> {
                 let name = toks
                     .next()
                     .ok_or_else(|| bad(n, "property has no name".into()))?;
+                let name = String::from_utf8_lossy(name).into_owned();
+                if let Some(first) = el.props.iter().find(|p| p.name == name) {
+                    let msg = format!(
+                        "second property `{name}` of element `{}` (the first is on line {})",
+                        el.name, first.line
+                    );
+                    return Err(bad(n, msg));
+                }
                 el.props.push(Property {
-                    name: String::from_utf8_lossy(name).into_owned(),
+                    name,
                     kind,
                     line: n,
                 });
@@ -362,6 +397,14 @@ impl FacePlan {
             })?;
         let prop = &el.props[i];
         let bad = |msg: String| ImportError::invalid(path, Place::Line(prop.line), msg);
+        let names = |p: &&Property| INDEX_NAMES.contains(&p.name.as_str());
+        if let Some(other) = el.props[i + 1..].iter().find(names) {
+            let msg = format!(
+                "second corner list `{}` of element `face` (the first, `{}`, is on line {})",
+                other.name, prop.name, prop.line
+            );
+            return Err(ImportError::invalid(path, Place::Line(other.line), msg));
+        }
         match prop.kind {
             Kind::Scalar(_) => Err(bad(format!("`{}` must be a list", prop.name))),
             Kind::List { item, .. } if !item.is_int() => Err(bad(format!(
@@ -792,12 +835,21 @@ fn read_ascii(
                             }
                         }
                     }
-                    Kind::List { .. } => {
+                    Kind::List { count, .. } => {
                         let len = parse_int(path, n, next(p)?)?;
                         if len < 0 {
                             return Err(bad(format!(
                                 "negative list length {len} in {} {i}",
                                 el.name
+                            )));
+                        }
+                        if len > count.max() {
+                            return Err(bad(format!(
+                                "list length {len} of `{}` in {} {i} does not fit its count type {} (at most {})",
+                                p.name,
+                                el.name,
+                                count.name(),
+                                count.max()
                             )));
                         }
                         let is_corners = matches!(role, Role::Faces(fp) if fp.list == pi);
@@ -1188,6 +1240,44 @@ mod tests {
         fixture::read(&Dir::new().write("fnan_ok.ply", fnan.as_bytes()), &ok).unwrap();
     }
 
+    /// The ASCII fixture with a count type for the corner lists, and face 0's
+    /// line (27) listing `corners` corners.
+    fn ascii_with_face(count: &'static str, corners: usize) -> String {
+        let text = String::from_utf8(write(Spec::new(Enc::Ascii, "float", count, "int"))).unwrap();
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        let list: Vec<String> = (0..corners).map(|k| (k % 6).to_string()).collect();
+        lines[26] = format!("0 {corners} {} -7", list.join(" "));
+        lines.join("\n") + "\n"
+    }
+
+    #[test]
+    fn lists_longer_than_their_count_type_or_255_corners_are_refused() {
+        let ok = ReadOptions::default();
+        let want = [
+            "line 27",
+            "list length 256 of `vertex_indices` in face 0 does not fit its count type uchar (at most 255)",
+        ];
+        fixture::error(
+            "uchar.ply",
+            ascii_with_face("uchar", 256).as_bytes(),
+            &ok,
+            &want,
+        );
+        let want = ["face 0", "256 corners, more than the 255 a face may have"];
+        fixture::error(
+            "long.ply",
+            ascii_with_face("ushort", 256).as_bytes(),
+            &ok,
+            &want,
+        );
+        let dir = Dir::new();
+        let m = fixture::read(
+            &dir.write("max.ply", ascii_with_face("ushort", 255).as_bytes()),
+            &ok,
+        );
+        assert_eq!(m.unwrap().faces.view().face(0).len(), 255);
+    }
+
     #[test]
     fn header_errors_name_the_line() {
         let ok = ReadOptions::default();
@@ -1248,6 +1338,27 @@ mod tests {
             &ok,
             &["file", "end_header"],
         );
+        let twice = text.replacen("property float y", "property float x", 1);
+        let want = [
+            "line 8",
+            "second property `x` of element `vertex` (the first is on line 6)",
+        ];
+        fixture::error("twice.ply", twice.as_bytes(), &ok, &want);
+        let corners = "property list uchar int vertex_indices";
+        let twice = text.replacen("property int material_id", corners, 1);
+        let want = ["line 17", "second property `vertex_indices`", "line 16"];
+        fixture::error("twicelist.ply", twice.as_bytes(), &ok, &want);
+        let both = text.replacen(
+            "property int material_id",
+            "property list uchar int vertex_index",
+            1,
+        );
+        let want = [
+            "line 17",
+            "second corner list `vertex_index`",
+            "`vertex_indices`, is on line 16",
+        ];
+        fixture::error("both.ply", both.as_bytes(), &ok, &want);
         let f = opts(Some("height"), Weld::Auto);
         fixture::error(
             "field.ply",

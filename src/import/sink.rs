@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use super::{ImportError, Place};
-use crate::mesh::{FaceBuf, Mesh};
+use crate::mesh::{FaceBuf, MAX_FACE_CORNERS, Mesh};
 
 /// The largest magnitude a coordinate or field value may have. The areal
 /// parameters sum vertex areas times fourth powers of heights: sixth
@@ -33,7 +33,8 @@ const CHUNK: usize = 1 << 16;
 /// in chunks, so a reader never holds more than a chunk.
 ///
 /// Every vertex is checked as it comes (finite, within [`MAX_MAGNITUDE`]),
-/// so that the error can name where the reader found it.
+/// so that the error can name where the reader found it, and every face
+/// (at most [`MAX_FACE_CORNERS`] corners, what the bands' PLY can hold).
 pub(super) struct Emit<'a> {
     sink: &'a mut dyn MeshSink,
     path: &'a Path,
@@ -159,6 +160,18 @@ impl<'a> Emit<'a> {
     }
 
     pub(super) fn end_face(&mut self) -> Result<(), ImportError> {
+        let start = *self.offsets.last().expect("offsets start with 0") as usize;
+        let corners = self.indices.len() - start;
+        if corners > MAX_FACE_CORNERS {
+            let msg = format!(
+                "{corners} corners, more than the {MAX_FACE_CORNERS} a face may have (the bands' PLY counts them in a uchar)"
+            );
+            return Err(ImportError::invalid(
+                self.path,
+                Place::Face(self.face_count),
+                msg,
+            ));
+        }
         self.offsets.push(self.indices.len() as u64);
         self.face_count += 1;
         if self.offsets.len() > CHUNK || self.indices.len() >= 4 * CHUNK {
