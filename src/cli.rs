@@ -375,14 +375,16 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.end_effects.policy(),
                 &ui,
             )?;
-            print_table(&s, cli.quiet);
+            if !cli.quiet {
+                print_out(&band_table(&s)?)?;
+            }
         }
         Command::Info(a) => {
             let info = meshbands::info::info(&a.store)?;
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&info)?);
+                print_out(&(serde_json::to_string_pretty(&info)? + "\n"))?;
             } else {
-                print!("{}", info.text());
+                print_out(&info.text())?;
             }
         }
         Command::Synth(a) => {
@@ -473,7 +475,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.end_effects.policy(),
                 &ui,
             )?;
-            print_table(&s, false);
+            print_out(&band_table(&s)?)?;
             ui.line(&format!("bands and summary.json in {}", a.out.display()));
         }
     }
@@ -640,9 +642,10 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
         other => other.into(),
     })?;
     ui.finish();
-    // The table is the result (like `info`'s), so --quiet keeps it.
-    print!("{}", report.table());
+    // Written before the table is printed, which a closed stdout ends.
     let (csv, svg) = report.write(&a.out)?;
+    // The table is the result (like `info`'s), so --quiet keeps it.
+    print_out(&report.table())?;
     ui.line(&format!("wrote {} and {}", csv.display(), svg.display()));
     Ok(())
 }
@@ -690,10 +693,26 @@ fn compact(levels: &[u32]) -> String {
     .spec()
 }
 
-fn print_table(s: &Summary, quiet: bool) {
-    if quiet {
-        return;
+/// Standard output was closed by its reader (`meshbands info S | head -1`):
+/// the output ends there, and the command with success, without a message.
+#[derive(Debug, thiserror::Error)]
+#[error("standard output closed")]
+pub struct OutputClosed;
+
+/// Writes a command's result to standard output.
+fn print_out(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(OutputClosed.into()),
+        r => r.context("standard output"),
     }
+}
+
+/// The table of the bands' parameters `bands` and `run` print.
+fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
+    use std::fmt::Write;
+    let mut t = String::new();
     // On a store with a cut-off schedule each band also shows the
     // wavelengths its levels pass.
     let wl = s.bands.iter().any(|b| b.wavelengths_mm.is_some());
@@ -708,10 +727,11 @@ fn print_table(s: &Summary, quiet: bool) {
     } else {
         String::new()
     };
-    println!(
+    writeln!(
+        t,
         "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8} {:>10}",
         "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku", "edge"
-    );
+    )?;
     for b in &s.bands {
         let mm = if wl {
             format!(" {:<14}", wavelengths(b))
@@ -720,25 +740,28 @@ fn print_table(s: &Summary, quiet: bool) {
         };
         let edge = b.end_effects.edge_vertices;
         match &b.parameters {
-            Some(p) => println!(
+            Some(p) => writeln!(
+                t,
                 "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3} {:>10}",
                 b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku, edge
-            ),
+            )?,
             None => {
                 let what = if b.levels.is_empty() {
                     "(surface)"
                 } else {
                     "(no vertex)"
                 };
-                println!(
+                writeln!(
+                    t,
                     "{:<12} {:<14}{mm} {:>12} {:>67}",
                     b.name, b.spec, what, edge
-                )
+                )?
             }
         }
     }
     if s.bands.iter().any(|b| b.end_effects.edge_vertices > 0) {
-        println!(
+        writeln!(
+            t,
             "edge: vertices closer to the rim than the band's end-effect distance; {}",
             match s.end_effects {
                 bands::EndEffects::Exclude => {
@@ -746,8 +769,9 @@ fn print_table(s: &Summary, quiet: bool) {
                 }
                 bands::EndEffects::Include => "kept in its parameters (--end-effects include)",
             }
-        );
+        )?;
     }
+    Ok(t)
 }
 
 /// Shows progress: bars on a terminal, one plain line per stage or level
@@ -783,7 +807,10 @@ impl Ui {
 
     fn line(&self, msg: &str) {
         if self.mode != Mode::Quiet {
-            eprintln!("[{:>8.2}s] {msg}", self.start.elapsed().as_secs_f64());
+            // A closed stderr loses the line, not the work.
+            use std::io::Write;
+            let secs = self.start.elapsed().as_secs_f64();
+            let _ = writeln!(std::io::stderr(), "[{secs:>8.2}s] {msg}");
         }
     }
 

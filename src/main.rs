@@ -10,8 +10,12 @@ fn main() -> ExitCode {
     let args = cli::Cli::parse();
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
+        // As ripgrep does: a reader that stops reading (`| head`) ends the
+        // output, and the command with success.
+        Err(e) if e.downcast_ref::<cli::OutputClosed>().is_some() => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("meshbands: error: {e:#}");
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "meshbands: error: {e:#}");
             if e.downcast_ref::<cli::UsageError>().is_some() {
                 ExitCode::from(2)
             } else {

@@ -492,3 +492,34 @@ fn threads_beyond_four_per_core_are_refused_on_every_command() {
     meshbands::relax::decompose(&s, &cfg(max), &Silent).unwrap();
     run_bands(&s, &out, &[], max);
 }
+
+#[test]
+fn a_closed_stdout_ends_every_command_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mesh = synth_mesh(Surface::Plane, |c| c.grid = 41).mesh;
+    let s = import_into(d, "s", &mesh, BoundaryPolicy::Free);
+    decompose_store(&s, 4, 2, 8192);
+    let (ply, out, tr) = (d.join("s.ply"), d.join("o"), d.join("tr"));
+    let commands: [&[&str]; 5] = [
+        &["info", p(&s)],
+        &["info", "--json", p(&s)],
+        &["bands", p(&s), "-o", p(&out)],
+        &["run", p(&ply), "-o", p(&out), "--levels", "2"],
+        &["transmission", "--levels", "2", "-o", p(&tr)],
+    ];
+    for args in commands {
+        // The reading end is closed before the command starts, so its
+        // first write to stdout fails.
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let done = bin().args(args).stdout(writer).output().unwrap();
+        let err = String::from_utf8_lossy(&done.stderr);
+        assert_eq!(done.status.code(), Some(0), "{args:?}: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("error"),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(tr.join("transmission.csv").exists() && out.join("summary.json").exists());
+}
