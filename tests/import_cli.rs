@@ -728,3 +728,46 @@ fn faces_of_more_than_255_corners_and_ambiguous_ply_headers_are_refused_at_impor
         "line 9: second property `vertex_indices`",
     );
 }
+
+#[test]
+fn tristrips_ply_imports_as_triangles_and_range_grid_is_refused_saying_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The small grid as two strips per row of quads, as Cyberware scans store it.
+    let m = small_mesh();
+    let mut entries = Vec::new();
+    for j in 0..3u32 {
+        for i in 0..4u32 {
+            entries.extend([j * 4 + i, (j + 1) * 4 + i].map(i64::from));
+        }
+        entries.push(-1);
+    }
+    let mut text = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty double x\nproperty double y\nproperty double z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n",
+        m.positions.len()
+    );
+    for q in &m.positions {
+        text += &format!("{:?} {:?} {:?}\n", q[0], q[1], q[2]);
+    }
+    let list: Vec<String> = entries.iter().map(|e| e.to_string()).collect();
+    text += &format!("{} {}\n", entries.len(), list.join(" "));
+    let strips = d.join("strips.ply");
+    std::fs::write(&strips, text).unwrap();
+    let out = d.join("out");
+    let (code, _, err) = run(&["--quiet", "run", p(&strips), "-o", p(&out), "--levels", "2"]);
+    assert_eq!(code, 0, "{err}");
+    let (_, json, _) = run(&["info", "--json", p(&out.join("store"))]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["manifest"]["face_count"], 18, "{json}");
+    assert_eq!(v["manifest"]["stats"]["boundary_edges"], 12, "{json}");
+    assert_eq!(read_ply_table(&out.join("roughness.ply")).faces.len(), 18);
+
+    let grid = "ply\nformat ascii 1.0\nobj_info num_cols 2\nobj_info num_rows 2\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement range_grid 4\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n1 0\n1 1\n1 2\n0\n";
+    assert_refused(
+        d,
+        "grid.ply",
+        grid.as_bytes(),
+        &[],
+        "line 9: range_grid PLY (a range image: 4 grid cells",
+    );
+}

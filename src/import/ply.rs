@@ -1,5 +1,8 @@
 //! PLY reader: ASCII and binary in either byte order, elements in any order,
-//! extra elements and properties (scalars and lists) skipped.
+//! extra elements and properties (scalars and lists) skipped. Faces come
+//! from a `face` element, a `tristrips` element (Cyberware scans: triangle
+//! strips), or both; a range image (`range_grid`, Stanford range scans) is
+//! refused, saying so.
 //!
 //! Binary vertex elements made only of scalars are decoded by fixed offsets
 //! into each row, in parallel; every other element is walked row by row.
@@ -290,6 +293,8 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header, ImportError> {
 struct Plan {
     vertex: Option<VertexPlan>,
     face: Option<FacePlan>,
+    /// The `tristrips` element: triangle strips in one corner list.
+    strips: Option<FacePlan>,
     /// Vertex count, for index errors.
     vertex_count: u64,
 }
@@ -309,6 +314,8 @@ impl Plan {
     fn new(path: &Path, header: &Header, field: Option<&str>) -> Result<Plan, ImportError> {
         let mut vertex = None;
         let mut face = None;
+        let mut strips = None;
+        let mut range_grid = None;
         for (ei, el) in header.elements.iter().enumerate() {
             let twice = || {
                 ImportError::invalid(
@@ -322,8 +329,18 @@ impl Plan {
                 "vertex" => vertex = Some(VertexPlan::new(path, ei, el, field)?),
                 "face" if face.is_some() => return Err(twice()),
                 "face" => face = Some(FacePlan::new(path, ei, el)?),
+                "tristrips" if strips.is_some() => return Err(twice()),
+                "tristrips" => strips = Some(FacePlan::new(path, ei, el)?),
+                "range_grid" => range_grid = Some(el),
                 _ => {}
             }
+        }
+        if let (Some(grid), None, None) = (range_grid, &face, &strips) {
+            let msg = format!(
+                "range_grid PLY (a range image: {} grid cells, each listing the vertex scanned there, if any, and no faces) is not supported: import reads faces from `face` or `tristrips` elements and does not triangulate range images; convert the scan to a mesh with faces first",
+                grid.count
+            );
+            return Err(ImportError::invalid(path, Place::Line(grid.line), msg));
         }
         if let (Some(name), None) = (field, &vertex) {
             let msg = format!("no vertex property `{name}` (the file has no vertex element)");
@@ -335,6 +352,7 @@ impl Plan {
         Ok(Plan {
             vertex,
             face,
+            strips,
             vertex_count,
         })
     }
@@ -392,7 +410,10 @@ impl FacePlan {
             .iter()
             .position(|p| INDEX_NAMES.contains(&p.name.as_str()))
             .ok_or_else(|| {
-                let msg = "face element has no list property `vertex_indices` (or `vertex_index`)";
+                let msg = format!(
+                    "{} element has no list property `vertex_indices` (or `vertex_index`)",
+                    el.name
+                );
                 ImportError::invalid(path, Place::Line(el.line), msg)
             })?;
         let prop = &el.props[i];
@@ -400,8 +421,8 @@ impl FacePlan {
         let names = |p: &&Property| INDEX_NAMES.contains(&p.name.as_str());
         if let Some(other) = el.props[i + 1..].iter().find(names) {
             let msg = format!(
-                "second corner list `{}` of element `face` (the first, `{}`, is on line {})",
-                other.name, prop.name, prop.line
+                "second corner list `{}` of element `{}` (the first, `{}`, is on line {})",
+                other.name, el.name, prop.name, prop.line
             );
             return Err(ImportError::invalid(path, Place::Line(other.line), msg));
         }
@@ -420,17 +441,74 @@ impl FacePlan {
 enum Role<'p> {
     Vertices(&'p VertexPlan),
     Faces(&'p FacePlan),
+    Strips(&'p FacePlan),
     Skip,
 }
 
 impl Plan {
     fn role(&self, element: usize) -> Role<'_> {
-        match (&self.vertex, &self.face) {
-            (Some(v), _) if v.element == element => Role::Vertices(v),
-            (_, Some(f)) if f.element == element => Role::Faces(f),
+        match (&self.vertex, &self.face, &self.strips) {
+            (Some(v), _, _) if v.element == element => Role::Vertices(v),
+            (_, Some(f), _) if f.element == element => Role::Faces(f),
+            (_, _, Some(s)) if s.element == element => Role::Strips(s),
             _ => Role::Skip,
         }
     }
+}
+
+/// Triangles of triangle strips: strip `s` has the triangles `s[k], s[k+1],
+/// s[k+2]`, every second one with its first two corners swapped so that all
+/// face one way; -1 (or the end of a row) ends a strip. A triangle with a
+/// repeated corner, the joint of two strips run together, is dropped.
+#[derive(Default)]
+struct Strip {
+    last: [u32; 2],
+    len: usize,
+}
+
+impl Strip {
+    /// Takes the next entry of a strip list; returns the triangle it closes.
+    /// `Err` for an entry that is neither -1 nor a vertex below `vertex_count`.
+    fn push(&mut self, entry: i64, vertex_count: u64) -> Result<Option<[u32; 3]>, i64> {
+        if entry == -1 {
+            self.len = 0;
+            return Ok(None);
+        }
+        let v = u32::try_from(entry)
+            .ok()
+            .filter(|&v| u64::from(v) < vertex_count)
+            .ok_or(entry)?;
+        let [a, b] = self.last;
+        let k = self.len;
+        self.last = [b, v];
+        self.len += 1;
+        if k < 2 || a == b || b == v || a == v {
+            return Ok(None);
+        }
+        Ok(Some(if k.is_multiple_of(2) {
+            [a, b, v]
+        } else {
+            [b, a, v]
+        }))
+    }
+
+    fn end(&mut self) {
+        self.len = 0;
+    }
+}
+
+/// The error of a strip entry that is not a vertex.
+fn bad_strip_entry(
+    path: &Path,
+    place: Place,
+    row: u64,
+    entry: i64,
+    vertex_count: u64,
+) -> ImportError {
+    let msg = format!(
+        "tristrips {row}: entry {entry} is neither -1 (the end of a strip) nor a vertex ({vertex_count} vertices)"
+    );
+    ImportError::invalid(path, place, msg)
 }
 
 // ---- Binary ------------------------------------------------------------------
@@ -457,6 +535,7 @@ fn read_binary(
         pos = match plan.role(ei) {
             Role::Vertices(vp) => binary_vertices(&bin, pos, el, vp, out)?,
             Role::Faces(fp) => binary_faces(&bin, pos, el, fp, plan.vertex_count, out)?,
+            Role::Strips(sp) => binary_strips(&bin, pos, el, sp, plan.vertex_count, out)?,
             Role::Skip => skip_binary(&bin, pos, el)?,
         };
     }
@@ -708,32 +787,76 @@ fn binary_faces(
         }
         return Ok(at);
     }
+    let item = el.value_ty(fp.list);
+    list_rows(bin, pos, el, fp.list, |f, _, bytes| {
+        push_indices(bytes, item, order, out.corners()).map_err(|ix| bad_index(f, ix))?;
+        out.end_face()
+    })
+}
+
+/// A `tristrips` element, row by row, into triangles.
+fn binary_strips(
+    bin: &Binary,
+    pos: usize,
+    el: &Element,
+    sp: &FacePlan,
+    vertex_count: u64,
+    out: &mut Emit,
+) -> Result<usize, ImportError> {
+    let item = el.value_ty(sp.list);
+    let mut strip = Strip::default();
+    list_rows(bin, pos, el, sp.list, |row, at, bytes| {
+        for (k, b) in bytes.chunks_exact(item.size()).enumerate() {
+            let entry = integer(item, bin.order, b).unwrap_or(-1);
+            let place = Place::Byte((at + k * item.size()) as u64);
+            let t = strip
+                .push(entry, vertex_count)
+                .map_err(|e| bad_strip_entry(bin.path, place, row, e, vertex_count))?;
+            if let Some(t) = t {
+                out.face(&t)?;
+            }
+        }
+        strip.end();
+        Ok(())
+    })
+}
+
+/// Walks the rows of `el` from `pos`, skipping every property but the list
+/// `list`, whose items' bytes (from byte `at`) go to `row(i, at, bytes)`
+/// for row `i`. Returns the end of the element.
+fn list_rows(
+    bin: &Binary,
+    pos: usize,
+    el: &Element,
+    list: usize,
+    mut row: impl FnMut(u64, usize, &[u8]) -> Result<(), ImportError>,
+) -> Result<usize, ImportError> {
+    let Binary { path, data, order } = *bin;
     let mut cur = Cursor { data, pos, order };
-    for f in 0..el.count {
+    for i in 0..el.count {
         for (pi, p) in el.props.iter().enumerate() {
             match p.kind {
                 Kind::Scalar(t) => {
                     cur.take(t.size())
-                        .ok_or_else(|| too_short(path, data.len(), el, f))?;
+                        .ok_or_else(|| too_short(path, data.len(), el, i))?;
                 }
-                Kind::List { count, item } if pi == fp.list => {
+                Kind::List { count, item } if pi == list => {
                     let n = cur
                         .len(count)
-                        .map_err(|e| list_error(path, &cur, el, f, e))?;
+                        .map_err(|e| list_error(path, &cur, el, i, e))?;
+                    let at = cur.pos;
                     let bytes = n
                         .checked_mul(item.size())
                         .and_then(|b| cur.take(b))
-                        .ok_or_else(|| too_short(path, data.len(), el, f))?;
-                    push_indices(bytes, item, order, out.corners())
-                        .map_err(|ix| bad_index(f, ix))?;
+                        .ok_or_else(|| too_short(path, data.len(), el, i))?;
+                    row(i, at, bytes)?;
                 }
                 Kind::List { count, item } => {
                     cur.skip_list(count, item)
-                        .map_err(|e| list_error(path, &cur, el, f, e))?;
+                        .map_err(|e| list_error(path, &cur, el, i, e))?;
                 }
             }
         }
-        out.end_face()?;
     }
     Ok(cur.pos)
 }
@@ -798,8 +921,10 @@ fn read_ascii(
     out: &mut Emit,
 ) -> Result<(), ImportError> {
     let mut lines = Lines::resume(data, header.body, header.lines);
+    let vertex_count = plan.vertex_count;
     for (ei, el) in header.elements.iter().enumerate() {
         let role = plan.role(ei);
+        let mut strip = Strip::default();
         for i in 0..el.count {
             let (n, line) = next_data_line(&mut lines).ok_or_else(|| {
                 let msg = format!(
@@ -853,18 +978,27 @@ fn read_ascii(
                             )));
                         }
                         let is_corners = matches!(role, Role::Faces(fp) if fp.list == pi);
+                        let is_strip = matches!(role, Role::Strips(sp) if sp.list == pi);
                         for _ in 0..len {
                             let tok = next(p)?;
                             if is_corners {
                                 let ix = parse_int(path, n, tok)?;
-                                let ix = u32::try_from(ix).map_err(|_| {
-                                    index_out_of_range(path, i, ix, plan.vertex_count)
-                                })?;
+                                let ix = u32::try_from(ix)
+                                    .map_err(|_| index_out_of_range(path, i, ix, vertex_count))?;
                                 out.corner(ix);
+                            } else if is_strip {
+                                let entry = parse_int(path, n, tok)?;
+                                let t = strip.push(entry, vertex_count).map_err(|e| {
+                                    bad_strip_entry(path, Place::Line(n), i, e, vertex_count)
+                                })?;
+                                if let Some(t) = t {
+                                    out.face(&t)?;
+                                }
                             } else {
                                 parse_f64(path, n, tok)?;
                             }
                         }
+                        strip.end();
                     }
                 }
             }
@@ -879,7 +1013,7 @@ fn read_ascii(
             match role {
                 Role::Vertices(_) => out.vertex(xyz, fv, Place::Line(n))?,
                 Role::Faces(_) => out.end_face()?,
-                Role::Skip => {}
+                Role::Strips(_) | Role::Skip => {}
             }
         }
     }
@@ -1551,10 +1685,107 @@ mod tests {
         );
     }
 
+    /// A 4 × 2 grid (vertex `i` at column `i % 4`, row `i / 4`) whose faces
+    /// are one `tristrips` row of `entries`, in `enc`.
+    fn strips_ply(enc: Enc, entries: &[i32]) -> Vec<u8> {
+        let format = match enc {
+            Enc::Ascii => "ascii",
+            Enc::Le => "binary_little_endian",
+            Enc::Be => "binary_big_endian",
+        };
+        let mut out = format!(
+            "ply\nformat {format} 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n"
+        )
+        .into_bytes();
+        for i in 0..8 {
+            for c in [i % 4, i / 4, i % 3] {
+                put(&mut out, enc, "float", f64::from(c));
+            }
+            newline(&mut out, enc);
+        }
+        put(&mut out, enc, "int", entries.len() as f64);
+        for &e in entries {
+            put(&mut out, enc, "int", f64::from(e));
+        }
+        newline(&mut out, enc);
+        out
+    }
+
+    #[test]
+    fn tristrips_become_triangles_of_one_orientation() {
+        let ok = ReadOptions::default();
+        let dir = Dir::new();
+        let faces = |enc, entries: &[i32]| {
+            let m =
+                fixture::read(&dir.write("strips.ply", &strips_ply(enc, entries)), &ok).unwrap();
+            let v = m.faces.view();
+            (0..v.len()).map(|f| v.face(f).to_vec()).collect::<Vec<_>>()
+        };
+        let whole = vec![
+            vec![0, 4, 1],
+            vec![1, 4, 5],
+            vec![1, 5, 2],
+            vec![2, 5, 6],
+            vec![2, 6, 3],
+            vec![3, 6, 7],
+        ];
+        for enc in [Enc::Ascii, Enc::Le, Enc::Be] {
+            assert_eq!(faces(enc, &[0, 4, 1, 5, 2, 6, 3, 7]), whole);
+            // -1 restarts: the second strip's first triangle is not reversed.
+            let two = faces(enc, &[0, 4, 1, 5, -1, 2, 6, 3, 7]);
+            assert_eq!(two, [&whole[..2], &whole[4..]].concat());
+            // Strips joined by repeated vertices: the joints are dropped.
+            let joined = faces(enc, &[0, 4, 1, 5, 5, 2, 2, 6, 3, 7]);
+            assert_eq!(
+                joined,
+                [&whole[..2], &[vec![2, 6, 3], vec![3, 6, 7]]].concat()
+            );
+        }
+        // In a planar strip every triangle turns the same way.
+        let m = fixture::read(
+            &dir.write("s.ply", &strips_ply(Enc::Le, &[0, 4, 1, 5, 2, 6, 3, 7])),
+            &ok,
+        )
+        .unwrap();
+        let v = m.faces.view();
+        for f in 0..v.len() {
+            let [a, b, c] = [0, 1, 2].map(|k| m.positions[v.face(f)[k] as usize]);
+            let cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+            assert!(cross < 0.0, "face {f} turns the other way");
+        }
+        let want = [
+            "line 18",
+            "tristrips 0: entry -2 is neither -1 (the end of a strip) nor a vertex (8 vertices)",
+        ];
+        fixture::error(
+            "bad.ply",
+            &strips_ply(Enc::Ascii, &[0, 4, 1, -2]),
+            &ok,
+            &want,
+        );
+        let want = ["tristrips 0: entry 8 is neither"];
+        fixture::error("range.ply", &strips_ply(Enc::Le, &[0, 4, 8]), &ok, &want);
+    }
+
+    #[test]
+    fn range_grid_is_refused_saying_what_is_not_supported() {
+        let ok = ReadOptions::default();
+        let text = "ply\nformat ascii 1.0\nobj_info num_cols 2\nobj_info num_rows 2\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement range_grid 4\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n1 0\n1 1\n1 2\n0\n";
+        let want = [
+            "line 9",
+            "range_grid PLY (a range image: 4 grid cells, each listing the vertex scanned there, if any, and no faces) is not supported",
+            "does not triangulate range images",
+        ];
+        fixture::error("grid.ply", text.as_bytes(), &ok, &want);
+    }
+
     #[test]
     fn no_input_panics() {
         for (k, s) in all_specs().into_iter().enumerate().step_by(3) {
             fixture::no_panic(&format!("p{k}.ply"), &write(s));
+        }
+        for enc in [Enc::Ascii, Enc::Le] {
+            fixture::no_panic("s.ply", &strips_ply(enc, &[0, 4, 1, 5, -1, 2, 6, 3, 7]));
         }
     }
 }
