@@ -652,3 +652,122 @@ fn coordinates_beyond_1e48_are_refused_and_up_to_it_every_parameter_is_finite() 
         "mem: vertex 5: coordinate y = -1e60 is beyond ±1e48 (the areal parameters would overflow)"
     );
 }
+
+#[test]
+fn faces_of_more_than_255_corners_and_ambiguous_ply_headers_are_refused_at_import() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // An n-gon: n vertices on a circle, one face.
+    let ngon = |n: usize| {
+        let mut s = String::new();
+        for k in 0..n {
+            let a = k as f64 / n as f64 * std::f64::consts::TAU;
+            s += &format!("v {} {} {}\n", a.cos(), a.sin(), 0.01 * (7.0 * a).sin());
+        }
+        let corners: Vec<String> = (1..=n).map(|k| k.to_string()).collect();
+        s + "f " + &corners.join(" ") + "\n"
+    };
+    assert_refused(
+        d,
+        "ngon.obj",
+        ngon(256).as_bytes(),
+        &[],
+        "face 0: 256 corners",
+    );
+    // 255 corners go all the way to the bands' PLY.
+    std::fs::write(d.join("ok.obj"), ngon(255)).unwrap();
+    let out = d.join("out");
+    let (code, _, err) = run(&[
+        "--quiet",
+        "run",
+        p(&d.join("ok.obj")),
+        "-o",
+        p(&out),
+        "--levels",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        read_ply_table(&out.join("roughness.ply")).faces[0].len(),
+        255
+    );
+
+    let ply = |vertex_props: &str, face_props: &str, faces: &str| {
+        format!(
+            "ply\nformat ascii 1.0\nelement vertex 3\n{vertex_props}element face 1\n{face_props}end_header\n0 0 0\n1 0 0\n0 1 0\n{faces}\n"
+        )
+    };
+    let xyz = "property float x\nproperty float y\nproperty float z\n";
+    let list = "property list uchar int vertex_indices\n";
+    // A count beyond its type: 256 in a uchar.
+    let many: Vec<&str> = ["0", "1", "2"].iter().cycle().take(256).copied().collect();
+    let text = ply(xyz, list, &format!("256 {}", many.join(" ")));
+    assert_refused(
+        d,
+        "uchar.ply",
+        text.as_bytes(),
+        &[],
+        "line 13: list length 256",
+    );
+    // The same property twice.
+    let twice = "property float x\nproperty float x\nproperty float z\n";
+    let text = ply(twice, list, "3 0 1 2");
+    assert_refused(
+        d,
+        "x.ply",
+        text.as_bytes(),
+        &[],
+        "line 5: second property `x`",
+    );
+    let text = ply(xyz, &format!("{list}{list}"), "3 0 1 2 3 0 2 1");
+    assert_refused(
+        d,
+        "list.ply",
+        text.as_bytes(),
+        &[],
+        "line 9: second property `vertex_indices`",
+    );
+}
+
+#[test]
+fn tristrips_ply_imports_as_triangles_and_range_grid_is_refused_saying_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The small grid as two strips per row of quads, as Cyberware scans store it.
+    let m = small_mesh();
+    let mut entries = Vec::new();
+    for j in 0..3u32 {
+        for i in 0..4u32 {
+            entries.extend([j * 4 + i, (j + 1) * 4 + i].map(i64::from));
+        }
+        entries.push(-1);
+    }
+    let mut text = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty double x\nproperty double y\nproperty double z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n",
+        m.positions.len()
+    );
+    for q in &m.positions {
+        text += &format!("{:?} {:?} {:?}\n", q[0], q[1], q[2]);
+    }
+    let list: Vec<String> = entries.iter().map(|e| e.to_string()).collect();
+    text += &format!("{} {}\n", entries.len(), list.join(" "));
+    let strips = d.join("strips.ply");
+    std::fs::write(&strips, text).unwrap();
+    let out = d.join("out");
+    let (code, _, err) = run(&["--quiet", "run", p(&strips), "-o", p(&out), "--levels", "2"]);
+    assert_eq!(code, 0, "{err}");
+    let (_, json, _) = run(&["info", "--json", p(&out.join("store"))]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["manifest"]["face_count"], 18, "{json}");
+    assert_eq!(v["manifest"]["stats"]["boundary_edges"], 12, "{json}");
+    assert_eq!(read_ply_table(&out.join("roughness.ply")).faces.len(), 18);
+
+    let grid = "ply\nformat ascii 1.0\nobj_info num_cols 2\nobj_info num_rows 2\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement range_grid 4\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n1 0\n1 1\n1 2\n0\n";
+    assert_refused(
+        d,
+        "grid.ply",
+        grid.as_bytes(),
+        &[],
+        "line 9: range_grid PLY (a range image: 4 grid cells",
+    );
+}
