@@ -47,23 +47,10 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
     let levels = ValuesFile::open(&paths.approx()).map_or(0, |a| a.level);
     let mut detail_levels = Vec::new();
     let mut detail_bytes = 0u64;
-    if let Ok(rd) = std::fs::read_dir(paths.levels()) {
-        let mut found: Vec<u32> = rd
-            .flatten()
-            .filter_map(|e| {
-                let name = e.file_name().to_string_lossy().into_owned();
-                name.strip_prefix("detail-")?
-                    .strip_suffix(".mbl")?
-                    .parse()
-                    .ok()
-            })
-            .collect();
-        found.sort_unstable();
-        for l in found {
-            if let Ok(lf) = store.level_file(l) {
-                detail_bytes += lf.file_len();
-                detail_levels.push(l);
-            }
+    for l in paths.detail_levels() {
+        if let Ok(lf) = store.level_file(l) {
+            detail_bytes += lf.file_len();
+            detail_levels.push(l);
         }
     }
     let decomp = store.decomposition().ok();

@@ -122,7 +122,7 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
             push("levels/form.mb", r);
         }
     }
-    for level in detail_levels(&paths.levels()) {
+    for level in paths.detail_levels() {
         let r = store.level_file(level).and_then(|lf| {
             let mut out = Vec::new();
             for f in 0..lf.shape.frame_count() {
@@ -138,23 +138,4 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
         store: root.display().to_string(),
         files,
     })
-}
-
-/// The levels whose detail files are in `dir`, in order.
-fn detail_levels(dir: &Path) -> Vec<u32> {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    let mut found: Vec<u32> = rd
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            name.strip_prefix("detail-")?
-                .strip_suffix(".mbl")?
-                .parse()
-                .ok()
-        })
-        .collect();
-    found.sort_unstable();
-    found
 }

@@ -61,12 +61,7 @@ fn ply_body_sums(out: &Path) -> String {
         .into_iter()
         .filter(|(name, _)| name.ends_with(".ply"))
         .map(|(name, bytes)| {
-            let end = bytes
-                .windows(11)
-                .position(|w| w == b"end_header\n")
-                .unwrap_or_else(|| panic!("{name}: no end_header"))
-                + 11;
-            let hex: String = Sha256::digest(&bytes[end..])
+            let hex: String = Sha256::digest(&ply_body(&name, &bytes)[11..])
                 .iter()
                 .map(|b| format!("{b:02x}"))
                 .collect();

@@ -76,11 +76,8 @@ fn bodies(dir: &Path) -> Vec<(String, Vec<u8>)> {
         .into_iter()
         .filter(|(name, _)| name.ends_with(".ply"))
         .map(|(name, bytes)| {
-            let at = bytes
-                .windows(11)
-                .position(|w| w == b"end_header\n")
-                .expect("a PLY header");
-            (name, bytes[at..].to_vec())
+            let body = ply_body(&name, &bytes).to_vec();
+            (name, body)
         })
         .collect()
 }

@@ -18,13 +18,7 @@ fn outputs(out: &Path, summary: &meshbands::bands::Summary) -> Vec<Vec<u8>> {
     let mut all: Vec<Vec<u8>> = files_of(out)
         .into_iter()
         .filter(|(n, _)| n.ends_with(".ply"))
-        .map(|(_, b)| {
-            let at = b
-                .windows(11)
-                .position(|w| w == b"end_header\n")
-                .expect("a PLY header");
-            b[at..].to_vec()
-        })
+        .map(|(name, b)| ply_body(&name, &b).to_vec())
         .collect();
     let mut s = summary.clone();
     s.store.clear();

@@ -139,12 +139,17 @@ pub fn check_body(path: &Path, h: &Header, bytes: &[u8]) -> Result<(), StoreErro
 /// Refuses a file bound to another store than `id` (0: the store has no
 /// identity, as stores written before it existed).
 pub fn check_store(path: &Path, h: &Header, id: u32) -> Result<(), StoreError> {
-    if id != 0 && h.store != id {
+    check_identity(path, h.store, id)
+}
+
+/// Refuses a file whose header names store `found` in a store of identity
+/// `id` (0: the store has none, and binds nothing).
+pub fn check_identity(path: &Path, found: u32, id: u32) -> Result<(), StoreError> {
+    if id != 0 && found != id {
         return Err(StoreError::corrupt(
             path,
             format!(
-                "byte 56: belongs to store {:08x}, not to this store ({id:08x}): a file from another store",
-                h.store
+                "byte 56: belongs to store {found:08x}, not to this store ({id:08x}): a file from another store"
             ),
         ));
     }

@@ -127,14 +127,7 @@ pub fn write_decomposition(path: &Path, d: &Decomposition, store: u32) -> Result
 /// (0 accepts any, as for stores without one).
 pub fn read_decomposition(path: &Path, store: u32) -> Result<Decomposition, StoreError> {
     let (d, id) = decode_meta(path, META_DECOMPOSITION)?;
-    if store != 0 && id != store {
-        return Err(StoreError::corrupt(
-            path,
-            format!(
-                "byte 56: belongs to store {id:08x}, not to this store ({store:08x}): a file from another store"
-            ),
-        ));
-    }
+    super::integrity::check_identity(path, id, store)?;
     Ok(d)
 }
 

@@ -167,15 +167,7 @@ impl Store {
                 ),
             ));
         }
-        if self.id != 0 && lf.store != self.id {
-            return Err(StoreError::corrupt(
-                &path,
-                format!(
-                    "byte 56: belongs to store {:08x}, not to this store ({:08x}): a file from another store",
-                    lf.store, self.id
-                ),
-            ));
-        }
+        integrity::check_identity(&path, lf.store, self.id)?;
         Ok(lf)
     }
 

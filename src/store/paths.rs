@@ -65,6 +65,26 @@ impl StorePaths {
     pub fn chebyshev(&self, which: usize) -> PathBuf {
         self.levels().join(format!("cheb-{which}.mb"))
     }
+    /// The levels whose detail files are in `levels/`, ascending (whether
+    /// or not the files are intact).
+    pub fn detail_levels(&self) -> Vec<u32> {
+        let Ok(rd) = std::fs::read_dir(self.levels()) else {
+            return Vec::new();
+        };
+        let mut found: Vec<u32> = rd
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                name.strip_prefix("detail-")?
+                    .strip_suffix(".mbl")?
+                    .parse()
+                    .ok()
+            })
+            .collect();
+        found.sort_unstable();
+        found
+    }
+
     pub fn level(&self, level: u32) -> PathBuf {
         level::level_path(&self.levels(), level)
     }

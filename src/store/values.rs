@@ -52,15 +52,7 @@ impl ValuesFile {
     /// `approx.mb`, `form.mb`, work buffers), the CRC-32 of its values.
     pub fn check(&self, id: u32) -> Result<(), StoreError> {
         let path = self.map.path();
-        if id != 0 && self.store != id {
-            return Err(StoreError::corrupt(
-                path,
-                format!(
-                    "byte 56: belongs to store {:08x}, not to this store ({id:08x}): a file from another store",
-                    self.store
-                ),
-            ));
-        }
+        super::integrity::check_identity(path, self.store, id)?;
         if self.flags & VALUES_CHECKSUMMED != 0
             && super::integrity::body_crc(bytemuck::cast_slice(self.values())) as u64
                 != self.params[3]

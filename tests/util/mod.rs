@@ -412,3 +412,13 @@ pub fn rim_surface<'a>(
         positions: bytemuck::cast_slice(s.positions()),
     }
 }
+
+/// The bytes of a PLY file after its header (`end_header` and on): what
+/// two runs must agree on, since the header names paths and the release.
+pub fn ply_body<'a>(name: &str, bytes: &'a [u8]) -> &'a [u8] {
+    let at = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap_or_else(|| panic!("{name}: no end_header"));
+    &bytes[at..]
+}
