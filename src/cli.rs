@@ -4,6 +4,7 @@
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -338,11 +339,79 @@ impl ImportOpts {
 #[error("{0}")]
 pub struct UsageError(pub String);
 
+/// The signal (SIGINT or SIGTERM) that asked this run to stop; 0 if none.
+static STOP_SIGNAL: AtomicUsize = AtomicUsize::new(0);
+/// Set by the first SIGINT/SIGTERM; a second one then ends the process at
+/// once, for a user who will not wait for the safe point.
+static STOPPING: AtomicBool = AtomicBool::new(false);
+
+/// Makes SIGINT and SIGTERM set [`STOPPING`], which [`Ui`] hands to the
+/// library as `Progress::interrupted`.
+fn catch_signals() -> std::io::Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    use signal_hook::flag;
+    for sig in [SIGINT, SIGTERM] {
+        // Registered first, so that it sees the flag as the previous
+        // signal left it.
+        flag::register_conditional_shutdown(sig, 128 + sig, &STOPPING)?;
+        flag::register_usize(sig, &STOP_SIGNAL, sig as usize)?;
+        flag::register(sig, &STOPPING)?;
+    }
+    Ok(())
+}
+
+/// A run stopped by SIGINT/SIGTERM at a safe point; `kept` says what of
+/// its work is kept and how to go on.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted; {kept}")]
+pub struct Interrupted {
+    pub kept: String,
+}
+
+impl Interrupted {
+    /// The exit status: 128 + the signal's number (130 for SIGINT, 143
+    /// for SIGTERM).
+    pub fn exit_code(&self) -> u8 {
+        match STOP_SIGNAL.load(Ordering::SeqCst) {
+            0 => 130,
+            sig => (128 + sig).min(255) as u8,
+        }
+    }
+}
+
+fn interrupted_import(e: import::ImportError) -> anyhow::Error {
+    match e {
+        import::ImportError::Interrupted { path } => Interrupted {
+            kept: format!("no store was written to {}", path.display()),
+        }
+        .into(),
+        other => other.into(),
+    }
+}
+
 pub fn run(cli: Cli) -> Result<()> {
     let ui = Ui::new(cli.quiet);
-    match cli.command {
+    // The commands that write stores and bands stop at a safe point on
+    // SIGINT/SIGTERM; the others are quick or write one file at the end,
+    // and keep the default (the next run removes their temporaries).
+    if matches!(
+        cli.command,
+        Command::Run(_) | Command::Import(_) | Command::Decompose(_) | Command::Bands(_)
+    ) {
+        catch_signals().context("cannot install the SIGINT/SIGTERM handlers")?;
+    }
+    let quiet = cli.quiet;
+    let done = dispatch(cli.command, quiet, &ui);
+    // A bar left on screen would run into the error line.
+    ui.finish();
+    done
+}
+
+fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
+    match command {
         Command::Import(a) => {
-            let m = import::import(&a.mesh, &a.out, &a.import.config(a.force), &ui)?;
+            let m = import::import(&a.mesh, &a.out, &a.import.config(a.force), ui)
+                .map_err(interrupted_import)?;
             ui.finish();
             ui.line(&format!(
                 "imported {} vertices, {} faces into {}",
@@ -359,7 +428,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 a.chunk_rows,
                 a.tolerance,
                 &a.scheme,
-                &ui,
+                ui,
             )?;
         }
         Command::Bands(a) => {
@@ -369,9 +438,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 &a.bands,
                 a.threads,
                 a.end_effects.policy(),
-                &ui,
+                ui,
             )?;
-            print_table(&s, cli.quiet);
+            print_table(&s, quiet);
         }
         Command::Info(a) => {
             let info = meshbands::info::info(&a.store, a.measure)?;
@@ -412,6 +481,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             cfg.irregular = a.irregular;
             cfg.validate().map_err(|e| UsageError(e.to_string()))?;
+            remove_leftovers_of(&[&a.out], ui);
             let s = synth::generate(&cfg);
             if a.positions_only {
                 synth::write_positions_only(&s, &a.out)?;
@@ -425,7 +495,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 s.mesh.faces.len()
             ));
         }
-        Command::Transmission(a) => transmission(&a, &ui)?,
+        Command::Transmission(a) => transmission(&a, ui)?,
         Command::Run(a) => {
             let store = a.out.join("store");
             std::fs::create_dir_all(&a.out)
@@ -433,7 +503,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let cfg = a.import.config(true);
             match &a.mesh {
                 Some(mesh) => {
-                    import::import(mesh, &store, &cfg, &ui)?;
+                    import::import(mesh, &store, &cfg, ui).map_err(interrupted_import)?;
                 }
                 None => {
                     ui.line(
@@ -447,8 +517,9 @@ pub fn run(cli: Cli) -> Result<()> {
                         0,
                         &store,
                         &cfg,
-                        &ui,
-                    )?;
+                        ui,
+                    )
+                    .map_err(interrupted_import)?;
                 }
             }
             ui.finish();
@@ -459,7 +530,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 DEFAULT_CHUNK_ROWS,
                 a.tolerance,
                 &a.scheme,
-                &ui,
+                ui,
             )?;
             let s = run_bands(
                 &store,
@@ -467,7 +538,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 &a.bands,
                 a.threads,
                 a.end_effects.policy(),
-                &ui,
+                ui,
             )?;
             print_table(&s, false);
             ui.line(&format!("bands and summary.json in {}", a.out.display()));
@@ -567,7 +638,22 @@ fn decompose(
         tolerance,
     };
     let t0 = Instant::now();
-    let r = relax::decompose(store, &cfg, ui)?;
+    let r = relax::decompose(store, &cfg, ui).map_err(|e| match e {
+        relax::DecomposeError::Interrupted { path, levels } => {
+            let kept = match levels {
+                0 => "no level was finished".to_string(),
+                1 => "level 1 is kept".to_string(),
+                k => format!("levels 1-{k} are kept"),
+            };
+            anyhow::Error::new(Interrupted {
+                kept: format!(
+                    "{kept} in {}; run decompose again to resume",
+                    path.display()
+                ),
+            })
+        }
+        other => other.into(),
+    })?;
     ui.finish();
     let vl = r.computed.len() as f64 * r.vertices as f64;
     let bytes: u64 = r.computed.iter().map(|c| c.2).sum();
@@ -631,6 +717,13 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
     };
     let mut cfg = tr::Config::new(plane, filter);
     cfg.seed = a.seed;
+    remove_leftovers_of(
+        &[
+            &a.out.join("transmission.csv"),
+            &a.out.join("transmission.svg"),
+        ],
+        ui,
+    );
     let report = tr::measure(&cfg, ui).map_err(|e| match e {
         TransmissionError::Invalid { .. } => anyhow::Error::new(UsageError(e.to_string())),
         other => other.into(),
@@ -641,6 +734,27 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
     let (csv, svg) = report.write(&a.out)?;
     ui.line(&format!("wrote {} and {}", csv.display(), svg.display()));
     Ok(())
+}
+
+/// Removes the temporaries that a killed run writing `targets` left beside
+/// them (`.NAME.tmp-PID`, see `meshbands::stale`).
+fn remove_leftovers_of(targets: &[&Path], ui: &Ui) {
+    for target in targets {
+        let (Some(name), dir) = (target.file_name(), target.parent()) else {
+            continue;
+        };
+        let dir = dir
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let removed = meshbands::stale::remove_stale(dir, |n| n == name);
+        if !removed.is_empty() {
+            ui.line(&format!(
+                "removed {} of temporaries of {} left by a killed run",
+                meshbands::stale::describe(&removed),
+                target.display()
+            ));
+        }
+    }
 }
 
 fn run_bands(
@@ -665,6 +779,12 @@ fn run_bands(
             | SpecError::NoSchedule { .. }),
         ) => anyhow::anyhow!("{}: {s}", store.display()),
         bands::BandsError::Spec(s) => anyhow::Error::new(UsageError(s.to_string())),
+        bands::BandsError::Interrupted { out } => anyhow::Error::new(Interrupted {
+            kept: format!(
+                "no band file was written to {}; run bands again",
+                out.display()
+            ),
+        }),
         other => other.into(),
     })?;
     ui.finish();
@@ -842,5 +962,9 @@ impl Progress for Ui {
 
     fn note(&self, msg: &str) {
         self.line(msg);
+    }
+
+    fn interrupted(&self) -> bool {
+        STOPPING.load(Ordering::Relaxed)
     }
 }

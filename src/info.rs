@@ -27,6 +27,23 @@ pub struct Info {
     pub cutoffs_unavailable: Option<String>,
     /// What one mesh unit is, for a `gaussian` store.
     pub units: Option<LengthUnit>,
+    /// What a decompose that did not finish left in `levels/`, if anything.
+    pub unfinished: Option<Unfinished>,
+}
+
+/// What a decompose that did not finish (killed, or still running) left
+/// in `levels/`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Unfinished {
+    /// Bytes of the work buffers (`work-*.mb`): the state the next
+    /// decompose resumes from, by design.
+    pub work_buffer_bytes: u64,
+    /// The decompose holding the store's lock now, if one is running.
+    pub running_pid: Option<u32>,
+    /// Temporaries (`.NAME.tmp-PID`, Chebyshev scratch `cheb-*.mb`) that
+    /// the next decompose removes.
+    pub temporary_files: usize,
+    pub temporary_bytes: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -120,7 +137,9 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
         None => format!("{}, lossless details", d.scheme),
     });
     let n = store.vertex_count() as f64;
+    let files = store.file_sizes();
     Ok(Info {
+        unfinished: unfinished(&files, &paths.lock()),
         store: root.to_string_lossy().into_owned(),
         manifest: store.manifest.clone(),
         levels,
@@ -128,11 +147,83 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
             .then(|| detail_bytes as f64 / (n * detail_levels.len() as f64)),
         detail_levels,
         scheme,
-        files: store.file_sizes(),
+        files,
         cutoffs,
         cutoffs_unavailable,
         units,
     })
+}
+
+/// What an unfinished decompose left among the store's `files` (names
+/// relative to the store); `lock`: the store's lock file.
+fn unfinished(files: &[(String, u64)], lock: &Path) -> Option<Unfinished> {
+    let mut u = Unfinished::default();
+    for (name, bytes) in files {
+        let Some(name) = name.strip_prefix("levels/") else {
+            continue;
+        };
+        let numbered = |prefix: &str| {
+            name.strip_prefix(prefix)
+                .and_then(|r| r.strip_suffix(".mb"))
+                .is_some_and(|k| k.parse::<u32>().is_ok())
+        };
+        if numbered("work-") {
+            u.work_buffer_bytes += bytes;
+        } else if numbered("cheb-") || crate::stale::parse_temp_name(name).is_some() {
+            u.temporary_files += 1;
+            u.temporary_bytes += bytes;
+        }
+    }
+    if u.work_buffer_bytes == 0 && u.temporary_files == 0 {
+        return None;
+    }
+    u.running_pid = lock_holder(lock);
+    Some(u)
+}
+
+/// The process holding the advisory lock on `path`, from `/proc/locks`
+/// (which only reads, so `info` never stands in a starting decompose's way).
+fn lock_holder(path: &Path) -> Option<u32> {
+    use std::os::unix::fs::MetadataExt;
+    let ino = std::fs::metadata(path).ok()?.ino();
+    let locks = std::fs::read_to_string("/proc/locks").ok()?;
+    // "1: FLOCK  ADVISORY  WRITE 4242 08:01:1234567 0 EOF"
+    locks.lines().find_map(|line| {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let at = f.iter().position(|&w| w == "FLOCK")?;
+        let (pid, dev) = (f.get(at + 3)?, f.get(at + 4)?);
+        let lock_ino: u64 = dev.rsplit(':').next()?.parse().ok()?;
+        (lock_ino == ino).then(|| pid.parse().ok()).flatten()
+    })
+}
+
+impl Unfinished {
+    /// The lines of [`Info::text`].
+    fn text(&self, o: &mut String) {
+        let mb = |b: u64| b as f64 / 1e6;
+        if self.work_buffer_bytes > 0 {
+            let _ = match self.running_pid {
+                Some(pid) => writeln!(
+                    o,
+                    "resume state     work buffers of the decompose running now (pid {pid}, {:.1} MB)",
+                    mb(self.work_buffer_bytes)
+                ),
+                None => writeln!(
+                    o,
+                    "resume state     work buffers of an interrupted decompose ({:.1} MB); run decompose again to finish",
+                    mb(self.work_buffer_bytes)
+                ),
+            };
+        }
+        if self.temporary_files > 0 && self.running_pid.is_none() {
+            let _ = writeln!(
+                o,
+                "leftovers        {} temporary files of an interrupted decompose ({:.1} MB); the next decompose removes them",
+                self.temporary_files,
+                mb(self.temporary_bytes)
+            );
+        }
+    }
 }
 
 impl Info {
@@ -211,6 +302,9 @@ impl Info {
         }
         if let Some(b) = self.detail_bytes_per_vertex_level {
             let _ = writeln!(o, "detail storage   {b:.2} bytes per vertex per level");
+        }
+        if let Some(u) = &self.unfinished {
+            u.text(&mut o);
         }
         if !self.cutoffs.is_empty() {
             let units = self.units;

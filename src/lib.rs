@@ -12,6 +12,7 @@ pub mod progress;
 pub mod reference;
 pub mod relax;
 pub mod rim;
+pub mod stale;
 pub mod store;
 pub mod synth;
 pub mod transmission;

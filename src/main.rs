@@ -1,4 +1,6 @@
-//! The binary: parse, run, map errors to exit codes. The library does the work.
+//! The binary: parse, run, map errors to exit codes (1 failure, 2 usage,
+//! 128 + the signal for a run interrupted by SIGINT/SIGTERM). The library
+//! does the work.
 
 mod cli;
 
@@ -11,6 +13,10 @@ fn main() -> ExitCode {
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
+            if let Some(i) = e.downcast_ref::<cli::Interrupted>() {
+                eprintln!("meshbands: {i}");
+                return ExitCode::from(i.exit_code());
+            }
             eprintln!("meshbands: error: {e:#}");
             if e.downcast_ref::<cli::UsageError>().is_some() {
                 ExitCode::from(2)

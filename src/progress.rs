@@ -1,5 +1,5 @@
 //! Progress events the library reports; the CLI decides how to show them.
-//! The library never prints.
+//! The library never prints. The caller can also ask the work to stop.
 
 /// Receives progress events. Every method has a do-nothing default.
 pub trait Progress: Sync {
@@ -13,6 +13,14 @@ pub trait Progress: Sync {
     fn level_done(&self, _level: u32, _last: u32, _secs: f64, _bytes: u64) {}
     /// Something worth telling the user that is not an error.
     fn note(&self, _msg: &str) {}
+    /// Whether the work should stop (the user interrupted it). Polled at
+    /// safe points: between stages of `import`, frames and levels of
+    /// `decompose`, windows of `bands`; the call then removes its
+    /// temporaries and returns its error's `Interrupted` variant, keeping
+    /// only what is complete.
+    fn interrupted(&self) -> bool {
+        false
+    }
 }
 
 /// Reports nothing.

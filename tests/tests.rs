@@ -9,6 +9,8 @@ mod full_disk;
 mod gaussian;
 mod import_cli;
 mod import_scale;
+mod interrupts;
+mod leftovers;
 mod pipeline;
 mod realdata;
 mod reference;

@@ -38,6 +38,10 @@ pub enum BandsError {
     Export(#[from] ExportError),
     #[error("{}: store is not decomposed yet (no levels/approx.mb); run `meshbands decompose {}` first", path.display(), path.display())]
     NotDecomposed { path: PathBuf },
+    /// Stopped at a safe point because [`Progress::interrupted`] said so;
+    /// no band file of this run was renamed into `out`.
+    #[error("{}: interrupted before any band was written", out.display())]
+    Interrupted { out: PathBuf },
 }
 
 #[derive(Debug, Clone, Default)]
@@ -253,10 +257,20 @@ pub fn bands(
         }
     }
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
+    remove_leftovers(root, out, progress);
 
     let (threads, pool) = crate::thread_pool(cfg.threads)
         .map_err(|e| StoreError::io(out, std::io::Error::other(e.to_string())))?;
 
+    let stop = || -> Result<(), BandsError> {
+        if progress.interrupted() {
+            return Err(BandsError::Interrupted {
+                out: out.to_path_buf(),
+            });
+        }
+        Ok(())
+    };
+    stop()?;
     progress.stage("form normals");
     let form = FormGeometry::build(&store, &approx, out)?;
     let limits = edge::end_effect_limits(&bands, &decomp, &store, have);
@@ -287,6 +301,7 @@ pub fn bands(
     // The PLYs are created now; their faces (13 bytes per triangle, the same
     // in every band's file) are written on a thread of their own while the
     // bands compute, instead of serially before them.
+    stop()?;
     progress.stage("outputs");
     let mut outs = Vec::with_capacity(bands.len());
     let mut pending = Vec::with_capacity(bands.len());
@@ -309,6 +324,7 @@ pub fn bands(
         pending.push(faces);
     }
 
+    stop()?;
     progress.stage("bands");
     let frame_rows = levels
         .first()
@@ -331,6 +347,7 @@ pub fn bands(
         let faces_writer = sc.spawn(|| crate::export::write_pending_faces(&pending, faces));
         let computed = (|| -> Result<(), BandsError> {
             for w0 in (0..frames).step_by(window) {
+                stop()?;
                 let w1 = (w0 + window).min(frames);
                 // The next window's frames are read from disk while this one computes.
                 for lf in &levels {
@@ -380,6 +397,8 @@ pub fn bands(
     faces_written?;
     drop(tables);
     drop(form);
+    // The last point to stop at: past it every band is renamed into place.
+    stop()?;
 
     let mut summary = Summary {
         store: root.to_string_lossy().into_owned(),
@@ -435,6 +454,27 @@ pub fn bands(
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
     write_atomic(&out.join("summary.json"), &json)?;
     Ok(summary)
+}
+
+/// Removes what a killed `bands` left: its temporaries in `out` (band
+/// PLYs, `summary.json`, form and rim scratch) and a rim cache being
+/// written into the store, unless their process still runs
+/// ([`crate::stale`]).
+fn remove_leftovers(root: &Path, out: &Path, progress: &dyn Progress) {
+    let in_out = |name: &str| {
+        name.ends_with(".ply")
+            || name.starts_with("rim-")
+            || ["summary.json", "form-geometry"].contains(&name)
+    };
+    let mut removed = crate::stale::remove_stale(out, in_out);
+    removed.extend(crate::stale::remove_stale(root, |name| name == "rim.mb"));
+    if !removed.is_empty() {
+        progress.note(&format!(
+            "removed {} of temporaries left by a killed bands in {}",
+            crate::stale::describe(&removed),
+            out.display()
+        ));
+    }
 }
 
 /// Computes one frame of every band: output rows (the PLY vertex rows of

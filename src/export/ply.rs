@@ -156,6 +156,8 @@ impl PlyOut {
             .truncate(true)
             .open(&temp.path)
             .map_err(io_err)?;
+        // A later run's cleanup removes this file only if nothing holds it.
+        crate::stale::claim(&file);
         write_head(&file, &header, vertex_bytes).map_err(io_err)?;
         let pending = PendingFaces {
             file: file.try_clone().map_err(io_err)?,

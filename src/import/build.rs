@@ -277,6 +277,17 @@ impl Building {
         })
     }
 
+    /// Begins stage `name` of the import, unless the caller asked to stop.
+    fn stage(&self, progress: &dyn Progress, name: &str) -> Result<(), ImportError> {
+        if progress.interrupted() {
+            return Err(ImportError::Interrupted {
+                path: self.store_path.clone(),
+            });
+        }
+        progress.stage(name);
+        Ok(())
+    }
+
     /// Passes 2–4 and the commit.
     fn finish(
         self,
@@ -289,7 +300,7 @@ impl Building {
     ) -> Result<Manifest, ImportError> {
         let (face_count, triangle_count) = (read.faces, read.triangles);
         let (positions, values, n) = if weld {
-            progress.stage("weld");
+            self.stage(progress, "weld")?;
             let w = weld::weld(
                 source.path,
                 read.positions,
@@ -312,7 +323,7 @@ impl Building {
         }
         let n = n as usize;
 
-        progress.stage("order");
+        self.stage(progress, "order")?;
         let mut stats = MeshStats::default();
         let separate = field != Field::Xyz || cfg.reference.is_some();
         let origin = self.order(positions, values, n, cfg.order, separate, &mut stats)?;
@@ -326,7 +337,7 @@ impl Building {
         let rel: &[[f64; 3]] = bytemuck::cast_slice(values.values());
         let residual = match cfg.reference {
             Some(kind) => {
-                progress.stage("reference");
+                self.stage(progress, "reference")?;
                 Some(residual::Residual::build(
                     &self.paths,
                     source.path,
@@ -338,7 +349,7 @@ impl Building {
             None => None,
         };
 
-        progress.stage("weights");
+        self.stage(progress, "weights")?;
         let faces = FacesFile::open(&self.paths.faces())?;
         let (faces_path, rim_path) = (self.paths.faces(), self.paths.rim());
         let rim_surface = crate::rim::Surface {
@@ -410,12 +421,12 @@ impl Building {
         // A closed mesh's rim file (and any error computing it) is dropped:
         // its temporary file goes with it.
         if stats.boundary_edges > 0 {
-            progress.stage("rim distance");
+            self.stage(progress, "rim distance")?;
             rim?.commit()?;
         }
         drop((faces, order, values));
 
-        progress.stage("write store");
+        self.stage(progress, "write store")?;
         let manifest = Manifest {
             tool_version: env!("CARGO_PKG_VERSION").to_string(),
             source_path: source.path.to_string_lossy().into_owned(),
@@ -623,9 +634,9 @@ fn remove_stale(dir: &Path, name: &str) -> Vec<PathBuf> {
         let Some((h, pid)) = tag.trim().rsplit_once(' ') else {
             continue;
         };
-        let dead = pid.parse::<u32>().is_ok_and(|pid| {
-            pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()
-        });
+        let dead = pid
+            .parse::<u32>()
+            .is_ok_and(|pid| crate::stale::pid_is_running(pid) == Some(false));
         if h == host && dead && std::fs::remove_dir_all(e.path()).is_ok() {
             removed.push(e.path());
         }

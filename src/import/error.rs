@@ -62,6 +62,10 @@ pub enum ImportError {
     StoreExists { path: PathBuf },
     #[error(transparent)]
     Store(#[from] crate::store::StoreError),
+    /// Stopped between stages because [`crate::progress::Progress::interrupted`]
+    /// said so; the store being built and its scratch files are removed.
+    #[error("{}: interrupted before the store was written", path.display())]
+    Interrupted { path: PathBuf },
 }
 
 impl ImportError {

@@ -88,6 +88,11 @@ pub enum DecomposeError {
         threads: usize,
         msg: String,
     },
+    /// Stopped at a safe point because [`Progress::interrupted`] said so:
+    /// the detail files of levels up to `levels` are durable, the work
+    /// buffers kept for the next run to resume from.
+    #[error("{}: interrupted with levels up to {levels} durable", path.display())]
+    Interrupted { path: PathBuf, levels: u32 },
 }
 
 /// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
@@ -283,7 +288,14 @@ fn execute(
 ) -> Result<DecomposeReport, DecomposeError> {
     let paths = &store.paths;
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
-    remove_stale_temporaries(&paths.levels());
+    let (bytes, files) = remove_stale_temporaries(&paths.levels());
+    if files > 0 {
+        progress.note(&format!(
+            "removed {files} temporary files ({:.1} MB) left by a killed decompose in {}",
+            bytes as f64 / 1e6,
+            paths.levels().display()
+        ));
+    }
     if plan.record {
         write_decomposition(&paths.decomposition(), &plan.decomp)?;
     }
@@ -309,7 +321,15 @@ fn execute(
         Some(a) => a.values(),
         None => store.values.values(),
     };
-    let start = replay(store, &plan, cfg.levels, &mut work, base, &mut report)?;
+    let start = replay(
+        store,
+        &plan,
+        cfg.levels,
+        &mut work,
+        base,
+        &mut report,
+        progress,
+    )?;
     store.advise_sequential();
     let op = LevelOp::new(store, &plan.decomp.scheme, plan.bound)?;
     if let LevelOp::Gaussian { scale, .. } = &op {
@@ -369,6 +389,7 @@ fn replay(
     work: &mut WorkBuffers,
     base: &[f64],
     report: &mut DecomposeReport,
+    progress: &dyn Progress,
 ) -> Result<u32, DecomposeError> {
     let start = work.resume_above(plan.approx_level);
     report.resumed_from = start;
@@ -378,6 +399,12 @@ fn replay(
     let width = store.width();
     let mut detail = vec![0.0; plan.decomp.frame_rows as usize * width];
     for level in start + 1..=plan.have.min(levels) {
+        if progress.interrupted() {
+            return Err(DecomposeError::Interrupted {
+                path: store.paths.root.clone(),
+                levels: plan.have,
+            });
+        }
         let lf = LevelFile::open(&store.paths.level(level))?;
         let (slot, prev, next) = work.next(base);
         for f in 0..lf.shape.frame_count() {
@@ -459,10 +486,13 @@ fn compute_levels(
     let csr = store.csr()?;
     let mut passes = 0u64;
     let levels = run.levels;
-    let computed: Result<Vec<(u32, f64)>, StoreError> = std::thread::scope(|s| {
+    type Computed = (Vec<(u32, f64)>, u32);
+    let computed: Result<Computed, StoreError> = std::thread::scope(|s| {
         let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
         let mut secs: Vec<(u32, f64)> = Vec::new();
         let mut committed = run.start;
+        // The last level handed whole to the writer: durable once it is joined.
+        let mut ended = run.start;
         let report_done = |l: u32, bytes: u64, secs: &[(u32, f64)]| {
             run.progress
                 .level_done(l, levels, secs[(l - run.start - 1) as usize].1, bytes);
@@ -480,6 +510,9 @@ fn compute_levels(
                     }
                     Err(_) => break,
                 }
+            }
+            if run.progress.interrupted() {
+                break;
             }
             let t0 = Instant::now();
             let sh = (run.shape)(level);
@@ -541,6 +574,7 @@ fn compute_levels(
             if pipe.tx.send(ToWriter::End).is_err() {
                 break;
             }
+            ended = level;
             work.finish(slot, level, crc);
             if write_back_early {
                 work.start_writeback(slot);
@@ -558,6 +592,7 @@ fn compute_levels(
         // has them (a kill in between is repaired by the next decompose).
         let form = work
             .current()
+            .filter(|_| ended == levels)
             .map(|last| crate::geometry::write_form_geometry(store, last, levels));
         // A failed send above means the writer stopped on an error: this
         // join returns it.
@@ -566,10 +601,18 @@ fn compute_levels(
         for (l, bytes) in done_rx.try_iter() {
             report_done(l, bytes, &secs);
         }
-        Ok(secs)
+        Ok((secs, ended))
     });
     report.passes = passes;
-    Ok(computed?)
+    let (secs, ended) = computed?;
+    // The writer stopped on no error, so the loop stopped to be interrupted.
+    if ended < levels {
+        return Err(DecomposeError::Interrupted {
+            path: paths.root.clone(),
+            levels: ended,
+        });
+    }
+    Ok(secs)
 }
 
 /// Messages (frames, level starts and ends) queued for the writer, and
@@ -611,18 +654,28 @@ fn check_tolerance(
     Ok(())
 }
 
-/// Removes temporary files a killed run left in `levels/`; safe because we
-/// hold the store's lock, so no other writer exists.
-fn remove_stale_temporaries(dir: &Path) {
+/// Removes temporary files a killed run left in `levels/` (level and form
+/// files being written, Chebyshev scratch caught between its creation and
+/// unlinking); safe because we hold the store's lock, so no other writer
+/// exists. The work buffers are not temporaries: they are what a resume
+/// starts from. Returns the bytes removed and how many files.
+fn remove_stale_temporaries(dir: &Path) -> (u64, usize) {
     let Ok(rd) = std::fs::read_dir(dir) else {
-        return;
+        return (0, 0);
     };
+    let mut removed = (0, 0);
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        if name.starts_with('.') && name.contains(".tmp-") {
-            let _ = std::fs::remove_file(e.path());
+        let scratch = name.starts_with("cheb-") && name.ends_with(".mb");
+        if (name.starts_with('.') && name.contains(".tmp-")) || scratch {
+            let bytes = e.metadata().map_or(0, |m| m.len());
+            if std::fs::remove_file(e.path()).is_ok() {
+                removed.0 += bytes;
+                removed.1 += 1;
+            }
         }
     }
+    removed
 }
 
 /// The last level k such that detail files `after+1..=k` all open cleanly and
@@ -738,7 +791,7 @@ impl Pipeline<'_> {
     /// size, and when the writer's queue is full. `rows(r0, next, detail)`
     /// fills the rows from `r0` of the new level and their detail. Returns the
     /// CRC-32 of the new approximation, or `None` if the writer stopped (it
-    /// reports why).
+    /// reports why) or the run was interrupted (before a frame).
     fn stream(
         &self,
         shape: LevelShape,
@@ -773,6 +826,14 @@ impl Pipeline<'_> {
                     let mut o = order.lock().expect("no panic holds it");
                     while !o.stopped && o.taken >= o.sent + FRAMES_AHEAD {
                         o = moved.wait(o).expect("no panic holds it");
+                    }
+                    if !o.stopped && progress.interrupted() {
+                        // The level is abandoned: its file is never sealed,
+                        // and the buffer's header does not claim it.
+                        o.stopped = true;
+                        drop(o);
+                        moved.notify_all();
+                        return;
                     }
                     if o.stopped {
                         return;
@@ -849,6 +910,9 @@ impl Pipeline<'_> {
         // T_j is in `a` for odd j and in `b` for even j ≥ 2; T_0 is `prev`.
         let frames = shape.frame_count();
         for j in 0..m - 1 {
+            if progress.interrupted() {
+                return None;
+            }
             // This pass makes T_{j+1} from T_j and T_{j−1}.
             let (src, dst): (&[f64], &mut [f64]) = if j % 2 == 0 {
                 let src = if j == 0 { prev } else { tb.values() };
