@@ -6,6 +6,7 @@ mod compat;
 mod edges;
 mod form;
 mod full_disk;
+mod fuzz;
 mod gaussian;
 mod import_cli;
 mod import_scale;
