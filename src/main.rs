@@ -1,4 +1,6 @@
-//! The binary: parse, run, map errors to exit codes. The library does the work.
+//! The binary: parse, run, map errors to exit codes (1 failure, 2 usage,
+//! 128 + the signal for a run interrupted by SIGINT/SIGTERM). The library
+//! does the work.
 
 mod cli;
 
@@ -14,6 +16,11 @@ fn main() -> ExitCode {
         // output, and the command with success.
         Err(e) if e.downcast_ref::<cli::OutputClosed>().is_some() => ExitCode::SUCCESS,
         Err(e) => {
+            if let Some(i) = e.downcast_ref::<cli::Interrupted>() {
+                use std::io::Write;
+                let _ = writeln!(std::io::stderr(), "meshbands: {i}");
+                return ExitCode::from(i.exit_code());
+            }
             use std::io::Write;
             let _ = writeln!(std::io::stderr(), "meshbands: error: {e:#}");
             if e.downcast_ref::<cli::UsageError>().is_some() {
