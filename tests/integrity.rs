@@ -142,6 +142,7 @@ fn a_flipped_byte_in_any_store_file_never_gives_different_bands() {
         );
         total += cases;
     }
+    eprintln!("{total} flips, none unnoticed");
     assert!(total > 1000, "{total} flips");
 }
 
@@ -197,5 +198,24 @@ fn a_file_from_another_store_of_the_same_size_is_refused() {
             err.contains("another store") && err.contains(rel),
             "{rel}: {err}"
         );
+    }
+}
+
+/// Found by the fuzz harness: a store file cut shorter than its magic made
+/// opening the store panic; it is an error naming the file.
+#[test]
+fn a_store_file_shorter_than_its_magic_is_an_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Saddle, |c| c.grid = 14).mesh;
+    let s = import_into(dir.path(), "s", &mesh, BoundaryPolicy::Fixed);
+    decompose_store(&s, 2, 1, 64);
+    for name in ["rim.mb", "order.mb"] {
+        let path = s.join(name);
+        let original = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &original[..5]).unwrap();
+        let (code, _, err) = run(&["-q", "bands", p(&s), "-o", p(&dir.path().join("b"))]);
+        assert_eq!(code, 1, "{name}: {err}");
+        assert!(err.contains(name) && !err.contains("panicked"), "{err}");
+        std::fs::write(&path, &original).unwrap();
     }
 }

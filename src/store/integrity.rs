@@ -18,7 +18,6 @@ use rayon::prelude::*;
 use super::StoreError;
 use super::header::{HEADER_LEN, Header};
 use super::mapped::MappedFile;
-use super::paths::StorePaths;
 
 /// Marks p4 as holding a body checksum (in its low 32 bits).
 pub const BODY_CRC: u64 = 1 << 32;
@@ -72,7 +71,7 @@ pub fn seal_store(root: &Path) -> Result<u32, StoreError> {
             continue;
         }
         let map = MappedFile::open(&path)?;
-        let h = Header::decode(map.bytes(), magic_of(map.bytes()), &path)?;
+        let h = Header::decode(map.bytes(), magic_for(name), &path)?;
         let p4 = body_param(&map.bytes()[HEADER_LEN..]);
         sums.extend_from_slice(name.as_bytes());
         sums.extend_from_slice(&p4.to_le_bytes());
@@ -91,18 +90,38 @@ pub fn seal_store(root: &Path) -> Result<u32, StoreError> {
 /// Seals one file (a `rim.mb` that `bands` replaces) for store `id`.
 pub fn seal_file(path: &Path, id: u32) -> Result<(), StoreError> {
     let map = MappedFile::open(path)?;
-    let h = Header::decode(map.bytes(), magic_of(map.bytes()), path)?;
+    let h = Header::decode(map.bytes(), magic_of_path(path), path)?;
     let mut params = h.params;
     params[4] = body_param(&map.bytes()[HEADER_LEN..]);
     drop(map);
     rewrite_header(path, Header { params, ..h }.with_store(id))
 }
 
-fn magic_of(bytes: &[u8]) -> [u8; 8] {
-    bytes
-        .get(0..8)
-        .and_then(|m| m.try_into().ok())
-        .unwrap_or([0; 8])
+/// The magic of the sealed file `name` (one of [`SEALED`]).
+pub(crate) fn magic_for(name: &str) -> [u8; 8] {
+    use super::header::{
+        MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES,
+    };
+    match name {
+        "csr.mb" => MAGIC_CSR,
+        "geom.mb" => MAGIC_GEOM,
+        "values.mb" | "positions.mb" => MAGIC_VALUES,
+        "order.mb" => MAGIC_ORDER,
+        "faces.mb" => MAGIC_FACES,
+        "reference.mb" => MAGIC_REFERENCE,
+        "rim.mb" => MAGIC_RIM,
+        other => panic!("{other} is not a sealed store file"),
+    }
+}
+
+/// The magic of the sealed file at `path`, by its name.
+fn magic_of_path(path: &Path) -> [u8; 8] {
+    magic_for(
+        &path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    )
 }
 
 fn rewrite_header(path: &Path, h: Header) -> Result<(), StoreError> {
@@ -156,14 +175,9 @@ pub fn check_identity(path: &Path, found: u32, id: u32) -> Result<(), StoreError
     Ok(())
 }
 
-/// The checksum-carrying files of a store directory, for the scrub.
-pub fn sealed_paths(paths: &StorePaths) -> Vec<std::path::PathBuf> {
-    SEALED.iter().map(|n| paths.root.join(n)).collect()
-}
-
 /// Whether the file at `path` carries a body checksum.
 pub fn is_sealed(path: &Path) -> Result<bool, StoreError> {
     let map = MappedFile::open(path)?;
-    let h = Header::decode(map.bytes(), magic_of(map.bytes()), path)?;
+    let h = Header::decode(map.bytes(), magic_of_path(path), path)?;
     Ok(h.params[4] & BODY_CRC != 0)
 }

@@ -105,11 +105,12 @@ impl Store {
         let (face_count, corner_count) = (fh.params[0] as usize, fh.params[1] as usize);
         // Every array must be this store's (a header check: cheap); their
         // bodies are checked by `verify` before a command trusts them.
-        for path in integrity::sealed_paths(&paths) {
+        for name in integrity::SEALED {
+            let path = paths.root.join(name);
             if path.exists() {
                 let map = MappedFile::open(&path)?;
-                let magic = map.bytes()[..8].try_into().expect("a header was checked");
-                integrity::check_store(&path, &map.header(magic)?, id)?;
+                let h = map.header(integrity::magic_for(name))?;
+                integrity::check_store(&path, &h, id)?;
             }
         }
         let s = Store {
@@ -146,8 +147,7 @@ impl Store {
                 continue;
             }
             let map = MappedFile::open(&path)?;
-            let magic = map.bytes()[..8].try_into().expect("a header was checked");
-            let h = map.header(magic)?;
+            let h = map.header(integrity::magic_for(name))?;
             integrity::check_store(&path, &h, self.id)?;
             integrity::check_body(&path, &h, map.bytes())?;
         }
