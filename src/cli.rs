@@ -92,7 +92,17 @@ pub struct RunArgs {
     /// Levels (relax; default 32). gaussian has one level per cut-off.
     #[arg(long)]
     pub levels: Option<u32>,
-    /// NAME=SPEC, e.g. roughness=1-2 (repeatable; default the paper's split).
+    /// A band to write, NAME=SPEC (repeatable; default roughness=1-2, waviness=3-(n-2), form=approx).
+    ///
+    /// The ISO 25178 split of a surface is roughness (the S-L surface: the
+    /// shortest wavelengths), waviness and form (the longest, with the
+    /// approximation). SPEC is levels: 1-2, 3-30, 5, approx, or a +-joined
+    /// list (31-32+approx). On a gaussian store also wavelengths: ..0.8mm
+    /// (below 0.8 mm), 0.8mm..8mm (between), 8mm.. (above, with the
+    /// approximation), each limit with a unit (um, mm, m) or a point (0.8 is
+    /// mm) and on one of the store's cut-offs. These need no shell quoting;
+    /// the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
+    /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
     /// Worker threads (default: one per core; at most 4 per core).
@@ -189,6 +199,17 @@ pub struct DecomposeArgs {
 #[derive(Args, Debug)]
 pub struct BandsArgs {
     pub store: PathBuf,
+    /// A band to write, NAME=SPEC (repeatable; default roughness=1-2, waviness=3-(n-2), form=approx).
+    ///
+    /// The ISO 25178 split of a surface is roughness (the S-L surface: the
+    /// shortest wavelengths), waviness and form (the longest, with the
+    /// approximation). SPEC is levels: 1-2, 3-30, 5, approx, or a +-joined
+    /// list (31-32+approx). On a gaussian store also wavelengths: ..0.8mm
+    /// (below 0.8 mm), 0.8mm..8mm (between), 8mm.. (above, with the
+    /// approximation), each limit with a unit (um, mm, m) or a point (0.8 is
+    /// mm) and on one of the store's cut-offs. These need no shell quoting;
+    /// the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
+    /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
     #[arg(short, long)]

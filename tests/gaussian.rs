@@ -364,9 +364,16 @@ fn wavelength_bands_are_the_levels_of_their_cut_offs() {
     let (by_mm, by_level) = (dir.path().join("mm"), dir.path().join("lv"));
     let mm = bands_of(&s, &by_mm, &["r=<0.25", "w=250um-0.8mm", "f=>0.8"]);
     bands_of(&s, &by_level, &["r=1-2", "w=3", "f=4+approx"]);
+    // The grammar without shell metacharacters names the same bands.
+    let by_dots = dir.path().join("dots");
+    bands_of(&s, &by_dots, &["r=..0.25mm", "w=250um..0.8mm", "f=0.8mm.."]);
     for f in ["r.ply", "w.ply", "f.ply"] {
         assert!(
             read_ply_table(&by_mm.join(f)).rows == read_ply_table(&by_level.join(f)).rows,
+            "{f}"
+        );
+        assert!(
+            read_ply_table(&by_dots.join(f)).rows == read_ply_table(&by_level.join(f)).rows,
             "{f}"
         );
     }

@@ -1,9 +1,11 @@
 //! Band specs: `NAME=SPEC` where SPEC is `1-2`, `3-30`, `5`, `approx`, or a
 //! `+`-joined list of those (`31-32+approx`); on a store with a cut-off
-//! schedule (`gaussian`) also wavelength limits: `<0.8` (below 0.8 mm),
-//! `0.8-8`, `>8` (above 8 mm, with the approximation), in millimetres or
-//! with a unit (`2.5um`, `0.8mm`, `0.008m`). A range of two plain integers
-//! (`8-25`) is levels; write `8.0-25` or `8mm-25mm` for wavelengths.
+//! schedule (`gaussian`) also wavelength limits: `..0.8mm` (below 0.8 mm),
+//! `0.8mm..8mm`, `8mm..` (above 8 mm, with the approximation), each limit
+//! with a unit (`2.5um`, `0.8mm`, `0.008m`) or a decimal point (millimetres).
+//! `..` needs no shell quoting; the older `<0.8`, `0.8-8`, `>8` are still
+//! read. A range of two plain integers (`8-25`) is levels; write `8.0-25`
+//! or `8mm-25mm` for wavelengths.
 
 use std::fmt;
 
@@ -221,14 +223,48 @@ pub fn parse_band_with(arg: &str, schedule: Option<&Schedule>) -> Result<Band, S
                 })
             };
             let n = schedule.cutoffs_mm.len() as u32;
-            let (first, last, with_approx) = if let Some(v) = part.strip_prefix('<') {
+            let (first, last, with_approx) = if let Some((a, b)) = part.split_once("..") {
+                // A bare integer beside `..` could be meant as a level.
+                let limit = |s: &str| {
+                    if s.trim().parse::<u32>().is_ok() {
+                        return Err(bad(&format!(
+                            "`{part}`: write the limit `{s}` with a unit or a point (`{s}mm`, `{s}.0`); plain integers are levels"
+                        )));
+                    }
+                    wl(s)
+                };
+                match (a.trim(), b.trim()) {
+                    ("", "") => {
+                        return Err(bad(&format!(
+                            "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
+                        )));
+                    }
+                    ("", b) => (1, schedule.level_of(limit(b)?, arg)?, false),
+                    (a, "") => (schedule.level_of(limit(a)?, arg)? + 1, n, true),
+                    (a, b) => {
+                        let (a, b) = (limit(a)?, limit(b)?);
+                        if b <= a {
+                            return Err(bad(&format!(
+                                "wavelength range `{part}` is empty or backwards"
+                            )));
+                        }
+                        (
+                            schedule.level_of(a, arg)? + 1,
+                            schedule.level_of(b, arg)?,
+                            false,
+                        )
+                    }
+                }
+            } else if let Some(v) = part.strip_prefix('<') {
                 (1, schedule.level_of(wl(v)?, arg)?, false)
             } else if let Some(v) = part.strip_prefix('>') {
                 (schedule.level_of(wl(v)?, arg)? + 1, n, true)
             } else {
-                let (a, b) = part
-                    .split_once('-')
-                    .ok_or_else(|| bad(&format!("`{part}`: expected <L, L1-L2 or >L")))?;
+                let (a, b) = part.split_once('-').ok_or_else(|| {
+                    bad(&format!(
+                        "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
+                    ))
+                })?;
                 let (a, b) = (wl(a)?, wl(b)?);
                 if b <= a {
                     return Err(bad(&format!(
@@ -347,7 +383,7 @@ pub fn resolve_bands(
                 level: l,
                 have,
                 hint: if schedule.is_some() {
-                    " (plain integers are levels; write wavelengths with a point or a unit, e.g. 25.0-80 or 25mm-80mm)".into()
+                    " (plain integers are levels; write wavelengths with a unit or a point, e.g. 25mm..80mm)".into()
                 } else {
                     String::new()
                 },
@@ -448,5 +484,52 @@ mod tests {
         }
         let e = parse_band("r=<0.8").unwrap_err().to_string();
         assert!(e.contains("--scheme gaussian"), "{e}");
+        let e = parse_band("r=..0.8mm").unwrap_err().to_string();
+        assert!(e.contains("--scheme gaussian"), "{e}");
+    }
+
+    #[test]
+    fn dotted_wavelength_ranges_need_no_shell_quoting() {
+        let s = iso();
+        let get = |a: &str| parse_band_with(a, Some(&s)).unwrap();
+        assert_eq!(get("r=..0.8mm").levels, vec![1, 2, 3, 4]);
+        assert!(!get("r=..0.8mm").approx);
+        assert_eq!(get("w=0.8mm..8mm").levels, vec![5, 6]);
+        let f = get("f=8mm..");
+        assert_eq!((f.levels.clone(), f.approx), (vec![], true));
+        assert_eq!(get("f=2.5mm..").spec(), "6+approx");
+        assert_eq!(get("w=800um..0.008m").levels, vec![5, 6]);
+        assert_eq!(get("w=0.8..8.0").levels, vec![5, 6]);
+        assert_eq!(get("r=..25um").levels, vec![1]);
+        assert_eq!(get("x=..0.08mm+6").levels, vec![1, 2, 6]);
+        // The two grammars name the same bands.
+        for (new, old) in [
+            ("r=..0.8mm", "r=<0.8"),
+            ("w=0.8mm..8mm", "w=0.8-8"),
+            ("f=2.5mm..", "f=>2.5"),
+        ] {
+            assert_eq!(get(new), get(old), "{new} vs {old}");
+        }
+        assert_eq!(s.passband(&get("w=0.8mm..8mm")), Some((0.8, 8.0)));
+        assert_eq!(s.passband(&get("f=2.5mm..")), Some((2.5, f64::INFINITY)));
+        for bad in [
+            "r=..",
+            "r=..8",
+            "r=8..",
+            "w=1..2",
+            "w=8mm..0.8mm",
+            "w=0.8mm..0.8mm",
+            "w=0.8mm..x",
+            "r=..0.7mm",
+            "f=8mm..+approx",
+            "r=..0.8mm+1",
+        ] {
+            assert!(parse_band_with(bad, Some(&s)).is_err(), "{bad} accepted");
+        }
+        let e = parse_band_with("r=..8", Some(&s)).unwrap_err().to_string();
+        assert!(
+            e.contains("`8mm`") && e.contains("plain integers are levels"),
+            "{e}"
+        );
     }
 }
