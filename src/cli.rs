@@ -489,6 +489,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Transmission(a) => transmission(&a, &ui)?,
         Command::Run(a) => {
             let store = a.out.join("store");
+            check_run(&a, &store, false)?;
             std::fs::create_dir_all(&a.out)
                 .with_context(|| format!("{}: cannot create", a.out.display()))?;
             let cfg = a.import.config(true);
@@ -513,6 +514,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 }
             }
             ui.finish();
+            check_run(&a, &store, true)?;
             decompose(
                 &store,
                 a.levels,
@@ -539,6 +541,17 @@ pub fn run(cli: Cli) -> Result<()> {
 
 /// The scheme and level count the options ask for on this store.
 fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(Scheme, u32)> {
+    Ok(planned_scheme(levels, opts, Some(store))?
+        .expect("with a store the default schedule is known"))
+}
+
+/// The scheme and level count the options ask for; `None` for gaussian's
+/// default schedule when there is no `store` yet to measure it on.
+fn planned_scheme(
+    levels: Option<u32>,
+    opts: &SchemeOpts,
+    store: Option<&Path>,
+) -> Result<Option<(Scheme, u32)>> {
     let step = opts.step;
     if !(step > 0.0 && step <= 1.0) {
         return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
@@ -548,7 +561,7 @@ fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(S
             if !opts.cutoffs.is_empty() {
                 return Err(UsageError("--cutoffs needs --scheme gaussian".into()).into());
             }
-            Ok((Scheme::Relax { step }, levels.unwrap_or(32)))
+            Ok(Some((Scheme::Relax { step }, levels.unwrap_or(32))))
         }
         SchemeArg::Gaussian => {
             if step != 1.0 {
@@ -556,6 +569,9 @@ fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(S
             }
             let units = opts.units;
             let cutoffs: Vec<f64> = if opts.cutoffs.is_empty() {
+                let Some(store) = store else {
+                    return Ok(None);
+                };
                 let m = meshbands::store::read_manifest(&store.join("manifest.mb"))?;
                 let c = cutoff::default_cutoffs(&m.stats, units);
                 if c.is_empty() {
@@ -594,9 +610,60 @@ fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(S
                 ))
                 .into());
             }
-            Ok((Scheme::Gaussian { cutoffs, units }, n))
+            Ok(Some((Scheme::Gaussian { cutoffs, units }, n)))
         }
     }
+}
+
+/// The options of `decompose` that need no store.
+fn check_decompose_opts(
+    levels: Option<u32>,
+    tolerance: Option<f64>,
+    chunk_rows: usize,
+) -> Result<()> {
+    if let Some(t) = tolerance
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(UsageError(format!("--tolerance must be a positive number, got {t}")).into());
+    }
+    if levels == Some(0) {
+        return Err(UsageError("--levels must be at least 1".into()).into());
+    }
+    if chunk_rows == 0 {
+        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
+    }
+    Ok(())
+}
+
+/// Refuses what `decompose` or `bands` would refuse later in `run`, so a
+/// bad option costs no import. Gaussian's default schedule depends on the
+/// mesh: before import (`imported` false) its limits are checked against
+/// the ISO series it is drawn from, once imported against the schedule.
+fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
+    check_decompose_opts(a.levels, a.tolerance, DEFAULT_CHUNK_ROWS)?;
+    use bands::SpecError;
+    let planned = planned_scheme(a.levels, &a.scheme, imported.then_some(store))?;
+    let Some((scheme, n)) = planned else {
+        let iso = bands::Schedule {
+            cutoffs_mm: cutoff::ISO_SERIES_MM.to_vec(),
+        };
+        let most = cutoff::ISO_SERIES_MM.len() as u32;
+        return match bands::resolve_bands(&a.bands, most, Some(&iso)) {
+            Ok(_) => Ok(()),
+            Err(SpecError::NotACutoff { arg, limit, listed }) => Err(UsageError(format!(
+                "band `{arg}`: {limit} mm is not an ISO cut-off ({listed} mm), so the default gaussian schedule cannot have it; give --cutoffs"
+            ))
+            .into()),
+            Err(SpecError::NotDecomposed { arg, level, .. }) => Err(UsageError(format!(
+                "band `{arg}`: level {level}, but the default gaussian schedule has at most {most} levels"
+            ))
+            .into()),
+            Err(e) => Err(spec_error(store, e)),
+        };
+    };
+    bands::resolve_bands(&a.bands, n, bands::Schedule::of(&scheme, n).as_ref())
+        .map_err(|e| spec_error(store, e))?;
+    Ok(())
 }
 
 fn decompose(
@@ -609,17 +676,7 @@ fn decompose(
     ui: &Ui,
 ) -> Result<()> {
     let (scheme, levels) = scheme_for(store, levels, scheme)?;
-    if let Some(t) = tolerance
-        && !(t.is_finite() && t > 0.0)
-    {
-        return Err(UsageError(format!("--tolerance must be a positive number, got {t}")).into());
-    }
-    if levels == 0 {
-        return Err(UsageError("--levels must be at least 1".into()).into());
-    }
-    if chunk_rows == 0 {
-        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
-    }
+    check_decompose_opts(Some(levels), tolerance, chunk_rows)?;
     let cfg = DecomposeConfig {
         levels,
         threads,
@@ -718,15 +775,8 @@ fn run_bands(
         threads,
         end_effects,
     };
-    use bands::SpecError;
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
-        // Specs that do not fit this store: an error about the store.
-        bands::BandsError::Spec(
-            s @ (SpecError::NotDecomposed { .. }
-            | SpecError::NotACutoff { .. }
-            | SpecError::NoSchedule { .. }),
-        ) => anyhow::anyhow!("{}: {s}", store.display()),
-        bands::BandsError::Spec(s) => anyhow::Error::new(UsageError(s.to_string())),
+        bands::BandsError::Spec(s) => spec_error(store, s),
         other => other.into(),
     })?;
     ui.finish();
@@ -737,6 +787,18 @@ fn run_bands(
         ));
     }
     Ok(s)
+}
+
+/// A spec that does not fit the store is an error about the store; a
+/// malformed one is a usage error.
+fn spec_error(store: &Path, e: bands::SpecError) -> anyhow::Error {
+    use bands::SpecError;
+    match e {
+        SpecError::NotDecomposed { .. }
+        | SpecError::NotACutoff { .. }
+        | SpecError::NoSchedule { .. } => anyhow::anyhow!("{}: {e}", store.display()),
+        e => anyhow::Error::new(UsageError(e.to_string())),
+    }
 }
 
 fn compact(levels: &[u32]) -> String {

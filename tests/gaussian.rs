@@ -615,3 +615,36 @@ fn a_refused_extension_leaves_the_schedule_as_it_was() {
             && !s.join("levels").join("cheb-0.mb").exists()
     );
 }
+
+#[test]
+fn run_refuses_a_band_that_cannot_fit_before_importing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("plane.ply");
+    write_mesh(&mesh, &synth_mesh(Surface::Plane, |c| c.grid = 16).mesh);
+    let out = dir.path().join("out");
+    for (args, code_want, msg) in [
+        (
+            vec!["--cutoffs", "0.08,0.25", "--band", "r=..0.8mm"],
+            1,
+            "0.8 mm is not a cut-off of this store",
+        ),
+        (
+            vec!["--band", "roughness=<0.3"],
+            2,
+            "0.3 mm is not an ISO cut-off",
+        ),
+        (vec!["--band", "r=1-20"], 2, "at most 15 levels"),
+        (vec!["--band", "r=..8"], 2, "plain integers are levels"),
+    ] {
+        let mut all = vec!["-q", "run", p(&mesh), "-o", p(&out), "--scheme", "gaussian"];
+        all.extend(&args);
+        let (code, _, err) = run(&all);
+        assert_eq!(code, code_want, "{args:?}: {err}");
+        assert!(err.contains(msg), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    let (code, _, err) = run(&["-q", "run", p(&mesh), "-o", p(&out), "--band", "r=..0.8mm"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("--scheme gaussian"), "{err}");
+    assert!(!out.exists());
+}

@@ -25,7 +25,7 @@ use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
 use crate::store::{Store, StoreError, ValuesFile, write_atomic};
-use crate::vocab::{Field, Scheme};
+use crate::vocab::Field;
 use edge::{EdgeCounts, EdgeRule, RimDistance};
 
 #[derive(Debug, thiserror::Error)]
@@ -237,15 +237,7 @@ pub fn bands(
     // Everything the bands are computed from is checked before it is used
     // (the levels' frames are checked as they are read).
     store.verify(&BANDS_READS)?;
-    let schedule = match &decomp.scheme {
-        Scheme::Gaussian { cutoffs, units } => Some(Schedule {
-            cutoffs_mm: cutoffs[..have as usize]
-                .iter()
-                .map(|&c| crate::cutoff::to_mm(c, *units))
-                .collect(),
-        }),
-        Scheme::Relax { .. } => None,
-    };
+    let schedule = Schedule::of(&decomp.scheme, have);
     let (bands, unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
     // Open (and so check) every selected level before writing anything.
     let mut needed: Vec<u32> = bands

@@ -9,6 +9,8 @@
 
 use std::fmt;
 
+use crate::vocab::Scheme;
+
 /// A band: the detail levels it sums (ascending, no repeats) and whether it
 /// includes the final approximation.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -88,6 +90,20 @@ pub struct Schedule {
 }
 
 impl Schedule {
+    /// The schedule of the first `levels` levels of `scheme` (none for
+    /// `relax`, whose levels have no cut-off to name).
+    pub fn of(scheme: &Scheme, levels: u32) -> Option<Schedule> {
+        match scheme {
+            Scheme::Gaussian { cutoffs, units } => Some(Schedule {
+                cutoffs_mm: cutoffs[..(levels as usize).min(cutoffs.len())]
+                    .iter()
+                    .map(|&c| crate::cutoff::to_mm(c, *units))
+                    .collect(),
+            }),
+            Scheme::Relax { .. } => None,
+        }
+    }
+
     /// The level whose cut-off is `mm` (0 for a limit of 0).
     fn level_of(&self, mm: f64, arg: &str) -> Result<u32, SpecError> {
         if mm == 0.0 {
