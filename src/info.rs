@@ -155,16 +155,23 @@ impl Info {
         let _ = writeln!(o, "edges            {}", s.edges);
         let _ = writeln!(
             o,
-            "boundary         {} vertices, {} edges, {} loops",
-            s.boundary_vertices, s.boundary_edges, s.boundary_loops
+            "boundary         {} vertices, {} edges, {} loop{}",
+            s.boundary_vertices,
+            s.boundary_edges,
+            s.boundary_loops,
+            if s.boundary_loops == 1 { "" } else { "s" }
         );
         let _ = writeln!(o, "non-manifold     {} edges", s.nonmanifold_edges);
         let _ = writeln!(o, "isolated         {} vertices", s.isolated_vertices);
         let _ = writeln!(o, "degenerate       {} faces", s.degenerate_faces);
         let _ = writeln!(
             o,
-            "weights          {:?}, boundary {:?}: {} clamped edge weights, {} fallback rows, {} nonzeros",
-            m.weights, m.boundary, s.clamped_weights, s.fallback_rows, s.nonzeros
+            "weights          {}, boundary {}: {} clamped edge weights, {} fallback rows, {} nonzeros",
+            m.weights.name(),
+            m.boundary.name(),
+            s.clamped_weights,
+            s.fallback_rows,
+            s.nonzeros
         );
         match &m.field {
             crate::vocab::Field::Residual(r) => {

@@ -1,12 +1,15 @@
 //! The domain's vocabulary: what is relaxed per vertex, by which weights,
 //! boundary policy, vertex order and scheme, in which length unit, and what
 //! import found in the mesh. The store records these (store/meta.rs); it
-//! does not define them.
+//! does not define them. Their serde names are lower case (`"cotan"`,
+//! `"mm"`) for JSON; the store's bincode encodes variants by index, so
+//! the names do not reach its bytes.
 
 use serde::{Deserialize, Serialize};
 
 /// What value is relaxed per vertex.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Field {
     /// The vertex position (3 values).
     Xyz,
@@ -28,6 +31,7 @@ impl Field {
 
 /// How a row's weights are computed from the mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
 pub enum WeightScheme {
     /// Eq. (6): cot α + cot β, row-normalised.
     #[default]
@@ -36,8 +40,18 @@ pub enum WeightScheme {
     Uniform,
 }
 
+impl WeightScheme {
+    pub fn name(self) -> &'static str {
+        match self {
+            WeightScheme::Cotan => "cotan",
+            WeightScheme::Uniform => "uniform",
+        }
+    }
+}
+
 /// How boundary vertices are relaxed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
 pub enum BoundaryPolicy {
     /// Eq. (6) as written, boundary rows included.
     Free,
@@ -50,8 +64,19 @@ pub enum BoundaryPolicy {
     Rim,
 }
 
+impl BoundaryPolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            BoundaryPolicy::Free => "free",
+            BoundaryPolicy::Fixed => "fixed",
+            BoundaryPolicy::Rim => "rim",
+        }
+    }
+}
+
 /// How vertices are ordered inside the store.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
 pub enum VertexOrder {
     /// The input's order.
     #[default]
@@ -102,6 +127,7 @@ impl MeshStats {
 
 /// The level operator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Scheme {
     /// `M_k = M_{k-1} + step · (R M_{k-1} − M_{k-1})`; step 1 is eq. (5).
     Relax { step: f64 },
@@ -147,6 +173,7 @@ impl Scheme {
 
 /// A length unit for cut-off wavelengths.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
 pub enum LengthUnit {
     M,
     #[default]

@@ -20,6 +20,7 @@ pub use fit::{FitError, fit};
 
 /// Which surface to fit (`import --reference`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ReferenceKind {
     Plane,
     Sphere,
@@ -69,6 +70,7 @@ impl std::fmt::Display for ReferenceKind {
 /// A fitted reference surface in store coordinates (relative to the
 /// manifest's `origin`). Heights are signed distances along its unit normal.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Surface {
     /// `(x − point)·normal = 0`, `normal` a unit vector.
     Plane { point: [f64; 3], normal: [f64; 3] },
