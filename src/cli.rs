@@ -137,22 +137,25 @@ pub struct ImportArgs {
 pub struct SchemeOpts {
     /// relax: the paper's eq. (5)-(6), one pass per level; gaussian: each
     /// level a heat-kernel Gaussian of the Laplace-Beltrami operator with a
-    /// cut-off in length units (see --cutoffs).
-    #[arg(long, value_enum, default_value_t = SchemeArg::Relax)]
-    pub scheme: SchemeArg,
+    /// cut-off in length units (see --cutoffs). Default relax; on a store
+    /// already decomposed, given none of --scheme, --step, --cutoffs and
+    /// --units, the recorded scheme.
+    #[arg(long, value_enum)]
+    pub scheme: Option<SchemeArg>,
     /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
-    /// 1 is the paper's eq. (5); s <= 1/2 has a monotone transmission (2/3
-    /// for waves longer than about 2.1 edges: `meshbands transmission`).
-    #[arg(long, value_name = "S", default_value_t = 1.0)]
-    pub step: f64,
+    /// 1 (the default) is the paper's eq. (5); s <= 1/2 has a monotone
+    /// transmission (2/3 for waves longer than about 2.1 edges:
+    /// `meshbands transmission`).
+    #[arg(long, value_name = "S")]
+    pub step: Option<f64>,
     /// gaussian: the levels' 50% cut-off wavelengths in millimetres,
     /// increasing, e.g. 0.025,0.08,0.25,0.8,2.5,8 (default: the ISO series
     /// from ten edge lengths up to the mesh size).
     #[arg(long, value_name = "MM,...", value_delimiter = ',')]
     pub cutoffs: Vec<f64>,
-    /// What one mesh unit is: m, mm or um.
-    #[arg(long, value_name = "m|mm|um", default_value = "mm", value_parser = parse_units)]
-    pub units: LengthUnit,
+    /// What one mesh unit is: m, mm (the default) or um.
+    #[arg(long, value_name = "m|mm|um", value_parser = parse_units)]
+    pub units: Option<LengthUnit>,
 }
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
@@ -539,8 +542,28 @@ pub fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-/// The scheme and level count the options ask for on this store.
+/// The scheme and level count the options ask for on this store; with no
+/// scheme option on a store already decomposed, the recorded scheme (all of
+/// gaussian's levels), so a resume or a no-op needs no flags again.
 fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(Scheme, u32)> {
+    let unasked = opts.scheme.is_none()
+        && opts.step.is_none()
+        && opts.cutoffs.is_empty()
+        && opts.units.is_none();
+    if unasked
+        && meshbands::store::StorePaths::new(store)
+            .decomposition()
+            .exists()
+    {
+        let recorded = meshbands::store::Store::open(store)?
+            .decomposition()?
+            .scheme;
+        let n = match &recorded {
+            Scheme::Gaussian { cutoffs, .. } => levels.unwrap_or(cutoffs.len() as u32),
+            Scheme::Relax { .. } => levels.unwrap_or(32),
+        };
+        return Ok((recorded, n));
+    }
     Ok(planned_scheme(levels, opts, Some(store))?
         .expect("with a store the default schedule is known"))
 }
@@ -552,11 +575,11 @@ fn planned_scheme(
     opts: &SchemeOpts,
     store: Option<&Path>,
 ) -> Result<Option<(Scheme, u32)>> {
-    let step = opts.step;
+    let step = opts.step.unwrap_or(1.0);
     if !(step > 0.0 && step <= 1.0) {
         return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
     }
-    match opts.scheme {
+    match opts.scheme.unwrap_or(SchemeArg::Relax) {
         SchemeArg::Relax => {
             if !opts.cutoffs.is_empty() {
                 return Err(UsageError("--cutoffs needs --scheme gaussian".into()).into());
@@ -567,7 +590,7 @@ fn planned_scheme(
             if step != 1.0 {
                 return Err(UsageError("--step applies to --scheme relax only".into()).into());
             }
-            let units = opts.units;
+            let units = opts.units.unwrap_or_default();
             let cutoffs: Vec<f64> = if opts.cutoffs.is_empty() {
                 let Some(store) = store else {
                     return Ok(None);

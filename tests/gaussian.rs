@@ -648,3 +648,36 @@ fn run_refuses_a_band_that_cannot_fit_before_importing() {
     assert!(err.contains("--scheme gaussian"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn decompose_without_scheme_options_uses_the_recorded_scheme() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Plane, |c| c.grid = 24).mesh;
+    let g = import_into(dir.path(), "g", &mesh, BoundaryPolicy::Free);
+    let (code, _, err) = run(&[
+        "-q",
+        "decompose",
+        p(&g),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.25,0.8",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let decomp = std::fs::read(g.join("levels/decomp.mb")).unwrap();
+    let (code, _, err) = run(&["decompose", p(&g)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("nothing to do"), "{err}");
+    assert_eq!(std::fs::read(g.join("levels/decomp.mb")).unwrap(), decomp);
+    // An option given is still checked against the record.
+    let (code, _, err) = run(&["decompose", p(&g), "--scheme", "relax"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("store was decomposed with gaussian"), "{err}");
+    // relax: the recorded step extends the store.
+    let r = import_into(dir.path(), "r", &mesh, BoundaryPolicy::Free);
+    let (code, _, err) = run(&["-q", "decompose", p(&r), "--levels", "2", "--step", "0.5"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = run(&["-q", "decompose", p(&r), "--levels", "3"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(Store::open(&r).unwrap().approx().unwrap().unwrap().level, 3);
+}
