@@ -666,6 +666,14 @@ fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
     check_decompose_opts(a.levels, a.tolerance, DEFAULT_CHUNK_ROWS)?;
     use bands::SpecError;
     let planned = planned_scheme(a.levels, &a.scheme, imported.then_some(store))?;
+    if a.scheme.scheme == Some(SchemeArg::Gaussian)
+        && matches!(a.import.boundary, Some(BoundaryArg::Rim))
+    {
+        return Err(UsageError(
+            "--scheme gaussian has no length scale for --boundary rim rows; use --boundary fixed or free".into(),
+        )
+        .into());
+    }
     let Some((scheme, n)) = planned else {
         let iso = bands::Schedule {
             cutoffs_mm: cutoff::ISO_SERIES_MM.to_vec(),

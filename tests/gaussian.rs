@@ -617,7 +617,7 @@ fn a_refused_extension_leaves_the_schedule_as_it_was() {
 }
 
 #[test]
-fn run_refuses_a_band_that_cannot_fit_before_importing() {
+fn run_refuses_what_decompose_or_bands_would_before_importing() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = dir.path().join("plane.ply");
     write_mesh(&mesh, &synth_mesh(Surface::Plane, |c| c.grid = 16).mesh);
@@ -635,6 +635,7 @@ fn run_refuses_a_band_that_cannot_fit_before_importing() {
         ),
         (vec!["--band", "r=1-20"], 2, "at most 15 levels"),
         (vec!["--band", "r=..8"], 2, "plain integers are levels"),
+        (vec!["--boundary", "rim"], 2, "--boundary rim"),
     ] {
         let mut all = vec!["-q", "run", p(&mesh), "-o", p(&out), "--scheme", "gaussian"];
         all.extend(&args);
