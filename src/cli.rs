@@ -93,7 +93,17 @@ pub struct RunArgs {
     /// Levels (relax; default 32). gaussian has one level per cut-off.
     #[arg(long)]
     pub levels: Option<u32>,
-    /// NAME=SPEC, e.g. roughness=1-2 (repeatable; default the paper's split).
+    /// A band to write, NAME=SPEC (repeatable; default roughness=1-2, waviness=3-(n-2), form=approx).
+    ///
+    /// The ISO 25178 split of a surface is roughness (the S-L surface: the
+    /// shortest wavelengths), waviness and form (the longest, with the
+    /// approximation). SPEC is levels: 1-2, 3-30, 5, approx, or a +-joined
+    /// list (31-32+approx). On a gaussian store also wavelengths: ..0.8mm
+    /// (below 0.8 mm), 0.8mm..8mm (between), 8mm.. (above, with the
+    /// approximation), each limit with a unit (um, mm, m) or a point (0.8 is
+    /// mm) and on one of the store's cut-offs. These need no shell quoting;
+    /// the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
+    /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
     /// Worker threads (default: one per core; at most 4 per core).
@@ -128,22 +138,25 @@ pub struct ImportArgs {
 pub struct SchemeOpts {
     /// relax: the paper's eq. (5)-(6), one pass per level; gaussian: each
     /// level a heat-kernel Gaussian of the Laplace-Beltrami operator with a
-    /// cut-off in length units (see --cutoffs).
-    #[arg(long, value_enum, default_value_t = SchemeArg::Relax)]
-    pub scheme: SchemeArg,
+    /// cut-off in length units (see --cutoffs). Default relax; on a store
+    /// already decomposed, given none of --scheme, --step, --cutoffs and
+    /// --units, the recorded scheme.
+    #[arg(long, value_enum)]
+    pub scheme: Option<SchemeArg>,
     /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
-    /// 1 is the paper's eq. (5); s <= 1/2 has a monotone transmission (2/3
-    /// for waves longer than about 2.1 edges: `meshbands transmission`).
-    #[arg(long, value_name = "S", default_value_t = 1.0)]
-    pub step: f64,
+    /// 1 (the default) is the paper's eq. (5); s <= 1/2 has a monotone
+    /// transmission (2/3 for waves longer than about 2.1 edges:
+    /// `meshbands transmission`).
+    #[arg(long, value_name = "S")]
+    pub step: Option<f64>,
     /// gaussian: the levels' 50% cut-off wavelengths in millimetres,
     /// increasing, e.g. 0.025,0.08,0.25,0.8,2.5,8 (default: the ISO series
     /// from ten edge lengths up to the mesh size).
     #[arg(long, value_name = "MM,...", value_delimiter = ',')]
     pub cutoffs: Vec<f64>,
-    /// What one mesh unit is: m, mm or um.
-    #[arg(long, value_name = "m|mm|um", default_value = "mm", value_parser = parse_units)]
-    pub units: LengthUnit,
+    /// What one mesh unit is: m, mm (the default) or um.
+    #[arg(long, value_name = "m|mm|um", value_parser = parse_units)]
+    pub units: Option<LengthUnit>,
 }
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
@@ -190,6 +203,17 @@ pub struct DecomposeArgs {
 #[derive(Args, Debug)]
 pub struct BandsArgs {
     pub store: PathBuf,
+    /// A band to write, NAME=SPEC (repeatable; default roughness=1-2, waviness=3-(n-2), form=approx).
+    ///
+    /// The ISO 25178 split of a surface is roughness (the S-L surface: the
+    /// shortest wavelengths), waviness and form (the longest, with the
+    /// approximation). SPEC is levels: 1-2, 3-30, 5, approx, or a +-joined
+    /// list (31-32+approx). On a gaussian store also wavelengths: ..0.8mm
+    /// (below 0.8 mm), 0.8mm..8mm (between), 8mm.. (above, with the
+    /// approximation), each limit with a unit (um, mm, m) or a point (0.8 is
+    /// mm) and on one of the store's cut-offs. These need no shell quoting;
+    /// the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
+    /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
     #[arg(short, long)]
@@ -538,6 +562,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
         Command::Transmission(a) => transmission(&a, ui)?,
         Command::Run(a) => {
             let store = a.out.join("store");
+            check_run(&a, &store, false)?;
             std::fs::create_dir_all(&a.out)
                 .with_context(|| format!("{}: cannot create", a.out.display()))?;
             let cfg = a.import.config(true);
@@ -563,6 +588,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 }
             }
             ui.finish();
+            check_run(&a, &store, true)?;
             decompose(
                 &store,
                 a.levels,
@@ -587,25 +613,59 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
     Ok(())
 }
 
-/// The scheme and level count the options ask for on this store.
+/// The scheme and level count the options ask for on this store; with no
+/// scheme option on a store already decomposed, the recorded scheme (all of
+/// gaussian's levels), so a resume or a no-op needs no flags again.
 fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(Scheme, u32)> {
-    let step = opts.step;
+    let unasked = opts.scheme.is_none()
+        && opts.step.is_none()
+        && opts.cutoffs.is_empty()
+        && opts.units.is_none();
+    if unasked
+        && meshbands::store::StorePaths::new(store)
+            .decomposition()
+            .exists()
+    {
+        let recorded = meshbands::store::Store::open(store)?
+            .decomposition()?
+            .scheme;
+        let n = match &recorded {
+            Scheme::Gaussian { cutoffs, .. } => levels.unwrap_or(cutoffs.len() as u32),
+            Scheme::Relax { .. } => levels.unwrap_or(32),
+        };
+        return Ok((recorded, n));
+    }
+    Ok(planned_scheme(levels, opts, Some(store))?
+        .expect("with a store the default schedule is known"))
+}
+
+/// The scheme and level count the options ask for; `None` for gaussian's
+/// default schedule when there is no `store` yet to measure it on.
+fn planned_scheme(
+    levels: Option<u32>,
+    opts: &SchemeOpts,
+    store: Option<&Path>,
+) -> Result<Option<(Scheme, u32)>> {
+    let step = opts.step.unwrap_or(1.0);
     if !(step > 0.0 && step <= 1.0) {
         return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
     }
-    match opts.scheme {
+    match opts.scheme.unwrap_or(SchemeArg::Relax) {
         SchemeArg::Relax => {
             if !opts.cutoffs.is_empty() {
                 return Err(UsageError("--cutoffs needs --scheme gaussian".into()).into());
             }
-            Ok((Scheme::Relax { step }, levels.unwrap_or(32)))
+            Ok(Some((Scheme::Relax { step }, levels.unwrap_or(32))))
         }
         SchemeArg::Gaussian => {
             if step != 1.0 {
                 return Err(UsageError("--step applies to --scheme relax only".into()).into());
             }
-            let units = opts.units;
+            let units = opts.units.unwrap_or_default();
             let cutoffs: Vec<f64> = if opts.cutoffs.is_empty() {
+                let Some(store) = store else {
+                    return Ok(None);
+                };
                 let m = meshbands::store::read_manifest(&store.join("manifest.mb"))?;
                 let c = cutoff::default_cutoffs(&m.stats, units);
                 if c.is_empty() {
@@ -644,9 +704,68 @@ fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(S
                 ))
                 .into());
             }
-            Ok((Scheme::Gaussian { cutoffs, units }, n))
+            Ok(Some((Scheme::Gaussian { cutoffs, units }, n)))
         }
     }
+}
+
+/// The options of `decompose` that need no store.
+fn check_decompose_opts(
+    levels: Option<u32>,
+    tolerance: Option<f64>,
+    chunk_rows: usize,
+) -> Result<()> {
+    if let Some(t) = tolerance
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(UsageError(format!("--tolerance must be a positive number, got {t}")).into());
+    }
+    if levels == Some(0) {
+        return Err(UsageError("--levels must be at least 1".into()).into());
+    }
+    if chunk_rows == 0 {
+        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
+    }
+    Ok(())
+}
+
+/// Refuses what `decompose` or `bands` would refuse later in `run`, so a
+/// bad option costs no import. Gaussian's default schedule depends on the
+/// mesh: before import (`imported` false) its limits are checked against
+/// the ISO series it is drawn from, once imported against the schedule.
+fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
+    check_decompose_opts(a.levels, a.tolerance, DEFAULT_CHUNK_ROWS)?;
+    use bands::SpecError;
+    let planned = planned_scheme(a.levels, &a.scheme, imported.then_some(store))?;
+    if a.scheme.scheme == Some(SchemeArg::Gaussian)
+        && matches!(a.import.boundary, Some(BoundaryArg::Rim))
+    {
+        return Err(UsageError(
+            "--scheme gaussian has no length scale for --boundary rim rows; use --boundary fixed or free".into(),
+        )
+        .into());
+    }
+    let Some((scheme, n)) = planned else {
+        let iso = bands::Schedule {
+            cutoffs_mm: cutoff::ISO_SERIES_MM.to_vec(),
+        };
+        let most = cutoff::ISO_SERIES_MM.len() as u32;
+        return match bands::resolve_bands(&a.bands, most, Some(&iso)) {
+            Ok(_) => Ok(()),
+            Err(SpecError::NotACutoff { arg, limit, listed }) => Err(UsageError(format!(
+                "band `{arg}`: {limit} mm is not an ISO cut-off ({listed} mm), so the default gaussian schedule cannot have it; give --cutoffs"
+            ))
+            .into()),
+            Err(SpecError::NotDecomposed { arg, level, .. }) => Err(UsageError(format!(
+                "band `{arg}`: level {level}, but the default gaussian schedule has at most {most} levels"
+            ))
+            .into()),
+            Err(e) => Err(spec_error(store, e)),
+        };
+    };
+    bands::resolve_bands(&a.bands, n, bands::Schedule::of(&scheme, n).as_ref())
+        .map_err(|e| spec_error(store, e))?;
+    Ok(())
 }
 
 fn decompose(
@@ -659,17 +778,7 @@ fn decompose(
     ui: &Ui,
 ) -> Result<()> {
     let (scheme, levels) = scheme_for(store, levels, scheme)?;
-    if let Some(t) = tolerance
-        && !(t.is_finite() && t > 0.0)
-    {
-        return Err(UsageError(format!("--tolerance must be a positive number, got {t}")).into());
-    }
-    if levels == 0 {
-        return Err(UsageError("--levels must be at least 1".into()).into());
-    }
-    if chunk_rows == 0 {
-        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
-    }
+    check_decompose_opts(Some(levels), tolerance, chunk_rows)?;
     let cfg = DecomposeConfig {
         levels,
         threads,
@@ -811,15 +920,8 @@ fn run_bands(
         threads,
         end_effects,
     };
-    use bands::SpecError;
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
-        // Specs that do not fit this store: an error about the store.
-        bands::BandsError::Spec(
-            s @ (SpecError::NotDecomposed { .. }
-            | SpecError::NotACutoff { .. }
-            | SpecError::NoSchedule { .. }),
-        ) => anyhow::anyhow!("{}: {s}", store.display()),
-        bands::BandsError::Spec(s) => anyhow::Error::new(UsageError(s.to_string())),
+        bands::BandsError::Spec(s) => spec_error(store, s),
         bands::BandsError::Interrupted { out } => anyhow::Error::new(Interrupted {
             kept: format!(
                 "no band file was written to {}; run bands again",
@@ -836,6 +938,18 @@ fn run_bands(
         ));
     }
     Ok(s)
+}
+
+/// A spec that does not fit the store is an error about the store; a
+/// malformed one is a usage error.
+fn spec_error(store: &Path, e: bands::SpecError) -> anyhow::Error {
+    use bands::SpecError;
+    match e {
+        SpecError::NotDecomposed { .. }
+        | SpecError::NotACutoff { .. }
+        | SpecError::NoSchedule { .. } => anyhow::anyhow!("{}: {e}", store.display()),
+        e => anyhow::Error::new(UsageError(e.to_string())),
+    }
 }
 
 fn compact(levels: &[u32]) -> String {

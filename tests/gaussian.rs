@@ -364,9 +364,16 @@ fn wavelength_bands_are_the_levels_of_their_cut_offs() {
     let (by_mm, by_level) = (dir.path().join("mm"), dir.path().join("lv"));
     let mm = bands_of(&s, &by_mm, &["r=<0.25", "w=250um-0.8mm", "f=>0.8"]);
     bands_of(&s, &by_level, &["r=1-2", "w=3", "f=4+approx"]);
+    // The grammar without shell metacharacters names the same bands.
+    let by_dots = dir.path().join("dots");
+    bands_of(&s, &by_dots, &["r=..0.25mm", "w=250um..0.8mm", "f=0.8mm.."]);
     for f in ["r.ply", "w.ply", "f.ply"] {
         assert!(
             read_ply_table(&by_mm.join(f)).rows == read_ply_table(&by_level.join(f)).rows,
+            "{f}"
+        );
+        assert!(
+            read_ply_table(&by_dots.join(f)).rows == read_ply_table(&by_level.join(f)).rows,
             "{f}"
         );
     }
@@ -607,4 +614,71 @@ fn a_refused_extension_leaves_the_schedule_as_it_was() {
         !t.join("levels").join("cheb-0.mb").exists()
             && !s.join("levels").join("cheb-0.mb").exists()
     );
+}
+
+#[test]
+fn run_refuses_what_decompose_or_bands_would_before_importing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("plane.ply");
+    write_mesh(&mesh, &synth_mesh(Surface::Plane, |c| c.grid = 16).mesh);
+    let out = dir.path().join("out");
+    for (args, code_want, msg) in [
+        (
+            vec!["--cutoffs", "0.08,0.25", "--band", "r=..0.8mm"],
+            1,
+            "0.8 mm is not a cut-off of this store",
+        ),
+        (
+            vec!["--band", "roughness=<0.3"],
+            2,
+            "0.3 mm is not an ISO cut-off",
+        ),
+        (vec!["--band", "r=1-20"], 2, "at most 15 levels"),
+        (vec!["--band", "r=..8"], 2, "plain integers are levels"),
+        (vec!["--boundary", "rim"], 2, "--boundary rim"),
+    ] {
+        let mut all = vec!["-q", "run", p(&mesh), "-o", p(&out), "--scheme", "gaussian"];
+        all.extend(&args);
+        let (code, _, err) = run(&all);
+        assert_eq!(code, code_want, "{args:?}: {err}");
+        assert!(err.contains(msg), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    let (code, _, err) = run(&["-q", "run", p(&mesh), "-o", p(&out), "--band", "r=..0.8mm"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("--scheme gaussian"), "{err}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn decompose_without_scheme_options_uses_the_recorded_scheme() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = synth_mesh(Surface::Plane, |c| c.grid = 24).mesh;
+    let g = import_into(dir.path(), "g", &mesh, BoundaryPolicy::Free);
+    let (code, _, err) = run(&[
+        "-q",
+        "decompose",
+        p(&g),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.25,0.8",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let decomp = std::fs::read(g.join("levels/decomp.mb")).unwrap();
+    let (code, _, err) = run(&["decompose", p(&g)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("nothing to do"), "{err}");
+    assert_eq!(std::fs::read(g.join("levels/decomp.mb")).unwrap(), decomp);
+    // An option given is still checked against the record.
+    let (code, _, err) = run(&["decompose", p(&g), "--scheme", "relax"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("store was decomposed with gaussian"), "{err}");
+    // relax: the recorded step extends the store.
+    let r = import_into(dir.path(), "r", &mesh, BoundaryPolicy::Free);
+    let (code, _, err) = run(&["-q", "decompose", p(&r), "--levels", "2", "--step", "0.5"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = run(&["-q", "decompose", p(&r), "--levels", "3"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(Store::open(&r).unwrap().approx().unwrap().unwrap().level, 3);
 }
