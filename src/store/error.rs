@@ -2,8 +2,6 @@
 
 use std::path::{Path, PathBuf};
 
-use super::header::{FORMAT_VERSION, OLDEST_SUPPORTED_VERSION};
-
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     // The I/O error's text is part of the message, so it is not also
@@ -15,8 +13,13 @@ pub enum StoreError {
     },
     #[error("{}: {msg}", path.display())]
     Corrupt { path: PathBuf, msg: String },
-    #[error("{}: format version {found} is not readable by this release (reads {OLDEST_SUPPORTED_VERSION}..={FORMAT_VERSION}); use the meshbands release that wrote it, or re-import", path.display())]
-    Version { path: PathBuf, found: u32 },
+    #[error("{}: format version {found} is not readable by this release (it reads versions {oldest}..={current} of this kind of file); {}", path.display(), if found > current { "the file is newer: use a later meshbands release" } else { "use the meshbands release that wrote it, or import again" })]
+    Version {
+        path: PathBuf,
+        found: u32,
+        oldest: u32,
+        current: u32,
+    },
     #[error("{}: frame {frame} (byte {offset}): {msg}", path.display())]
     Frame {
         path: PathBuf,

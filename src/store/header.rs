@@ -130,6 +130,8 @@ impl Header {
             return Err(StoreError::Version {
                 path: path.to_path_buf(),
                 found: version,
+                oldest: *versions(expect).start(),
+                current: *versions(expect).end(),
             });
         }
         let flags = u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes"));
@@ -294,6 +296,18 @@ mod tests {
                     let msg = e.to_string();
                     assert!(
                         msg.contains("store/rim.mb") && msg.contains(&format!("version {v}")),
+                        "{msg}"
+                    );
+                    // A newer file asks for a newer release; the range is the kind's.
+                    let newer = v > *versions(magic).end();
+                    assert_eq!(
+                        msg.contains("use a later meshbands release"),
+                        newer,
+                        "{msg}"
+                    );
+                    let range = versions(magic);
+                    assert!(
+                        msg.contains(&format!("{}..={}", range.start(), range.end())),
                         "{msg}"
                     );
                 }
