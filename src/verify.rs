@@ -79,19 +79,13 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
         });
     };
     push("manifest.mb", Ok(Status::Ok));
-    for name in crate::store::integrity::SEALED {
-        if !paths.root.join(name).exists() {
-            continue;
+    for (name, _) in crate::store::integrity::SEALED {
+        match store.verify_file(name) {
+            Ok(None) => {}
+            Ok(Some(true)) => push(name, Ok(Status::Ok)),
+            Ok(Some(false)) => push(name, Ok(Status::Unchecked)),
+            Err(e) => push(name, Err(e)),
         }
-        let r = store.verify(&[name]).and_then(|()| {
-            let sealed = crate::store::integrity::is_sealed(&paths.root.join(name))?;
-            Ok(if sealed {
-                Status::Ok
-            } else {
-                Status::Unchecked
-            })
-        });
-        push(name, r);
     }
     if paths.decomposition().exists() {
         push(
@@ -100,18 +94,15 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
         );
     }
     if paths.approx().exists() {
-        push(
-            "levels/approx.mb",
-            store.approx().and_then(|a| match a {
-                Some(_) => Ok(Status::Ok),
-                None => Err(StoreError::Corrupt {
-                    path: paths.approx(),
-                    msg: "byte 16: shape differs from the store".into(),
-                }),
-            }),
-        );
+        let approx = store.approx().and_then(|a| {
+            a.ok_or_else(|| StoreError::Corrupt {
+                path: paths.approx(),
+                msg: "byte 16: shape differs from the store".into(),
+            })
+        });
+        let level = approx.as_ref().map_or(0, |a| a.level);
+        push("levels/approx.mb", approx.map(|_| Status::Ok));
         if paths.form().exists() {
-            let level = crate::store::ValuesFile::open(&paths.approx()).map_or(0, |a| a.level);
             let r = match crate::geometry::open_form_geometry(&store, level) {
                 Some(_) => Ok(Status::Ok),
                 None => Err(StoreError::Corrupt {

@@ -29,7 +29,7 @@ use rayon::prelude::*;
 
 use super::ExportError;
 use crate::mesh::FaceView;
-use crate::store::{map_writable, reserve};
+use crate::store::{allocate, map_writable};
 
 // The vertex table is handed out as `&mut [f64]` over the file's bytes, which are
 // little-endian by the PLY format line: only correct on a little-endian host.
@@ -384,16 +384,9 @@ fn write_head(file: &File, header: &str, vertex_bytes: usize) -> std::io::Result
     // an error here, not a SIGBUS when a mapped page is first written; where
     // the file system cannot reserve, zeros are written instead.
     w.flush()?;
-    if reserve(file, header.len() as u64, vertex_bytes as u64).is_err() {
-        static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
-        let mut left = vertex_bytes;
-        while left > 0 {
-            let n = left.min(ZEROS.len());
-            w.write_all(&ZEROS[..n])?;
-            left -= n;
-        }
-    }
-    w.flush()
+    drop(w);
+    let head = header.len() as u64;
+    allocate(file, head, head + vertex_bytes as u64)
 }
 
 /// A PLY file's faces, still to be written after its vertex table.

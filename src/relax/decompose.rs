@@ -381,8 +381,7 @@ fn execute(
     // The last approximation becomes approx.mb: its work header also reads
     // as a values file of its level, synced before the rename, so approx.mb
     // is always a complete, durable level.
-    work.into_approx(paths)?
-        .expect("at least one level ran or was replayed");
+    work.into_approx(paths)?;
     report.levels = cfg.levels;
     Ok(report)
 }
@@ -483,7 +482,7 @@ fn compute_levels(
     let mut terms = match run.op {
         LevelOp::Relax { .. } => Vec::new(),
         LevelOp::Gaussian { .. } => (0..2)
-            .map(|w| ScratchValues::create(&paths.chebyshev(w), n * width, true))
+            .map(|w| ScratchValues::create(&paths.chebyshev(w), n * width))
             .collect::<Result<Vec<_>, _>>()?,
     };
     // When the work buffers are more than the page cache lets stay dirty,

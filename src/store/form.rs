@@ -63,17 +63,16 @@ impl FormWriter {
 /// (flags 0) was made durable when written and is trusted.
 pub fn open_form(paths: &StorePaths, rows: usize, level: u32, store: u32) -> Option<ValuesFile> {
     let f = ValuesFile::open(&paths.form()).ok()?;
-    if store != 0 && f.store != store {
+    if f.rows != rows || f.width != FORM_WIDTH || f.level != level {
         return None;
     }
-    let intact = f.flags & FORM_CHECKSUMMED == 0
-        || crc32fast::hash(bytemuck::cast_slice(f.values())) as u64 == f.params[3];
-    (f.rows == rows && f.width == FORM_WIDTH && f.level == level && intact).then_some(f)
+    f.check(store).ok()?;
+    Some(f)
 }
 
 /// A form array of `rows` vertices in a scratch map in `dir` (unlinked at
 /// once, so nothing is left behind); its values start at zero.
 pub fn form_scratch(dir: &Path, rows: usize) -> Result<ScratchValues, StoreError> {
     let path = dir.join(format!(".form-geometry.tmp-{}", std::process::id()));
-    ScratchValues::create(&path, FORM_WIDTH * rows, true)
+    ScratchValues::create(&path, FORM_WIDTH * rows)
 }

@@ -16,16 +16,14 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use super::StoreError;
-use super::header::{HEADER_LEN, Header};
+use super::header::{
+    HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_ORDER, MAGIC_REFERENCE,
+    MAGIC_RIM, MAGIC_VALUES,
+};
 use super::mapped::MappedFile;
 
 /// Marks p4 as holding a body checksum (in its low 32 bits).
 pub const BODY_CRC: u64 = 1 << 32;
-
-/// The body checksum parameter of bytes `body`.
-pub fn body_param(body: &[u8]) -> u64 {
-    BODY_CRC | body_crc(body) as u64
-}
 
 /// CRC-32 of `bytes`, in parallel chunks combined in order (the same value
 /// as one pass: crc32fast's combine).
@@ -47,17 +45,42 @@ pub fn body_crc(bytes: &[u8]) -> u32 {
         .finalize()
 }
 
-/// The files import seals, in the order their checksums make the identity.
-pub const SEALED: [&str; 8] = [
-    "csr.mb",
-    "geom.mb",
-    "values.mb",
-    "positions.mb",
-    "order.mb",
-    "faces.mb",
-    "reference.mb",
-    "rim.mb",
+/// The files import seals, with their magic, in the order their checksums
+/// make the identity.
+pub const SEALED: [(&str, [u8; 8]); 8] = [
+    ("csr.mb", MAGIC_CSR),
+    ("geom.mb", MAGIC_GEOM),
+    ("values.mb", MAGIC_VALUES),
+    ("positions.mb", MAGIC_VALUES),
+    ("order.mb", MAGIC_ORDER),
+    ("faces.mb", MAGIC_FACES),
+    ("reference.mb", MAGIC_REFERENCE),
+    ("rim.mb", MAGIC_RIM),
 ];
+
+/// The magic of the file whose bytes are `bytes` (a header this process
+/// wrote).
+pub(crate) fn magic_of(bytes: &[u8]) -> [u8; 8] {
+    bytes[..8].try_into().expect("a header")
+}
+
+/// The magic of the sealed store file `name`.
+pub(crate) fn magic_for(name: &str) -> [u8; 8] {
+    SEALED
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|&(_, m)| m)
+        .unwrap_or_else(|| panic!("{name} is not a sealed store file"))
+}
+
+/// Header `h` of a file whose body (the bytes after the header) is `body`,
+/// sealed for store `id`: the body checksum in p4, the identity in bytes
+/// 56..60.
+pub fn sealed(h: Header, body: &[u8], id: u32) -> Header {
+    let mut params = h.params;
+    params[4] = BODY_CRC | body_crc(body) as u64;
+    Header { params, ..h }.with_store(id)
+}
 
 /// Seals the store files of a store being built at `root`: each present
 /// file of [`SEALED`] gets its body checksum and the store's identity,
@@ -65,63 +88,23 @@ pub const SEALED: [&str; 8] = [
 pub fn seal_store(root: &Path) -> Result<u32, StoreError> {
     let mut sums = Vec::new();
     let mut present = Vec::new();
-    for name in SEALED {
+    for (name, magic) in SEALED {
         let path = root.join(name);
         if !path.exists() {
             continue;
         }
         let map = MappedFile::open(&path)?;
-        let h = Header::decode(map.bytes(), magic_for(name), &path)?;
-        let p4 = body_param(&map.bytes()[HEADER_LEN..]);
+        let h = sealed(map.header(magic)?, &map.bytes()[HEADER_LEN..], 0);
         sums.extend_from_slice(name.as_bytes());
-        sums.extend_from_slice(&p4.to_le_bytes());
-        present.push((path, h, p4));
+        sums.extend_from_slice(&h.params[4].to_le_bytes());
+        present.push((path, h));
     }
     // Never 0, which means "not bound".
     let id = crc32fast::hash(&sums).max(1);
-    for (path, h, p4) in present {
-        let mut params = h.params;
-        params[4] = p4;
-        rewrite_header(&path, Header { params, ..h }.with_store(id))?;
+    for (path, h) in present {
+        rewrite_header(&path, h.with_store(id))?;
     }
     Ok(id)
-}
-
-/// Seals one file (a `rim.mb` that `bands` replaces) for store `id`.
-pub fn seal_file(path: &Path, id: u32) -> Result<(), StoreError> {
-    let map = MappedFile::open(path)?;
-    let h = Header::decode(map.bytes(), magic_of_path(path), path)?;
-    let mut params = h.params;
-    params[4] = body_param(&map.bytes()[HEADER_LEN..]);
-    drop(map);
-    rewrite_header(path, Header { params, ..h }.with_store(id))
-}
-
-/// The magic of the sealed file `name` (one of [`SEALED`]).
-pub(crate) fn magic_for(name: &str) -> [u8; 8] {
-    use super::header::{
-        MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES,
-    };
-    match name {
-        "csr.mb" => MAGIC_CSR,
-        "geom.mb" => MAGIC_GEOM,
-        "values.mb" | "positions.mb" => MAGIC_VALUES,
-        "order.mb" => MAGIC_ORDER,
-        "faces.mb" => MAGIC_FACES,
-        "reference.mb" => MAGIC_REFERENCE,
-        "rim.mb" => MAGIC_RIM,
-        other => panic!("{other} is not a sealed store file"),
-    }
-}
-
-/// The magic of the sealed file at `path`, by its name.
-fn magic_of_path(path: &Path) -> [u8; 8] {
-    magic_for(
-        &path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default(),
-    )
 }
 
 fn rewrite_header(path: &Path, h: Header) -> Result<(), StoreError> {
@@ -155,12 +138,6 @@ pub fn check_body(path: &Path, h: &Header, bytes: &[u8]) -> Result<(), StoreErro
     Ok(())
 }
 
-/// Refuses a file bound to another store than `id` (0: the store has no
-/// identity, as stores written before it existed).
-pub fn check_store(path: &Path, h: &Header, id: u32) -> Result<(), StoreError> {
-    check_identity(path, h.store, id)
-}
-
 /// Refuses a file whose header names store `found` in a store of identity
 /// `id` (0: the store has none, and binds nothing).
 pub fn check_identity(path: &Path, found: u32, id: u32) -> Result<(), StoreError> {
@@ -173,11 +150,4 @@ pub fn check_identity(path: &Path, found: u32, id: u32) -> Result<(), StoreError
         ));
     }
     Ok(())
-}
-
-/// Whether the file at `path` carries a body checksum.
-pub fn is_sealed(path: &Path) -> Result<bool, StoreError> {
-    let map = MappedFile::open(path)?;
-    let h = Header::decode(map.bytes(), magic_of_path(path), path)?;
-    Ok(h.params[4] & BODY_CRC != 0)
 }

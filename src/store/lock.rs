@@ -16,7 +16,7 @@ pub struct StoreLock {
 /// Takes the lock of the store at `root`, creating its lock file, and
 /// writes this process's id into it for whoever finds it held.
 pub fn lock_store(root: &Path) -> Result<StoreLock, StoreError> {
-    let path = root.join(LOCK_FILE);
+    let path = super::StorePaths::new(root).lock();
     let mut file = File::options()
         .read(true)
         .write(true)
@@ -39,6 +39,3 @@ fn try_lock(file: &File, root: &Path, path: &Path) -> Result<(), StoreError> {
         Err(std::fs::TryLockError::Error(e)) => Err(StoreError::io(path, e)),
     }
 }
-
-/// The lock file's name inside the store directory.
-pub const LOCK_FILE: &str = "lock";

@@ -218,14 +218,12 @@ impl MappedMut {
 }
 
 /// Gives the file's first `len` bytes disk blocks before they are written
-/// through a map: a store on a full disk then fails here with an error
-/// naming the file, where a write into a hole of the map would kill the
-/// process with SIGBUS. Bytes already in the file keep their values (a
-/// work buffer a resumed run reads); where the file system cannot reserve
-/// space, the new bytes from `keep` on are written as zeros instead.
+/// through the map ([`super::allocate`]), keeping the first `keep` (a work
+/// buffer a resumed run reads); a full disk is an error naming the file and
+/// the space it needs.
 fn allocate(file: &File, path: &Path, keep: u64, len: u64) -> Result<(), StoreError> {
-    let no_space = |e: std::io::Error| {
-        if matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT)) {
+    super::allocate(file, keep, len).map_err(|e| {
+        if super::sys::is_no_space(&e) {
             StoreError::io(
                 path,
                 std::io::Error::new(
@@ -239,24 +237,7 @@ fn allocate(file: &File, path: &Path, keep: u64, len: u64) -> Result<(), StoreEr
         } else {
             StoreError::io(path, e)
         }
-    };
-    match super::reserve(file, 0, len) {
-        Ok(()) => Ok(()),
-        Err(e) if matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT)) => {
-            Err(no_space(e))
-        }
-        Err(_) => {
-            use std::os::unix::fs::FileExt;
-            static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
-            let mut at = keep;
-            while at < len {
-                let n = (len - at).min(ZEROS.len() as u64) as usize;
-                file.write_all_at(&ZEROS[..n], at).map_err(no_space)?;
-                at += n as u64;
-            }
-            Ok(())
-        }
-    }
+    })
 }
 
 /// How many dirty page-cache bytes Linux lets stand before its background

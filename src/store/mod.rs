@@ -45,5 +45,5 @@ pub use open::Store;
 pub use paths::StorePaths;
 pub use rim_file::{RimFile, rim_header, rim_mapped};
 pub use sections::{MappedSections, SectionWriter, SectionsFile};
-pub(crate) use sys::reserve;
+pub(crate) use sys::allocate;
 pub use values::{ValuesFile, values_mapped, values_writer};

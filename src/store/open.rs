@@ -105,12 +105,11 @@ impl Store {
         let (face_count, corner_count) = (fh.params[0] as usize, fh.params[1] as usize);
         // Every array must be this store's (a header check: cheap); their
         // bodies are checked by `verify` before a command trusts them.
-        for name in integrity::SEALED {
+        for (name, magic) in integrity::SEALED {
             let path = paths.root.join(name);
             if path.exists() {
-                let map = MappedFile::open(&path)?;
-                let h = map.header(integrity::magic_for(name))?;
-                integrity::check_store(&path, &h, id)?;
+                let h = MappedFile::open(&path)?.header(magic)?;
+                integrity::check_identity(&path, h.store, id)?;
             }
         }
         let s = Store {
@@ -142,16 +141,24 @@ impl Store {
     /// is trusted.
     pub fn verify(&self, names: &[&str]) -> Result<(), StoreError> {
         for name in names {
-            let path = self.paths.root.join(name);
-            if !path.exists() {
-                continue;
-            }
-            let map = MappedFile::open(&path)?;
-            let h = map.header(integrity::magic_for(name))?;
-            integrity::check_store(&path, &h, self.id)?;
-            integrity::check_body(&path, &h, map.bytes())?;
+            self.verify_file(name)?;
         }
         Ok(())
+    }
+
+    /// Checks one sealed store file's identity and body: `None` if the
+    /// store has no such file, else whether it carries a body checksum
+    /// (files of stores written before they were sealed do not).
+    pub fn verify_file(&self, name: &str) -> Result<Option<bool>, StoreError> {
+        let path = self.paths.root.join(name);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let map = MappedFile::open(&path)?;
+        let h = map.header(integrity::magic_for(name))?;
+        integrity::check_identity(&path, h.store, self.id)?;
+        integrity::check_body(&path, &h, map.bytes())?;
+        Ok(Some(h.params[4] & integrity::BODY_CRC != 0))
     }
 
     /// Detail level `level`'s file, checked to be that level of this store.

@@ -172,14 +172,9 @@ impl MappedSections {
     /// and the store's identity (see `store::integrity`).
     pub fn seal(&mut self, store: u32) {
         let bytes = self.map.bytes();
-        let mut h = Header::decode(
-            bytes,
-            bytes[..8].try_into().expect("a header"),
-            &self.tmp.path,
-        )
-        .expect("a header this writer wrote");
-        h.params[4] = super::integrity::body_param(&bytes[HEADER_LEN..]);
-        self.set_header(h.with_store(store));
+        let h = Header::decode(bytes, super::integrity::magic_of(bytes), &self.tmp.path)
+            .expect("a header this writer wrote");
+        self.set_header(super::integrity::sealed(h, &bytes[HEADER_LEN..], store));
     }
 
     /// Renames the file into place without making it durable, for files

@@ -33,6 +33,34 @@ pub(crate) fn reserve(_file: &File, _offset: u64, _len: u64) -> std::io::Result<
     Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
 }
 
+/// Gives bytes `0..end` of `file` disk blocks before they are written
+/// through a map, so that a full disk is an error here rather than a
+/// SIGBUS at a mapped write into a hole: reserves them, or, where the file
+/// system cannot, writes zeros over `keep..end` (the bytes before `keep`
+/// hold data to keep). Fails with the OS's ENOSPC or EDQUOT on a full disk.
+pub(crate) fn allocate(file: &File, keep: u64, end: u64) -> std::io::Result<()> {
+    match reserve(file, 0, end) {
+        Ok(()) => Ok(()),
+        Err(e) if is_no_space(&e) => Err(e),
+        Err(_) => {
+            use std::os::unix::fs::FileExt;
+            static ZEROS: [u8; 1 << 16] = [0; 1 << 16];
+            let mut at = keep;
+            while at < end {
+                let n = (end - at).min(ZEROS.len() as u64) as usize;
+                file.write_all_at(&ZEROS[..n], at)?;
+                at += n as u64;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Whether `e` says the disk (or the user's quota) is full.
+pub(crate) fn is_no_space(e: &std::io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT))
+}
+
 /// Starts writing `file`'s dirty pages back without waiting (Linux;
 /// elsewhere a no-op). A hint: errors surface in the next `sync_data`.
 pub(crate) fn start_writeback(file: &File) {

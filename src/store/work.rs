@@ -9,7 +9,7 @@
 //! `decompose` can resume from; after a power loss it fails the checksum
 //! and is not used.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::{HEADER_LEN, Header, MAGIC_VALUES, MappedMut, StoreError, StorePaths};
 
@@ -142,11 +142,9 @@ impl WorkBuffers {
 
     /// The current buffer, whose work header also reads as a values file of
     /// its level, becomes `approx` (synced, renamed, directory synced); the
-    /// other buffers are removed. `None` if no level is in a buffer.
-    pub fn into_approx(self, paths: &StorePaths) -> Result<Option<()>, StoreError> {
-        let Some(last) = self.cur else {
-            return Ok(None);
-        };
+    /// other buffers are removed. A level must be in a buffer.
+    pub fn into_approx(self, paths: &StorePaths) -> Result<(), StoreError> {
+        let last = self.cur.expect("at least one level ran or was replayed");
         self.bufs[last].sync()?;
         drop(self.bufs);
         let approx = paths.approx();
@@ -155,7 +153,7 @@ impl WorkBuffers {
         for w in (0..WORK_BUFFERS).filter(|&w| w != last) {
             let _ = std::fs::remove_file(paths.work(w));
         }
-        Ok(Some(()))
+        Ok(())
     }
 }
 
@@ -176,34 +174,21 @@ fn valid_level(buf: &MappedMut, rows: usize, width: usize, store: u32) -> Option
 }
 
 /// A mapped scratch array of f64 (in a values-file layout, header space
-/// left zero), removed when dropped; after a kill it is left as a file
-/// that the next run of the same kind replaces.
+/// left zero). The file is created anew, so its values start at zero (a
+/// leftover of a killed run is removed first), and unlinked at once, so
+/// nothing is left behind, even by a kill.
 pub struct ScratchValues {
     map: MappedMut,
     len: usize,
-    path: PathBuf,
-    unlinked: bool,
 }
 
 impl ScratchValues {
-    /// A scratch array of `len` values at `path`. `fresh`: the file is
-    /// created anew, so its values start at zero (a leftover of a killed
-    /// run is removed first) and it is unlinked at once, so nothing is left
-    /// behind even by a kill.
-    pub fn create(path: &Path, len: usize, fresh: bool) -> Result<ScratchValues, StoreError> {
-        if fresh {
-            let _ = std::fs::remove_file(path);
-        }
+    /// A scratch array of `len` values, mapped from `path`.
+    pub fn create(path: &Path, len: usize) -> Result<ScratchValues, StoreError> {
+        let _ = std::fs::remove_file(path);
         let map = MappedMut::create(path, HEADER_LEN + 8 * len)?;
-        if fresh {
-            let _ = std::fs::remove_file(path);
-        }
-        Ok(ScratchValues {
-            map,
-            len,
-            path: path.to_path_buf(),
-            unlinked: fresh,
-        })
+        let _ = std::fs::remove_file(path);
+        Ok(ScratchValues { map, len })
     }
 
     pub fn values(&self) -> &[f64] {
@@ -212,13 +197,5 @@ impl ScratchValues {
 
     pub fn values_mut(&mut self) -> &mut [f64] {
         self.map.f64s_mut(HEADER_LEN, self.len)
-    }
-}
-
-impl Drop for ScratchValues {
-    fn drop(&mut self) {
-        if !self.unlinked {
-            let _ = std::fs::remove_file(&self.path);
-        }
     }
 }
