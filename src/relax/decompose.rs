@@ -351,17 +351,11 @@ fn execute(
             ));
         }
     }
-    let shape = |level| LevelShape {
-        level,
-        rows: n as u64,
-        width: width as u32,
-        frame_rows: plan.decomp.frame_rows,
-        codec: plan.codec,
-    };
     let run = LevelRun {
         store,
         op: &op,
-        shape: &shape,
+        frame_rows: plan.decomp.frame_rows,
+        codec: plan.codec,
         start,
         levels: cfg.levels,
         quantised: plan.decomp.tolerance.is_some(),
@@ -437,7 +431,8 @@ fn replay(
 struct LevelRun<'a> {
     store: &'a Store,
     op: &'a LevelOp<'a>,
-    shape: &'a (dyn Fn(u32) -> LevelShape + Sync),
+    frame_rows: u64,
+    codec: Codec,
     start: u32,
     levels: u32,
     /// Quantised details: a level's buffer is overwritten only once the
@@ -445,6 +440,19 @@ struct LevelRun<'a> {
     quantised: bool,
     chunk_rows: usize,
     progress: &'a dyn Progress,
+}
+
+impl LevelRun<'_> {
+    /// The shape of level `level`'s file.
+    fn shape(&self, level: u32) -> LevelShape {
+        LevelShape {
+            level,
+            rows: self.store.vertex_count() as u64,
+            width: self.store.width() as u32,
+            frame_rows: self.frame_rows,
+            codec: self.codec,
+        }
+    }
 }
 
 /// The level pipeline, the same for every scheme: rayon computes and
@@ -524,7 +532,7 @@ fn compute_levels(
                 break;
             }
             let t0 = Instant::now();
-            let sh = (run.shape)(level);
+            let sh = run.shape(level);
             let (slot, prev, next) = work.next(base);
             let lw = match LevelWriter::create(&paths.level(level), sh, store.id) {
                 Ok(w) => w,
