@@ -1,0 +1,87 @@
+//! What commands print to standard output: the band table, and the writer
+//! that ends quietly when its reader goes away.
+
+use anyhow::{Context, Result};
+
+use meshbands::bands::{self, Summary};
+
+/// Standard output was closed by its reader (`meshbands info S | head -1`):
+/// the output ends there, and the command with success, without a message.
+#[derive(Debug, thiserror::Error)]
+#[error("standard output closed")]
+pub struct OutputClosed;
+
+/// Writes a command's result to standard output.
+pub(super) fn print_out(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(OutputClosed.into()),
+        r => r.context("standard output"),
+    }
+}
+
+/// The table of the bands' parameters `bands` and `run` print.
+pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
+    use std::fmt::Write;
+    let mut t = String::new();
+    // On a store with a cut-off schedule each band also shows the
+    // wavelengths its levels pass.
+    let wl = s.bands.iter().any(|b| b.wavelengths_mm.is_some());
+    let wavelengths = |b: &bands::BandSummary| match b.wavelengths_mm {
+        Some((lo, None)) => format!(">{lo}"),
+        Some((0.0, Some(hi))) => format!("<{hi}"),
+        Some((lo, Some(hi))) => format!("{lo}-{hi}"),
+        None => "-".into(),
+    };
+    let head = if wl {
+        format!(" {:<14}", "mm")
+    } else {
+        String::new()
+    };
+    writeln!(
+        t,
+        "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8} {:>10}",
+        "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku", "edge"
+    )?;
+    for b in &s.bands {
+        let mm = if wl {
+            format!(" {:<14}", wavelengths(b))
+        } else {
+            String::new()
+        };
+        let edge = b.end_effects.edge_vertices;
+        match &b.parameters {
+            Some(p) => writeln!(
+                t,
+                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3} {:>10}",
+                b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku, edge
+            )?,
+            None => {
+                let what = if b.levels.is_empty() {
+                    "(surface)"
+                } else {
+                    "(no vertex)"
+                };
+                writeln!(
+                    t,
+                    "{:<12} {:<14}{mm} {:>12} {:>67}",
+                    b.name, b.spec, what, edge
+                )?
+            }
+        }
+    }
+    if s.bands.iter().any(|b| b.end_effects.edge_vertices > 0) {
+        writeln!(
+            t,
+            "edge: vertices closer to the rim than the band's end-effect distance; {}",
+            match s.end_effects {
+                bands::EndEffects::Exclude => {
+                    "left out of its parameters (--end-effects include keeps them)"
+                }
+                bands::EndEffects::Include => "kept in its parameters (--end-effects include)",
+            }
+        )?;
+    }
+    Ok(t)
+}
