@@ -24,8 +24,11 @@ pub struct Info {
     pub cutoffs: Vec<LevelCutoff>,
     /// Why `cutoffs` is empty on a decomposed store, if it is.
     pub cutoffs_unavailable: Option<String>,
-    /// What one mesh unit is, for a `gaussian` store.
+    /// What one mesh unit is: recorded at import (or, for older stores,
+    /// by a `gaussian` decompose); `None` if neither recorded it.
     pub units: Option<LengthUnit>,
+    /// SHA-256 of the source file, as import read it.
+    pub source_sha256: Option<String>,
     /// What a decompose that did not finish left in `levels/`, if anything.
     pub unfinished: Option<Unfinished>,
 }
@@ -76,7 +79,8 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
     let units = match decomp.as_ref().map(|d| &d.scheme) {
         Some(Scheme::Gaussian { units, .. }) => Some(*units),
         _ => None,
-    };
+    }
+    .or(store.manifest.recorded.units);
     let scheduled = |d: &crate::store::Decomposition, k: usize| match &d.scheme {
         Scheme::Gaussian { cutoffs, .. } => cutoffs.get(k).copied(),
         Scheme::Relax { .. } => None,
@@ -137,6 +141,7 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
         cutoffs,
         cutoffs_unavailable,
         units,
+        source_sha256: store.manifest.recorded.source_sha256.clone(),
     })
 }
 
@@ -224,6 +229,24 @@ impl Info {
             "source           {} ({}, {} bytes)",
             m.source_path, m.source_format, m.source_bytes
         );
+        if let Some(h) = &self.source_sha256 {
+            let _ = writeln!(o, "source sha256    {h}");
+        }
+        let _ = writeln!(
+            o,
+            "units            {}",
+            match self.units {
+                Some(u) => format!(
+                    "{} (one mesh unit; every length below is in it)",
+                    u.symbol()
+                ),
+                None => "not recorded (imported by an older release); lengths in mesh units".into(),
+            }
+        );
+        let len = |v: f64| match self.units {
+            Some(u) => format!("{v:.6e} {}", u.symbol()),
+            None => format!("{v:.6e}"),
+        };
         let _ = writeln!(o, "vertices         {}", m.vertex_count);
         let _ = writeln!(
             o,
@@ -271,16 +294,16 @@ impl Info {
         }
         let _ = writeln!(
             o,
-            "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}] (diagonal {:.6e})",
+            "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}] (diagonal {})",
             s.bbox_min[0],
             s.bbox_min[1],
             s.bbox_min[2],
             s.bbox_max[0],
             s.bbox_max[1],
             s.bbox_max[2],
-            s.bbox_diagonal()
+            len(s.bbox_diagonal())
         );
-        let _ = writeln!(o, "mean edge length {:.6e}", s.mean_edge_length);
+        let _ = writeln!(o, "mean edge length {}", len(s.mean_edge_length));
         let _ = writeln!(
             o,
             "levels           {} decomposed{}",
@@ -302,7 +325,7 @@ impl Info {
         if !self.cutoffs.is_empty() {
             let units = self.units;
             let show = |v: f64| match units {
-                Some(u) => format!("{:.4} mm", crate::cutoff::to_mm(v, u)),
+                Some(u) => u.show(v),
                 None => format!("{v:.4e}"),
             };
             let _ = writeln!(

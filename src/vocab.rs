@@ -171,7 +171,9 @@ impl Scheme {
     }
 }
 
-/// A length unit for cut-off wavelengths.
+/// A length unit: what one mesh unit is (recorded by import), and the unit
+/// of cut-off wavelengths. Variants keep their order: the store encodes
+/// them by index (FORMAT.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum LengthUnit {
@@ -179,15 +181,24 @@ pub enum LengthUnit {
     #[default]
     Mm,
     Um,
+    Nm,
 }
 
 impl LengthUnit {
+    pub const ALL: [LengthUnit; 4] = [
+        LengthUnit::M,
+        LengthUnit::Mm,
+        LengthUnit::Um,
+        LengthUnit::Nm,
+    ];
+
     /// Millimetres in one unit.
     pub fn millimetres(self) -> f64 {
         match self {
             LengthUnit::M => 1000.0,
             LengthUnit::Mm => 1.0,
             LengthUnit::Um => 0.001,
+            LengthUnit::Nm => 1e-6,
         }
     }
     pub fn symbol(self) -> &'static str {
@@ -195,14 +206,65 @@ impl LengthUnit {
             LengthUnit::M => "m",
             LengthUnit::Mm => "mm",
             LengthUnit::Um => "um",
+            LengthUnit::Nm => "nm",
         }
     }
+    /// `v` (in this unit) for people, to six significant digits with the
+    /// unit, as ISO 25178-3 writes nesting indices: m from 1 m, mm from
+    /// 0.05 mm, um from 0.05 um, else nm (`0.08 mm`, `25 um`, `2.5 mm`).
+    pub fn show(self, v: f64) -> String {
+        let mm = v * self.millimetres();
+        let unit = LengthUnit::ALL
+            .into_iter()
+            .find(|&u| mm.abs() >= u.millimetres() * if u == LengthUnit::M { 1.0 } else { 0.05 })
+            .unwrap_or(LengthUnit::Nm);
+        if !mm.is_finite() || mm == 0.0 {
+            return format!("{v} {}", self.symbol());
+        }
+        let x = mm / unit.millimetres();
+        // Six significant digits, without the float's trailing noise.
+        let digits = 5 - x.abs().log10().floor() as i32;
+        let text = if (0..=12).contains(&digits) {
+            let t = format!("{x:.*}", digits as usize);
+            let t = if t.contains('.') {
+                t.trim_end_matches('0').trim_end_matches('.').to_string()
+            } else {
+                t
+            };
+            t
+        } else {
+            format!("{x:.5e}")
+        };
+        format!("{text} {}", unit.symbol())
+    }
+
     pub fn parse(s: &str) -> Option<LengthUnit> {
         match s {
             "m" => Some(LengthUnit::M),
             "mm" => Some(LengthUnit::Mm),
             "um" | "µm" => Some(LengthUnit::Um),
+            "nm" => Some(LengthUnit::Nm),
             _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LengthUnit;
+
+    #[test]
+    fn lengths_are_shown_with_a_readable_unit() {
+        assert_eq!(LengthUnit::Mm.show(0.8), "0.8 mm");
+        assert_eq!(LengthUnit::M.show(8e-6), "8 um");
+        assert_eq!(LengthUnit::M.show(0.0025), "2.5 mm");
+        assert_eq!(LengthUnit::Um.show(25.0), "25 um");
+        assert_eq!(LengthUnit::Mm.show(1234.5), "1.2345 m");
+        assert_eq!(LengthUnit::Nm.show(0.5), "0.5 nm");
+        assert_eq!(LengthUnit::Mm.show(0.08 * 3.0), "0.24 mm");
+        assert_eq!(LengthUnit::Mm.show(0.0), "0 mm");
+        for u in LengthUnit::ALL {
+            assert_eq!(LengthUnit::parse(u.symbol()), Some(u));
         }
     }
 }

@@ -302,13 +302,22 @@ fn gaussian_options_are_checked_before_anything_is_written() {
     );
     // A mesh of fewer than ten edges across has no default schedule.
     let coarse = synth_mesh(Surface::Saddle, |c| c.grid = 7).mesh;
-    let c = import_into(dir.path(), "c", &coarse, BoundaryPolicy::Free);
-    let (code, _, err) = run(&["decompose", p(&c), "--scheme", "gaussian", "--units", "um"]);
+    let cp = dir.path().join("c.ply");
+    write_mesh(&cp, &coarse);
+    let c = dir.path().join("c.store");
+    let (code, _, err) = run(&["-q", "import", p(&cp), "-o", p(&c), "--units", "um"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = run(&["decompose", p(&c), "--scheme", "gaussian"]);
     assert_eq!(code, 2, "{err}");
     assert!(
         err.contains("no ISO cut-off fits") && err.contains("give --cutoffs"),
         "{err}"
     );
+    // The unit is the store's: a decompose cannot change it.
+    let (code, _, err) = run(&["decompose", p(&c), "--scheme", "gaussian", "--units", "mm"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("the store's unit is um"), "{err}");
+    assert!(!c.join("levels").join("decomp.mb").exists());
     // Rim rows have no length scale: refused.
     let rim = import_into(dir.path(), "rim", &mesh, BoundaryPolicy::Rim);
     let (code, _, err) = run(&[

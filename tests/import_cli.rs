@@ -771,3 +771,62 @@ fn tristrips_ply_imports_as_triangles_and_range_grid_is_refused_saying_why() {
         "line 9: range_grid PLY (a range image: 4 grid cells",
     );
 }
+
+#[test]
+fn import_records_the_unit_and_the_source_hash_and_info_shows_them() {
+    use sha2::Digest;
+    let d = tempfile::tempdir().unwrap();
+    let mesh = d.path().join("m.ply");
+    write_mesh(&mesh, &small_mesh());
+    let hash: String = sha2::Sha256::digest(std::fs::read(&mesh).unwrap())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    for (units, want) in [
+        (None, "mm"),
+        (Some("um"), "um"),
+        (Some("m"), "m"),
+        (Some("nm"), "nm"),
+    ] {
+        let store = d.path().join(format!("s-{want}"));
+        let mut args = vec!["-q", "import", p(&mesh), "-o", p(&store)];
+        if let Some(u) = units {
+            args.extend(["--units", u]);
+        }
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 0, "{err}");
+        let m = meshbands::store::read_manifest(&store.join("manifest.mb")).unwrap();
+        assert_eq!(m.recorded.units.map(|u| u.symbol()), Some(want));
+        assert_eq!(m.recorded.source_sha256.as_deref(), Some(hash.as_str()));
+        assert!(m.recorded.source_mtime.unwrap() > 1_600_000_000);
+        let (code, text, err) = run(&["info", p(&store)]);
+        assert_eq!(code, 0, "{err}");
+        assert!(
+            text.contains(&format!("units            {want} ")),
+            "{text}"
+        );
+        assert!(text.contains(&format!("source sha256    {hash}")), "{text}");
+        assert!(
+            text.contains(&format!("mean edge length 5.")) && text.contains(&format!(" {want}\n")),
+            "{text}"
+        );
+        let (code, json, _) = run(&["info", p(&store), "--json"]);
+        assert_eq!(code, 0);
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        assert_eq!(v["units"], want);
+        assert_eq!(v["source_sha256"], hash.as_str());
+    }
+    let (code, _, err) = run(&[
+        "import",
+        p(&mesh),
+        "-o",
+        p(&d.path().join("x")),
+        "--units",
+        "inch",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("unknown unit `inch`: use m, mm, um or nm"),
+        "{err}"
+    );
+}

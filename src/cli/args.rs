@@ -73,6 +73,10 @@ pub struct ImportOpts {
     /// Directory for import's temporary files (default: beside the store).
     #[arg(long, value_name = "DIR")]
     pub tmp: Option<PathBuf>,
+    /// What one mesh unit is: m, mm (the default), um or nm. The store
+    /// records it; lengths are printed and written with it.
+    #[arg(long, value_name = "m|mm|um|nm", value_parser = parse_units)]
+    pub units: Option<LengthUnit>,
 }
 
 #[derive(Args, Debug)]
@@ -130,8 +134,8 @@ pub struct SchemeOpts {
     /// relax: the paper's eq. (5)-(6), one pass per level; gaussian: each
     /// level a heat-kernel Gaussian of the Laplace-Beltrami operator with a
     /// cut-off in length units (see --cutoffs). Default relax; on a store
-    /// already decomposed, given none of --scheme, --step, --cutoffs and
-    /// --units, the recorded scheme.
+    /// already decomposed, given none of --scheme, --step and --cutoffs,
+    /// the recorded scheme.
     #[arg(long, value_enum)]
     pub scheme: Option<SchemeArg>,
     /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
@@ -145,9 +149,6 @@ pub struct SchemeOpts {
     /// from ten edge lengths up to the mesh size).
     #[arg(long, value_name = "MM,...", value_delimiter = ',')]
     pub cutoffs: Vec<f64>,
-    /// What one mesh unit is: m, mm (the default) or um.
-    #[arg(long, value_name = "m|mm|um", value_parser = parse_units)]
-    pub units: Option<LengthUnit>,
 }
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
@@ -168,7 +169,7 @@ pub(super) fn parse_threads(s: &str) -> Result<usize, String> {
 }
 
 pub(super) fn parse_units(s: &str) -> Result<LengthUnit, String> {
-    LengthUnit::parse(s).ok_or_else(|| format!("unknown unit `{s}`: use m, mm or um"))
+    LengthUnit::parse(s).ok_or_else(|| format!("unknown unit `{s}`: use m, mm, um or nm"))
 }
 
 #[derive(Args, Debug)]
@@ -187,6 +188,10 @@ pub struct DecomposeArgs {
     /// units, per component) of the lossless result. Default: lossless.
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    /// What one mesh unit is, for a store imported before stores recorded
+    /// it (a store that records one refuses another).
+    #[arg(long, value_name = "m|mm|um|nm", value_parser = parse_units)]
+    pub units: Option<LengthUnit>,
     #[command(flatten)]
     pub scheme: SchemeOpts,
 }
@@ -365,6 +370,7 @@ impl ImportOpts {
             memory: self.memory,
             order: self.order,
             tmp: self.tmp.clone(),
+            units: self.units,
         }
     }
 }

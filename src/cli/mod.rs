@@ -21,7 +21,7 @@ use meshbands::cutoff;
 use meshbands::import;
 use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
 use meshbands::synth;
-use meshbands::vocab::Scheme;
+use meshbands::vocab::{LengthUnit, Scheme};
 
 /// A usage error found after parsing (exit code 2).
 #[derive(Debug, thiserror::Error)]
@@ -60,15 +60,13 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             ));
         }
         Command::Decompose(a) => {
-            decompose(
-                &a.store,
-                a.levels,
-                a.threads,
-                a.chunk_rows,
-                a.tolerance,
-                &a.scheme,
-                ui,
-            )?;
+            let ask = Ask {
+                levels: a.levels,
+                tolerance: a.tolerance,
+                scheme: &a.scheme,
+                units: a.units,
+            };
+            decompose(&a.store, &ask, a.threads, a.chunk_rows, ui)?;
         }
         Command::Bands(a) => {
             let s = run_bands(
@@ -184,15 +182,13 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             }
             ui.finish();
             check_run(&a, &store, true)?;
-            decompose(
-                &store,
-                a.levels,
-                a.threads,
-                DEFAULT_CHUNK_ROWS,
-                a.tolerance,
-                &a.scheme,
-                ui,
-            )?;
+            let ask = Ask {
+                levels: a.levels,
+                tolerance: a.tolerance,
+                scheme: &a.scheme,
+                units: a.import.units,
+            };
+            decompose(&store, &ask, a.threads, DEFAULT_CHUNK_ROWS, ui)?;
             let s = run_bands(
                 &store,
                 &a.out,
@@ -211,11 +207,13 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
 /// The scheme and level count the options ask for on this store; with no
 /// scheme option on a store already decomposed, the recorded scheme (all of
 /// gaussian's levels), so a resume or a no-op needs no flags again.
-fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(Scheme, u32)> {
-    let unasked = opts.scheme.is_none()
-        && opts.step.is_none()
-        && opts.cutoffs.is_empty()
-        && opts.units.is_none();
+fn scheme_for(
+    store: &Path,
+    levels: Option<u32>,
+    opts: &SchemeOpts,
+    units: Option<LengthUnit>,
+) -> Result<(Scheme, u32)> {
+    let unasked = opts.scheme.is_none() && opts.step.is_none() && opts.cutoffs.is_empty();
     if unasked
         && meshbands::store::StorePaths::new(store)
             .decomposition()
@@ -230,7 +228,7 @@ fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(S
         };
         return Ok((recorded, n));
     }
-    Ok(planned_scheme(levels, opts, Some(store))?
+    Ok(planned_scheme(levels, opts, units, Some(store))?
         .expect("with a store the default schedule is known"))
 }
 
@@ -239,8 +237,30 @@ fn scheme_for(store: &Path, levels: Option<u32>, opts: &SchemeOpts) -> Result<(S
 fn planned_scheme(
     levels: Option<u32>,
     opts: &SchemeOpts,
+    units: Option<LengthUnit>,
     store: Option<&Path>,
 ) -> Result<Option<(Scheme, u32)>> {
+    let recorded = match store {
+        Some(store) => {
+            meshbands::store::read_manifest(&store.join("manifest.mb"))?
+                .recorded
+                .units
+        }
+        None => None,
+    };
+    let units = match (recorded, units) {
+        (Some(r), Some(u)) if r != u => {
+            return Err(UsageError(format!(
+                "{}: the store's unit is {} (recorded at import); --units {} cannot change it",
+                store.expect("recorded in a store").display(),
+                r.symbol(),
+                u.symbol()
+            ))
+            .into());
+        }
+        (Some(r), _) => r,
+        (None, u) => u.unwrap_or_default(),
+    };
     let step = opts.step.unwrap_or(1.0);
     if !(step > 0.0 && step <= 1.0) {
         return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
@@ -256,7 +276,6 @@ fn planned_scheme(
             if step != 1.0 {
                 return Err(UsageError("--step applies to --scheme relax only".into()).into());
             }
-            let units = opts.units.unwrap_or_default();
             let cutoffs: Vec<f64> = if opts.cutoffs.is_empty() {
                 let Some(store) = store else {
                     return Ok(None);
@@ -265,7 +284,7 @@ fn planned_scheme(
                 let c = cutoff::default_cutoffs(&m.stats, units);
                 if c.is_empty() {
                     return Err(UsageError(format!(
-                        "{}: no ISO cut-off fits between {} edge lengths ({:.4} mm) and the mesh size ({:.4} mm) with --units {}; give --cutoffs",
+                        "{}: no ISO cut-off fits between {} edge lengths ({:.4} mm) and the mesh size ({:.4} mm) with the unit {}; give --cutoffs",
                         store.display(),
                         cutoff::MIN_CUTOFF_EDGES,
                         cutoff::to_mm(cutoff::MIN_CUTOFF_EDGES * m.stats.mean_edge_length, units),
@@ -331,7 +350,12 @@ fn check_decompose_opts(
 fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
     check_decompose_opts(a.levels, a.tolerance, DEFAULT_CHUNK_ROWS)?;
     use bands::SpecError;
-    let planned = planned_scheme(a.levels, &a.scheme, imported.then_some(store))?;
+    let planned = planned_scheme(
+        a.levels,
+        &a.scheme,
+        a.import.units,
+        imported.then_some(store),
+    )?;
     if a.scheme.scheme == Some(SchemeArg::Gaussian)
         && matches!(a.import.boundary, Some(BoundaryArg::Rim))
     {
@@ -363,16 +387,24 @@ fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
     Ok(())
 }
 
+/// What a decompose asks for, as the options give it.
+struct Ask<'a> {
+    levels: Option<u32>,
+    tolerance: Option<f64>,
+    scheme: &'a SchemeOpts,
+    /// The unit the options' lengths are in, if given.
+    units: Option<LengthUnit>,
+}
+
 fn decompose(
     store: &Path,
-    levels: Option<u32>,
+    ask: &Ask,
     threads: Option<usize>,
     chunk_rows: usize,
-    tolerance: Option<f64>,
-    scheme: &SchemeOpts,
     ui: &Ui,
 ) -> Result<()> {
-    let (scheme, levels) = scheme_for(store, levels, scheme)?;
+    let tolerance = ask.tolerance;
+    let (scheme, levels) = scheme_for(store, ask.levels, ask.scheme, ask.units)?;
     check_decompose_opts(Some(levels), tolerance, chunk_rows)?;
     let cfg = DecomposeConfig {
         levels,

@@ -35,8 +35,8 @@ use super::{ImportError, Place, operator, residual, weld};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::reference::ReferenceKind;
-use crate::store::{self, FacesFile, FacesWriter, Manifest, StorePaths};
-use crate::vocab::{BoundaryPolicy, Field, MeshStats, VertexOrder, WeightScheme};
+use crate::store::{self, FacesFile, FacesWriter, Manifest, Recorded, StorePaths};
+use crate::vocab::{BoundaryPolicy, Field, LengthUnit, MeshStats, VertexOrder, WeightScheme};
 
 #[derive(Debug, Clone, Default)]
 pub struct ImportConfig {
@@ -62,6 +62,9 @@ pub struct ImportConfig {
     pub order: VertexOrder,
     /// Where temporary files go; `None`: beside the store.
     pub tmp: Option<PathBuf>,
+    /// What one mesh unit is; `None`: the source's own (a format that
+    /// records it), else millimetres.
+    pub units: Option<LengthUnit>,
 }
 
 /// Reads `mesh_path` and writes a store at `store_path`.
@@ -82,10 +85,20 @@ pub fn import(
         weld: cfg.weld,
     };
     let mut sink = StoreSink::new(&building, mesh_path, cfg.field.as_deref(), weld)?;
-    input.parse(mesh_path, &opts, &mut sink)?;
+    // The hash reads the mapped bytes beside the parse, which is slower.
+    let sha256 = std::thread::scope(|scope| {
+        let hash = scope.spawn(|| input.sha256());
+        input.parse(mesh_path, &opts, &mut sink)?;
+        Ok::<_, ImportError>(hash.join().expect("the hash does not panic"))
+    })?;
     drop(input);
     let read = sink.finish()?;
-    let source_bytes = std::fs::metadata(mesh_path).map(|m| m.len()).unwrap_or(0);
+    let meta = std::fs::metadata(mesh_path).ok();
+    let source_bytes = meta.as_ref().map_or(0, |m| m.len());
+    let mtime = meta
+        .and_then(|m| m.modified().ok())
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_secs() as i64);
     let format = mesh_path
         .extension()
         .map(|e| e.to_string_lossy().to_lowercase())
@@ -95,6 +108,8 @@ pub fn import(
         path: mesh_path,
         format: &format,
         bytes: source_bytes,
+        sha256: Some(sha256),
+        mtime,
     };
     building.finish(read, weld, field, &source, cfg, progress)
 }
@@ -156,6 +171,8 @@ pub fn import_mesh(
         path: source,
         format: source_format,
         bytes: source_bytes,
+        sha256: None,
+        mtime: None,
     };
     building.finish(read, false, field, &src, cfg, progress)
 }
@@ -240,6 +257,8 @@ struct Source<'a> {
     path: &'a Path,
     format: &'a str,
     bytes: u64,
+    sha256: Option<String>,
+    mtime: Option<i64>,
 }
 
 /// Removes a directory being built unless it was committed.
@@ -484,6 +503,11 @@ impl Building {
             boundary: cfg.boundary,
             order: cfg.order,
             stats,
+            recorded: Recorded {
+                units: Some(cfg.units.unwrap_or_default()),
+                source_sha256: source.sha256.clone(),
+                source_mtime: source.mtime,
+            },
         };
         self.commit(&manifest)?;
         Ok(manifest)

@@ -69,6 +69,13 @@ impl Input {
         Ok(Input { bytes, format })
     }
 
+    /// SHA-256 of the file's bytes, lower-case hex.
+    pub(super) fn sha256(&self) -> String {
+        use sha2::Digest;
+        let digest = sha2::Sha256::digest(&self.bytes[..]);
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// STL repeats vertices per facet: welded unless told otherwise.
     pub(super) fn is_stl(&self) -> bool {
         matches!(self.format, Format::StlBinary | Format::StlAscii)

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 
 use super::StoreError;
 use super::header::{HEADER_LEN, Header, MAGIC_META, write_atomic};
-use crate::vocab::{BoundaryPolicy, Field, MeshStats, Scheme, VertexOrder, WeightScheme};
+use crate::vocab::{
+    BoundaryPolicy, Field, LengthUnit, MeshStats, Scheme, VertexOrder, WeightScheme,
+};
 
 /// The store's description, written once by import.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,6 +33,24 @@ pub struct Manifest {
     pub boundary: BoundaryPolicy,
     pub order: VertexOrder,
     pub stats: MeshStats,
+    /// Encoded after `stats`, where readers that predate it stop reading
+    /// (FORMAT.md): a manifest without it reads as `Recorded::default()`.
+    #[serde(skip)]
+    pub recorded: Recorded,
+}
+
+/// What import learned of the source beyond the mesh, appended to the
+/// manifest's payload.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Recorded {
+    /// What one mesh unit is (`import --units`, or the source's own);
+    /// `None` for stores imported before units were recorded.
+    pub units: Option<LengthUnit>,
+    /// SHA-256 of the source file's bytes, lower-case hex; `None` for a
+    /// mesh that was not read from a file, or for older stores.
+    pub source_sha256: Option<String>,
+    /// The source file's modification time, seconds since the Unix epoch.
+    pub source_mtime: Option<i64>,
 }
 
 /// The decomposition's parameters, fixed by the first `decompose` of a store.
@@ -55,6 +75,10 @@ const BINCODE: Configuration<LittleEndian, Fixint, NoLimit> = bincode::config::s
 
 fn encode_meta<T: Serialize>(kind: u32, value: &T, store: u32) -> Vec<u8> {
     let payload = bincode::serde::encode_to_vec(value, BINCODE).expect("in-memory encode");
+    encode_payload(kind, payload, store)
+}
+
+fn encode_payload(kind: u32, payload: Vec<u8>, store: u32) -> Vec<u8> {
     let h = Header::new(
         MAGIC_META,
         kind,
@@ -76,6 +100,24 @@ fn decode_meta<T: for<'de> Deserialize<'de>>(
     path: &Path,
     kind: u32,
 ) -> Result<(T, u32), StoreError> {
+    let (bytes, store) = meta_payload(path, kind)?;
+    let (v, _) = decode_at(&bytes, HEADER_LEN, path)?;
+    Ok((v, store))
+}
+
+/// `T` from the payload bytes at `at` (a file offset, for the message), and
+/// the bytes it took.
+fn decode_at<T: for<'de> Deserialize<'de>>(
+    payload: &[u8],
+    at: usize,
+    path: &Path,
+) -> Result<(T, usize), StoreError> {
+    bincode::serde::decode_from_slice(payload, BINCODE)
+        .map_err(|e| StoreError::corrupt(path, format!("byte {at}: cannot decode: {e}")))
+}
+
+/// A metadata file's checked payload and store identity.
+fn meta_payload(path: &Path, kind: u32) -> Result<(Vec<u8>, u32), StoreError> {
     let bytes = std::fs::read(path).map_err(|e| StoreError::io(path, e))?;
     let h = Header::decode(&bytes, MAGIC_META, path)?;
     if h.flags != kind {
@@ -99,23 +141,28 @@ fn decode_meta<T: for<'de> Deserialize<'de>>(
             format!("byte {HEADER_LEN}: payload checksum mismatch"),
         ));
     }
-    let (v, _) = bincode::serde::decode_from_slice(payload, BINCODE)
-        .map_err(|e| StoreError::corrupt(path, format!("byte {HEADER_LEN}: cannot decode: {e}")))?;
-    Ok((v, h.store))
+    Ok((payload.to_vec(), h.store))
 }
 
 /// Writes `manifest.mb` of store `store` (its identity; 0 for none).
 pub fn write_manifest(path: &Path, m: &Manifest, store: u32) -> Result<(), StoreError> {
-    write_atomic(path, &encode_meta(META_MANIFEST, m, store))
+    let mut payload = bincode::serde::encode_to_vec(m, BINCODE).expect("in-memory encode");
+    payload.extend(bincode::serde::encode_to_vec(&m.recorded, BINCODE).expect("in-memory encode"));
+    write_atomic(path, &encode_payload(META_MANIFEST, payload, store))
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
-    decode_meta(path, META_MANIFEST).map(|(m, _)| m)
+    read_manifest_and_id(path).map(|(m, _)| m)
 }
 
 /// The manifest and the store identity its header carries.
 pub fn read_manifest_and_id(path: &Path) -> Result<(Manifest, u32), StoreError> {
-    decode_meta(path, META_MANIFEST)
+    let (payload, store) = meta_payload(path, META_MANIFEST)?;
+    let (mut m, used): (Manifest, usize) = decode_at(&payload, HEADER_LEN, path)?;
+    if used < payload.len() {
+        m.recorded = decode_at(&payload[used..], HEADER_LEN + used, path)?.0;
+    }
+    Ok((m, store))
 }
 
 /// Writes `levels/decomp.mb`, bound to store `store`.

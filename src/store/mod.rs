@@ -38,8 +38,8 @@ pub use header::{
 pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, meminfo_bytes, section_offsets};
 pub(crate) use mapped::{map_readonly, map_writable};
 pub use meta::{
-    Decomposition, Manifest, not_a_store, read_decomposition, read_manifest, write_decomposition,
-    write_manifest,
+    Decomposition, Manifest, Recorded, not_a_store, read_decomposition, read_manifest,
+    write_decomposition, write_manifest,
 };
 pub use open::Store;
 pub use paths::StorePaths;
