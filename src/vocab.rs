@@ -226,12 +226,11 @@ impl LengthUnit {
         let digits = 5 - x.abs().log10().floor() as i32;
         let text = if (0..=12).contains(&digits) {
             let t = format!("{x:.*}", digits as usize);
-            let t = if t.contains('.') {
+            if t.contains('.') {
                 t.trim_end_matches('0').trim_end_matches('.').to_string()
             } else {
                 t
-            };
-            t
+            }
         } else {
             format!("{x:.5e}")
         };
