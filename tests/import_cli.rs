@@ -807,7 +807,7 @@ fn import_records_the_unit_and_the_source_hash_and_info_shows_them() {
         );
         assert!(text.contains(&format!("source sha256    {hash}")), "{text}");
         assert!(
-            text.contains(&format!("mean edge length 5.")) && text.contains(&format!(" {want}\n")),
+            text.contains("mean edge length 5.") && text.contains(&format!(" {want}\n")),
             "{text}"
         );
         let (code, json, _) = run(&["info", p(&store), "--json"]);
