@@ -10,6 +10,7 @@ pub mod info;
 pub mod mesh;
 pub(crate) mod prefetch;
 pub mod progress;
+pub mod provenance;
 pub mod reference;
 pub mod relax;
 pub mod rim;

@@ -2,7 +2,7 @@
 //!
 //! The rule: every later release must read the stores under
 //! `tests/data/compat/` to the same bands — the same PLY bodies, byte for
-//! byte, and the same `summary.json`. A format change adds a set written by
+//! byte, and the same numbers in `summary.json`. A format change adds a set written by
 //! the new version (`scripts/make-compat-fixtures tests/data/compat/vN`,
 //! listed in [`SETS`]) and keeps the old ones; an expected output is never
 //! rewritten to make this test pass. FORMAT.md, "Versions", says what each
@@ -72,6 +72,52 @@ fn ply_body_sums(out: &Path) -> String {
     lines.concat()
 }
 
+/// What a summary says of the bands, in any summary format: the fields
+/// that come from the store (the provenance and the time of writing do
+/// not), with wavelengths in mm. Documents written before the format
+/// field (`meshbands-summary/2`) gave wavelengths as `wavelengths_mm`, a
+/// pair; later ones as `wavelengths`, `from` and `to` in the store's unit.
+fn numbers_of(summary: &serde_json::Value) -> serde_json::Value {
+    use serde_json::{Value, json};
+    let mm_per_unit = match summary["units"].as_str() {
+        None | Some("mm") => 1.0,
+        Some("m") => 1000.0,
+        Some("um") => 1e-3,
+        Some("nm") => 1e-6,
+        Some(u) => panic!("unit {u}"),
+    };
+    let bands: Vec<Value> = summary["bands"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| {
+            let wavelengths = if b.get("wavelengths_mm").is_some() {
+                b["wavelengths_mm"].clone()
+            } else {
+                match &b["wavelengths"] {
+                    Value::Null => Value::Null,
+                    w => json!([
+                        w["from"].as_f64().unwrap() * mm_per_unit,
+                        w["to"].as_f64().map(|t| t * mm_per_unit)
+                    ]),
+                }
+            };
+            json!({
+                "name": b["name"], "spec": b["spec"], "levels": b["levels"],
+                "approx": b["approx"], "file": b["file"], "height_of": b["height_of"],
+                "area": b["area"], "parameters": b["parameters"],
+                "max_error_bound": b["max_error_bound"], "wavelengths": wavelengths,
+                "end_effects": b["end_effects"],
+            })
+        })
+        .collect();
+    json!({
+        "levels": summary["levels"], "field": summary["field"],
+        "vertices": summary["vertices"], "unused_levels": summary["unused_levels"],
+        "end_effects": summary["end_effects"], "bands": bands,
+    })
+}
+
 /// Bands of a copy of `case`'s store (bands may cache files in a store, and
 /// the fixture must stay as its release wrote it); returns what differs.
 fn check_case(case: &Path) -> Vec<String> {
@@ -84,13 +130,14 @@ fn check_case(case: &Path) -> Vec<String> {
 
     let mut differences = Vec::new();
     let expected = |name: &str| std::fs::read_to_string(case.join("expected").join(name)).unwrap();
-    let written = std::fs::read_to_string(out.join("summary.json")).unwrap();
-    // The expected summary was written for the store path `store`.
-    let given = serde_json::to_string(p(&store)).unwrap();
-    let summary = written.replacen(&format!("\"store\": {given},"), "\"store\": \"store\",", 1);
-    if summary != expected("summary.json") {
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let recorded: serde_json::Value = serde_json::from_str(&expected("summary.json")).unwrap();
+    let got = numbers_of(&written);
+    let want = numbers_of(&recorded);
+    if got != want {
         differences.push(format!(
-            "{}: summary.json differs from expected/summary.json:\n{summary}",
+            "{}: summary.json's numbers differ from expected/summary.json:\n{got:#}\nexpected:\n{want:#}",
             case.display()
         ));
     }

@@ -386,7 +386,11 @@ fn wavelength_bands_are_the_levels_of_their_cut_offs() {
             "{f}"
         );
     }
-    let passbands: Vec<_> = mm.bands.iter().map(|b| b.wavelengths_mm).collect();
+    let passbands: Vec<_> = mm
+        .bands
+        .iter()
+        .map(|b| b.wavelengths.map(|w| (w.from, w.to)))
+        .collect();
     assert_eq!(
         passbands,
         [
@@ -398,7 +402,10 @@ fn wavelength_bands_are_the_levels_of_their_cut_offs() {
     // The table shows the mapping; unknown limits list the schedule.
     let (code, out, err) = run(&["bands", p(&s), "--band", "w=0.25-0.8", "-o", p(&by_mm)]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("0.25-0.8") && out.contains(" 3 "), "{out}");
+    assert!(
+        out.contains("0.25mm..0.8mm") && out.contains(" 3 "),
+        "{out}"
+    );
     for (spec, code_want, msg) in [
         (
             "w=0.3-0.8",

@@ -22,6 +22,9 @@ fn outputs(out: &Path, summary: &meshbands::bands::Summary) -> Vec<Vec<u8>> {
         .collect();
     let mut s = summary.clone();
     s.store.clear();
+    s.provenance.created.clear();
+    s.provenance.command_line.clear();
+    s.provenance.store.path.clear();
     all.push(serde_json::to_vec(&s).unwrap());
     all
 }

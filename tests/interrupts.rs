@@ -131,7 +131,7 @@ fn sigint_stops_bands_with_no_band_file_and_no_temporary_left() {
     let (code, _, err) = run(&args);
     assert_eq!(code, 0, "{err}");
     assert!(
-        files_of(&out) == files_of(&clean),
+        band_outputs(&out) == band_outputs(&clean),
         "bands after the interrupted run"
     );
 }

@@ -131,6 +131,19 @@ impl RimDistance {
     }
 }
 
+/// For each end-effect distance of `limits`, the share of vertices at or
+/// beyond it from the rim (1 for a closed surface).
+pub(super) fn included_shares(rim: &RimDistance, limits: &[f64]) -> Vec<f64> {
+    let Some(d) = rim.distances() else {
+        return vec![1.0; limits.len()];
+    };
+    let n = d.len().max(1) as f64;
+    limits
+        .iter()
+        .map(|&l| d.iter().filter(|&&x| x >= l).count() as f64 / n)
+        .collect()
+}
+
 /// Which vertices are edge vertices of which band.
 pub(super) struct EdgeRule<'a> {
     rim: Option<&'a [f64]>,

@@ -16,16 +16,18 @@ use serde::Serialize;
 pub use edge::{EdgeSummary, EndEffects};
 pub use params::{ArealParams, Moments};
 pub use spec::{
-    Band, Schedule, SpecError, default_bands, parse_band, parse_band_with, resolve_bands,
+    Band, Schedule, SpecError, default_bands, default_bands_by_wavelength, parse_band,
+    parse_band_with, resolve_bands,
 };
 
 use crate::export::{ExportError, PlyOut, PlyType};
 use crate::geometry;
 use crate::progress::Progress;
+use crate::provenance::Provenance;
 use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
 use crate::store::{Store, StoreError, ValuesFile, write_atomic};
-use crate::vocab::Field;
+use crate::vocab::{Field, LengthUnit, Scheme};
 use edge::{EdgeCounts, EdgeRule, RimDistance};
 
 #[derive(Debug, thiserror::Error)]
@@ -52,23 +54,45 @@ pub struct BandsConfig {
     pub threads: Option<usize>,
     /// Whether vertices within a band's end effects count in its parameters.
     pub end_effects: EndEffects,
+    /// The command line recorded in `summary.json` and the band files;
+    /// `None`: this process's arguments.
+    pub command_line: Option<Vec<String>>,
 }
 
-/// What `bands` wrote, as also written to `summary.json`.
+/// The `format` of the `summary.json` this release writes (FORMAT.md).
+pub const SUMMARY_FORMAT: &str = "meshbands-summary/2";
+
+/// Below this share of a band's area in its parameters, `bands` warns
+/// that they describe a small remainder of the surface.
+pub const SMALL_REMAINDER: f64 = 0.5;
+
+/// What `bands` wrote, as also written to `summary.json` (FORMAT.md).
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
+    /// [`SUMMARY_FORMAT`]: what a reader of this document should expect.
+    pub format: &'static str,
+    /// What made these outputs, and from what.
+    pub provenance: Provenance,
     pub store: String,
+    /// What one mesh unit is: every length and area below is in it.
+    pub units: Option<LengthUnit>,
     pub levels: u32,
     pub field: String,
     pub vertices: u64,
     pub bands: Vec<BandSummary>,
     pub unused_levels: Vec<u32>,
     pub end_effects: EndEffects,
+    /// What a reader of the numbers should know (parameters from a small
+    /// part of the surface, say); also printed.
+    pub warnings: Vec<String>,
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct BandSummary {
     pub name: String,
+    /// The band as asked for: its `NAME=SPEC` argument, or `default`.
+    pub asked: String,
+    /// Its levels, as a spec (`1-2`, `3-30+approx`).
     pub spec: String,
     pub levels: Vec<u32>,
     pub approx: bool,
@@ -77,16 +101,28 @@ pub struct BandSummary {
     /// bands), or the height of its detail part over the form (bands with
     /// `approx`); `None` for the approximation alone.
     pub height_of: Option<String>,
+    /// The area the parameters are taken over (edge vertices' areas left
+    /// out when end effects are excluded), units².
     pub area: f64,
+    /// The whole band's area, units².
+    pub total_area: f64,
     pub parameters: Option<ArealParams>,
     /// Guaranteed bound on the absolute error of each component of the band
     /// against lossless details: the sum of its levels' quantisation
     /// errors (0 for lossless stores).
     pub max_error_bound: f64,
-    /// The wavelengths the band passes, in mm, on a store with a cut-off
-    /// schedule (`null` upper limit: everything longer, with the form).
-    pub wavelengths_mm: Option<(f64, Option<f64>)>,
+    /// The wavelengths the band passes, in `units`, on a store with a
+    /// cut-off schedule.
+    pub wavelengths: Option<Passband>,
     pub end_effects: EdgeSummary,
+}
+
+/// The wavelengths a band passes: from `from` (0: the shortest) to `to`
+/// (`None`: every longer wavelength, with the form).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Passband {
+    pub from: f64,
+    pub to: Option<f64>,
 }
 
 /// Per-band output of one frame, in store order.
@@ -242,7 +278,25 @@ pub fn bands(
     // (the levels' frames are checked as they are read).
     store.verify(&BANDS_READS)?;
     let schedule = Schedule::of(&decomp.scheme, have);
-    let (bands, unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
+    let (mut bands, mut unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
+    let mut rim_early = None;
+    if cfg.bands.is_empty()
+        && let Scheme::Gaussian { cutoffs, .. } = &decomp.scheme
+    {
+        // The default bands by wavelength depend on how far end effects
+        // reach into this surface.
+        std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
+        let stats = &store.manifest.stats;
+        let farthest = crate::cutoff::end_effect_distance(&decomp, stats, have);
+        let rim = RimDistance::open(&store, out, farthest, progress)?;
+        let limits: Vec<f64> = (0..=have)
+            .map(|k| crate::cutoff::end_effect_distance(&decomp, stats, k))
+            .collect();
+        let included = edge::included_shares(&rim, &limits);
+        bands = default_bands_by_wavelength(&cutoffs[..have as usize], |k| included[k as usize]);
+        unused = Vec::new();
+        rim_early = Some(rim);
+    }
     // Open (and so check) every selected level before writing anything.
     let mut needed: Vec<u32> = bands
         .iter()
@@ -284,8 +338,33 @@ pub fn bands(
     let form = FormGeometry::build(&store, &approx, out)?;
     let limits = edge::end_effect_limits(&bands, &decomp, &store, have);
     let farthest = limits.iter().copied().fold(0.0, f64::max);
-    let rim = RimDistance::open(&store, out, farthest, progress)?;
+    let rim = match rim_early {
+        Some(rim) => rim,
+        None => RimDistance::open(&store, out, farthest, progress)?,
+    };
     let edge = EdgeRule::new(&rim, limits, cfg.end_effects);
+    let command_line = cfg
+        .command_line
+        .clone()
+        .unwrap_or_else(|| std::env::args().collect());
+    let provenance = Provenance::of(&store, &decomp, have, command_line);
+    let units = provenance.units;
+    let asked: Vec<String> = if cfg.bands.is_empty() {
+        vec!["default".to_string(); bands.len()]
+    } else {
+        cfg.bands.clone()
+    };
+    let passbands: Vec<Option<Passband>> = bands
+        .iter()
+        .map(|b| {
+            let (lo, hi) = schedule.as_ref()?.passband(b)?;
+            let unit = units.unwrap_or_default().millimetres();
+            Some(Passband {
+                from: lo / unit,
+                to: hi.is_finite().then_some(hi / unit),
+            })
+        })
+        .collect();
 
     let xyz = store.manifest.field == Field::Xyz;
     let reference = store.reference();
@@ -318,10 +397,9 @@ pub fn bands(
         let mut names: Vec<(&str, PlyType)> =
             p.iter().map(|s| (s.as_str(), PlyType::Double)).collect();
         names.push(("edge", PlyType::UChar));
-        let comments = vec![
-            format!("meshbands {} band {}", env!("CARGO_PKG_VERSION"), b),
-            format!("store {}", root.display()),
-        ];
+        let bi = outs.len();
+        let mut comments = vec![band_comment(b, &asked[bi], passbands[bi], &provenance)];
+        comments.extend(provenance.comment_lines());
         let (o, faces) = PlyOut::create_typed_deferred(
             &out.join(format!("{}.ply", b.name)),
             n,
@@ -410,6 +488,10 @@ pub fn bands(
     stop()?;
 
     let mut summary = Summary {
+        format: SUMMARY_FORMAT,
+        provenance,
+        units,
+        warnings: Vec::new(),
         store: root.to_string_lossy().into_owned(),
         levels: have,
         field: field_name,
@@ -438,18 +520,32 @@ pub fn bands(
             })
             // An empty f64 sum is -0.0; the bound of no levels is plainly 0.
             .fold(0.0, |a, e| a + e);
+        let parameters = height_of.as_ref().and_then(|_| m.params());
+        let total_area = m.area + edge_totals[bi].excluded_area;
+        if parameters.is_some() && m.area < SMALL_REMAINDER * total_area {
+            summary.warnings.push(format!(
+                "band {}: its parameters describe {:.1}% of its area; the other {:.1}% is within {} of the rim (end effects of its longest wavelength){}",
+                b.name,
+                100.0 * m.area / total_area,
+                100.0 * (1.0 - m.area / total_area),
+                summary.provenance.show(edge.limits[bi]),
+                match cfg.end_effects {
+                    EndEffects::Exclude => "; a band of shorter wavelengths keeps more",
+                    EndEffects::Include => "",
+                }
+            ));
+        }
         summary.bands.push(BandSummary {
             max_error_bound,
-            wavelengths_mm: schedule
-                .as_ref()
-                .and_then(|s| s.passband(b))
-                .map(|(lo, hi)| (lo, hi.is_finite().then_some(hi))),
+            asked: asked[bi].clone(),
+            wavelengths: passbands[bi],
+            total_area,
             name: b.name.clone(),
             spec: b.spec(),
             levels: b.levels.clone(),
             approx: b.approx,
             file: format!("{}.ply", b.name),
-            parameters: height_of.as_ref().and_then(|_| m.params()),
+            parameters,
             height_of,
             area: m.area,
             end_effects: EdgeSummary {
@@ -463,6 +559,23 @@ pub fn bands(
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
     write_atomic(&out.join("summary.json"), &json)?;
     Ok(summary)
+}
+
+/// The first header comment of a band's file: the band as asked for, its
+/// levels and the wavelengths they pass.
+fn band_comment(b: &Band, asked: &str, passband: Option<Passband>, p: &Provenance) -> String {
+    let mut c = match asked {
+        "default" => format!("band {} (default; levels {}", b.name, b.spec()),
+        asked => format!("band {asked} (levels {}", b.spec()),
+    };
+    if let Some(w) = passband {
+        c += &match (w.from, w.to) {
+            (0.0, Some(hi)) => format!("; wavelengths below {}", p.show(hi)),
+            (lo, Some(hi)) => format!("; wavelengths {} to {}", p.show(lo), p.show(hi)),
+            (lo, None) => format!("; wavelengths above {}, with the form", p.show(lo)),
+        };
+    }
+    c + ")"
 }
 
 /// Removes what a killed `bands` left: its temporaries in `out` (band

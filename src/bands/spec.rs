@@ -347,33 +347,74 @@ pub fn parse_band_with(arg: &str, schedule: Option<&Schedule>) -> Result<Band, S
 }
 
 /// The paper's split for `n` levels: roughness = 1–2, waviness = 3–(n−2),
-/// form = the approximation. For small `n` the bands shrink sensibly.
+/// form = (n−1)–n with the approximation, so that the three sum to the
+/// input. For small `n` the bands shrink sensibly.
 pub fn default_bands(n: u32) -> Vec<Band> {
+    let (rough, wavy) = match n {
+        0..=2 => (n, n),
+        3..=4 => (2, n),
+        _ => (2, n - 2),
+    };
+    split(rough, wavy, n)
+}
+
+/// roughness = 1..=`rough`, waviness = `rough`+1..=`wavy` (if any), form =
+/// the rest of the `n` levels with the approximation.
+fn split(rough: u32, wavy: u32, n: u32) -> Vec<Band> {
     let mut out = vec![Band {
         name: "roughness".into(),
-        levels: (1..=n.min(2)).collect(),
+        levels: (1..=rough).collect(),
         approx: false,
     }];
-    if n >= 5 {
+    if wavy > rough {
         out.push(Band {
             name: "waviness".into(),
-            levels: (3..=n - 2).collect(),
-            approx: false,
-        });
-    } else if n >= 3 {
-        out.push(Band {
-            name: "waviness".into(),
-            levels: (3..=n).collect(),
+            levels: (rough + 1..=wavy).collect(),
             approx: false,
         });
     }
     out.push(Band {
         name: "form".into(),
-        levels: Vec::new(),
+        levels: (wavy + 1..=n).collect(),
         approx: true,
     });
     out
 }
+
+/// Default bands of a store with a cut-off schedule of `cutoffs.len()`
+/// levels, by wavelength: waviness reaches up to λf, the longest cut-off
+/// whose end effects leave at least [`DEFAULT_INCLUDED`] of the vertices
+/// (`included(level)`: the share of vertices beyond that level's
+/// end-effect distance from the rim), so its parameters describe most of
+/// the surface; roughness reaches up to λc, the longest cut-off at most
+/// λf / [`CUTOFFS_PER_EVALUATION`] (ISO 4288's five cut-offs per evaluation
+/// length); form is everything longer than λf. Every band has at least
+/// one level (with fewer than three levels, form is the approximation
+/// alone and waviness is dropped first).
+pub fn default_bands_by_wavelength(cutoffs: &[f64], included: impl Fn(u32) -> f64) -> Vec<Band> {
+    let n = cutoffs.len() as u32;
+    if n < 3 {
+        return split(n.min(1), n, n);
+    }
+    let wavy = (2..=n)
+        .rev()
+        .find(|&k| included(k) >= DEFAULT_INCLUDED)
+        .unwrap_or(2);
+    let lambda_f = cutoffs[wavy as usize - 1];
+    let rough = (1..wavy)
+        .rev()
+        .find(|&k| cutoffs[k as usize - 1] <= lambda_f / CUTOFFS_PER_EVALUATION)
+        .unwrap_or(1);
+    split(rough, wavy, n)
+}
+
+/// The share of vertices a default waviness band keeps clear of its end
+/// effects.
+pub const DEFAULT_INCLUDED: f64 = 0.5;
+
+/// Cut-offs per evaluation length (ISO 4288): a default roughness cut-off
+/// is at most a fifth of the waviness band's upper limit.
+pub const CUTOFFS_PER_EVALUATION: f64 = 5.0;
 
 /// Parses all arguments (or the defaults when none), rejects duplicates and
 /// levels beyond `have`, and returns the bands and the levels no band uses.
@@ -451,15 +492,51 @@ mod tests {
     }
 
     #[test]
-    fn default_split_is_the_papers_and_reports_unused_levels() {
+    fn default_split_is_the_papers_and_sums_to_the_input() {
         let (b, unused) = resolve_bands(&[], 32, None).unwrap();
         assert_eq!(
             b.iter().map(|b| b.to_string()).collect::<Vec<_>>(),
-            ["roughness=1-2", "waviness=3-30", "form=approx"]
+            ["roughness=1-2", "waviness=3-30", "form=31-32+approx"]
         );
-        assert_eq!(unused, vec![31, 32]);
+        assert!(unused.is_empty());
+        // Every level in some band, whatever n.
+        for n in 0..40 {
+            let (_, unused) = resolve_bands(&[], n, None).unwrap();
+            assert!(unused.is_empty(), "{n}: {unused:?}");
+        }
         let (_, unused) = resolve_bands(&["a=1-2".into(), "b=2-3".into()], 4, None).unwrap();
         assert_eq!(unused, vec![4]);
+    }
+
+    #[test]
+    fn default_bands_by_wavelength_keep_clear_of_end_effects_and_are_never_empty() {
+        let c = [0.025, 0.08, 0.25, 0.8, 2.5, 8.0];
+        let names = |b: Vec<Band>| b.iter().map(|b| b.to_string()).collect::<Vec<_>>();
+        // A closed surface: waviness up to the last cut-off, roughness up
+        // to a fifth of it.
+        assert_eq!(
+            names(default_bands_by_wavelength(&c, |_| 1.0)),
+            ["roughness=1-4", "waviness=5-6", "form=approx"]
+        );
+        // End effects of 2.5 and 8 mm take more than half the vertices.
+        let inc = |k: u32| if k <= 4 { 0.9 } else { 0.2 };
+        assert_eq!(
+            names(default_bands_by_wavelength(&c, inc)),
+            ["roughness=1-2", "waviness=3-4", "form=5-6+approx"]
+        );
+        // Nothing is clear of the end effects: still one level each.
+        assert_eq!(
+            names(default_bands_by_wavelength(&c, |_| 0.0)),
+            ["roughness=1", "waviness=2", "form=3-6+approx"]
+        );
+        assert_eq!(
+            names(default_bands_by_wavelength(&c[..2], |_| 1.0)),
+            ["roughness=1", "waviness=2", "form=approx"]
+        );
+        assert_eq!(
+            names(default_bands_by_wavelength(&c[..1], |_| 1.0)),
+            ["roughness=1", "form=approx"]
+        );
     }
 
     fn iso() -> Schedule {

@@ -546,6 +546,7 @@ fn run_bands(
         bands: specs.to_vec(),
         threads,
         end_effects,
+        command_line: None,
     };
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
         bands::BandsError::Spec(s) => spec_error(store, s),

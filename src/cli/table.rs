@@ -21,32 +21,37 @@ pub(super) fn print_out(text: &str) -> Result<()> {
     }
 }
 
-/// The table of the bands' parameters `bands` and `run` print.
+/// The table of the bands' parameters `bands` and `run` print, with the
+/// unit of every length, and the summary's warnings.
 pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
     use std::fmt::Write;
     let mut t = String::new();
+    let show = |v: f64| s.provenance.show(v);
     // On a store with a cut-off schedule each band also shows the
-    // wavelengths its levels pass.
-    let wl = s.bands.iter().any(|b| b.wavelengths_mm.is_some());
-    let wavelengths = |b: &bands::BandSummary| match b.wavelengths_mm {
-        Some((lo, None)) => format!(">{lo}"),
-        Some((0.0, Some(hi))) => format!("<{hi}"),
-        Some((lo, Some(hi))) => format!("{lo}-{hi}"),
+    // wavelengths its levels pass, in the spec's own notation.
+    let wl = s.bands.iter().any(|b| b.wavelengths.is_some());
+    let wavelengths = |b: &bands::BandSummary| match b.wavelengths {
+        Some(w) => match (w.from, w.to) {
+            (lo, None) => format!("{}..", show(lo)).replace(' ', ""),
+            (0.0, Some(hi)) => format!("..{}", show(hi)).replace(' ', ""),
+            (lo, Some(hi)) => format!("{}..{}", show(lo), show(hi)).replace(' ', ""),
+        },
         None => "-".into(),
     };
     let head = if wl {
-        format!(" {:<14}", "mm")
+        format!(" {:<18}", "wavelengths")
     } else {
         String::new()
     };
+    let unit = s.units.map_or("mesh units", |u| u.symbol());
     writeln!(
         t,
         "{:<12} {:<14}{head} {:>12} {:>12} {:>12} {:>12} {:>8} {:>8} {:>10}",
         "band", "levels", "Sa", "Sq", "Sp", "Sv", "Ssk", "Sku", "edge"
     )?;
     for b in &s.bands {
-        let mm = if wl {
-            format!(" {:<14}", wavelengths(b))
+        let w = if wl {
+            format!(" {:<18}", wavelengths(b))
         } else {
             String::new()
         };
@@ -54,23 +59,26 @@ pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
         match &b.parameters {
             Some(p) => writeln!(
                 t,
-                "{:<12} {:<14}{mm} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3} {:>10}",
+                "{:<12} {:<14}{w} {:>12.4e} {:>12.4e} {:>12.4e} {:>12.4e} {:>8.3} {:>8.3} {:>10}",
                 b.name, b.spec, p.sa, p.sq, p.sp, p.sv, p.ssk, p.sku, edge
             )?,
             None => {
                 let what = if b.levels.is_empty() {
                     "(surface)"
+                } else if b.end_effects.excluded_vertices == s.vertices {
+                    "(all edge)"
                 } else {
                     "(no vertex)"
                 };
                 writeln!(
                     t,
-                    "{:<12} {:<14}{mm} {:>12} {:>67}",
+                    "{:<12} {:<14}{w} {:>12} {:>67}",
                     b.name, b.spec, what, edge
                 )?
             }
         }
     }
+    writeln!(t, "Sa, Sq, Sp, Sv in {unit}; Ssk, Sku without unit")?;
     if s.bands.iter().any(|b| b.end_effects.edge_vertices > 0) {
         writeln!(
             t,
@@ -82,6 +90,9 @@ pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
                 bands::EndEffects::Include => "kept in its parameters (--end-effects include)",
             }
         )?;
+    }
+    for w in &s.warnings {
+        writeln!(t, "warning: {w}")?;
     }
     Ok(t)
 }

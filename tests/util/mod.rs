@@ -235,6 +235,31 @@ pub fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// The files of a bands output directory as far as they describe the
+/// bands: PLY bodies (after `end_header`) and summary.json without what
+/// says when, by which command and to which store path it was written.
+pub fn band_outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    files_of(dir)
+        .into_iter()
+        .map(|(name, bytes)| {
+            let bytes = if name.ends_with(".ply") {
+                ply_body(&name, &bytes).to_vec()
+            } else if name == "summary.json" {
+                let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+                let p = &mut v["provenance"];
+                p["created"] = serde_json::Value::Null;
+                p["command_line"] = serde_json::Value::Null;
+                p["store"]["path"] = serde_json::Value::Null;
+                v["store"] = serde_json::Value::Null;
+                serde_json::to_vec(&v).unwrap()
+            } else {
+                bytes
+            };
+            (name, bytes)
+        })
+        .collect()
+}
+
 /// `mesh` with its vertices renumbered by a pseudo-random permutation of
 /// `seed`; returns the shuffled mesh and `new_of[old]` (faces keep their order).
 pub fn shuffled(mesh: &Mesh, seed: u64) -> (Mesh, Vec<u32>) {
