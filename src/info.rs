@@ -288,8 +288,11 @@ impl Info {
                     f.rms, f.max_abs, f.algebraic_rms, f.iterations
                 );
             }
-            field => {
-                let _ = writeln!(o, "field            {field:?}");
+            crate::vocab::Field::Xyz => {
+                let _ = writeln!(o, "field            xyz (the positions)");
+            }
+            crate::vocab::Field::Scalar(name) => {
+                let _ = writeln!(o, "field            vertex property `{name}`");
             }
         }
         let _ = writeln!(

@@ -5,6 +5,13 @@
 pub trait Progress: Sync {
     /// A named stage begins ("read", "weights", "write store", "bands", ...).
     fn stage(&self, _name: &str) {}
+    /// A stage of known size begins: `total` items of `unit` ("vertices"),
+    /// reported done with [`Progress::advance`].
+    fn measured(&self, name: &str, _total: u64, _unit: &'static str) {
+        self.stage(name)
+    }
+    /// `n` more items of the current measured stage are done.
+    fn advance(&self, _n: u64) {}
     /// Level `level` of `last` begins; it will report `frames` frames.
     fn level_start(&self, _level: u32, _last: u32, _frames: usize) {}
     /// One frame of the current level is done.

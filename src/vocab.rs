@@ -147,16 +147,8 @@ impl std::fmt::Display for Scheme {
         match self {
             Scheme::Relax { step } => write!(f, "relax (step {step})"),
             Scheme::Gaussian { cutoffs, units } => {
-                let mm: Vec<String> = cutoffs
-                    .iter()
-                    .map(|c| format!("{}", c * units.millimetres()))
-                    .collect();
-                write!(
-                    f,
-                    "gaussian (cut-offs {} mm; one mesh unit is 1 {})",
-                    mm.join(", "),
-                    units.symbol()
-                )
+                let c: Vec<String> = cutoffs.iter().map(|&c| units.show(c)).collect();
+                write!(f, "gaussian (cut-offs {})", c.join(", "))
             }
         }
     }

@@ -412,7 +412,7 @@ pub fn bands(
     }
 
     stop()?;
-    progress.stage("bands");
+    progress.measured("bands", n as u64, "vertices");
     let frame_rows = levels
         .first()
         .map_or(crate::relax::FRAME_ROWS, |l| l.shape.frame_rows) as usize;
@@ -467,13 +467,14 @@ pub fn bands(
                         })
                         .collect()
                 });
-                for res in results {
+                for (f, res) in (w0..w1).zip(results) {
                     let fo = res?;
                     for bi in 0..bands.len() {
                         totals[bi].merge(&fo.moments[bi]);
                         edge_totals[bi].merge(&fo.counts[bi]);
                     }
-                    progress.frame_done();
+                    progress
+                        .advance(((f + 1) * frame_rows).min(n) as u64 - (f * frame_rows) as u64);
                 }
             }
             Ok(())

@@ -62,11 +62,35 @@ pub(super) fn interrupted_import(e: import::ImportError) -> anyhow::Error {
 }
 
 /// Shows progress: bars on a terminal, one plain line per stage or level
-/// otherwise (cluster logs), nothing with --quiet.
+/// otherwise (cluster logs, read the next morning: each line carries the
+/// wall-clock time and the time since the start), nothing with --quiet.
+/// Results go to standard output whatever the mode.
 pub struct Ui {
     mode: Mode,
     start: Instant,
-    bar: Mutex<Option<ProgressBar>>,
+    bar: Mutex<Option<Bar>>,
+}
+
+/// The bar on screen and what it shows.
+struct Bar {
+    bar: ProgressBar,
+    what: BarKind,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum BarKind {
+    /// A stage of unknown length.
+    Spinner,
+    /// A stage of known size, in items.
+    Measured,
+    /// The levels of a decompose: position in thousandths of a level.
+    Levels {
+        first: u32,
+        last: u32,
+        /// Position at which the current level started, and per frame.
+        level_at: u64,
+        per_frame: u64,
+    },
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -75,6 +99,9 @@ enum Mode {
     Lines,
     Bars,
 }
+
+/// Per level, the bar's length (levels take different numbers of frames).
+const LEVEL_TICKS: u64 = 1000;
 
 impl Ui {
     pub fn new(quiet: bool) -> Ui {
@@ -93,19 +120,62 @@ impl Ui {
     }
 
     pub(super) fn line(&self, msg: &str) {
-        if self.mode != Mode::Quiet {
-            // A closed stderr loses the line, not the work.
-            use std::io::Write;
-            let secs = self.start.elapsed().as_secs_f64();
-            let _ = writeln!(std::io::stderr(), "[{secs:>8.2}s] {msg}");
+        if self.mode == Mode::Quiet {
+            return;
+        }
+        let secs = self.start.elapsed().as_secs_f64();
+        let now = humantime::format_rfc3339_seconds(std::time::SystemTime::now());
+        let text = format!("[{now} {secs:>8.2}s] {msg}");
+        match self.bar.lock().expect("progress lock").as_ref() {
+            // Above the bar, which stays where it is.
+            Some(b) => b.bar.println(text),
+            None => {
+                // A closed stderr loses the line, not the work.
+                use std::io::Write;
+                let _ = writeln!(std::io::stderr(), "{text}");
+            }
         }
     }
 
+    /// Leaves the bar on screen as it ended.
     pub(super) fn finish(&self) {
         if let Some(b) = self.bar.lock().expect("progress lock").take() {
-            b.finish_and_clear();
+            finish(b);
         }
     }
+
+    /// Replaces the bar on screen by `bar`.
+    fn show(&self, bar: ProgressBar, what: BarKind) {
+        let mut slot = self.bar.lock().expect("progress lock");
+        if let Some(old) = slot.take() {
+            finish(old);
+        }
+        *slot = Some(Bar { bar, what });
+    }
+}
+
+fn finish(b: Bar) {
+    match b.what {
+        BarKind::Spinner => {
+            b.bar.set_style(
+                ProgressStyle::with_template("  {msg} done ({elapsed})").expect("valid template"),
+            );
+            b.bar.finish();
+        }
+        BarKind::Measured => {
+            if let Some(len) = b.bar.length() {
+                b.bar.set_position(len);
+            }
+            b.bar.finish();
+        }
+        BarKind::Levels { .. } => b.bar.finish(),
+    }
+}
+
+fn style(template: &str) -> ProgressStyle {
+    ProgressStyle::with_template(template)
+        .expect("valid template")
+        .progress_chars("=> ")
 }
 
 impl Progress for Ui {
@@ -114,15 +184,37 @@ impl Progress for Ui {
             Mode::Quiet => {}
             Mode::Lines => self.line(name),
             Mode::Bars => {
-                let mut bar = self.bar.lock().expect("progress lock");
-                if let Some(b) = bar.take() {
-                    b.finish_and_clear();
-                }
                 let b = ProgressBar::new_spinner();
+                b.set_style(
+                    ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
+                        .expect("valid template"),
+                );
                 b.set_message(name.to_string());
                 b.enable_steady_tick(std::time::Duration::from_millis(120));
-                *bar = Some(b);
+                self.show(b, BarKind::Spinner);
             }
+        }
+    }
+
+    fn measured(&self, name: &str, total: u64, unit: &'static str) {
+        match self.mode {
+            Mode::Quiet => {}
+            Mode::Lines => self.line(&format!("{name}: {total} {unit}")),
+            Mode::Bars => {
+                let b = ProgressBar::new(total);
+                b.set_style(style(&format!(
+                    "{{prefix}} [{{bar:40}}] {{human_pos}}/{{human_len}} {unit}, {{per_sec}}, {{elapsed}} elapsed, ETA {{eta}}"
+                )));
+                b.set_prefix(name.to_string());
+                b.enable_steady_tick(std::time::Duration::from_millis(250));
+                self.show(b, BarKind::Measured);
+            }
+        }
+    }
+
+    fn advance(&self, n: u64) {
+        if let Some(b) = self.bar.lock().expect("progress lock").as_ref() {
+            b.bar.inc(n);
         }
     }
 
@@ -130,23 +222,65 @@ impl Progress for Ui {
         if self.mode != Mode::Bars {
             return;
         }
-        let mut bar = self.bar.lock().expect("progress lock");
-        if let Some(b) = bar.take() {
-            b.finish_and_clear();
+        let per_frame = LEVEL_TICKS / frames.max(1) as u64;
+        let mut slot = self.bar.lock().expect("progress lock");
+        // One bar for the levels of one decompose, with an ETA over them all.
+        if let Some(Bar {
+            bar,
+            what: BarKind::Levels { first, last: l, .. },
+        }) = slot.as_ref()
+            && *l == last
+        {
+            let (bar, first) = (bar.clone(), *first);
+            let level_at = (level - first) as u64 * LEVEL_TICKS;
+            bar.set_position(level_at);
+            bar.set_prefix(format!("level {level}/{last}"));
+            let secs = bar.elapsed().as_secs_f64();
+            let done = level - first;
+            if done > 0 && secs > 0.0 {
+                bar.set_message(format!("{:.2} levels/s", done as f64 / secs));
+            }
+            *slot = Some(Bar {
+                bar,
+                what: BarKind::Levels {
+                    first,
+                    last,
+                    level_at,
+                    per_frame,
+                },
+            });
+            return;
         }
-        let b = ProgressBar::new(frames as u64);
-        b.set_style(
-            ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} frames {elapsed}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
+        drop(slot);
+        let b = ProgressBar::new((last - level + 1) as u64 * LEVEL_TICKS);
+        b.set_style(style(
+            "{prefix:>13} [{bar:40}] {percent:>3}% {msg} {elapsed} elapsed, ETA {eta}",
+        ));
         b.set_prefix(format!("level {level}/{last}"));
-        *bar = Some(b);
+        b.enable_steady_tick(std::time::Duration::from_millis(250));
+        self.show(
+            b,
+            BarKind::Levels {
+                first: level,
+                last,
+                level_at: 0,
+                per_frame,
+            },
+        );
     }
 
     fn frame_done(&self) {
         if let Some(b) = self.bar.lock().expect("progress lock").as_ref() {
-            b.inc(1);
+            match b.what {
+                BarKind::Levels {
+                    level_at,
+                    per_frame,
+                    ..
+                } => b
+                    .bar
+                    .set_position((b.bar.position() + per_frame).min(level_at + LEVEL_TICKS - 1)),
+                _ => b.bar.inc(1),
+            }
         }
     }
 
