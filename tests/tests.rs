@@ -17,6 +17,7 @@ mod pipeline;
 mod realdata;
 mod reference;
 mod separation;
+mod terminal;
 mod tidy;
 mod tolerance;
 mod transmission;

@@ -89,10 +89,15 @@ impl RimDistance {
             if limit <= file.reach {
                 return Ok(RimDistance::Stored(file));
             }
+            let show = |v: f64| match store.manifest.recorded.units {
+                Some(u) => u.show(v),
+                None => format!("{v:.4e} mesh units"),
+            };
             progress.note(&format!(
-                "{}: distances to the rim up to {:.4e}, end effects reach {limit:.4e}: computing them all",
+                "{}: distances to the rim up to {}, end effects reach {}: computing them all",
                 path.display(),
-                file.reach
+                show(file.reach),
+                show(limit)
             ));
         }
         progress.stage("rim distance");

@@ -18,7 +18,8 @@ use meshbands::vocab::{BoundaryPolicy, LengthUnit, WeightScheme};
     about = "Split freeform surface meshes into roughness, waviness and form by multi-scale mesh relaxation"
 )]
 pub struct Cli {
-    /// No progress bars or log lines.
+    /// No progress bars or log lines on standard error; results (tables,
+    /// reports, JSON) still go to standard output.
     #[arg(long, short, global = true)]
     pub quiet: bool,
     #[command(subcommand)]
@@ -44,6 +45,25 @@ pub enum Command {
     Synth(SynthArgs),
     /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg}.
     Transmission(TransmissionArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(CompletionsArgs),
+    /// Write the manual pages (meshbands.1 and one per command) into a directory.
+    Man(ManArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CompletionsArgs {
+    /// The shell: bash, zsh, fish, elvish or powershell. For bash, e.g.
+    /// `meshbands completions bash > ~/.local/share/bash-completion/completions/meshbands`.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
+}
+
+#[derive(Args, Debug)]
+pub struct ManArgs {
+    /// Directory for the pages (created if needed), e.g. ~/.local/share/man/man1.
+    #[arg(short, long, default_value = ".")]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -56,9 +76,18 @@ pub struct ImportOpts {
     /// shrink: plane, sphere, cylinder or quadric.
     #[arg(long, value_name = "SURFACE", value_parser = parse_reference, conflicts_with = "field")]
     pub reference: Option<ReferenceKind>,
-    /// Boundary vertices: fixed (keep their value), free (eq. 6 as written), or rim (relaxed along the boundary curve). Default: fixed for positions (measured to distort the form least), free for heights over a --reference and for a --field, which have no rim pull to stop.
+    /// Boundary vertices: fixed (keep their value), free (relaxed over their
+    /// neighbours, as the relaxation of "Multi-Scale Freeform Surface Texture
+    /// Filtering using a Mesh Relaxation Scheme" is written), or rim (relaxed
+    /// along the boundary curve). Default: fixed for positions (measured to
+    /// distort the form least), free for heights over a --reference and for a
+    /// --field, which have no rim pull to stop.
     #[arg(long, value_enum)]
     pub boundary: Option<BoundaryArg>,
+    /// Edge weights of the relaxation operator: cotan (from the angles
+    /// opposite each edge, as in "Multi-Scale Freeform Surface Texture
+    /// Filtering using a Mesh Relaxation Scheme"; they follow the surface's
+    /// metric) or uniform (every neighbour alike: the scale is in hops).
     #[arg(long, value_enum, default_value_t = WeightsArg::Cotan)]
     pub weights: WeightsArg,
     /// Weld exactly coincident vertices (always done for STL).
@@ -81,6 +110,7 @@ pub struct ImportOpts {
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
+    /// The mesh to filter: PLY, STL, OBJ or OFF (default: the built-in textured saddle).
     pub mesh: Option<PathBuf>,
     /// Output directory: the store goes to OUT/store, bands beside it.
     #[arg(short, long, default_value = "meshbands-out")]
@@ -88,7 +118,9 @@ pub struct RunArgs {
     /// Levels (relax; default 32). gaussian has one level per cut-off.
     #[arg(long)]
     pub levels: Option<u32>,
-    /// A band to write, NAME=SPEC (repeatable; default roughness=1-2, waviness=3-(n-2), form=approx).
+    /// A band to write, NAME=SPEC (repeatable). Default: roughness=1-2,
+    /// waviness=3-(n-2), form=(n-1)-n+approx, which sum to the input; on a
+    /// store with a cut-off schedule, by wavelength (see README).
     ///
     /// The ISO 25178 split of a surface is roughness (the S-L surface: the
     /// shortest wavelengths), waviness and form (the longest, with the
@@ -118,7 +150,9 @@ pub struct RunArgs {
 
 #[derive(Args, Debug)]
 pub struct ImportArgs {
+    /// The mesh to read: PLY (ASCII or binary), STL, OBJ or OFF.
     pub mesh: PathBuf,
+    /// The store directory to create (it must not exist, unless --force).
     #[arg(short, long, value_name = "STORE")]
     pub out: PathBuf,
     /// Replace an existing store: only a store (a directory with a valid manifest.mb) that no decompose holds, and only once the new one is complete.
@@ -131,7 +165,9 @@ pub struct ImportArgs {
 /// The level operator and its schedule.
 #[derive(Args, Debug)]
 pub struct SchemeOpts {
-    /// relax: the paper's eq. (5)-(6), one pass per level; gaussian: each
+    /// relax: the mesh relaxation of "Multi-Scale Freeform Surface Texture
+    /// Filtering using a Mesh Relaxation Scheme", one pass per level;
+    /// gaussian: each
     /// level a heat-kernel Gaussian of the Laplace-Beltrami operator with a
     /// cut-off in length units (see --cutoffs). Default relax; on a store
     /// already decomposed, given none of --scheme, --step and --cutoffs,
@@ -139,7 +175,7 @@ pub struct SchemeOpts {
     #[arg(long, value_enum)]
     pub scheme: Option<SchemeArg>,
     /// Damped relaxation M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1;
-    /// 1 (the default) is the paper's eq. (5); s <= 1/2 has a monotone
+    /// 1 (the default) is the paper's relaxation; s <= 1/2 has a monotone
     /// transmission (2/3 for waves longer than about 2.1 edges:
     /// `meshbands transmission`).
     #[arg(long, value_name = "S")]
@@ -174,6 +210,7 @@ pub(super) fn parse_units(s: &str) -> Result<LengthUnit, String> {
 
 #[derive(Args, Debug)]
 pub struct DecomposeArgs {
+    /// The store to decompose (made by `import`).
     pub store: PathBuf,
     /// Levels (relax; default 32). gaussian has one level per cut-off.
     #[arg(long)]
@@ -198,8 +235,11 @@ pub struct DecomposeArgs {
 
 #[derive(Args, Debug)]
 pub struct BandsArgs {
+    /// The decomposed store to band.
     pub store: PathBuf,
-    /// A band to write, NAME=SPEC (repeatable; default roughness=1-2, waviness=3-(n-2), form=approx).
+    /// A band to write, NAME=SPEC (repeatable). Default: roughness=1-2,
+    /// waviness=3-(n-2), form=(n-1)-n+approx, which sum to the input; on a
+    /// store with a cut-off schedule, by wavelength (see README).
     ///
     /// The ISO 25178 split of a surface is roughness (the S-L surface: the
     /// shortest wavelengths), waviness and form (the longest, with the
@@ -212,6 +252,7 @@ pub struct BandsArgs {
     /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
+    /// Output directory for the band files and summary.json (created if needed).
     #[arg(short, long)]
     pub out: PathBuf,
     /// Worker threads (default: one per core; at most 4 per core).
@@ -226,30 +267,35 @@ pub struct BandsArgs {
 
 #[derive(Args, Debug)]
 pub struct InfoArgs {
+    /// The store to describe.
     pub store: PathBuf,
-    /// Print the description as JSON (the same fields as the text)
+    /// Print the description as JSON (the same fields as the text).
     #[arg(long)]
     pub json: bool,
     /// Also measure each level's 50% cut-off wavelength on a regular grid
-    /// of the store's mean edge length (takes about a second)
+    /// of the store's mean edge length (takes about a second).
     #[arg(long)]
     pub measure: bool,
 }
 
 #[derive(Args, Debug)]
 pub struct VerifyArgs {
+    /// The store to check.
     pub store: PathBuf,
-    /// Print the report as JSON
+    /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
 }
 
 #[derive(Args, Debug)]
 pub struct SynthArgs {
+    /// The test surface: saddle, sphere, eggbox, plane or cylinder.
     #[arg(value_enum)]
     pub surface: SurfaceArg,
+    /// The PLY file to write.
     #[arg(short, long)]
     pub out: PathBuf,
+    /// Seed of the roughness and jitter (the same seed gives the same mesh).
     #[arg(long)]
     pub seed: Option<u64>,
     /// Grid side (saddle, egg-box, plane).
@@ -264,8 +310,10 @@ pub struct SynthArgs {
     /// Standard deviation of the Gaussian roughness.
     #[arg(long)]
     pub rough_sigma: Option<f64>,
+    /// Amplitude of the waviness.
     #[arg(long)]
     pub wave_amplitude: Option<f64>,
+    /// Wavelength of the waviness.
     #[arg(long)]
     pub wave_length: Option<f64>,
     /// Jitter the vertices and re-triangulate (Delaunay).
@@ -280,6 +328,7 @@ pub struct SynthArgs {
 /// the regular grid's mean edge length is 1.138 h).
 #[derive(Args, Debug)]
 pub struct TransmissionArgs {
+    /// The level operator to measure: relax or gaussian.
     #[arg(long, value_enum, default_value_t = SchemeArg::Relax)]
     pub scheme: SchemeArg,
     /// relax: M_k = M_{k-1} + s (R M_{k-1} - M_{k-1}), 0 < s <= 1.
@@ -372,5 +421,36 @@ impl ImportOpts {
             tmp: self.tmp.clone(),
             units: self.units,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every option, argument and command of every command says what it is.
+    #[test]
+    fn everything_has_help() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            let path = format!("{path} {}", cmd.get_name());
+            if cmd.get_about().is_none() && path.contains(' ') {
+                missing.push(path.clone());
+            }
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if ["help", "version"].contains(&id) {
+                    continue;
+                }
+                if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{path} {id}"));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                walk(sub, &path, missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&super::Cli::command(), "", &mut missing);
+        assert!(missing.is_empty(), "no help text: {missing:#?}");
     }
 }

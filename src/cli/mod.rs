@@ -39,14 +39,13 @@ pub fn run(cli: Cli) -> Result<()> {
     ) {
         catch_signals().context("cannot install the SIGINT/SIGTERM handlers")?;
     }
-    let quiet = cli.quiet;
-    let done = dispatch(cli.command, quiet, &ui);
+    let done = dispatch(cli.command, &ui);
     // A bar left on screen would run into the error line.
     ui.finish();
     done
 }
 
-fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
+fn dispatch(command: Command, ui: &Ui) -> Result<()> {
     match command {
         Command::Import(a) => {
             let m = import::import(&a.mesh, &a.out, &a.import.config(a.force), ui)
@@ -77,9 +76,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 a.end_effects.policy(),
                 ui,
             )?;
-            if !quiet {
-                print_out(&band_table(&s)?)?;
-            }
+            print_out(&band_table(&s)?)?;
         }
         Command::Info(a) => {
             let info = meshbands::info::info(&a.store, a.measure)?;
@@ -93,7 +90,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             let report = meshbands::verify::verify(&a.store)?;
             if a.json {
                 print_out(&(serde_json::to_string_pretty(&report)? + "\n"))?;
-            } else if !quiet {
+            } else {
                 print_out(&report.text())?;
             }
             let damaged: Vec<&str> = report.damaged().map(|f| f.file.as_str()).collect();
@@ -153,6 +150,22 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             ));
         }
         Command::Transmission(a) => transmission(&a, ui)?,
+        Command::Completions(a) => {
+            use clap::CommandFactory;
+            let mut out = Vec::new();
+            clap_complete::generate(a.shell, &mut Cli::command(), "meshbands", &mut out);
+            print_out(&String::from_utf8_lossy(&out))?;
+        }
+        Command::Man(a) => {
+            use clap::CommandFactory;
+            std::fs::create_dir_all(&a.out)
+                .with_context(|| format!("{}: cannot create", a.out.display()))?;
+            let written = write_man_pages(&Cli::command(), &a.out)?;
+            ui.line(&format!(
+                "wrote {written} manual pages to {}",
+                a.out.display()
+            ));
+        }
         Command::Run(a) => {
             let store = a.out.join("store");
             check_run(&a, &store, false)?;
@@ -511,6 +524,30 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
     print_out(&report.table())?;
     ui.line(&format!("wrote {} and {}", csv.display(), svg.display()));
     Ok(())
+}
+
+/// Writes `cmd`'s page and its subcommands' (`meshbands-run.1`, ...) into
+/// `dir`; returns how many.
+fn write_man_pages(cmd: &clap::Command, dir: &Path) -> Result<usize> {
+    fn write(cmd: clap::Command, name: &str, dir: &Path) -> Result<usize> {
+        let path = dir.join(format!("{name}.1"));
+        let mut page = Vec::new();
+        clap_mangen::Man::new(cmd.clone())
+            .title(name)
+            .render(&mut page)
+            .with_context(|| format!("{}: cannot render", path.display()))?;
+        std::fs::write(&path, page).with_context(|| format!("{}: cannot write", path.display()))?;
+        let mut n = 1;
+        for sub in cmd.get_subcommands() {
+            if sub.get_name() != "help" {
+                n += write(sub.clone(), &format!("{name}-{}", sub.get_name()), dir)?;
+            }
+        }
+        Ok(n)
+    }
+    let mut cmd = cmd.clone();
+    cmd.build();
+    write(cmd, "meshbands", dir)
 }
 
 /// Removes the temporaries that a killed run writing `targets` left beside
