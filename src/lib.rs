@@ -7,6 +7,7 @@ pub mod export;
 pub mod geometry;
 pub mod import;
 pub mod info;
+pub mod job;
 pub mod mesh;
 pub(crate) mod prefetch;
 pub mod progress;

@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use meshbands::bands;
 use meshbands::import::{self, ImportConfig, Weld};
+use meshbands::job::{Length, SchemeAsk, SchemeKind};
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::DEFAULT_CHUNK_ROWS;
 use meshbands::vocab::{BoundaryPolicy, LengthUnit, WeightScheme};
@@ -110,6 +111,12 @@ pub struct RunArgs {
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    /// Replace OUT/store if it holds a store of another mesh or other
+    /// settings (only a store, and only once the new one is complete). A
+    /// store of the same mesh and settings is kept either way, so a killed
+    /// run goes on where it stopped.
+    #[arg(long)]
+    pub force: bool,
     #[command(flatten)]
     pub scheme: SchemeOpts,
     #[command(flatten)]
@@ -144,17 +151,38 @@ pub struct SchemeOpts {
     /// `meshbands transmission`).
     #[arg(long, value_name = "S")]
     pub step: Option<f64>,
-    /// gaussian: the levels' 50% cut-off wavelengths in millimetres,
-    /// increasing, e.g. 0.025,0.08,0.25,0.8,2.5,8 (default: the ISO series
-    /// from ten edge lengths up to the mesh size).
-    #[arg(long, value_name = "MM,...", value_delimiter = ',')]
-    pub cutoffs: Vec<f64>,
+    /// gaussian: the levels' 50% cut-off wavelengths, increasing, each with
+    /// its unit (2.5um, 0.8mm, 8e-3m, 500nm) or a bare number of
+    /// millimetres, e.g. 25um,80um,0.25mm or 0.025,0.08,0.25 (default: the
+    /// ISO series from ten edge lengths up to the mesh size, with the ISO
+    /// wavelength limits the bands name).
+    #[arg(long, value_name = "L,...", value_delimiter = ',', value_parser = parse_length)]
+    pub cutoffs: Vec<Length>,
+}
+
+pub(super) fn parse_length(s: &str) -> Result<Length, String> {
+    Length::parse(s)
 }
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SchemeArg {
     Relax,
     Gaussian,
+}
+
+impl SchemeOpts {
+    /// The library's view of these options and `levels`.
+    pub(super) fn ask(&self, levels: Option<u32>) -> SchemeAsk {
+        SchemeAsk {
+            scheme: self.scheme.map(|s| match s {
+                SchemeArg::Relax => SchemeKind::Relax,
+                SchemeArg::Gaussian => SchemeKind::Gaussian,
+            }),
+            step: self.step,
+            cutoffs: self.cutoffs.clone(),
+            levels,
+        }
+    }
 }
 
 pub(super) fn parse_reference(s: &str) -> Result<ReferenceKind, String> {
@@ -359,11 +387,9 @@ impl ImportOpts {
                 Some(BoundaryArg::Free) => BoundaryPolicy::Free,
                 Some(BoundaryArg::Fixed) => BoundaryPolicy::Fixed,
                 Some(BoundaryArg::Rim) => BoundaryPolicy::Rim,
-                // A fixed rim keeps its roughness in every band; for
-                // positions that is the lesser evil (free pulls the rim
-                // inward), for a scalar height it is the only one.
-                None if self.reference.is_some() || self.field != "xyz" => BoundaryPolicy::Free,
-                None => BoundaryPolicy::Fixed,
+                None => {
+                    meshbands::job::default_boundary(self.field != "xyz", self.reference.is_some())
+                }
             },
             weld: if self.weld { Weld::Always } else { Weld::Auto },
             force,

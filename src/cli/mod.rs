@@ -12,16 +12,14 @@ pub use ui::{Interrupted, Ui};
 use ui::{catch_signals, interrupted_import};
 
 use std::path::Path;
-use std::time::Instant;
 
 use anyhow::{Context, Result};
 
-use meshbands::bands::{self, BandsConfig, Summary};
-use meshbands::cutoff;
+use meshbands::bands::{self, BandsConfig};
 use meshbands::import;
-use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
+use meshbands::job::{self, JobError};
+use meshbands::relax;
 use meshbands::synth;
-use meshbands::vocab::{LengthUnit, Scheme};
 
 /// A usage error found after parsing (exit code 2).
 #[derive(Debug, thiserror::Error)]
@@ -60,23 +58,24 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             ));
         }
         Command::Decompose(a) => {
-            let ask = Ask {
-                levels: a.levels,
+            let ask = job::DecomposeAsk {
+                scheme: a.scheme.ask(a.levels),
                 tolerance: a.tolerance,
-                scheme: &a.scheme,
                 units: a.units,
+                threads: a.threads,
+                chunk_rows: a.chunk_rows,
             };
-            decompose(&a.store, &ask, a.threads, a.chunk_rows, ui)?;
+            job::decompose(&a.store, &ask, ui)
+                .map_err(|e| job_error(e, "run decompose again to resume"))?;
         }
         Command::Bands(a) => {
-            let s = run_bands(
-                &a.store,
-                &a.out,
-                &a.bands,
-                a.threads,
-                a.end_effects.policy(),
-                ui,
-            )?;
+            let cfg = BandsConfig {
+                bands: a.bands.clone(),
+                threads: a.threads,
+                end_effects: a.end_effects.policy(),
+            };
+            let (s, _) = job::band(&a.store, &a.out, &cfg, ui)
+                .map_err(|e| job_error(e, "run bands again"))?;
             if !quiet {
                 print_out(&band_table(&s)?)?;
             }
@@ -154,309 +153,12 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
         }
         Command::Transmission(a) => transmission(&a, ui)?,
         Command::Run(a) => {
-            let store = a.out.join("store");
-            check_run(&a, &store, false)?;
-            std::fs::create_dir_all(&a.out)
-                .with_context(|| format!("{}: cannot create", a.out.display()))?;
-            let cfg = a.import.config(true);
-            match &a.mesh {
-                Some(mesh) => {
-                    import::import(mesh, &store, &cfg, ui).map_err(interrupted_import)?;
-                }
-                None => {
-                    ui.line(
-                        "no mesh given: using the built-in textured saddle (paper section 6.1)",
-                    );
-                    let s = synth::builtin();
-                    import::import_mesh(
-                        &s.mesh,
-                        Path::new("<built-in saddle>"),
-                        "synth",
-                        0,
-                        &store,
-                        &cfg,
-                        ui,
-                    )
-                    .map_err(interrupted_import)?;
-                }
-            }
-            ui.finish();
-            check_run(&a, &store, true)?;
-            let ask = Ask {
-                levels: a.levels,
-                tolerance: a.tolerance,
-                scheme: &a.scheme,
-                units: a.import.units,
-            };
-            decompose(&store, &ask, a.threads, DEFAULT_CHUNK_ROWS, ui)?;
-            let s = run_bands(
-                &store,
-                &a.out,
-                &a.bands,
-                a.threads,
-                a.end_effects.policy(),
-                ui,
-            )?;
-            print_out(&band_table(&s)?)?;
-            ui.line(&format!("bands and summary.json in {}", a.out.display()));
-        }
-    }
-    Ok(())
-}
-
-/// The scheme and level count the options ask for on this store; with no
-/// scheme option on a store already decomposed, the recorded scheme (all of
-/// gaussian's levels), so a resume or a no-op needs no flags again.
-fn scheme_for(
-    store: &Path,
-    levels: Option<u32>,
-    opts: &SchemeOpts,
-    units: Option<LengthUnit>,
-) -> Result<(Scheme, u32)> {
-    let unasked = opts.scheme.is_none() && opts.step.is_none() && opts.cutoffs.is_empty();
-    if unasked
-        && meshbands::store::StorePaths::new(store)
-            .decomposition()
-            .exists()
-    {
-        let recorded = meshbands::store::Store::open(store)?
-            .decomposition()?
-            .scheme;
-        let n = match &recorded {
-            Scheme::Gaussian { cutoffs, .. } => levels.unwrap_or(cutoffs.len() as u32),
-            Scheme::Relax { .. } => levels.unwrap_or(32),
-        };
-        return Ok((recorded, n));
-    }
-    Ok(planned_scheme(levels, opts, units, Some(store))?
-        .expect("with a store the default schedule is known"))
-}
-
-/// The scheme and level count the options ask for; `None` for gaussian's
-/// default schedule when there is no `store` yet to measure it on.
-fn planned_scheme(
-    levels: Option<u32>,
-    opts: &SchemeOpts,
-    units: Option<LengthUnit>,
-    store: Option<&Path>,
-) -> Result<Option<(Scheme, u32)>> {
-    let recorded = match store {
-        Some(store) => {
-            meshbands::store::read_manifest(&store.join("manifest.mb"))?
-                .recorded
-                .units
-        }
-        None => None,
-    };
-    let units = match (recorded, units) {
-        (Some(r), Some(u)) if r != u => {
-            return Err(UsageError(format!(
-                "{}: the store's unit is {} (recorded at import); --units {} cannot change it",
-                store.expect("recorded in a store").display(),
-                r.symbol(),
-                u.symbol()
-            ))
-            .into());
-        }
-        (Some(r), _) => r,
-        (None, u) => u.unwrap_or_default(),
-    };
-    let step = opts.step.unwrap_or(1.0);
-    if !(step > 0.0 && step <= 1.0) {
-        return Err(UsageError(format!("--step must be in (0, 1], got {step}")).into());
-    }
-    match opts.scheme.unwrap_or(SchemeArg::Relax) {
-        SchemeArg::Relax => {
-            if !opts.cutoffs.is_empty() {
-                return Err(UsageError("--cutoffs needs --scheme gaussian".into()).into());
-            }
-            Ok(Some((Scheme::Relax { step }, levels.unwrap_or(32))))
-        }
-        SchemeArg::Gaussian => {
-            if step != 1.0 {
-                return Err(UsageError("--step applies to --scheme relax only".into()).into());
-            }
-            let cutoffs: Vec<f64> = if opts.cutoffs.is_empty() {
-                let Some(store) = store else {
-                    return Ok(None);
-                };
-                let m = meshbands::store::read_manifest(&store.join("manifest.mb"))?;
-                let c = cutoff::default_cutoffs(&m.stats, units);
-                if c.is_empty() {
-                    return Err(UsageError(format!(
-                        "{}: no ISO cut-off fits between {} edge lengths ({:.4} mm) and the mesh size ({:.4} mm) with the unit {}; give --cutoffs",
-                        store.display(),
-                        cutoff::MIN_CUTOFF_EDGES,
-                        cutoff::to_mm(cutoff::MIN_CUTOFF_EDGES * m.stats.mean_edge_length, units),
-                        cutoff::to_mm(m.stats.bbox_diagonal(), units),
-                        units.symbol()
-                    ))
-                    .into());
-                }
-                c
-            } else {
-                if !opts.cutoffs.iter().all(|c| c.is_finite() && *c > 0.0)
-                    || opts.cutoffs.windows(2).any(|w| w[1] <= w[0])
-                {
-                    return Err(UsageError(format!(
-                        "--cutoffs must be positive and increasing, got {:?}",
-                        opts.cutoffs
-                    ))
-                    .into());
-                }
-                opts.cutoffs
-                    .iter()
-                    .map(|&mm| cutoff::from_mm(mm, units))
-                    .collect()
-            };
-            let n = cutoffs.len() as u32;
-            if let Some(l) = levels
-                && l != n
-            {
-                return Err(UsageError(format!(
-                    "--levels {l} but {n} cut-offs: gaussian has one level per cut-off"
-                ))
-                .into());
-            }
-            Ok(Some((Scheme::Gaussian { cutoffs, units }, n)))
-        }
-    }
-}
-
-/// The options of `decompose` that need no store.
-fn check_decompose_opts(
-    levels: Option<u32>,
-    tolerance: Option<f64>,
-    chunk_rows: usize,
-) -> Result<()> {
-    if let Some(t) = tolerance
-        && !(t.is_finite() && t > 0.0)
-    {
-        return Err(UsageError(format!("--tolerance must be a positive number, got {t}")).into());
-    }
-    if levels == Some(0) {
-        return Err(UsageError("--levels must be at least 1".into()).into());
-    }
-    if chunk_rows == 0 {
-        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
-    }
-    Ok(())
-}
-
-/// Refuses what `decompose` or `bands` would refuse later in `run`, so a
-/// bad option costs no import. Gaussian's default schedule depends on the
-/// mesh: before import (`imported` false) its limits are checked against
-/// the ISO series it is drawn from, once imported against the schedule.
-fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
-    check_decompose_opts(a.levels, a.tolerance, DEFAULT_CHUNK_ROWS)?;
-    use bands::SpecError;
-    let planned = planned_scheme(
-        a.levels,
-        &a.scheme,
-        a.import.units,
-        imported.then_some(store),
-    )?;
-    if a.scheme.scheme == Some(SchemeArg::Gaussian)
-        && matches!(a.import.boundary, Some(BoundaryArg::Rim))
-    {
-        return Err(UsageError(
-            "--scheme gaussian has no length scale for --boundary rim rows; use --boundary fixed or free".into(),
-        )
-        .into());
-    }
-    let Some((scheme, n)) = planned else {
-        let iso = bands::Schedule {
-            cutoffs_mm: cutoff::ISO_SERIES_MM.to_vec(),
-        };
-        let most = cutoff::ISO_SERIES_MM.len() as u32;
-        return match bands::resolve_bands(&a.bands, most, Some(&iso)) {
-            Ok(_) => Ok(()),
-            Err(SpecError::NotACutoff { arg, limit, listed }) => Err(UsageError(format!(
-                "band `{arg}`: {limit} mm is not an ISO cut-off ({listed} mm), so the default gaussian schedule cannot have it; give --cutoffs"
-            ))
-            .into()),
-            Err(SpecError::NotDecomposed { arg, level, .. }) => Err(UsageError(format!(
-                "band `{arg}`: level {level}, but the default gaussian schedule has at most {most} levels"
-            ))
-            .into()),
-            Err(e) => Err(spec_error(store, e)),
-        };
-    };
-    bands::resolve_bands(&a.bands, n, bands::Schedule::of(&scheme, n).as_ref())
-        .map_err(|e| spec_error(store, e))?;
-    Ok(())
-}
-
-/// What a decompose asks for, as the options give it.
-struct Ask<'a> {
-    levels: Option<u32>,
-    tolerance: Option<f64>,
-    scheme: &'a SchemeOpts,
-    /// The unit the options' lengths are in, if given.
-    units: Option<LengthUnit>,
-}
-
-fn decompose(
-    store: &Path,
-    ask: &Ask,
-    threads: Option<usize>,
-    chunk_rows: usize,
-    ui: &Ui,
-) -> Result<()> {
-    let tolerance = ask.tolerance;
-    let (scheme, levels) = scheme_for(store, ask.levels, ask.scheme, ask.units)?;
-    check_decompose_opts(Some(levels), tolerance, chunk_rows)?;
-    let cfg = DecomposeConfig {
-        levels,
-        threads,
-        chunk_rows,
-        scheme,
-        tolerance,
-    };
-    let t0 = Instant::now();
-    let r = relax::decompose(store, &cfg, ui).map_err(|e| match e {
-        relax::DecomposeError::Interrupted { path, levels } => {
-            let kept = match levels {
-                0 => "no level was finished".to_string(),
-                1 => "level 1 is kept".to_string(),
-                k => format!("levels 1-{k} are kept"),
-            };
-            anyhow::Error::new(Interrupted {
-                kept: format!(
-                    "{kept} in {}; run decompose again to resume",
-                    path.display()
-                ),
-            })
-        }
-        other => other.into(),
-    })?;
-    ui.finish();
-    let vl = r.computed.len() as f64 * r.vertices as f64;
-    let bytes: u64 = r.computed.iter().map(|c| c.2).sum();
-    let secs = t0.elapsed().as_secs_f64();
-    if r.computed.is_empty() {
-        ui.line(&format!(
-            "{}: already decomposed to {} levels; nothing to do",
-            store.display(),
-            r.levels
-        ));
-    } else {
-        ui.line(&format!(
-            "decomposed {} to {} levels ({} computed{}) in {:.2} s: {:.1} M vertex-levels/s, {:.2} bytes per vertex per level",
-            store.display(),
-            r.levels,
-            r.computed.len(),
-            if r.replayed > 0 { format!(", {} replayed after an interrupted run", r.replayed) } else { String::new() },
-            secs,
-            vl / secs / 1e6,
-            bytes as f64 / vl.max(1.0)
-        ));
-        if r.passes != r.computed.len() as u64 {
-            ui.line(&format!(
-                "{} passes over the operator: {:.1} M vertex-passes/s",
-                r.passes,
-                r.passes as f64 * r.vertices as f64 / secs / 1e6
-            ));
+            let cfg = run_config(a);
+            let plan = job::plan(&cfg).map_err(|e| job_error(e, "run it again to resume"))?;
+            let r =
+                job::execute(&cfg, plan, ui).map_err(|e| job_error(e, "run it again to resume"))?;
+            print_out(&band_table(&r.summary)?)?;
+            ui.line(&format!("bands and summary.json in {}", cfg.out.display()));
         }
     }
     Ok(())
@@ -534,56 +236,45 @@ fn remove_leftovers_of(targets: &[&Path], ui: &Ui) {
     }
 }
 
-fn run_bands(
-    store: &Path,
-    out: &Path,
-    specs: &[String],
-    threads: Option<usize>,
-    end_effects: bands::EndEffects,
-    ui: &Ui,
-) -> Result<Summary> {
-    let cfg = BandsConfig {
-        bands: specs.to_vec(),
-        threads,
-        end_effects,
-    };
-    let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
-        bands::BandsError::Spec(s) => spec_error(store, s),
-        bands::BandsError::Interrupted { out } => anyhow::Error::new(Interrupted {
+/// The job `run` asks for.
+fn run_config(a: RunArgs) -> job::JobConfig {
+    job::JobConfig {
+        source: a.mesh.map_or(job::Source::Builtin, job::Source::Mesh),
+        out: a.out,
+        import: a.import.config(false),
+        scheme: a.scheme.ask(a.levels),
+        tolerance: a.tolerance,
+        bands: a.bands,
+        threads: a.threads,
+        end_effects: a.end_effects.policy(),
+        force: a.force,
+    }
+}
+
+/// A job's error for the user: usage errors exit 2; an interrupted step
+/// says what is kept and how to go on (`resume`).
+fn job_error(e: JobError, resume: &str) -> anyhow::Error {
+    match e {
+        JobError::Usage(m) => UsageError(m).into(),
+        JobError::Import(e) => interrupted_import(e),
+        JobError::Decompose(relax::DecomposeError::Interrupted { path, levels }) => {
+            let kept = match levels {
+                0 => "no level was finished".to_string(),
+                1 => "level 1 is kept".to_string(),
+                k => format!("levels 1-{k} are kept"),
+            };
+            Interrupted {
+                kept: format!("{kept} in {}; {resume}", path.display()),
+            }
+            .into()
+        }
+        JobError::Bands(bands::BandsError::Interrupted { out }) => Interrupted {
             kept: format!(
                 "no band file was written to {}; run bands again",
                 out.display()
             ),
-        }),
+        }
+        .into(),
         other => other.into(),
-    })?;
-    ui.finish();
-    if !s.unused_levels.is_empty() {
-        ui.line(&format!(
-            "levels used by no band: {}",
-            compact(&s.unused_levels)
-        ));
     }
-    Ok(s)
-}
-
-/// A spec that does not fit the store is an error about the store; a
-/// malformed one is a usage error.
-fn spec_error(store: &Path, e: bands::SpecError) -> anyhow::Error {
-    use bands::SpecError;
-    match e {
-        SpecError::NotDecomposed { .. }
-        | SpecError::NotACutoff { .. }
-        | SpecError::NoSchedule { .. } => anyhow::anyhow!("{}: {e}", store.display()),
-        e => anyhow::Error::new(UsageError(e.to_string())),
-    }
-}
-
-fn compact(levels: &[u32]) -> String {
-    bands::Band {
-        name: String::new(),
-        levels: levels.to_vec(),
-        approx: false,
-    }
-    .spec()
 }

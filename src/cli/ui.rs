@@ -159,6 +159,8 @@ impl Progress for Ui {
     }
 
     fn note(&self, msg: &str) {
+        // A bar left on screen would run into the line.
+        self.finish();
         self.line(msg);
     }
 

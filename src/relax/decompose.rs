@@ -1086,7 +1086,7 @@ struct GaussStep<'a> {
 }
 
 /// The longest gaussian cut-off, in bounding-box diagonals.
-const MAX_CUTOFF_PER_SIZE: f64 = 10.0;
+pub const MAX_CUTOFF_PER_SIZE: f64 = 10.0;
 
 /// Quantised details are rounded to 2T/N for the N levels of their run, so
 /// a band may sum N of them within T; more levels would break that bound.

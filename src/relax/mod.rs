@@ -6,5 +6,6 @@ pub mod gauss;
 pub mod pass;
 
 pub use decompose::{
-    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, decompose,
+    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS,
+    MAX_CUTOFF_PER_SIZE, decompose,
 };
