@@ -2,6 +2,7 @@
 //! roughness, waviness and form bands, streamed through a memory-mapped store.
 
 pub mod bands;
+pub mod batch;
 pub mod cutoff;
 pub mod export;
 pub mod geometry;

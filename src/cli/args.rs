@@ -45,6 +45,9 @@ pub enum Command {
     Synth(SynthArgs),
     /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg}.
     Transmission(TransmissionArgs),
+    /// Run a manifest of meshes (and stores) as one `run` each: one slice per
+    /// array task of the cluster's scheduler, or all on this machine.
+    Batch(BatchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -398,5 +401,184 @@ impl ImportOpts {
             tmp: self.tmp.clone(),
             units: self.units,
         }
+    }
+}
+
+/// `batch MANIFEST` and its subcommands.
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct BatchArgs {
+    #[command(subcommand)]
+    pub action: Option<BatchAction>,
+    #[command(flatten)]
+    pub run: BatchRunArgs,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BatchAction {
+    /// Count the entries done, failed, pending and running; print the failures.
+    Status(BatchStatusArgs),
+    /// Write ROOT/collect.csv and ROOT/collect.json: every entry's bands and their parameters.
+    Collect(BatchStatusArgs),
+    /// Write a SLURM array script for the batch, to review and submit.
+    Sbatch(BatchSbatchArgs),
+}
+
+/// The manifest and the batch root.
+#[derive(Args, Debug)]
+pub struct BatchWhere {
+    /// A table of entries (TSV, or CSV), one a line: see README, "Many scans and clusters".
+    #[arg(value_name = "MANIFEST")]
+    pub manifest: Option<PathBuf>,
+    /// The batch root: each entry's outputs go to ROOT/NAME.
+    #[arg(short, long, value_name = "ROOT", default_value = "meshbands-batch")]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchRunArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+    /// Run this array task (1-based) of the manifest; default: the
+    /// scheduler's (SLURM_ARRAY_TASK_ID, PBS_ARRAY_INDEX, PBS_ARRAYID,
+    /// SGE_TASK_ID, LSB_JOBINDEX), else every entry on this machine.
+    #[arg(long, value_name = "N")]
+    pub task: Option<usize>,
+    /// Entries per array task.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub per_task: u64,
+    /// Entries run at once on this machine (without a task); default: as
+    /// many as the cores and the memory take.
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Worker threads of each entry (default: the cores over the entries run at once).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
+    pub threads: Option<usize>,
+    /// Import's memory of each entry (see `import --memory`).
+    #[arg(long, value_name = "SIZE", value_parser = import::parse_size)]
+    pub memory: Option<u64>,
+    /// Directory for import's temporary files (default: beside each store).
+    #[arg(long, value_name = "DIR")]
+    pub tmp: Option<PathBuf>,
+    #[command(flatten)]
+    pub settings: BatchSettingsArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchStatusArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchSbatchArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+    /// Where to write the script (default: ROOT/MANIFEST-STEM.sbatch).
+    #[arg(long, value_name = "FILE")]
+    pub script: Option<PathBuf>,
+    /// Entries per array task (default 1, or as many as keep the array
+    /// within SLURM's default limit of 1000 tasks).
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub per_task: Option<u64>,
+    /// Tasks running at once (the array's %M).
+    #[arg(long, value_name = "M", default_value_t = 32)]
+    pub max_running: usize,
+    #[arg(long, value_name = "C", default_value_t = 2)]
+    pub cpus_per_task: usize,
+    /// Memory per task (default: estimated from the largest entry).
+    #[arg(long, value_name = "SIZE", value_parser = import::parse_size)]
+    pub mem_per_task: Option<u64>,
+    /// The tasks' time limit, as sbatch --time reads it.
+    #[arg(long)]
+    pub time: Option<String>,
+    #[arg(long)]
+    pub partition: Option<String>,
+    #[command(flatten)]
+    pub settings: BatchSettingsArgs,
+}
+
+/// The settings of every entry that the manifest does not give (the
+/// options of `run` of the same names).
+#[derive(Args, Debug, Default)]
+pub struct BatchSettingsArgs {
+    #[arg(long, value_name = "xyz|PROPERTY")]
+    pub field: Option<String>,
+    #[arg(long, value_name = "SURFACE")]
+    pub reference: Option<String>,
+    #[arg(long, value_name = "fixed|free|rim")]
+    pub boundary: Option<String>,
+    #[arg(long, value_name = "cotan|uniform")]
+    pub weights: Option<String>,
+    #[arg(long, value_name = "hilbert|input")]
+    pub order: Option<String>,
+    #[arg(long, value_name = "m|mm|um|nm")]
+    pub units: Option<String>,
+    #[arg(long, value_name = "relax|gaussian")]
+    pub scheme: Option<String>,
+    #[arg(long, value_name = "S")]
+    pub step: Option<String>,
+    #[arg(long, value_name = "L,...")]
+    pub cutoffs: Option<String>,
+    #[arg(long, value_name = "N")]
+    pub levels: Option<String>,
+    #[arg(long, value_name = "T")]
+    pub tolerance: Option<String>,
+    /// A band, NAME=SPEC (repeatable), as `run --band`.
+    #[arg(long = "band", value_name = "NAME=SPEC")]
+    pub bands: Vec<String>,
+    #[arg(long, value_name = "exclude|include")]
+    pub end_effects: Option<String>,
+}
+
+impl BatchSettingsArgs {
+    /// (setting, value, option) of every option given.
+    fn given(&self) -> Vec<(&'static str, String, &'static str)> {
+        let mut out = Vec::new();
+        for (key, flag, v) in [
+            ("field", "--field", &self.field),
+            ("reference", "--reference", &self.reference),
+            ("boundary", "--boundary", &self.boundary),
+            ("weights", "--weights", &self.weights),
+            ("order", "--order", &self.order),
+            ("units", "--units", &self.units),
+            ("scheme", "--scheme", &self.scheme),
+            ("step", "--step", &self.step),
+            ("cutoffs", "--cutoffs", &self.cutoffs),
+            ("levels", "--levels", &self.levels),
+            ("tolerance", "--tolerance", &self.tolerance),
+            ("end_effects", "--end-effects", &self.end_effects),
+        ] {
+            if let Some(v) = v {
+                out.push((key, v.clone(), flag));
+            }
+        }
+        if !self.bands.is_empty() {
+            out.push(("bands", self.bands.join(";"), "--band"));
+        }
+        out
+    }
+
+    pub(super) fn settings(&self) -> Result<meshbands::batch::Settings, String> {
+        let mut s = meshbands::batch::Settings::default();
+        for (key, v, _) in self.given() {
+            s.set(key, &v)?;
+        }
+        Ok(s)
+    }
+
+    /// The options as given, to pass on to the tasks.
+    pub(super) fn args(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (_, v, flag) in self.given() {
+            if flag == "--band" {
+                for b in &self.bands {
+                    out.extend([flag.to_string(), b.clone()]);
+                }
+            } else {
+                out.extend([flag.to_string(), v]);
+            }
+        }
+        out
     }
 }

@@ -16,6 +16,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use meshbands::bands::{self, BandsConfig};
+use meshbands::batch::{self, Batch};
 use meshbands::import;
 use meshbands::job::{self, JobError};
 use meshbands::relax;
@@ -33,7 +34,11 @@ pub fn run(cli: Cli) -> Result<()> {
     // and keep the default (the next run removes their temporaries).
     if matches!(
         cli.command,
-        Command::Run(_) | Command::Import(_) | Command::Decompose(_) | Command::Bands(_)
+        Command::Run(_)
+            | Command::Import(_)
+            | Command::Decompose(_)
+            | Command::Bands(_)
+            | Command::Batch(_)
     ) {
         catch_signals().context("cannot install the SIGINT/SIGTERM handlers")?;
     }
@@ -152,6 +157,20 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             ));
         }
         Command::Transmission(a) => transmission(&a, ui)?,
+        Command::Batch(a) => match a.action {
+            None => batch_run(a.run, ui)?,
+            Some(BatchAction::Status(s)) => batch_status(&s)?,
+            Some(BatchAction::Collect(s)) => {
+                let b = open_batch(&s.place, &None)?;
+                let (csv, json, rows) = batch::collect::write(&b)?;
+                ui.line(&format!(
+                    "wrote {} and {} ({rows} rows)",
+                    csv.display(),
+                    json.display()
+                ));
+            }
+            Some(BatchAction::Sbatch(s)) => batch_sbatch(&s, ui)?,
+        },
         Command::Run(a) => {
             let cfg = run_config(a);
             let plan = job::plan(&cfg).map_err(|e| job_error(e, "run it again to resume"))?;
@@ -277,4 +296,156 @@ fn job_error(e: JobError, resume: &str) -> anyhow::Error {
         .into(),
         other => other.into(),
     }
+}
+
+/// The batch `place` names, checked whole; `cli`: the command line's
+/// settings, or (`None`) those the last batch run into the root recorded.
+fn open_batch(place: &BatchWhere, cli: &Option<batch::Settings>) -> Result<Batch> {
+    let manifest = place
+        .manifest
+        .as_ref()
+        .ok_or_else(|| UsageError("give the batch's MANIFEST".into()))?;
+    let cli = cli
+        .clone()
+        .unwrap_or_else(|| batch::read_cli_settings(&place.out));
+    Batch::open(manifest, &cli, &place.out).map_err(|e| match e {
+        batch::BatchError::Io { .. } => anyhow::Error::new(e),
+        e => UsageError(e.to_string()).into(),
+    })
+}
+
+fn batch_run(a: BatchRunArgs, ui: &Ui) -> Result<()> {
+    let cli = a.settings.settings().map_err(UsageError)?;
+    let b = open_batch(&a.place, &Some(cli.clone()))?;
+    let per_task = a.per_task as usize;
+    let task = match a.task {
+        Some(t) => Some((t, "--task")),
+        None => batch::task_from_env().map_err(|e| UsageError(e.to_string()))?,
+    };
+    let entries = match task {
+        Some((t, _)) => b
+            .slice(t, per_task)
+            .map_err(|e| UsageError(e.to_string()))?,
+        None => &b.manifest.entries[..],
+    };
+    batch::write_cli_settings(&b.root, &cli)?;
+    let parallel = match (task, a.jobs) {
+        (Some(_), _) => 1,
+        (None, Some(j)) => j.max(1),
+        (None, None) => batch::script::local_parallel(entries),
+    };
+    match task {
+        Some((t, from)) => ui.line(&format!(
+            "task {t} of {} ({from}): {} entr{} of {}",
+            batch::tasks(b.manifest.entries.len(), per_task),
+            entries.len(),
+            if entries.len() == 1 { "y" } else { "ies" },
+            b.manifest.path.display()
+        )),
+        None => ui.line(&format!(
+            "{} entries of {} on this machine, {parallel} at once",
+            entries.len(),
+            b.manifest.path.display()
+        )),
+    }
+    let cfg = batch::RunConfig {
+        parallel,
+        threads: a.threads,
+        memory: a.memory,
+        tmp: a.tmp,
+    };
+    let report = batch::run(&b, entries, &cfg, ui);
+    use batch::Outcome;
+    let failed: Vec<&str> = report
+        .outcomes
+        .iter()
+        .filter(|(_, o)| matches!(o, Outcome::Failed(_) | Outcome::Busy))
+        .map(|(n, _)| n.as_str())
+        .collect();
+    ui.line(&format!(
+        "{} done, {} already done, {} failed, {} held by another process",
+        report.count(|o| *o == Outcome::Done),
+        report.count(|o| *o == Outcome::Skipped),
+        report.count(|o| matches!(o, Outcome::Failed(_))),
+        report.count(|o| *o == Outcome::Busy),
+    ));
+    if report.interrupted() {
+        return Err(Interrupted {
+            kept: "what the entries had done is kept; run the batch again to go on".into(),
+        }
+        .into());
+    }
+    if !failed.is_empty() {
+        anyhow::bail!(
+            "{}: {} of {} entries not done: {} (`meshbands batch status` prints why)",
+            b.manifest.path.display(),
+            failed.len(),
+            entries.len(),
+            failed.join(", ")
+        );
+    }
+    Ok(())
+}
+
+fn batch_status(a: &BatchStatusArgs) -> Result<()> {
+    let b = open_batch(&a.place, &None)?;
+    let states = batch::status(&b);
+    use batch::State;
+    let count = |f: fn(&State) -> bool| states.iter().filter(|(_, s)| f(s)).count();
+    let mut text = format!(
+        "{} entries: {} done, {} failed, {} pending, {} running\n",
+        states.len(),
+        count(|s| *s == State::Done),
+        count(|s| matches!(s, State::Failed(_))),
+        count(|s| *s == State::Pending),
+        count(|s| *s == State::Running),
+    );
+    for (e, s) in &states {
+        if let State::Failed(m) = s {
+            text += &format!("failed  {} (line {}): {m}\n", e.name, e.line);
+        }
+    }
+    print_out(&text)
+}
+
+fn batch_sbatch(a: &BatchSbatchArgs, ui: &Ui) -> Result<()> {
+    let cli = a.settings.settings().map_err(UsageError)?;
+    let b = open_batch(&a.place, &Some(cli))?;
+    let n = b.manifest.entries.len();
+    let per_task = a.per_task.map_or_else(
+        || n.div_ceil(batch::script::SLURM_MAX_ARRAY_INDEX).max(1),
+        |k| k as usize,
+    );
+    let stem = b
+        .manifest
+        .path
+        .file_stem()
+        .map_or("batch".into(), |s| s.to_string_lossy().into_owned());
+    let script = a
+        .script
+        .clone()
+        .unwrap_or_else(|| b.root.join(format!("{stem}.sbatch")));
+    let logs = b.root.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
+    let cfg = batch::script::ScriptConfig {
+        per_task,
+        max_running: a.max_running,
+        cpus_per_task: a.cpus_per_task,
+        mem_per_task: a.mem_per_task,
+        time: a.time.clone(),
+        partition: a.partition.clone(),
+        exe: std::env::current_exe().context("cannot find the meshbands binary")?,
+        script: script.clone(),
+        settings_args: a.settings.args(),
+    };
+    let (text, largest) = batch::script::sbatch(&b, &cfg);
+    meshbands::store::write_atomic(&script, text.as_bytes())?;
+    ui.line(&format!(
+        "wrote {}: {} tasks of {per_task} entr{}; largest entry {largest}; review it, then: sbatch {}",
+        script.display(),
+        batch::tasks(n, per_task),
+        if per_task == 1 { "y" } else { "ies" },
+        script.display()
+    ));
+    Ok(())
 }

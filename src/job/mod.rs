@@ -169,6 +169,7 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
         let units = scheme::store_units(&manifest, cfg.import.units, store)?;
         // Scheme options may be left out: the store's record holds them.
         let (s, n, w) = scheme_on_store(
+            true,
             store,
             &manifest,
             &cfg.scheme,
@@ -332,8 +333,10 @@ fn resolve_on_mesh(
 }
 
 /// The scheme on an existing store: with no scheme option, what it was
-/// decomposed with (gaussian: all its cut-offs); else what the options ask.
+/// decomposed with (gaussian: all its cut-offs; relax: the levels it has,
+/// at least 32 unless `banding`); else what the options ask.
 fn scheme_on_store(
+    banding: bool,
     store: &Path,
     manifest: &Manifest,
     ask: &SchemeAsk,
@@ -347,13 +350,18 @@ fn scheme_on_store(
         let recorded = store::Store::open(store)?.decomposition()?.scheme;
         let n = match &recorded {
             Scheme::Gaussian { cutoffs, .. } => ask.levels.unwrap_or(cutoffs.len() as u32),
-            // As many as it has, and at least the default 32.
+            // As many as it has: at least the default 32 for `decompose`;
+            // a job banding a store adds none.
             Scheme::Relax { .. } => ask.levels.unwrap_or_else(|| {
                 let done = store::Store::open(store)
                     .ok()
                     .and_then(|s| s.approx().ok().flatten())
                     .map_or(0, |a| a.level);
-                done.max(32)
+                match done {
+                    0 => 32,
+                    d if banding => d,
+                    d => d.max(32),
+                }
             }),
         };
         return Ok((recorded, n, w));
@@ -492,8 +500,15 @@ pub fn decompose(
     scheme::plan(&ask.scheme, ask.tolerance, ask.units.unwrap_or_default())?;
     let manifest = store::read_manifest(&StorePaths::new(store).manifest())?;
     let units = scheme::store_units(&manifest, ask.units, store)?;
-    let (scheme, levels, notes) =
-        scheme_on_store(store, &manifest, &ask.scheme, ask.tolerance, units, &[])?;
+    let (scheme, levels, notes) = scheme_on_store(
+        false,
+        store,
+        &manifest,
+        &ask.scheme,
+        ask.tolerance,
+        units,
+        &[],
+    )?;
     for n in &notes {
         progress.note(n);
     }
