@@ -2,6 +2,7 @@
 
 mod util;
 
+mod batch;
 mod compat;
 mod edges;
 mod form;
@@ -18,6 +19,7 @@ mod realdata;
 mod reference;
 mod run_job;
 mod separation;
+mod slurm;
 mod tidy;
 mod tolerance;
 mod transmission;

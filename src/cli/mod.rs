@@ -393,8 +393,9 @@ fn batch_status(a: &BatchStatusArgs) -> Result<()> {
     use batch::State;
     let count = |f: fn(&State) -> bool| states.iter().filter(|(_, s)| f(s)).count();
     let mut text = format!(
-        "{} entries: {} done, {} failed, {} pending, {} running\n",
+        "{} entr{}: {} done, {} failed, {} pending, {} running\n",
         states.len(),
+        if states.len() == 1 { "y" } else { "ies" },
         count(|s| *s == State::Done),
         count(|s| matches!(s, State::Failed(_))),
         count(|s| *s == State::Pending),
