@@ -26,17 +26,6 @@ fn three(dir: &Path) -> PathBuf {
     m
 }
 
-fn bodies(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    files_of(dir)
-        .into_iter()
-        .filter(|(n, _)| n.ends_with(".ply"))
-        .map(|(n, b)| {
-            let body = ply_body(&n, &b).to_vec();
-            (n, body)
-        })
-        .collect()
-}
-
 #[test]
 fn a_batch_runs_every_entry_like_run_and_skips_what_is_done() {
     let dir = tempfile::tempdir().unwrap();
@@ -63,7 +52,10 @@ fn a_batch_runs_every_entry_like_run_and_skips_what_is_done() {
         ]
         .concat());
         assert_eq!(code, 0, "{err}");
-        assert!(bodies(&root.join(name)) == bodies(&local), "{name}");
+        assert!(
+            band_bodies(&root.join(name)) == band_bodies(&local),
+            "{name}"
+        );
         let rec: serde_json::Value =
             serde_json::from_slice(&std::fs::read(root.join(name).join("entry.json")).unwrap())
                 .unwrap();
@@ -307,7 +299,7 @@ fn a_killed_batch_resumes_its_entry_to_the_bytes_of_a_clean_one() {
         &root.join("big/store"),
         "batch killed at level 60",
     );
-    assert!(bodies(&clean.join("big")) == bodies(&root.join("big")));
+    assert!(band_bodies(&clean.join("big")) == band_bodies(&root.join("big")));
 }
 
 #[test]

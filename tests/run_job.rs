@@ -27,17 +27,18 @@ fn cutoffs_of(store: &Path) -> Vec<f64> {
     }
 }
 
-/// The band PLYs of `out` after their headers (which name the store), and
-/// summary.json without its store path.
-fn band_bodies(out: &Path) -> Vec<(String, Vec<u8>)> {
-    files_of(out)
-        .into_iter()
-        .filter(|(n, _)| n.ends_with(".ply"))
-        .map(|(n, b)| {
-            let body = ply_body(&n, &b).to_vec();
-            (n, body)
-        })
-        .collect()
+/// `run MESH -o OUT --units um --scheme gaussian`.
+fn gaussian_um<'a>(mesh: &'a Path, out: &'a Path) -> [&'a str; 8] {
+    [
+        "run",
+        p(mesh),
+        "-o",
+        p(out),
+        "--units",
+        "um",
+        "--scheme",
+        "gaussian",
+    ]
 }
 
 #[test]
@@ -67,16 +68,7 @@ fn the_default_gaussian_schedule_takes_the_bands_wavelength_limits() {
     // A limit beyond what the mesh carries is refused once the mesh is
     // read, before decompose; the store stays for the next try.
     let far = dir.path().join("far");
-    let far_args = [
-        "run",
-        p(&mesh),
-        "-o",
-        p(&far),
-        "--units",
-        "um",
-        "--scheme",
-        "gaussian",
-    ];
+    let far_args = gaussian_um(&mesh, &far);
     let (code, _, err) = run(&[&far_args[..], &["--band", "r=..80um"]].concat());
     assert_eq!(code, 1, "{err}");
     assert!(
@@ -89,16 +81,7 @@ fn the_default_gaussian_schedule_takes_the_bands_wavelength_limits() {
     assert!(err.contains("kept (imported from the same mesh"), "{err}");
     // Short limits are taken with a warning: 0.25 um is 4 edges here.
     let short = dir.path().join("short");
-    let short_args = [
-        "run",
-        p(&mesh),
-        "-o",
-        p(&short),
-        "--units",
-        "um",
-        "--scheme",
-        "gaussian",
-    ];
+    let short_args = gaussian_um(&mesh, &short);
     let (code, _, err) = run(&[&short_args[..], &["--band", "r=..0.25um"]].concat());
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("mean edge lengths; below 10"), "{err}");

@@ -238,18 +238,6 @@ fn realdata_dir() -> Option<PathBuf> {
     dir.join("bun_zipper.ply").exists().then_some(dir)
 }
 
-/// The band PLYs of `dir` after their headers (which name the store).
-fn band_bodies(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    files_of(dir)
-        .into_iter()
-        .filter(|(n, _)| n.ends_with(".ply"))
-        .map(|(n, b)| {
-            let body = ply_body(&n, &b).to_vec();
-            (n, body)
-        })
-        .collect()
-}
-
 /// `scontrol show job` of one task: its `KEY=VALUE` words.
 fn job_field(c: &Cluster, task: &str, key: &str) -> String {
     let text = c.out("scontrol", &["show", "job", task]);
@@ -314,7 +302,7 @@ fn a_slurm_array_runs_the_batch_and_a_cancelled_requeued_task_finishes_it() {
         (
             "land",
             r("sample-land_mesh.ply"),
-            vec!["--units", "m", "--levels", "24"],
+            vec!["--units", "m", "--levels", "48"],
         ),
         ("bunny", r("bun_zipper.ply"), vec!["--levels", "16"]),
         (

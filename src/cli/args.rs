@@ -47,7 +47,7 @@ pub enum Command {
     Transmission(TransmissionArgs),
     /// Run a manifest of meshes (and stores) as one `run` each: one slice per
     /// array task of the cluster's scheduler, or all on this machine.
-    Batch(BatchArgs),
+    Batch(Box<BatchArgs>),
 }
 
 #[derive(Args, Debug)]
@@ -421,7 +421,7 @@ pub enum BatchAction {
     /// Write ROOT/collect.csv and ROOT/collect.json: every entry's bands and their parameters.
     Collect(BatchStatusArgs),
     /// Write a SLURM array script for the batch, to review and submit.
-    Sbatch(BatchSbatchArgs),
+    Sbatch(Box<BatchSbatchArgs>),
 }
 
 /// The manifest and the batch root.

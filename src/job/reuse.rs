@@ -20,7 +20,7 @@ pub(crate) const BUILTIN_SOURCE: &str = "<built-in saddle>";
 pub(crate) enum Found {
     Nothing,
     /// A store of this source and these import settings.
-    Same(Manifest),
+    Same(Box<Manifest>),
     /// A store of another source or other settings: `why`.
     Other {
         why: String,
@@ -53,7 +53,7 @@ pub(crate) fn look(store: &Path, source: &Source, cfg: &ImportConfig) -> Result<
     if let Some(why) = other_source(&m, source)?.or_else(|| other_settings(&m, cfg)) {
         return Ok(Found::Other { why });
     }
-    Ok(Found::Same(m))
+    Ok(Found::Same(Box::new(m)))
 }
 
 /// Why the store `m` was not imported from `source`, if it was not: the

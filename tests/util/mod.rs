@@ -424,3 +424,16 @@ pub fn ply_body<'a>(name: &str, bytes: &'a [u8]) -> &'a [u8] {
         .unwrap_or_else(|| panic!("{name}: no end_header"));
     &bytes[at..]
 }
+
+/// The band PLYs of `dir` after their headers (which name the store and
+/// the release), by name: what two runs of the same job must agree on.
+pub fn band_bodies(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    files_of(dir)
+        .into_iter()
+        .filter(|(n, _)| n.ends_with(".ply"))
+        .map(|(n, b)| {
+            let body = ply_body(&n, &b).to_vec();
+            (n, body)
+        })
+        .collect()
+}
