@@ -2,11 +2,13 @@
 //! roughness, waviness and form bands, streamed through a memory-mapped store.
 
 pub mod bands;
+pub mod batch;
 pub mod cutoff;
 pub mod export;
 pub mod geometry;
 pub mod import;
 pub mod info;
+pub mod job;
 pub mod mesh;
 pub(crate) mod prefetch;
 pub mod progress;

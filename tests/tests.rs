@@ -2,6 +2,7 @@
 
 mod util;
 
+mod batch;
 mod compat;
 mod edges;
 mod form;
@@ -16,7 +17,9 @@ mod leftovers;
 mod pipeline;
 mod realdata;
 mod reference;
+mod run_job;
 mod separation;
+mod slurm;
 mod terminal;
 mod tidy;
 mod tolerance;

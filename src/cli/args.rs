@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use meshbands::bands;
 use meshbands::import::{self, ImportConfig, Weld};
+use meshbands::job::{Length, SchemeAsk, SchemeKind};
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::DEFAULT_CHUNK_ROWS;
 use meshbands::vocab::{BoundaryPolicy, LengthUnit, WeightScheme};
@@ -45,6 +46,9 @@ pub enum Command {
     Synth(SynthArgs),
     /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg}.
     Transmission(TransmissionArgs),
+    /// Run a manifest of meshes (and stores) as one `run` each: one slice per
+    /// array task of the cluster's scheduler, or all on this machine.
+    Batch(Box<BatchArgs>),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
     Completions(CompletionsArgs),
     /// Write the manual pages (meshbands.1 and one per command) into a directory.
@@ -142,6 +146,12 @@ pub struct RunArgs {
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    /// Replace OUT/store if it holds a store of another mesh or other
+    /// settings (only a store, and only once the new one is complete). A
+    /// store of the same mesh and settings is kept either way, so a killed
+    /// run goes on where it stopped.
+    #[arg(long)]
+    pub force: bool,
     #[command(flatten)]
     pub scheme: SchemeOpts,
     #[command(flatten)]
@@ -180,17 +190,38 @@ pub struct SchemeOpts {
     /// `meshbands transmission`).
     #[arg(long, value_name = "S")]
     pub step: Option<f64>,
-    /// gaussian: the levels' 50% cut-off wavelengths in millimetres,
-    /// increasing, e.g. 0.025,0.08,0.25,0.8,2.5,8 (default: the ISO series
-    /// from ten edge lengths up to the mesh size).
-    #[arg(long, value_name = "MM,...", value_delimiter = ',')]
-    pub cutoffs: Vec<f64>,
+    /// gaussian: the levels' 50% cut-off wavelengths, increasing, each with
+    /// its unit (2.5um, 0.8mm, 8e-3m, 500nm) or a bare number of
+    /// millimetres, e.g. 25um,80um,0.25mm or 0.025,0.08,0.25 (default: the
+    /// ISO series from ten edge lengths up to the mesh size, with the ISO
+    /// wavelength limits the bands name).
+    #[arg(long, value_name = "L,...", value_delimiter = ',', value_parser = parse_length)]
+    pub cutoffs: Vec<Length>,
+}
+
+pub(super) fn parse_length(s: &str) -> Result<Length, String> {
+    Length::parse(s)
 }
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SchemeArg {
     Relax,
     Gaussian,
+}
+
+impl SchemeOpts {
+    /// The library's view of these options and `levels`.
+    pub(super) fn ask(&self, levels: Option<u32>) -> SchemeAsk {
+        SchemeAsk {
+            scheme: self.scheme.map(|s| match s {
+                SchemeArg::Relax => SchemeKind::Relax,
+                SchemeArg::Gaussian => SchemeKind::Gaussian,
+            }),
+            step: self.step,
+            cutoffs: self.cutoffs.clone(),
+            levels,
+        }
+    }
 }
 
 pub(super) fn parse_reference(s: &str) -> Result<ReferenceKind, String> {
@@ -408,11 +439,9 @@ impl ImportOpts {
                 Some(BoundaryArg::Free) => BoundaryPolicy::Free,
                 Some(BoundaryArg::Fixed) => BoundaryPolicy::Fixed,
                 Some(BoundaryArg::Rim) => BoundaryPolicy::Rim,
-                // A fixed rim keeps its roughness in every band; for
-                // positions that is the lesser evil (free pulls the rim
-                // inward), for a scalar height it is the only one.
-                None if self.reference.is_some() || self.field != "xyz" => BoundaryPolicy::Free,
-                None => BoundaryPolicy::Fixed,
+                None => {
+                    meshbands::job::default_boundary(self.field != "xyz", self.reference.is_some())
+                }
             },
             weld: if self.weld { Weld::Always } else { Weld::Auto },
             force,
@@ -421,6 +450,185 @@ impl ImportOpts {
             tmp: self.tmp.clone(),
             units: self.units,
         }
+    }
+}
+
+/// `batch MANIFEST` and its subcommands.
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct BatchArgs {
+    #[command(subcommand)]
+    pub action: Option<BatchAction>,
+    #[command(flatten)]
+    pub run: BatchRunArgs,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BatchAction {
+    /// Count the entries done, failed, pending and running; print the failures.
+    Status(BatchStatusArgs),
+    /// Write ROOT/collect.csv and ROOT/collect.json: every entry's bands and their parameters.
+    Collect(BatchStatusArgs),
+    /// Write a SLURM array script for the batch, to review and submit.
+    Sbatch(Box<BatchSbatchArgs>),
+}
+
+/// The manifest and the batch root.
+#[derive(Args, Debug)]
+pub struct BatchWhere {
+    /// A table of entries (TSV, or CSV), one a line: see README, "Many scans and clusters".
+    #[arg(value_name = "MANIFEST")]
+    pub manifest: Option<PathBuf>,
+    /// The batch root: each entry's outputs go to ROOT/NAME.
+    #[arg(short, long, value_name = "ROOT", default_value = "meshbands-batch")]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchRunArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+    /// Run this array task (1-based) of the manifest; default: the
+    /// scheduler's (SLURM_ARRAY_TASK_ID, PBS_ARRAY_INDEX, PBS_ARRAYID,
+    /// SGE_TASK_ID, LSB_JOBINDEX), else every entry on this machine.
+    #[arg(long, value_name = "N")]
+    pub task: Option<usize>,
+    /// Entries per array task.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub per_task: u64,
+    /// Entries run at once on this machine (without a task); default: as
+    /// many as the cores and the memory take.
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Worker threads of each entry (default: the cores over the entries run at once).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
+    pub threads: Option<usize>,
+    /// Import's memory of each entry (see `import --memory`).
+    #[arg(long, value_name = "SIZE", value_parser = import::parse_size)]
+    pub memory: Option<u64>,
+    /// Directory for import's temporary files (default: beside each store).
+    #[arg(long, value_name = "DIR")]
+    pub tmp: Option<PathBuf>,
+    #[command(flatten)]
+    pub settings: BatchSettingsArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchStatusArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchSbatchArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+    /// Where to write the script (default: ROOT/MANIFEST-STEM.sbatch).
+    #[arg(long, value_name = "FILE")]
+    pub script: Option<PathBuf>,
+    /// Entries per array task (default 1, or as many as keep the array
+    /// within SLURM's default limit of 1000 tasks).
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub per_task: Option<u64>,
+    /// Tasks running at once (the array's %M).
+    #[arg(long, value_name = "M", default_value_t = 32)]
+    pub max_running: usize,
+    #[arg(long, value_name = "C", default_value_t = 2)]
+    pub cpus_per_task: usize,
+    /// Memory per task (default: estimated from the largest entry).
+    #[arg(long, value_name = "SIZE", value_parser = import::parse_size)]
+    pub mem_per_task: Option<u64>,
+    /// The tasks' time limit, as sbatch --time reads it.
+    #[arg(long)]
+    pub time: Option<String>,
+    #[arg(long)]
+    pub partition: Option<String>,
+    #[command(flatten)]
+    pub settings: BatchSettingsArgs,
+}
+
+/// The settings of every entry that the manifest does not give (the
+/// options of `run` of the same names).
+#[derive(Args, Debug, Default)]
+pub struct BatchSettingsArgs {
+    #[arg(long, value_name = "xyz|PROPERTY")]
+    pub field: Option<String>,
+    #[arg(long, value_name = "SURFACE")]
+    pub reference: Option<String>,
+    #[arg(long, value_name = "fixed|free|rim")]
+    pub boundary: Option<String>,
+    #[arg(long, value_name = "cotan|uniform")]
+    pub weights: Option<String>,
+    #[arg(long, value_name = "hilbert|input")]
+    pub order: Option<String>,
+    #[arg(long, value_name = "m|mm|um|nm")]
+    pub units: Option<String>,
+    #[arg(long, value_name = "relax|gaussian")]
+    pub scheme: Option<String>,
+    #[arg(long, value_name = "S")]
+    pub step: Option<String>,
+    #[arg(long, value_name = "L,...")]
+    pub cutoffs: Option<String>,
+    #[arg(long, value_name = "N")]
+    pub levels: Option<String>,
+    #[arg(long, value_name = "T")]
+    pub tolerance: Option<String>,
+    /// A band, NAME=SPEC (repeatable), as `run --band`.
+    #[arg(long = "band", value_name = "NAME=SPEC")]
+    pub bands: Vec<String>,
+    #[arg(long, value_name = "exclude|include")]
+    pub end_effects: Option<String>,
+}
+
+impl BatchSettingsArgs {
+    /// (setting, value, option) of every option given.
+    fn given(&self) -> Vec<(&'static str, String, &'static str)> {
+        let mut out = Vec::new();
+        for (key, flag, v) in [
+            ("field", "--field", &self.field),
+            ("reference", "--reference", &self.reference),
+            ("boundary", "--boundary", &self.boundary),
+            ("weights", "--weights", &self.weights),
+            ("order", "--order", &self.order),
+            ("units", "--units", &self.units),
+            ("scheme", "--scheme", &self.scheme),
+            ("step", "--step", &self.step),
+            ("cutoffs", "--cutoffs", &self.cutoffs),
+            ("levels", "--levels", &self.levels),
+            ("tolerance", "--tolerance", &self.tolerance),
+            ("end_effects", "--end-effects", &self.end_effects),
+        ] {
+            if let Some(v) = v {
+                out.push((key, v.clone(), flag));
+            }
+        }
+        if !self.bands.is_empty() {
+            out.push(("bands", self.bands.join(";"), "--band"));
+        }
+        out
+    }
+
+    pub(super) fn settings(&self) -> Result<meshbands::batch::Settings, String> {
+        let mut s = meshbands::batch::Settings::default();
+        for (key, v, _) in self.given() {
+            s.set(key, &v)?;
+        }
+        Ok(s)
+    }
+
+    /// The options as given, to pass on to the tasks.
+    pub(super) fn args(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (_, v, flag) in self.given() {
+            if flag == "--band" {
+                for b in &self.bands {
+                    out.extend([flag.to_string(), b.clone()]);
+                }
+            } else {
+                out.extend([flag.to_string(), v]);
+            }
+        }
+        out
     }
 }
 
