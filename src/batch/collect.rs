@@ -15,6 +15,8 @@ pub struct Row {
     pub status: String,
     pub band: String,
     pub levels: String,
+    /// The unit of Sa..Sz, the edge distance and area (the store's).
+    pub units: String,
     #[serde(rename = "Sa")]
     pub sa: Option<f64>,
     #[serde(rename = "Sq")]
@@ -44,11 +46,12 @@ pub struct Row {
 }
 
 /// The columns of the CSV, in the order of [`Row`]'s fields.
-const COLUMNS: [&str; 22] = [
+const COLUMNS: [&str; 23] = [
     "entry",
     "status",
     "band",
     "levels",
+    "units",
     "Sa",
     "Sq",
     "Sp",
@@ -84,6 +87,7 @@ pub fn rows(batch: &Batch) -> Vec<(usize, Row)> {
             status: status.into(),
             band: String::new(),
             levels: String::new(),
+            units: String::new(),
             sa: None,
             sq: None,
             sp: None,
@@ -121,15 +125,18 @@ pub fn rows(batch: &Batch) -> Vec<(usize, Row)> {
         for b in s["bands"].as_array().into_iter().flatten() {
             let p = &b["parameters"];
             let f = |k: &str| p[k].as_f64();
-            let wl = &b["wavelengths_mm"];
+            let units = s["units"].as_str().unwrap_or_default();
+            let mm_per_unit = meshbands_unit_mm(units);
+            let wl = &b["wavelengths"];
             let edge = &b["end_effects"];
             let mut row = blank("done", String::new());
             row.band = b["name"].as_str().unwrap_or_default().into();
             row.levels = b["spec"].as_str().unwrap_or_default().into();
             (row.sa, row.sq, row.sp, row.sv) = (f("Sa"), f("Sq"), f("Sp"), f("Sv"));
             (row.sz, row.ssk, row.sku) = (f("Sz"), f("Ssk"), f("Sku"));
-            row.wavelength_min_mm = wl[0].as_f64();
-            row.wavelength_max_mm = wl[1].as_f64();
+            row.units = units.to_string();
+            row.wavelength_min_mm = wl["from"].as_f64().map(|v| v * mm_per_unit);
+            row.wavelength_max_mm = wl["to"].as_f64().map(|v| v * mm_per_unit);
             row.edge_distance = edge["distance"].as_f64();
             row.edge_excluded_vertices = edge["excluded_vertices"].as_u64();
             row.edge_excluded_area = edge["excluded_area"].as_f64();
@@ -139,6 +146,11 @@ pub fn rows(batch: &Batch) -> Vec<(usize, Row)> {
         }
     }
     out
+}
+
+/// Millimetres in one `units` of a summary (mm when it records none).
+fn meshbands_unit_mm(units: &str) -> f64 {
+    crate::vocab::LengthUnit::parse(units).map_or(1.0, |u| u.millimetres())
 }
 
 /// Writes `ROOT/collect.csv` and `ROOT/collect.json`; returns their paths
