@@ -447,7 +447,7 @@ fn a_scalar_field_is_relaxed_and_written_under_its_own_name() {
             .all(|(a, b)| (0..3).all(|k| (a[k] - b[k]).abs() < 1e-12))
     );
     let r = read_ply_table(&out.join("r.ply"));
-    assert_eq!(r.names, ["x", "y", "z", "rough_z", "edge"]);
+    assert_eq!(r.names, ["x", "y", "z", "rough_z", "quality", "edge"]);
     assert_eq!(summary.field, "rough_z");
     assert!(summary.bands[1].parameters.unwrap().sq > 0.0);
 }

@@ -2,6 +2,7 @@
 //! selects, and the area-weighted areal parameters of its height.
 
 pub mod edge;
+mod output;
 pub mod params;
 mod residual;
 pub mod spec;
@@ -14,12 +15,13 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use edge::{EdgeSummary, EndEffects};
+pub use output::{Layout, ONE_FILE};
 pub use params::{ArealParams, Moments};
 pub use spec::{
     Band, Schedule, SpecError, default_bands, parse_band, parse_band_with, resolve_bands,
 };
 
-use crate::export::{ExportError, PlyOut, PlyType};
+use crate::export::{ExportError, Format, OutFile, Precision, ValueType};
 use crate::geometry;
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
@@ -52,6 +54,12 @@ pub struct BandsConfig {
     pub threads: Option<usize>,
     /// Whether vertices within a band's end effects count in its parameters.
     pub end_effects: EndEffects,
+    /// The band files' format.
+    pub format: Format,
+    /// The band files' real-valued properties: double (exact) or float.
+    pub precision: Precision,
+    /// A file per band, or one for all bands.
+    pub layout: Layout,
 }
 
 /// What `bands` wrote, as also written to `summary.json`.
@@ -98,25 +106,44 @@ struct FrameOut {
     counts: Vec<EdgeCounts>,
 }
 
-/// The bands' PLY vertex tables while the frame tasks fill them, in
+/// The band files' vertex tables while the frame tasks fill them, in
 /// parallel: store row r goes to input row `order[r]`. The order is checked
-/// to be a permutation and each frame's rows may be written once per band,
-/// so no two tasks write the same bytes; the tables borrow the `PlyOut`s,
-/// so nothing else touches them meanwhile.
+/// to be a permutation, each frame's rows may be written once per writer
+/// (a band, or the one file's surface), and no column is any other
+/// writer's, so no two tasks write the same bytes; the tables borrow the
+/// files, so nothing else touches them meanwhile.
 struct RowTables<'o> {
-    /// Per band: the table's start, its length and its row size.
-    tables: Vec<(*mut u8, usize, usize)>,
+    writers: Vec<WriterPtrs>,
     order: &'o [u32],
     frame_rows: usize,
-    /// Per band and frame: whether its rows were handed out.
+    /// Per writer and frame: whether its rows were handed out.
     written: Vec<AtomicBool>,
-    _outs: PhantomData<&'o mut [PlyOut]>,
+    _outs: PhantomData<&'o mut [OutFile]>,
 }
 
-// SAFETY: the pointers are into the maps of the `PlyOut`s that the tables
+/// A column as a pointer: vertex v's value is at `base + v * stride`.
+#[derive(Debug, Clone, Copy)]
+struct Place {
+    base: *mut u8,
+    stride: usize,
+    ty: ValueType,
+}
+
+struct WriterPtrs {
+    /// `(value, place)` per value of a row that is written.
+    values: Vec<(usize, Place)>,
+    flag: Option<Place>,
+    /// Set when the values written are a row's first ones, in order, as
+    /// consecutive `double`s (the PLY default): the place of the first and
+    /// their count, one copy per row.
+    dense: Option<(Place, usize)>,
+}
+
+// SAFETY: the pointers are into the maps of the files that the tables
 // borrow mutably for their whole life, and are written only by `write`,
-// which writes each (band, frame) once, at the input rows of that frame's
-// store rows: distinct rows of a permutation.
+// which writes each (writer, frame) once, at the input rows of that
+// frame's store rows (distinct rows of a permutation), into the writer's
+// own columns (distinct bytes).
 #[allow(unsafe_code)]
 unsafe impl Sync for RowTables<'_> {}
 
@@ -124,27 +151,78 @@ impl<'o> RowTables<'o> {
     /// Refuses an order (`order.mb`, at `path`) that is not a permutation
     /// of the rows (order.mb is checked for size only on open).
     fn new(
-        outs: &'o mut [PlyOut],
+        outs: &'o mut [OutFile],
+        writers: &[output::Writer],
         order: &'o [u32],
         frame_rows: usize,
         path: &Path,
     ) -> Result<RowTables<'o>, StoreError> {
         check_permutation(order, path)?;
-        let frames = order.len().div_ceil(frame_rows.max(1));
-        let tables: Vec<_> = outs
+        let n = order.len();
+        let frames = n.div_ceil(frame_rows.max(1));
+        let mut taken = std::collections::HashSet::new();
+        let tables: Vec<(*mut u8, usize, Vec<crate::export::Column>)> = outs
             .iter_mut()
             .map(|o| {
-                let stride = o.row_bytes();
-                let t = o.vertex_bytes_mut();
-                assert_eq!(t.len(), order.len() * stride, "one row per vertex");
-                (t.as_mut_ptr(), t.len(), stride)
+                let columns = o.columns().to_vec();
+                let t = o.table_mut();
+                (t.as_mut_ptr(), t.len(), columns)
             })
             .collect();
-        let written = (0..tables.len() * frames)
+        let place = |file: usize, column: usize| -> Place {
+            let (base, len, columns) = &tables[file];
+            let c = columns[column];
+            if n > 0 {
+                let end = (n - 1)
+                    .checked_mul(c.stride)
+                    .and_then(|o| o.checked_add(c.at + c.ty.bytes()));
+                assert!(
+                    end.is_some_and(|e| e <= *len),
+                    "column {column} of file {file} in its table"
+                );
+            }
+            Place {
+                base: base.wrapping_add(c.at),
+                stride: c.stride,
+                ty: c.ty,
+            }
+        };
+        let writers: Vec<WriterPtrs> = writers
+            .iter()
+            .map(|w| {
+                let mut claim = |column: usize| {
+                    assert!(
+                        taken.insert((w.file, column)),
+                        "column {column} has one writer"
+                    );
+                    place(w.file, column)
+                };
+                let values: Vec<(usize, Place)> =
+                    w.values.iter().map(|&(v, c)| (v, claim(c))).collect();
+                let flag = w.flag.map(&mut claim);
+                let dense = values
+                    .first()
+                    .map(|f| (f.1, values.len()))
+                    .filter(|(f, _)| {
+                        values.iter().enumerate().all(|(j, &(v, p))| {
+                            v == j
+                                && p.ty == ValueType::F64
+                                && p.stride == f.stride
+                                && p.base == f.base.wrapping_add(8 * j)
+                        })
+                    });
+                WriterPtrs {
+                    values,
+                    flag,
+                    dense,
+                }
+            })
+            .collect();
+        let written = (0..writers.len() * frames)
             .map(|_| AtomicBool::new(false))
             .collect();
         Ok(RowTables {
-            tables,
+            writers,
             order,
             frame_rows: frame_rows.max(1),
             written,
@@ -152,31 +230,58 @@ impl<'o> RowTables<'o> {
         })
     }
 
-    /// Writes band `bi`'s rows (of `p` f64) and edge flags for the store
-    /// rows of frame `frame`.
-    fn write(&self, bi: usize, frame: usize, rows: &[f64], p: usize, flags: &[u8]) {
-        let (table, len, stride) = self.tables[bi];
-        assert_eq!(stride, 8 * p + 1, "p doubles and the edge flag");
-        let frames = self.written.len() / self.tables.len();
+    /// Writes writer `wi`'s rows (of `p` f64) and edge flags (one per row,
+    /// or none for a writer without) for the store rows of frame `frame`.
+    fn write(&self, wi: usize, frame: usize, rows: &[f64], p: usize, flags: &[u8]) {
+        let w = &self.writers[wi];
+        assert!(w.values.iter().all(|v| v.0 < p), "values of a row of {p}");
+        let frames = self.written.len() / self.writers.len();
         assert!(frame < frames, "frame {frame} of {frames}");
-        let first = !self.written[bi * frames + frame].swap(true, Ordering::AcqRel);
-        assert!(first, "band {bi}, frame {frame} written twice");
+        let first = !self.written[wi * frames + frame].swap(true, Ordering::AcqRel);
+        assert!(first, "writer {wi}, frame {frame} written twice");
         let r0 = frame * self.frame_rows;
         let r1 = (r0 + self.frame_rows).min(self.order.len());
         let inputs = &self.order[r0..r1];
         assert_eq!(rows.len(), inputs.len() * p, "a frame's rows");
-        for ((&x, row), &flag) in inputs.iter().zip(rows.chunks_exact(p)).zip(flags) {
-            let dst = x as usize * stride;
-            assert!(dst + stride <= len, "input row {x} in the table");
-            // SAFETY: dst..dst + stride is inside the table (asserted), and
+        assert!(
+            w.flag.is_none() || flags.len() == inputs.len(),
+            "a flag per row"
+        );
+        for (k, (&x, row)) in inputs.iter().zip(rows.chunks_exact(p)).enumerate() {
+            let x = x as usize;
+            assert!(x < self.order.len(), "input row {x} in the table");
+            // SAFETY: every place's column holds a value of each of the
+            // order's rows (checked in `new`), and x is one of them;
             // input row x belongs to store row r of this frame alone (the
-            // order is a permutation), whose rows are written once (the
-            // flag above), so no other thread writes these bytes. The target
-            // is little-endian (export::ply), so the f64 bytes are the file's.
+            // order is a permutation), whose rows are written once per
+            // writer (the flag above), and the writer's columns are its
+            // own, so no other thread writes these bytes. The target is
+            // little-endian (export::ply), so the values' bytes are the
+            // file's.
             #[allow(unsafe_code)]
             unsafe {
-                std::ptr::copy_nonoverlapping(row.as_ptr().cast::<u8>(), table.add(dst), 8 * p);
-                *table.add(dst + 8 * p) = flag;
+                if let Some((d, count)) = w.dense {
+                    let dst = d.base.add(x * d.stride);
+                    std::ptr::copy_nonoverlapping(row.as_ptr().cast::<u8>(), dst, 8 * count);
+                } else {
+                    for &(v, place) in &w.values {
+                        let dst = place.base.add(x * place.stride);
+                        match place.ty {
+                            ValueType::F64 => {
+                                let b = row[v].to_le_bytes();
+                                std::ptr::copy_nonoverlapping(b.as_ptr(), dst, 8);
+                            }
+                            ValueType::F32 => {
+                                let b = (row[v] as f32).to_le_bytes();
+                                std::ptr::copy_nonoverlapping(b.as_ptr(), dst, 4);
+                            }
+                            ValueType::U8 => *dst = row[v] as u8,
+                        }
+                    }
+                }
+                if let Some(f) = w.flag {
+                    *f.base.add(x * f.stride) = flags[k];
+                }
             }
         }
     }
@@ -294,44 +399,42 @@ pub fn bands(
         Field::Scalar(s) => s.clone(),
         Field::Residual(_) => "height".to_string(),
     };
+    // Every band's rows end in `quality`, its signed value (band_frame),
+    // unless the field has that name already.
     let props_of = |b: &Band| -> Vec<String> {
-        if reference.is_some() {
-            return residual::props(b.approx);
-        }
         let mut p: Vec<String> = vec!["x".into(), "y".into(), "z".into()];
-        match (xyz, b.approx) {
-            (true, false) => p.extend(["dx", "dy", "dz", "height"].map(String::from)),
-            (true, true) => {}
-            (false, _) => p.push(field_name.clone()),
+        match (reference.is_some(), xyz, b.approx) {
+            (true, ..) => p = residual::props(b.approx),
+            (false, true, false) => p.extend(["dx", "dy", "dz", "height"].map(String::from)),
+            (false, true, true) => {}
+            (false, false, _) => p.push(field_name.clone()),
+        }
+        if p.last().is_none_or(|l| l != "quality") {
+            p.push("quality".into());
         }
         p
     };
     let props: Vec<Vec<String>> = bands.iter().map(props_of).collect();
-    // The PLYs are created now; their faces (13 bytes per triangle, the same
-    // in every band's file) are written on a thread of their own while the
-    // bands compute, instead of serially before them.
+    // The files are created now; their faces (13 bytes per triangle in a
+    // PLY, the same in every band's file) are written on a thread of their
+    // own while the bands compute, instead of serially before them.
     stop()?;
     progress.stage("outputs");
-    let mut outs = Vec::with_capacity(bands.len());
-    let mut pending = Vec::with_capacity(bands.len());
-    for (b, p) in bands.iter().zip(&props) {
-        let mut names: Vec<(&str, PlyType)> =
-            p.iter().map(|s| (s.as_str(), PlyType::Double)).collect();
-        names.push(("edge", PlyType::UChar));
+    let mut band_comments = Vec::with_capacity(bands.len());
+    for b in &bands {
         let comments = vec![
             format!("meshbands {} band {}", env!("CARGO_PKG_VERSION"), b),
             format!("store {}", root.display()),
         ];
-        let (o, faces) = PlyOut::create_typed_deferred(
-            &out.join(format!("{}.ply", b.name)),
-            n,
-            &names,
-            store.faces(),
-            &comments,
-        )?;
-        outs.push(o);
-        pending.push(faces);
+        band_comments.push(comments);
     }
+    let output::BandFiles {
+        mut outs,
+        pending,
+        writers,
+        names: file_names,
+        surface,
+    } = output::create(out, cfg, &bands, &props, &band_comments, n, store.faces())?;
 
     stop()?;
     progress.stage("bands");
@@ -345,7 +448,7 @@ pub fn bands(
     let approx_v = approx.values();
     let s2i = store.store_to_input();
     let form_g = form.data();
-    let tables = RowTables::new(&mut outs, s2i, frame_rows, &paths.order())?;
+    let tables = RowTables::new(&mut outs, &writers, s2i, frame_rows, &paths.order())?;
     let mut totals = vec![Moments::default(); bands.len()];
     let mut edge_totals = vec![EdgeCounts::default(); bands.len()];
     for lf in &levels {
@@ -382,6 +485,17 @@ pub fn bands(
                                 tables.write(bi, f, rows, p, flags);
                                 at += (r1 - r0) * p;
                             }
+                            if surface {
+                                let rows = form_points(
+                                    r0..r1,
+                                    xyz,
+                                    origin,
+                                    positions,
+                                    approx_v,
+                                    reference,
+                                );
+                                tables.write(bands.len(), f, &rows, 3, &[]);
+                            }
                             Ok(FrameOut {
                                 rows: Vec::new(),
                                 ..fo
@@ -408,6 +522,9 @@ pub fn bands(
     drop(form);
     // The last point to stop at: past it every band is renamed into place.
     stop()?;
+    for o in outs {
+        o.finish()?;
+    }
 
     let mut summary = Summary {
         store: root.to_string_lossy().into_owned(),
@@ -418,8 +535,7 @@ pub fn bands(
         unused_levels: unused,
         end_effects: cfg.end_effects,
     };
-    for (bi, ((b, o), m)) in bands.iter().zip(outs).zip(&totals).enumerate() {
-        o.finish()?;
+    for (bi, (b, m)) in bands.iter().zip(&totals).enumerate() {
         let height_of = match (b.levels.is_empty(), b.approx) {
             (true, _) => None,
             (false, false) => Some(if xyz || reference.is_some() {
@@ -448,7 +564,7 @@ pub fn bands(
             spec: b.spec(),
             levels: b.levels.clone(),
             approx: b.approx,
-            file: format!("{}.ply", b.name),
+            file: file_names[bi].clone(),
             parameters: height_of.as_ref().and_then(|_| m.params()),
             height_of,
             area: m.area,
@@ -472,6 +588,7 @@ pub fn bands(
 fn remove_leftovers(root: &Path, out: &Path, progress: &dyn Progress) {
     let in_out = |name: &str| {
         name.ends_with(".ply")
+            || name.ends_with(".vtp")
             || name.starts_with("rim-")
             || ["summary.json", "form-geometry"].contains(&name)
     };
@@ -529,6 +646,7 @@ fn band_frame(
         let a = &acc[bi * m * width..(bi + 1) * m * width];
         for r in 0..m {
             let i = r0 + r;
+            let row_start = rows.len();
             let d = &a[r * width..(r + 1) * width];
             let (nrm, area) = (&form[4 * i..4 * i + 3], form[4 * i + 3]);
             let height = if xyz {
@@ -552,6 +670,17 @@ fn band_frame(
                 rows.extend((0..3).map(|c| positions[i * 3 + c] + origin[c]));
                 rows.push(if b.approx { approx[i] + d[0] } else { d[0] });
             }
+            // `quality`: the height along the form's normal of the band's
+            // detail part for positions, else the band's value just written.
+            let quality = if xyz {
+                height
+            } else {
+                *rows.last().expect("a row has values")
+            };
+            if rows.len() - row_start < props[bi].len() {
+                rows.push(quality);
+            }
+            debug_assert_eq!(rows.len() - row_start, props[bi].len());
             let is_edge = edge.is_edge(bi, i);
             edges.push(u8::from(is_edge));
             counts[bi].edge += u64::from(is_edge);
@@ -572,6 +701,30 @@ fn band_frame(
         edges,
         counts,
     })
+}
+
+/// The form surface's points at store rows `rows`, three values each: the
+/// positions of every detail-only band's rows.
+fn form_points(
+    rows: std::ops::Range<usize>,
+    xyz: bool,
+    origin: [f64; 3],
+    positions: &[f64],
+    approx: &[f64],
+    reference: Option<(&[f64], &[f64])>,
+) -> Vec<f64> {
+    let mut points = Vec::with_capacity(3 * rows.len());
+    for i in rows {
+        if xyz {
+            points.extend((0..3).map(|c| approx[i * 3 + c] + origin[c]));
+        } else if let Some((foot, normal)) = reference {
+            let at = [&foot[3 * i..3 * i + 3], &normal[3 * i..3 * i + 3]];
+            points.extend(residual::form_point(at, approx[i], origin));
+        } else {
+            points.extend((0..3).map(|c| positions[i * 3 + c] + origin[c]));
+        }
+    }
+    points
 }
 
 /// The form's normals and areas: `levels/form.mb` written by decompose, or,

@@ -30,8 +30,14 @@ pub(super) fn push_row(
         rows.extend((0..3).map(|c| foot[c] + v * normal[c] + origin[c]));
         rows.push(v);
     } else {
-        rows.extend((0..3).map(|c| foot[c] + form * normal[c] + origin[c]));
+        rows.extend(form_point([foot, normal], form, origin));
         rows.extend((0..3).map(|c| detail * normal[c]));
         rows.push(detail);
     }
+}
+
+/// The form surface's point of a vertex, `foot + form · normal`, in input
+/// coordinates: where its detail-only bands stand.
+pub(super) fn form_point([foot, normal]: [&[f64]; 2], form: f64, origin: [f64; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|c| foot[c] + form * normal[c] + origin[c])
 }

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use meshbands::bands;
+use meshbands::export::{Format, Precision};
 use meshbands::import::{self, ImportConfig, Weld};
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::DEFAULT_CHUNK_ROWS;
@@ -33,7 +34,7 @@ pub enum Command {
     Import(ImportArgs),
     /// Compute (or resume, or extend) the detail levels of a store.
     Decompose(DecomposeArgs),
-    /// Write one PLY per band and summary.json from a decomposed store.
+    /// Write one PLY (or VTP) per band, or one for all, and summary.json from a decomposed store.
     Bands(BandsArgs),
     /// Describe a store.
     Info(InfoArgs),
@@ -106,6 +107,8 @@ pub struct RunArgs {
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    #[command(flatten)]
+    pub output: OutputOpts,
     #[command(flatten)]
     pub scheme: SchemeOpts,
     #[command(flatten)]
@@ -217,6 +220,56 @@ pub struct BandsArgs {
     /// of its areal parameters (exclude, as ISO does with end effects) or kept.
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    #[command(flatten)]
+    pub output: OutputOpts,
+}
+
+/// The band files' format, precision and layout.
+#[derive(Args, Debug)]
+pub struct OutputOpts {
+    /// Band file format: ply (binary PLY; MeshLab, CloudCompare, Open3D,
+    /// trimesh) or vtp (VTK XML PolyData: ParaView and VTK see every array).
+    #[arg(long, value_enum, default_value_t = FormatArg::Ply)]
+    pub format: FormatArg,
+    /// Type of the real-valued properties: double (exact, the default) or
+    /// float (about 7 significant digits, half the size; what most viewers use).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::Double)]
+    pub precision: PrecisionArg,
+    /// Write one file, OUT/bands.ply (or .vtp), holding every band as a
+    /// field of the form surface, instead of a file per band.
+    #[arg(long)]
+    pub one_file: bool,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum FormatArg {
+    Ply,
+    Vtp,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum PrecisionArg {
+    Double,
+    Float,
+}
+
+impl OutputOpts {
+    /// Sets `cfg`'s output options.
+    pub(super) fn apply(&self, cfg: &mut bands::BandsConfig) {
+        cfg.format = match self.format {
+            FormatArg::Ply => Format::Ply,
+            FormatArg::Vtp => Format::Vtp,
+        };
+        cfg.precision = match self.precision {
+            PrecisionArg::Double => Precision::Double,
+            PrecisionArg::Float => Precision::Float,
+        };
+        cfg.layout = if self.one_file {
+            bands::Layout::OneFile
+        } else {
+            bands::Layout::PerBand
+        };
+    }
 }
 
 #[derive(Args, Debug)]

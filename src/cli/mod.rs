@@ -77,6 +77,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 &a.bands,
                 a.threads,
                 a.end_effects.policy(),
+                &a.output,
                 ui,
             )?;
             if !quiet {
@@ -199,6 +200,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 &a.bands,
                 a.threads,
                 a.end_effects.policy(),
+                &a.output,
                 ui,
             )?;
             print_out(&band_table(&s)?)?;
@@ -508,13 +510,16 @@ fn run_bands(
     specs: &[String],
     threads: Option<usize>,
     end_effects: bands::EndEffects,
+    output: &OutputOpts,
     ui: &Ui,
 ) -> Result<Summary> {
-    let cfg = BandsConfig {
+    let mut cfg = BandsConfig {
         bands: specs.to_vec(),
         threads,
         end_effects,
+        ..Default::default()
     };
+    output.apply(&mut cfg);
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
         bands::BandsError::Spec(s) => spec_error(store, s),
         bands::BandsError::Interrupted { out } => anyhow::Error::new(Interrupted {

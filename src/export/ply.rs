@@ -1,6 +1,5 @@
-//! The binary little-endian PLY writer: header and faces written once, the vertex
-//! table memory-mapped so callers fill rows in any order without holding them in
-//! anonymous memory.
+//! The binary little-endian PLY format: header, row-major vertex table and
+//! face records, written through an [`OutFile`].
 //!
 //! File layout (all written under a temporary name, renamed by [`PlyOut::finish`]):
 //!
@@ -11,25 +10,21 @@
 //! | length a multiple of 8                      |
 //! +--------------------------------------------+ header_len (≡ 0 mod 8)
 //! | vertex table: N rows of the properties,     |
-//! | `double` (8 bytes) or `uchar` (1), LE,      |
-//! | row-major (the mapped part)                 |
+//! | `double` (8 bytes), `float` (4) or          |
+//! | `uchar` (1), LE, row-major (the mapped part)|
 //! +--------------------------------------------+ header_len + N·(row bytes)
 //! | faces: per face a `uchar` corner count,     |
 //! | then that many `int` (i32 LE) indices       |
 //! +--------------------------------------------+ end of file
 //! ```
 
-use std::fs::{self, File, OpenOptions};
-use std::io::{BufWriter, Write};
-use std::ops::Range;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use memmap2::MmapMut;
 use rayon::prelude::*;
 
-use super::ExportError;
+use super::file::{FaceEncoding, FaceSink, check_faces, check_props, table_bytes};
+use super::{Column, ExportError, OutFile, PendingFaces, ValueType, write_pending_faces};
 use crate::mesh::FaceView;
-use crate::store::{allocate, map_writable};
 
 // The vertex table is handed out as `&mut [f64]` over the file's bytes, which are
 // little-endian by the PLY format line: only correct on a little-endian host.
@@ -45,43 +40,11 @@ compile_error!(
 /// an interrupted write never leaves a file under the final name.
 #[derive(Debug)]
 pub struct PlyOut {
-    // Field order is drop order: unmap, close, then remove the temporary file.
-    map: MmapMut,
-    file: File,
-    temp: TempPath,
-    path: PathBuf,
-    /// Byte range of the vertex table in `map`.
-    vertex_range: Range<usize>,
+    out: OutFile,
     /// Bytes per vertex row.
     row_bytes: usize,
     /// Whether the table can be handed out as `f64`s.
     all_double: bool,
-    /// The whole file's length, faces included: a file whose faces were
-    /// not all written is not renamed into place.
-    file_len: u64,
-}
-
-/// The type of a vertex property in a [`PlyOut`] file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PlyType {
-    Double,
-    /// One byte, for flags (0/1).
-    UChar,
-}
-
-impl PlyType {
-    fn bytes(self) -> usize {
-        match self {
-            PlyType::Double => 8,
-            PlyType::UChar => 1,
-        }
-    }
-    fn name(self) -> &'static str {
-        match self {
-            PlyType::Double => "double",
-            PlyType::UChar => "uchar",
-        }
-    }
 }
 
 impl PlyOut {
@@ -98,8 +61,8 @@ impl PlyOut {
         faces: FaceView<'_>,
         comments: &[String],
     ) -> Result<PlyOut, ExportError> {
-        let typed: Vec<(&str, PlyType)> =
-            vertex_props.iter().map(|&p| (p, PlyType::Double)).collect();
+        let typed: Vec<(&str, ValueType)> =
+            vertex_props.iter().map(|&p| (p, ValueType::F64)).collect();
         PlyOut::create_typed(path, vertex_count, &typed, faces, comments)
     }
 
@@ -109,7 +72,7 @@ impl PlyOut {
     pub fn create_typed(
         path: &Path,
         vertex_count: usize,
-        typed_props: &[(&str, PlyType)],
+        typed_props: &[(&str, ValueType)],
         faces: FaceView<'_>,
         comments: &[String],
     ) -> Result<PlyOut, ExportError> {
@@ -125,18 +88,12 @@ impl PlyOut {
     pub fn create_typed_deferred(
         path: &Path,
         vertex_count: usize,
-        typed_props: &[(&str, PlyType)],
+        typed_props: &[(&str, ValueType)],
         faces: FaceView<'_>,
         comments: &[String],
     ) -> Result<(PlyOut, PendingFaces), ExportError> {
         let vertex_props: Vec<&str> = typed_props.iter().map(|p| p.0).collect();
-        let vertex_props = &vertex_props[..];
-        let row_bytes: usize = typed_props.iter().map(|p| p.1.bytes()).sum();
-        let io_err = |error| ExportError::Io {
-            path: path.to_path_buf(),
-            error,
-        };
-        check_props(path, vertex_props)?;
+        check_props(path, &vertex_props)?;
         check_faces(path, vertex_count, faces)?;
         let header = header(vertex_count, typed_props, faces.len(), comments).map_err(|index| {
             ExportError::Comment {
@@ -144,43 +101,34 @@ impl PlyOut {
                 index,
             }
         })?;
-        let vertex_bytes = vertex_count
-            .checked_mul(row_bytes)
-            .ok_or_else(|| io_err(std::io::ErrorKind::FileTooLarge.into()))?;
-
-        let temp = TempPath::for_target(path).map_err(io_err)?;
-        let file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&temp.path)
-            .map_err(io_err)?;
-        // A later run's cleanup removes this file only if nothing holds it.
-        crate::stale::claim(&file);
-        write_head(&file, &header, vertex_bytes).map_err(io_err)?;
-        let pending = PendingFaces {
-            file: file.try_clone().map_err(io_err)?,
-            at: (header.len() + vertex_bytes) as u64,
-            path: path.to_path_buf(),
-        };
-
-        // The file is ours: it was just created under a temporary name in this
-        // process and nothing else opens, truncates or resizes it while the map
-        // lives (the map is dropped before the file is renamed or removed).
-        let map = map_writable(&file).map_err(io_err)?;
-
-        let start = header.len();
+        let mut columns = Vec::with_capacity(typed_props.len());
+        let mut row_bytes = 0;
+        for &(_, ty) in typed_props {
+            columns.push(Column {
+                at: row_bytes,
+                stride: 0,
+                ty,
+            });
+            row_bytes += ty.bytes();
+        }
+        for c in &mut columns {
+            c.stride = row_bytes;
+        }
+        let vertex_bytes = table_bytes(path, vertex_count, row_bytes)?;
+        // A face record is its corner count (one byte) and its corners.
+        let faces_len = (faces.len() + 4 * faces.corner_count()) as u64;
+        let (out, pending) = OutFile::create(
+            path,
+            header.as_bytes(),
+            vertex_bytes,
+            columns,
+            faces_len,
+            FaceEncoding::Ply,
+        )?;
         let out = PlyOut {
-            map,
-            file,
-            temp,
-            path: path.to_path_buf(),
-            vertex_range: start..start + vertex_bytes,
+            out,
             row_bytes,
-            all_double: typed_props.iter().all(|p| p.1 == PlyType::Double),
-            // A face record is its corner count (one byte) and its corners.
-            file_len: pending.at + (faces.len() + 4 * faces.corner_count()) as u64,
+            all_double: typed_props.iter().all(|p| p.1 == ValueType::F64),
         };
         Ok((out, pending))
     }
@@ -193,44 +141,30 @@ impl PlyOut {
     /// If a property is not a `double` (use [`PlyOut::vertex_bytes_mut`]).
     pub fn vertices_mut(&mut self) -> &mut [f64] {
         assert!(self.all_double, "vertices_mut needs double properties only");
+        debug_assert_eq!(self.out.table_start() % 8, 0);
         // The map base is page-aligned and the header length is a multiple of 8,
         // so this cast cannot fail on alignment.
-        bytemuck::cast_slice_mut(&mut self.map[self.vertex_range.clone()])
+        bytemuck::cast_slice_mut(self.out.table_mut())
     }
 
     /// The vertex table as bytes: `vertex_count` rows of
     /// [`PlyOut::row_bytes`], each property little-endian in the order given.
     pub fn vertex_bytes_mut(&mut self) -> &mut [u8] {
-        &mut self.map[self.vertex_range.clone()]
+        self.out.table_mut()
     }
 
     pub fn row_bytes(&self) -> usize {
         self.row_bytes
     }
 
+    /// The file as a table of columns, for callers that fill any format.
+    pub fn into_file(self) -> OutFile {
+        self.out
+    }
+
     /// Flushes the map, syncs the file and renames it to its final path.
-    pub fn finish(mut self) -> Result<(), ExportError> {
-        let io_err = |error| ExportError::Io {
-            path: self.path.clone(),
-            error,
-        };
-        let len = self.file.metadata().map_err(io_err)?.len();
-        if len != self.file_len {
-            return Err(io_err(std::io::Error::other(format!(
-                "{len} bytes written of {}: the faces are missing",
-                self.file_len
-            ))));
-        }
-        self.map.flush().map_err(io_err)?;
-        self.file.sync_all().map_err(io_err)?;
-        fs::rename(&self.temp.path, &self.path).map_err(io_err)?;
-        self.temp.keep = true;
-        // Make the rename itself durable; best effort, since some filesystems
-        // refuse to sync a directory and the file is complete either way.
-        if let Ok(dir) = File::open(parent_dir(&self.path)) {
-            let _ = dir.sync_all();
-        }
-        Ok(())
+    pub fn finish(self) -> Result<(), ExportError> {
+        self.out.finish()
     }
 }
 
@@ -267,86 +201,19 @@ pub fn write_mesh_ply(
     out.finish()
 }
 
-/// A temporary file beside its target, removed on drop unless `keep` is set.
-#[derive(Debug)]
-struct TempPath {
-    path: PathBuf,
-    keep: bool,
-}
-
-impl TempPath {
-    fn for_target(target: &Path) -> std::io::Result<TempPath> {
-        let name = target.file_name().ok_or_else(|| {
-            std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name")
-        })?;
-        let mut temp_name = std::ffi::OsString::from(".");
-        temp_name.push(name);
-        temp_name.push(format!(".tmp-{}", std::process::id()));
-        Ok(TempPath {
-            path: parent_dir(target).join(temp_name),
-            keep: false,
-        })
+fn type_name(ty: ValueType) -> &'static str {
+    match ty {
+        ValueType::F64 => "double",
+        ValueType::F32 => "float",
+        ValueType::U8 => "uchar",
     }
-}
-
-impl Drop for TempPath {
-    fn drop(&mut self) {
-        if !self.keep {
-            let _ = fs::remove_file(&self.path);
-        }
-    }
-}
-
-fn parent_dir(path: &Path) -> &Path {
-    match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    }
-}
-
-/// Property names must be single non-empty ASCII tokens, each used once.
-fn check_props(path: &Path, props: &[&str]) -> Result<(), ExportError> {
-    for (i, name) in props.iter().enumerate() {
-        let token = !name.is_empty() && name.bytes().all(|b| b.is_ascii_graphic());
-        if !token || props[..i].contains(name) {
-            return Err(ExportError::PropertyName {
-                path: path.to_path_buf(),
-                name: name.to_string(),
-            });
-        }
-    }
-    Ok(())
-}
-
-/// Every face fits a `uchar` count and every index is a written vertex and an `int`.
-fn check_faces(path: &Path, vertex_count: usize, faces: FaceView<'_>) -> Result<(), ExportError> {
-    let limit = vertex_count.min(i32::MAX as usize + 1);
-    for f in 0..faces.len() {
-        let corners = faces.face(f);
-        if corners.len() > crate::mesh::MAX_FACE_CORNERS {
-            return Err(ExportError::FaceTooLarge {
-                path: path.to_path_buf(),
-                face: f,
-                corners: corners.len(),
-            });
-        }
-        if let Some(&index) = corners.iter().find(|&&i| i as usize >= limit) {
-            return Err(ExportError::FaceIndex {
-                path: path.to_path_buf(),
-                face: f,
-                index,
-                vertex_count,
-            });
-        }
-    }
-    Ok(())
 }
 
 /// The header text, padded to a multiple of 8 bytes; `Err(i)` if comment `i`
 /// contains a line break.
 fn header(
     vertex_count: usize,
-    props: &[(&str, PlyType)],
+    props: &[(&str, ValueType)],
     face_count: usize,
     comments: &[String],
 ) -> Result<String, usize> {
@@ -359,7 +226,7 @@ fn header(
     }
     let mut tail = format!("element vertex {vertex_count}\n");
     for (p, t) in props {
-        tail.push_str(&format!("property {} {p}\n", t.name()));
+        tail.push_str(&format!("property {} {p}\n", type_name(*t)));
     }
     tail.push_str(&format!("element face {face_count}\n"));
     tail.push_str("property list uchar int vertex_indices\nend_header\n");
@@ -375,77 +242,30 @@ fn header(
     Ok(h)
 }
 
-/// Writes the header and reserves `vertex_bytes` for the vertex table
-/// (reading as zeros); the faces go after it ([`write_pending_faces`]).
-fn write_head(file: &File, header: &str, vertex_bytes: usize) -> std::io::Result<()> {
-    let mut w = BufWriter::with_capacity(1 << 20, file);
-    w.write_all(header.as_bytes())?;
-    // Reserving the blocks (instead of leaving a hole) means a full disk is
-    // an error here, not a SIGBUS when a mapped page is first written; where
-    // the file system cannot reserve, zeros are written instead.
-    w.flush()?;
-    drop(w);
-    let head = header.len() as u64;
-    allocate(file, head, head + vertex_bytes as u64)
-}
-
-/// A PLY file's faces, still to be written after its vertex table.
-pub struct PendingFaces {
-    file: File,
-    at: u64,
-    path: PathBuf,
-}
-
-/// Writes `faces` after the vertex table of every file in `pending` (PLYs of
-/// one mesh: the same bytes in each, so each chunk of face records is
-/// formatted once and written to all of them).
-pub fn write_pending_faces(
-    pending: &[PendingFaces],
+/// The face records of a PLY, in face order: a `uchar` corner count and
+/// that many little-endian `int` indices each.
+pub(super) fn face_records(
     faces: FaceView<'_>,
+    sink: &mut FaceSink<'_>,
 ) -> Result<(), ExportError> {
-    const CHUNK: usize = 1 << 20;
-    let mut buf = Vec::with_capacity(CHUNK + 1 + 4 * u8::MAX as usize);
-    let mut done = 0u64;
-    let mut flush = |buf: &mut Vec<u8>| -> Result<(), ExportError> {
-        for p in pending {
-            write_at(&p.file, buf, p.at + done).map_err(|error| ExportError::Io {
-                path: p.path.clone(),
-                error,
-            })?;
-        }
-        done += buf.len() as u64;
-        buf.clear();
-        Ok(())
-    };
+    let mut record = Vec::with_capacity(1 + 4 * crate::mesh::MAX_FACE_CORNERS);
     for f in 0..faces.len() {
         let corners = faces.face(f);
-        buf.push(corners.len() as u8);
+        record.clear();
+        record.push(corners.len() as u8);
         for &i in corners {
-            buf.extend_from_slice(&(i as i32).to_le_bytes());
+            record.extend_from_slice(&(i as i32).to_le_bytes());
         }
-        if buf.len() >= CHUNK {
-            flush(&mut buf)?;
-        }
+        sink.push(&record)?;
     }
-    flush(&mut buf)
-}
-
-#[cfg(unix)]
-fn write_at(file: &File, bytes: &[u8], at: u64) -> std::io::Result<()> {
-    std::os::unix::fs::FileExt::write_all_at(file, bytes, at)
-}
-
-#[cfg(not(unix))]
-fn write_at(mut file: &File, bytes: &[u8], at: u64) -> std::io::Result<()> {
-    use std::io::Seek;
-    file.seek(std::io::SeekFrom::Start(at))?;
-    file.write_all(bytes)
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mesh::FaceBuf;
+    use std::fs;
 
     /// What a test reads back from a PLY file written here.
     struct Parsed {
@@ -554,7 +374,7 @@ mod tests {
         let n = 300_000u32;
         let tri: Vec<u32> = (0..n - 2).flat_map(|i| [i, i + 1, i + 2]).collect();
         let faces = FaceView::Triangles(&tri);
-        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let props = [("x", ValueType::F64), ("edge", ValueType::U8)];
         let mut outs = Vec::new();
         let mut pending = Vec::new();
         for name in ["a.ply", "b.ply"] {
@@ -603,7 +423,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("f.ply");
         let tri = [0u32, 1, 2];
-        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let props = [("x", ValueType::F64), ("edge", ValueType::U8)];
         let (out, _pending) =
             PlyOut::create_typed_deferred(&path, 3, &props, FaceView::Triangles(&tri), &[])
                 .unwrap();
@@ -621,7 +441,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.ply");
         let tri = [0u32, 1, 2];
-        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let props = [("x", ValueType::F64), ("edge", ValueType::U8)];
         let mut out =
             PlyOut::create_typed(&path, 3, &props, FaceView::Triangles(&tri), &[]).unwrap();
         assert_eq!(out.row_bytes(), 9);
@@ -650,7 +470,7 @@ mod tests {
     fn a_mixed_table_is_not_handed_out_as_doubles() {
         let dir = tempfile::tempdir().unwrap();
         let tri = [0u32, 1, 2];
-        let props = [("x", PlyType::Double), ("edge", PlyType::UChar)];
+        let props = [("x", ValueType::F64), ("edge", ValueType::U8)];
         let mut out = PlyOut::create_typed(
             &dir.path().join("m.ply"),
             3,
@@ -672,7 +492,7 @@ mod tests {
             let comments = vec!["c".repeat(extra)];
             let out =
                 PlyOut::create(&path, 3, &["x"], FaceView::Triangles(&tri), &comments).unwrap();
-            assert_eq!(out.vertex_range.start % 8, 0);
+            assert_eq!(out.out.table_start() % 8, 0);
             out.finish().unwrap();
             let got = parse(&path);
             assert_eq!(got.header_len % 8, 0);

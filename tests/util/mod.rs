@@ -66,8 +66,8 @@ pub fn decompose_store(store: &Path, levels: u32, threads: usize, chunk_rows: us
     decompose(store, &cfg, &Silent).expect("decompose");
 }
 
-/// A binary little-endian PLY of `double` and `uchar` vertex properties, as
-/// `bands` writes; every value read as f64.
+/// A binary little-endian PLY of `double`, `float` and `uchar` vertex
+/// properties, as `bands` writes; every value read as f64.
 pub struct PlyTable {
     pub names: Vec<String>,
     pub rows: Vec<Vec<f64>>,
@@ -113,9 +113,13 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
                 nf = n.parse().unwrap();
                 in_vertex = false;
             }
-            ["property", ty @ ("double" | "uchar"), name] if in_vertex => {
+            ["property", ty @ ("double" | "float" | "uchar"), name] if in_vertex => {
                 names.push(name.to_string());
-                sizes.push(if *ty == "double" { 8 } else { 1 });
+                sizes.push(match *ty {
+                    "double" => 8,
+                    "float" => 4,
+                    _ => 1,
+                });
             }
             _ => {}
         }
@@ -126,10 +130,10 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
         let row = sizes
             .iter()
             .map(|&size| {
-                let v = if size == 8 {
-                    f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap())
-                } else {
-                    f64::from(bytes[at])
+                let v = match size {
+                    8 => f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()),
+                    4 => f64::from(f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap())),
+                    _ => f64::from(bytes[at]),
                 };
                 at += size;
                 v
