@@ -350,3 +350,35 @@ fn write_at(mut file: &File, bytes: &[u8], at: u64) -> std::io::Result<()> {
     file.seek(std::io::SeekFrom::Start(at))?;
     file.write_all(bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::FaceBuf;
+
+    /// The `int64` face blocks a `.vtp` gets past 2^31 - 1 corners, on a
+    /// small mesh: the same values as `int32`, 8 bytes each.
+    #[test]
+    fn wide_vtp_faces_are_int64_blocks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.bin");
+        let mut faces = FaceBuf::new();
+        faces.push(&[0, 1, 2, 3]);
+        faces.push(&[3, 2, 4]);
+        let file = File::create(&path).unwrap();
+        let pending = PendingFaces {
+            file,
+            at: 5,
+            path: path.clone(),
+            encoding: FaceEncoding::Vtp { wide: true },
+        };
+        write_pending_faces(std::slice::from_ref(&pending), faces.view()).unwrap();
+        let bytes = fs::read(&path).unwrap();
+        let words: Vec<i64> = bytes[5..5 + 8 * 11]
+            .chunks_exact(8)
+            .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        assert_eq!(words, [56, 0, 1, 2, 3, 3, 2, 4, 16, 4, 7]);
+        assert_eq!(&bytes[5 + 88..], crate::export::vtp::TAIL.as_bytes());
+    }
+}

@@ -37,7 +37,7 @@ use super::{Column, ExportError, OutFile, PendingFaces, ValueType};
 use crate::mesh::FaceView;
 
 /// What closes the file after the face blocks.
-const TAIL: &str = "\n  </AppendedData>\n</VTKFile>\n";
+pub(super) const TAIL: &str = "\n  </AppendedData>\n</VTKFile>\n";
 
 /// Creates a `.vtp` of `vertex_count` points and `faces`, every property
 /// of `props` a point array, its table mapped; the faces go in later
