@@ -24,3 +24,4 @@ mod terminal;
 mod tidy;
 mod tolerance;
 mod transmission;
+mod viewers;

@@ -174,6 +174,7 @@ impl Settings {
             threads: None,
             end_effects,
             force: true,
+            files: Default::default(),
         })
     }
 }

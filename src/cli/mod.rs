@@ -73,12 +73,13 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 .map_err(|e| job_error(e, "run decompose again to resume"))?;
         }
         Command::Bands(a) => {
-            let cfg = BandsConfig {
+            let mut cfg = BandsConfig {
                 bands: a.bands.clone(),
                 threads: a.threads,
                 end_effects: a.end_effects.policy(),
-                command_line: None,
+                ..Default::default()
             };
+            a.output.apply(&mut cfg);
             let (s, _) = job::band(&a.store, &a.out, &cfg, ui)
                 .map_err(|e| job_error(e, "run bands again"))?;
             print_out(&band_table(&s)?)?;
@@ -305,6 +306,11 @@ fn run_config(a: RunArgs) -> job::JobConfig {
         threads: a.threads,
         end_effects: a.end_effects.policy(),
         force: a.force,
+        files: {
+            let mut files = BandsConfig::default();
+            a.output.apply(&mut files);
+            files
+        },
     }
 }
 

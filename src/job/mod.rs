@@ -115,6 +115,9 @@ pub struct JobConfig {
     /// the same source and settings is kept either way, so a killed run
     /// resumes.
     pub force: bool,
+    /// The band files' format, precision and layout (its other fields are
+    /// this config's own).
+    pub files: BandsConfig,
 }
 
 /// What [`execute`] will do, decided by [`plan`].
@@ -454,6 +457,7 @@ pub fn execute(
         threads: cfg.threads,
         end_effects: cfg.end_effects,
         command_line: None,
+        ..cfg.files.clone()
     };
     let (summary, removed) = band(&store, &cfg.out, &bcfg, progress)?;
     Ok(JobReport {
