@@ -12,6 +12,7 @@ pub(crate) mod prefetch;
 pub mod progress;
 pub mod reference;
 pub mod relax;
+pub mod render;
 pub mod rim;
 pub mod stale;
 pub mod store;

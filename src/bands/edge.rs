@@ -49,7 +49,7 @@ pub struct EdgeSummary {
 
 /// Per-frame counts, merged in frame order.
 #[derive(Debug, Clone, Copy, Default)]
-pub(super) struct EdgeCounts {
+pub(crate) struct EdgeCounts {
     pub edge: u64,
     pub excluded: u64,
     pub excluded_area: f64,
@@ -64,7 +64,7 @@ impl EdgeCounts {
 }
 
 /// Where the rim distances are.
-pub(super) enum RimDistance {
+pub(crate) enum RimDistance {
     Closed,
     Stored(RimFile),
     Scratch(ScratchMap),
@@ -132,7 +132,7 @@ impl RimDistance {
 }
 
 /// Which vertices are edge vertices of which band.
-pub(super) struct EdgeRule<'a> {
+pub(crate) struct EdgeRule<'a> {
     rim: Option<&'a [f64]>,
     /// Per band, its end-effect distance.
     pub limits: Vec<f64>,
@@ -141,7 +141,7 @@ pub(super) struct EdgeRule<'a> {
 
 /// Each band's end-effect distance; `have`: the decomposition's last
 /// level, which bounds bands with `approx`.
-pub(super) fn end_effect_limits(
+pub(crate) fn end_effect_limits(
     bands: &[Band],
     decomp: &Decomposition,
     store: &Store,

@@ -4,7 +4,9 @@
 pub mod edge;
 pub mod params;
 mod residual;
+mod source;
 pub mod spec;
+pub mod spectrum;
 
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
@@ -27,6 +29,7 @@ use crate::store::work::ScratchValues;
 use crate::store::{Store, StoreError, ValuesFile, write_atomic};
 use crate::vocab::Field;
 use edge::{EdgeCounts, EdgeRule, RimDistance};
+pub use source::BandSource;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BandsError {
@@ -208,16 +211,6 @@ fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
     Ok(())
 }
 
-/// The store files a bands run reads besides the levels.
-const BANDS_READS: [&str; 6] = [
-    "values.mb",
-    "positions.mb",
-    "reference.mb",
-    "order.mb",
-    "faces.mb",
-    "rim.mb",
-];
-
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
 pub fn bands(
     root: &Path,
@@ -225,46 +218,20 @@ pub fn bands(
     cfg: &BandsConfig,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
-    let store = Store::open(root)?;
+    let BandSource {
+        store,
+        approx,
+        decomp,
+        have,
+        schedule,
+        bands,
+        unused,
+        needed,
+        levels,
+    } = BandSource::open(root, &cfg.bands)?;
     let paths = &store.paths;
-    if !paths.approx().exists() {
-        return Err(BandsError::NotDecomposed {
-            path: root.to_path_buf(),
-        });
-    }
-    let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
-        path: paths.approx(),
-        msg: "byte 16: not a level of this store's shape".into(),
-    })?;
-    let have = approx.level;
-    let decomp = store.decomposition()?;
-    // Everything the bands are computed from is checked before it is used
-    // (the levels' frames are checked as they are read).
-    store.verify(&BANDS_READS)?;
-    let schedule = Schedule::of(&decomp.scheme, have);
-    let (bands, unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
-    // Open (and so check) every selected level before writing anything.
-    let mut needed: Vec<u32> = bands
-        .iter()
-        .flat_map(|b| b.levels.iter().copied())
-        .collect();
-    needed.sort_unstable();
-    needed.dedup();
-    let levels: Vec<LevelFile> = needed
-        .iter()
-        .map(|&l| store.level_file(l))
-        .collect::<Result<_, _>>()?;
     let n = store.vertex_count();
     let width = store.width();
-    for lf in &levels {
-        if lf.shape.rows != n as u64 || lf.shape.width as usize != width {
-            return Err(StoreError::Corrupt {
-                path: lf.path().to_path_buf(),
-                msg: "byte 16: level shape differs from the store".into(),
-            }
-            .into());
-        }
-    }
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
     remove_leftovers(root, out, progress);
 
@@ -577,13 +544,17 @@ fn band_frame(
 /// The form's normals and areas: `levels/form.mb` written by decompose, or,
 /// if it is missing or stale, computed into a scratch map in the output
 /// directory (unlinked at once, so nothing is left behind).
-enum FormGeometry {
+pub(crate) enum FormGeometry {
     Stored(ValuesFile),
     Scratch(ScratchValues),
 }
 
 impl FormGeometry {
-    fn build(store: &Store, approx: &ValuesFile, out: &Path) -> Result<FormGeometry, StoreError> {
+    pub(crate) fn build(
+        store: &Store,
+        approx: &ValuesFile,
+        out: &Path,
+    ) -> Result<FormGeometry, StoreError> {
         if let Some(f) = geometry::open_form_geometry(store, approx.level) {
             return Ok(FormGeometry::Stored(f));
         }
@@ -594,7 +565,7 @@ impl FormGeometry {
     }
 
     /// Rows of (nx, ny, nz, area), store order.
-    fn data(&self) -> &[f64] {
+    pub(crate) fn data(&self) -> &[f64] {
         match self {
             FormGeometry::Stored(f) => f.values(),
             FormGeometry::Scratch(s) => s.values(),

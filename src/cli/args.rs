@@ -9,6 +9,7 @@ use meshbands::bands;
 use meshbands::import::{self, ImportConfig, Weld};
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::DEFAULT_CHUNK_ROWS;
+use meshbands::render::{self, ColourRange, View};
 use meshbands::vocab::{BoundaryPolicy, LengthUnit, WeightScheme};
 
 #[derive(Parser, Debug)]
@@ -35,6 +36,8 @@ pub enum Command {
     Decompose(DecomposeArgs),
     /// Write one PLY per band and summary.json from a decomposed store.
     Bands(BandsArgs),
+    /// Write one PNG picture per band of a decomposed store.
+    Render(RenderArgs),
     /// Describe a store.
     Info(InfoArgs),
     /// Check every byte of a store against its checksums (a full scrub, for
@@ -42,7 +45,7 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Write one of the paper's test surfaces (section 6.1), a plane or a cylinder as PLY.
     Synth(SynthArgs),
-    /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg}.
+    /// Measure a scheme's amplitude transmission on flat meshes: table, OUT/transmission.{csv,svg,png}.
     Transmission(TransmissionArgs),
 }
 
@@ -106,6 +109,15 @@ pub struct RunArgs {
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
+    /// Also write a PNG picture of each band (see `bands --png`).
+    #[arg(long)]
+    pub png: bool,
+    /// Also write report.html: provenance, parameters, pictures and the
+    /// spectrum of levels (see `bands --report`).
+    #[arg(long)]
+    pub report: bool,
+    #[command(flatten)]
+    pub pictures: PictureOpts,
     #[command(flatten)]
     pub scheme: SchemeOpts,
     #[command(flatten)]
@@ -217,6 +229,78 @@ pub struct BandsArgs {
     /// of its areal parameters (exclude, as ISO does with end effects) or kept.
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    /// Also write OUT/NAME.png for each band: its height in colour on the
+    /// form surface, edge vertices grey, with its limits and Sq.
+    #[arg(long)]
+    pub png: bool,
+    /// Also write OUT/report.html (with --png's pictures and the spectrum
+    /// of levels): provenance, parameter table, pictures, spectrum; for a
+    /// browser, offline, printable to PDF.
+    #[arg(long)]
+    pub report: bool,
+    /// Instead of the bands, the spectrum: each level's RMS and areal
+    /// parameters beside its cut-off wavelength, printed and written to
+    /// OUT/levels.csv, OUT/levels.json and OUT/spectrum.png (with the
+    /// bands' limits); no PLY is written.
+    #[arg(long, conflicts_with_all = ["png", "report"])]
+    pub per_level: bool,
+    #[command(flatten)]
+    pub pictures: PictureOpts,
+}
+
+/// How band pictures look.
+#[derive(Args, Debug)]
+pub struct PictureOpts {
+    /// The side pictures are seen from: auto (along a plane reference's
+    /// normal, else the form's axis of least spread), iso (oblique, from
+    /// +x, -y, +z), x, -x, y, -y, z, -z, or a direction DX,DY,DZ.
+    #[arg(long, value_name = "VIEW", default_value = "auto", allow_hyphen_values = true, value_parser = View::parse)]
+    pub view: View,
+    /// Picture width, pixels.
+    #[arg(long, value_name = "PIXELS", default_value_t = render::DEFAULT_WIDTH)]
+    pub image_width: u32,
+    /// Colour limits: ± a multiple of each band's Sq (3sq) or ± a height
+    /// in mesh units (0.005).
+    #[arg(long, value_name = "RANGE", default_value = "3sq", value_parser = ColourRange::parse)]
+    pub colour_range: ColourRange,
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    pub store: PathBuf,
+    /// The bands to picture, NAME=SPEC (repeatable; default: the default
+    /// split, as `bands`).
+    #[arg(long = "band", value_name = "NAME=SPEC")]
+    pub bands: Vec<String>,
+    /// Directory for the pictures.
+    #[arg(short, long, default_value = ".")]
+    pub out: PathBuf,
+    /// Worker threads (default: one per core; at most 4 per core).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
+    pub threads: Option<usize>,
+    /// Whether edge vertices count in the captions' Sq (as in `bands`).
+    #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
+    pub end_effects: EndEffectsArg,
+    #[command(flatten)]
+    pub pictures: PictureOpts,
+}
+
+impl PictureOpts {
+    pub(super) fn config(
+        &self,
+        bands: &[String],
+        threads: Option<usize>,
+        end_effects: EndEffectsArg,
+    ) -> render::RenderConfig {
+        render::RenderConfig {
+            bands: bands.to_vec(),
+            view: self.view,
+            width: self.image_width,
+            colour_range: self.colour_range,
+            end_effects: end_effects.policy(),
+            threads,
+        }
+    }
 }
 
 #[derive(Args, Debug)]
@@ -292,7 +376,7 @@ pub struct TransmissionArgs {
     /// Jitter seed of irregular and graded planes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Directory for transmission.csv and transmission.svg.
+    /// Directory for transmission.csv, transmission.svg and transmission.png.
     #[arg(short, long, default_value = "meshbands-out")]
     pub out: PathBuf,
 }

@@ -20,6 +20,7 @@ use meshbands::bands::{self, BandsConfig, Summary};
 use meshbands::cutoff;
 use meshbands::import;
 use meshbands::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig};
+use meshbands::render::{self, report};
 use meshbands::synth;
 use meshbands::vocab::Scheme;
 
@@ -35,7 +36,11 @@ pub fn run(cli: Cli) -> Result<()> {
     // and keep the default (the next run removes their temporaries).
     if matches!(
         cli.command,
-        Command::Run(_) | Command::Import(_) | Command::Decompose(_) | Command::Bands(_)
+        Command::Run(_)
+            | Command::Import(_)
+            | Command::Decompose(_)
+            | Command::Bands(_)
+            | Command::Render(_)
     ) {
         catch_signals().context("cannot install the SIGINT/SIGTERM handlers")?;
     }
@@ -70,6 +75,17 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 ui,
             )?;
         }
+        Command::Bands(a) if a.per_level => {
+            let s = per_level(&a.store, &a.out, &a.bands, a.threads, a.end_effects, ui)?;
+            if !quiet {
+                print_out(&s.table())?;
+            }
+            ui.line(&format!(
+                "levels.csv, levels.json and {} in {}",
+                report::SPECTRUM_PNG,
+                a.out.display()
+            ));
+        }
         Command::Bands(a) => {
             let s = run_bands(
                 &a.store,
@@ -79,9 +95,33 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 a.end_effects.policy(),
                 ui,
             )?;
+            let extras = Extras {
+                png: a.png,
+                report: a.report,
+                pictures: &a.pictures,
+                bands: &a.bands,
+                threads: a.threads,
+                end_effects: a.end_effects,
+            };
+            pictures_and_report(&a.store, &a.out, &s, &extras, ui)?;
             if !quiet {
                 print_out(&band_table(&s)?)?;
             }
+        }
+        Command::Render(a) => {
+            let cfg = a.pictures.config(&a.bands, a.threads, a.end_effects);
+            let images = render::render(&a.store, &a.out, &cfg, ui)
+                .map_err(|e| render_error(&a.store, e))?;
+            ui.finish();
+            ui.line(&format!(
+                "wrote {} in {}",
+                images
+                    .iter()
+                    .map(|i| i.file.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                a.out.display()
+            ));
         }
         Command::Info(a) => {
             let info = meshbands::info::info(&a.store, a.measure)?;
@@ -201,6 +241,15 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 a.end_effects.policy(),
                 ui,
             )?;
+            let extras = Extras {
+                png: a.png,
+                report: a.report,
+                pictures: &a.pictures,
+                bands: &a.bands,
+                threads: a.threads,
+                end_effects: a.end_effects,
+            };
+            pictures_and_report(&store, &a.out, &s, &extras, ui)?;
             print_out(&band_table(&s)?)?;
             ui.line(&format!("bands and summary.json in {}", a.out.display()));
         }
@@ -533,6 +582,89 @@ fn run_bands(
         ));
     }
     Ok(s)
+}
+
+/// What `bands` and `run` write besides the bands.
+struct Extras<'a> {
+    png: bool,
+    report: bool,
+    pictures: &'a PictureOpts,
+    bands: &'a [String],
+    threads: Option<usize>,
+    end_effects: EndEffectsArg,
+}
+
+/// The band pictures (`--png`, `--report`) and, with `--report`, the
+/// spectrum of levels and report.html, beside the bands in `out`.
+fn pictures_and_report(
+    store: &Path,
+    out: &Path,
+    summary: &Summary,
+    x: &Extras,
+    ui: &Ui,
+) -> Result<()> {
+    if !(x.png || x.report) {
+        return Ok(());
+    }
+    let cfg = x.pictures.config(x.bands, x.threads, x.end_effects);
+    let images = render::render(store, out, &cfg, ui).map_err(|e| render_error(store, e))?;
+    ui.finish();
+    if !x.report {
+        ui.line(&format!("band pictures in {}", out.display()));
+        return Ok(());
+    }
+    let spectrum = per_level(store, out, x.bands, x.threads, x.end_effects, ui)?;
+    let page = report::write(out, summary, &images, Some(&spectrum))
+        .with_context(|| format!("{}: cannot write the report", out.display()))?;
+    ui.line(&format!(
+        "band pictures and {} in {}",
+        page.display(),
+        out.display()
+    ));
+    Ok(())
+}
+
+/// The spectrum of levels: computed, written to OUT/levels.{csv,json}
+/// and plotted to OUT/spectrum.png.
+fn per_level(
+    store: &Path,
+    out: &Path,
+    bands: &[String],
+    threads: Option<usize>,
+    end_effects: EndEffectsArg,
+    ui: &Ui,
+) -> Result<bands::spectrum::Spectrum> {
+    let cfg = bands::spectrum::SpectrumConfig {
+        bands: bands.to_vec(),
+        threads,
+        end_effects: end_effects.policy(),
+    };
+    let s = bands::spectrum::spectrum(store, out, &cfg, ui).map_err(|e| match e {
+        bands::BandsError::Spec(s) => spec_error(store, s),
+        bands::BandsError::Interrupted { out } => anyhow::Error::new(Interrupted {
+            kept: format!("no spectrum was written to {}", out.display()),
+        }),
+        other => other.into(),
+    })?;
+    ui.finish();
+    s.write(out)?;
+    let png = out.join(report::SPECTRUM_PNG);
+    meshbands::stale::remove_stale(out, |n| n == report::SPECTRUM_PNG);
+    render::plot::spectrum(&s, 960).save(&png)?;
+    Ok(s)
+}
+
+fn render_error(store: &Path, e: render::RenderError) -> anyhow::Error {
+    match e {
+        render::RenderError::Bands(bands::BandsError::Spec(s)) => spec_error(store, s),
+        render::RenderError::Interrupted { out } => anyhow::Error::new(Interrupted {
+            kept: format!(
+                "some pictures in {} may be missing; run the command again",
+                out.display()
+            ),
+        }),
+        other => other.into(),
+    }
 }
 
 /// A spec that does not fit the store is an error about the store; a
