@@ -1297,17 +1297,103 @@ impl Report {
         o
     }
 
-    /// Writes `OUT/transmission.csv` and `OUT/transmission.svg` (each under
-    /// a temporary name, then renamed).
-    pub fn write(&self, out: &Path) -> Result<(PathBuf, PathBuf), TransmissionError> {
+    /// The curves of [`Report::svg`] as a picture: per shown level the
+    /// mean over directions (thick) and each direction (thin), the ISO
+    /// Gaussian with the measured cut-off (dashed); the graded plane's
+    /// sparse half dotted.
+    pub fn png(&self) -> crate::render::canvas::Canvas {
+        use crate::render::canvas::Pen;
+        use crate::render::plot::{PALETTE, Plot, Series};
+        let shown = shown_levels(self.config.filter.levels());
+        let mut series = Vec::new();
+        for (ri, r) in self.regions.iter().enumerate() {
+            let dash = (ri > 0).then_some((2.0, 3.0));
+            for (si, &level) in shown.iter().enumerate() {
+                let l = &r.levels[level as usize - 1];
+                let colour = PALETTE[si % PALETTE.len()];
+                let rw = &r.wavelengths;
+                for t in &l.transmission {
+                    series.push(Series {
+                        label: None,
+                        points: rw.iter().copied().zip(t.iter().copied()).collect(),
+                        pen: Pen {
+                            alpha: 0.45,
+                            dash,
+                            ..Pen::solid(colour, 0.8)
+                        },
+                        markers: false,
+                    });
+                }
+                let mean: Vec<(f64, f64)> = (0..rw.len())
+                    .map(|i| {
+                        let t = l.transmission.iter().map(|t| t[i]).sum::<f64>()
+                            / l.transmission.len() as f64;
+                        (rw[i], t)
+                    })
+                    .collect();
+                let region = if self.regions.len() > 1 {
+                    format!("{} ", r.name)
+                } else {
+                    String::new()
+                };
+                series.push(Series {
+                    label: Some(format!(
+                        "{region}level {level}: λc {}",
+                        l.cutoff
+                            .map_or_else(|| "out of sweep".into(), |c| format!("{c:.2} h"))
+                    )),
+                    points: mean,
+                    pen: Pen {
+                        dash,
+                        ..Pen::solid(colour, 2.0)
+                    },
+                    markers: false,
+                });
+                if let Some(c) = l.cutoff {
+                    series.push(Series {
+                        label: (ri == 0 && si == 0)
+                            .then(|| "ISO 16610-21 Gaussian, same λc".to_string()),
+                        points: rw.iter().map(|&w| (w, gauss::iso_gaussian(c, w))).collect(),
+                        pen: Pen {
+                            dash: Some((6.0, 4.0)),
+                            ..Pen::solid([85, 85, 85], 1.0)
+                        },
+                        markers: false,
+                    });
+                }
+            }
+        }
+        Plot {
+            title: format!(
+                "{} on the {} plane: amplitude transmission",
+                self.config.filter.describe(),
+                self.config.plane.name()
+            ),
+            x_label: "wavelength λ / h (log)".into(),
+            y_label: "T".into(),
+            x_log: true,
+            y_range: Some((-0.05, 1.05)),
+            h_lines: vec![0.5],
+            series,
+            ..Plot::default()
+        }
+        .draw(960, 600)
+    }
+
+    /// Writes `OUT/transmission.csv`, `OUT/transmission.svg` and
+    /// `OUT/transmission.png` (each under a temporary name, then renamed).
+    pub fn write(&self, out: &Path) -> Result<[PathBuf; 3], TransmissionError> {
         std::fs::create_dir_all(out).map_err(|error| TransmissionError::Io {
             path: out.to_path_buf(),
             error,
         })?;
-        let (csv, svg) = (out.join("transmission.csv"), out.join("transmission.svg"));
+        let csv = out.join("transmission.csv");
+        let svg = out.join("transmission.svg");
+        let png = out.join("transmission.png");
         store::write_atomic(&csv, self.csv().as_bytes())?;
         store::write_atomic(&svg, self.svg().as_bytes())?;
-        Ok((csv, svg))
+        self.png().save(&png)?;
+        Ok([csv, svg, png])
     }
 }
 

@@ -16,6 +16,7 @@ mod leftovers;
 mod pipeline;
 mod realdata;
 mod reference;
+mod report;
 mod separation;
 mod tidy;
 mod tolerance;

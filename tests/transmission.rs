@@ -213,6 +213,8 @@ fn transmission_command_writes_table_csv_and_svg() {
     assert!(csv.lines().count() > 3 * 5 * 10);
     let svg = std::fs::read_to_string(out.join("transmission.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+    let png = std::fs::read(out.join("transmission.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
 
     for (args, what) in [
         (&["transmission", "--step", "0"][..], "--step"),

@@ -514,6 +514,7 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
         &[
             &a.out.join("transmission.csv"),
             &a.out.join("transmission.svg"),
+            &a.out.join("transmission.png"),
         ],
         ui,
     );
@@ -523,10 +524,15 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
     })?;
     ui.finish();
     // Written before the table is printed, which a closed stdout ends.
-    let (csv, svg) = report.write(&a.out)?;
+    let [csv, svg, png] = report.write(&a.out)?;
     // The table is the result (like `info`'s), so --quiet keeps it.
     print_out(&report.table())?;
-    ui.line(&format!("wrote {} and {}", csv.display(), svg.display()));
+    ui.line(&format!(
+        "wrote {}, {} and {}",
+        csv.display(),
+        svg.display(),
+        png.display()
+    ));
     Ok(())
 }
 

@@ -41,7 +41,7 @@ h2 { font-size: 1.25em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
 table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.92em; }
 th, td { padding: 0.2em 0.65em; border-bottom: 1px solid #e2e2e2; text-align: right;
          font-variant-numeric: tabular-nums; white-space: nowrap; }
-th { background: #f3f3f3; }
+th { background: #f3f3f3; white-space: normal; }
 th:first-child, td:first-child { text-align: left; }
 table.provenance th, table.provenance td { text-align: left; vertical-align: top; }
 code { font-family: "DejaVu Sans Mono", monospace; font-size: 0.92em; }
