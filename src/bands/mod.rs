@@ -28,8 +28,9 @@ use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
 use crate::store::{Store, StoreError, ValuesFile, write_atomic};
 use crate::vocab::Field;
-use edge::{EdgeCounts, EdgeRule, RimDistance};
+use edge::{EdgeCounts, EdgeRule};
 pub use source::BandSource;
+pub(crate) use source::{geometry, height};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BandsError {
@@ -247,11 +248,8 @@ pub fn bands(
         Ok(())
     };
     stop()?;
-    progress.stage("form normals");
-    let form = FormGeometry::build(&store, &approx, out)?;
     let limits = edge::end_effect_limits(&bands, &decomp, &store, have);
-    let farthest = limits.iter().copied().fold(0.0, f64::max);
-    let rim = RimDistance::open(&store, out, farthest, progress)?;
+    let (form, rim) = source::geometry(&store, &approx, &limits, out, progress)?;
     let edge = EdgeRule::new(&rim, limits, cfg.end_effects);
 
     let xyz = store.manifest.field == Field::Xyz;
@@ -498,11 +496,7 @@ fn band_frame(
             let i = r0 + r;
             let d = &a[r * width..(r + 1) * width];
             let (nrm, area) = (&form[4 * i..4 * i + 3], form[4 * i + 3]);
-            let height = if xyz {
-                d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2]
-            } else {
-                d[0]
-            };
+            let height = source::height(d, nrm, xyz);
             if xyz {
                 let base = &approx[i * 3..i * 3 + 3];
                 if b.approx {

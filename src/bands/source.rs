@@ -5,7 +5,9 @@
 
 use std::path::Path;
 
-use super::{Band, BandsError, Schedule, resolve_bands};
+use super::edge::RimDistance;
+use super::{Band, BandsError, FormGeometry, Schedule, resolve_bands};
+use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::{Decomposition, Store, StoreError, ValuesFile};
 
@@ -115,6 +117,34 @@ impl BandSource {
         }
         Ok(acc)
     }
+}
+
+/// A band's height at a vertex: its detail `d` along the form's unit
+/// normal `normal` for positions (`xyz`), the value itself for a scalar.
+#[inline]
+pub(crate) fn height(d: &[f64], normal: &[f64], xyz: bool) -> f64 {
+    if xyz {
+        d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]
+    } else {
+        d[0]
+    }
+}
+
+/// What a band's rows stand on: the form's normals and areas, and the
+/// distances to the rim as far as the end-effect distances `limits` reach
+/// (scratch maps, if any, in `out`).
+pub(crate) fn geometry(
+    store: &Store,
+    approx: &ValuesFile,
+    limits: &[f64],
+    out: &Path,
+    progress: &dyn Progress,
+) -> Result<(FormGeometry, RimDistance), StoreError> {
+    progress.stage("form normals");
+    let form = FormGeometry::build(store, approx, out)?;
+    let farthest = limits.iter().copied().fold(0.0, f64::max);
+    let rim = RimDistance::open(store, out, farthest, progress)?;
+    Ok((form, rim))
 }
 
 /// Opens (and so checks) the level files `levels` of `store`, each of the

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::edge::{EdgeCounts, EdgeRule, EdgeSummary, EndEffects, RimDistance};
+use super::BandsError;
+use super::edge::{EdgeCounts, EdgeRule, EdgeSummary, EndEffects};
 use super::params::{ArealParams, Moments};
-use super::source::{BandSource, open_levels};
-use super::{BandsError, FormGeometry};
+use super::source::{BandSource, geometry, height, open_levels};
 use crate::cutoff;
 use crate::progress::Progress;
 use crate::store::{StoreError, write_atomic};
@@ -107,15 +107,12 @@ pub fn spectrum(
     progress.stage("cut-offs");
     let (cutoffs, cutoffs_from) = level_cutoffs(&src);
     stop()?;
-    progress.stage("form normals");
-    let form = FormGeometry::build(store, &src.approx, scratch)?;
     let stats = &store.manifest.stats;
     let limits: Vec<f64> = all
         .iter()
         .map(|&l| cutoff::end_effect_distance(&src.decomp, stats, l))
         .collect();
-    let farthest = limits.iter().copied().fold(0.0, f64::max);
-    let rim = RimDistance::open(store, scratch, farthest, progress)?;
+    let (form, rim) = geometry(store, &src.approx, &limits, scratch, progress)?;
     let edge = EdgeRule::new(&rim, limits, cfg.end_effects);
     stop()?;
 
@@ -149,11 +146,7 @@ pub fn spectrum(
             for (r, d) in buf.chunks_exact(width).enumerate() {
                 let i = r0 + r;
                 let (nrm, area) = (&form_g[4 * i..4 * i + 3], form_g[4 * i + 3]);
-                let height = if xyz {
-                    d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2]
-                } else {
-                    d[0]
-                };
+                let height = height(d, nrm, xyz);
                 let len2: f64 = d.iter().map(|x| x * x).sum();
                 out.1[li][0] += area;
                 out.1[li][1] += area * len2;

@@ -109,15 +109,8 @@ pub struct RunArgs {
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
-    /// Also write a PNG picture of each band (see `bands --png`).
-    #[arg(long)]
-    pub png: bool,
-    /// Also write report.html: provenance, parameters, pictures and the
-    /// spectrum of levels (see `bands --report`).
-    #[arg(long)]
-    pub report: bool,
     #[command(flatten)]
-    pub pictures: PictureOpts,
+    pub outputs: PictureOutputs,
     #[command(flatten)]
     pub scheme: SchemeOpts,
     #[command(flatten)]
@@ -229,6 +222,19 @@ pub struct BandsArgs {
     /// of its areal parameters (exclude, as ISO does with end effects) or kept.
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    /// Instead of the bands, the spectrum: each level's RMS and areal
+    /// parameters beside its cut-off wavelength, printed and written to
+    /// OUT/levels.csv, OUT/levels.json and OUT/spectrum.png (with the
+    /// bands' limits); no PLY is written.
+    #[arg(long, conflicts_with_all = ["png", "report"])]
+    pub per_level: bool,
+    #[command(flatten)]
+    pub outputs: PictureOutputs,
+}
+
+/// The pictures and the report `bands` and `run` may write beside the bands.
+#[derive(Args, Debug)]
+pub struct PictureOutputs {
     /// Also write OUT/NAME.png for each band: its height in colour on the
     /// form surface, edge vertices grey, with its limits and Sq.
     #[arg(long)]
@@ -238,12 +244,6 @@ pub struct BandsArgs {
     /// browser, offline, printable to PDF.
     #[arg(long)]
     pub report: bool,
-    /// Instead of the bands, the spectrum: each level's RMS and areal
-    /// parameters beside its cut-off wavelength, printed and written to
-    /// OUT/levels.csv, OUT/levels.json and OUT/spectrum.png (with the
-    /// bands' limits); no PLY is written.
-    #[arg(long, conflicts_with_all = ["png", "report"])]
-    pub per_level: bool,
     #[command(flatten)]
     pub pictures: PictureOpts,
 }

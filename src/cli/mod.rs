@@ -96,9 +96,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 ui,
             )?;
             let extras = Extras {
-                png: a.png,
-                report: a.report,
-                pictures: &a.pictures,
+                outputs: &a.outputs,
                 bands: &a.bands,
                 threads: a.threads,
                 end_effects: a.end_effects,
@@ -242,9 +240,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 ui,
             )?;
             let extras = Extras {
-                png: a.png,
-                report: a.report,
-                pictures: &a.pictures,
+                outputs: &a.outputs,
                 bands: &a.bands,
                 threads: a.threads,
                 end_effects: a.end_effects,
@@ -592,9 +588,7 @@ fn run_bands(
 
 /// What `bands` and `run` write besides the bands.
 struct Extras<'a> {
-    png: bool,
-    report: bool,
-    pictures: &'a PictureOpts,
+    outputs: &'a PictureOutputs,
     bands: &'a [String],
     threads: Option<usize>,
     end_effects: EndEffectsArg,
@@ -609,13 +603,14 @@ fn pictures_and_report(
     x: &Extras,
     ui: &Ui,
 ) -> Result<()> {
-    if !(x.png || x.report) {
+    let (png, report, pictures) = (x.outputs.png, x.outputs.report, &x.outputs.pictures);
+    if !(png || report) {
         return Ok(());
     }
-    let cfg = x.pictures.config(x.bands, x.threads, x.end_effects);
+    let cfg = pictures.config(x.bands, x.threads, x.end_effects);
     let images = render::render(store, out, &cfg, ui).map_err(|e| render_error(store, e))?;
     ui.finish();
-    if !x.report {
+    if !report {
         ui.line(&format!("band pictures in {}", out.display()));
         return Ok(());
     }

@@ -61,6 +61,16 @@ fn paint(colour: Rgb, alpha: f32) -> Paint<'static> {
     p
 }
 
+/// A text's look.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Text {
+    /// Pixels per em.
+    pub size: f32,
+    pub weight: Weight,
+    pub align: Align,
+    pub colour: Rgb,
+}
+
 /// A line's look.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pen {
@@ -191,24 +201,20 @@ impl Canvas {
 
     /// Draws `text` with its baseline at `y` and its anchor at `x`.
     /// Returns its width in pixels.
-    pub fn text(
-        &mut self,
-        text: &str,
-        x: f32,
-        y: f32,
-        size: f32,
-        weight: Weight,
-        align: Align,
-        colour: Rgb,
-    ) -> f32 {
-        let width = text_width(text, size, weight);
-        let x0 = match align {
+    pub fn text(&mut self, text: &str, x: f32, y: f32, style: Text) -> f32 {
+        let width = text_width(text, style.size, style.weight);
+        let x0 = match style.align {
             Align::Left => x,
             Align::Centre => x - 0.5 * width,
             Align::Right => x - width,
         };
-        for_each_glyph_pixel(text, size, weight, |gx, gy, a| {
-            self.blend((x0 + gx).round() as i32, (y + gy).round() as i32, colour, a)
+        for_each_glyph_pixel(text, style.size, style.weight, |gx, gy, a| {
+            self.blend(
+                (x0 + gx).round() as i32,
+                (y + gy).round() as i32,
+                style.colour,
+                a,
+            )
         });
         width
     }
@@ -306,10 +312,12 @@ mod tests {
             "Sq 1.25e-3 µm",
             10.0,
             30.0,
-            16.0,
-            Weight::Regular,
-            Align::Left,
-            BLACK,
+            Text {
+                size: 16.0,
+                weight: Weight::Regular,
+                align: Align::Left,
+                colour: BLACK,
+            },
         );
         assert!(w > 80.0 && w < 150.0, "{w}");
         let dark: Vec<(u32, u32)> = (0..40)

@@ -2,7 +2,7 @@
 //! (name, limits, Sq), the colour bar with its limits and unit, and the
 //! scale bar in the store's length unit.
 
-use super::canvas::{Align, BLACK, Canvas, Pen, Weight};
+use super::canvas::{Align, BLACK, Canvas, Pen, Text, Weight};
 use super::colour::{Rgb, diverging};
 
 /// Where things go in a band picture of a given width.
@@ -74,28 +74,34 @@ pub fn decorate(canvas: &mut Canvas, layout: &Layout, d: &Decorations) {
         d.title,
         x0,
         0.2 * py + t,
-        t,
-        Weight::Bold,
-        Align::Left,
-        BLACK,
+        Text {
+            size: t,
+            weight: Weight::Bold,
+            align: Align::Left,
+            colour: BLACK,
+        },
     );
     canvas.text(
         d.subtitle,
         x0 + w + 0.6 * t,
         0.2 * py + t,
-        0.8 * t,
-        Weight::Regular,
-        Align::Left,
-        BLACK,
+        Text {
+            size: 0.8 * t,
+            weight: Weight::Regular,
+            align: Align::Left,
+            colour: BLACK,
+        },
     );
     canvas.text(
         d.detail,
         x0,
         0.2 * py + 2.2 * t,
-        0.7 * t,
-        Weight::Regular,
-        Align::Left,
-        [60, 60, 60],
+        Text {
+            size: 0.7 * t,
+            weight: Weight::Regular,
+            align: Align::Left,
+            colour: [60, 60, 60],
+        },
     );
     canvas.frame(px - 1.0, py - 1.0, pw + 2.0, ph + 2.0, [200, 200, 200]);
     colour_bar(canvas, layout, d);
@@ -106,10 +112,12 @@ pub fn decorate(canvas: &mut Canvas, layout: &Layout, d: &Decorations) {
         d.view,
         px + pw,
         py + ph + 0.35 * layout.panel[1] as f32,
-        0.6 * t,
-        Weight::Regular,
-        Align::Right,
-        [90, 90, 90],
+        Text {
+            size: 0.6 * t,
+            weight: Weight::Regular,
+            align: Align::Right,
+            colour: [90, 90, 90],
+        },
     );
 }
 
@@ -124,19 +132,23 @@ fn colour_bar(canvas: &mut Canvas, layout: &Layout, d: &Decorations) {
         d.quantity,
         bx,
         py + 0.6 * t,
-        0.7 * t,
-        Weight::Bold,
-        Align::Left,
-        BLACK,
+        Text {
+            size: 0.7 * t,
+            weight: Weight::Bold,
+            align: Align::Left,
+            colour: BLACK,
+        },
     );
     canvas.text(
         &format!("({})", d.unit),
         bx,
         py + 1.3 * t,
-        0.6 * t,
-        Weight::Regular,
-        Align::Left,
-        BLACK,
+        Text {
+            size: 0.6 * t,
+            weight: Weight::Regular,
+            align: Align::Left,
+            colour: BLACK,
+        },
     );
     let (y0, y1) = (top.round() as u32, bottom.round() as u32);
     for y in y0..y1 {
@@ -157,10 +169,12 @@ fn colour_bar(canvas: &mut Canvas, layout: &Layout, d: &Decorations) {
             &number(s * d.limit),
             bx + bw + 0.45 * t,
             y + 0.25 * t,
-            0.6 * t,
-            Weight::Regular,
-            Align::Left,
-            BLACK,
+            Text {
+                size: 0.6 * t,
+                weight: Weight::Regular,
+                align: Align::Left,
+                colour: BLACK,
+            },
         );
     }
     if let Some(label) = d.edge_key {
@@ -171,10 +185,12 @@ fn colour_bar(canvas: &mut Canvas, layout: &Layout, d: &Decorations) {
             label,
             bx + bw + 0.45 * t,
             y + 0.65 * t,
-            0.6 * t,
-            Weight::Regular,
-            Align::Left,
-            BLACK,
+            Text {
+                size: 0.6 * t,
+                weight: Weight::Regular,
+                align: Align::Left,
+                colour: BLACK,
+            },
         );
     }
 }
@@ -198,10 +214,12 @@ fn scale_bar(canvas: &mut Canvas, layout: &Layout, scale: f64, unit: &str) {
         &format!("{} {unit}", number(length)),
         px + len_px + 0.5 * t,
         y + 0.25 * t,
-        0.7 * t,
-        Weight::Regular,
-        Align::Left,
-        BLACK,
+        Text {
+            size: 0.7 * t,
+            weight: Weight::Regular,
+            align: Align::Left,
+            colour: BLACK,
+        },
     );
 }
 

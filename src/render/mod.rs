@@ -23,8 +23,8 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::bands::edge::{EdgeRule, EndEffects, RimDistance, end_effect_limits};
-use crate::bands::{BandSource, BandsError, FormGeometry, Moments};
+use crate::bands::edge::{EdgeRule, EndEffects, end_effect_limits};
+use crate::bands::{BandSource, BandsError, Moments};
 use crate::geometry;
 use crate::progress::Progress;
 use crate::store::StoreError;
@@ -175,11 +175,8 @@ pub fn render(
         Ok(())
     };
     stop()?;
-    progress.stage("form normals");
-    let form = FormGeometry::build(store, &src.approx, out)?;
     let limits = end_effect_limits(&src.bands, &src.decomp, store, src.have);
-    let farthest = limits.iter().copied().fold(0.0, f64::max);
-    let rim = RimDistance::open(store, out, farthest, progress)?;
+    let (form, rim) = crate::bands::geometry(store, &src.approx, &limits, out, progress)?;
     let edge = EdgeRule::new(&rim, limits, cfg.end_effects);
     stop()?;
 
@@ -450,11 +447,7 @@ fn read_values(
                 let d = &acc[r * width..(r + 1) * width];
                 let (nrm, area) = (&form[4 * i..4 * i + 3], form[4 * i + 3]);
                 // The band's height as `bands` computes it.
-                let height = if xyz {
-                    d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2]
-                } else {
-                    d[0]
-                };
+                let height = crate::bands::height(d, nrm, xyz);
                 let value = match (b.approx, xyz) {
                     (false, _) => height,
                     (true, true) => (0..3).map(|c| (approx[3 * i + c] + d[c]) * toward[c]).sum(),
@@ -469,7 +462,7 @@ fn read_values(
                     s[1] += area * value;
                     s[2] += area * value * value;
                 }
-                if !b.levels.is_empty() && !(is_edge && edge.exclude) {
+                if !(b.levels.is_empty() || is_edge && edge.exclude) {
                     fv.moments[bi].add(height, area);
                 }
             }

@@ -2,7 +2,7 @@
 //! (band limits) and a legend: the spectrum of levels and the
 //! transmission curves.
 
-use super::canvas::{Align, BLACK, Canvas, Pen, Weight, text_width};
+use super::canvas::{Align, BLACK, Canvas, Pen, Text, Weight, text_width};
 use super::colour::Rgb;
 use super::figure::number;
 
@@ -165,10 +165,12 @@ impl Plot {
             &self.title,
             left,
             28.0 * s,
-            1.15 * ts,
-            Weight::Bold,
-            Align::Left,
-            BLACK,
+            Text {
+                size: 1.15 * ts,
+                weight: Weight::Bold,
+                align: Align::Left,
+                colour: BLACK,
+            },
         );
         // Spans under everything else.
         for sp in &self.spans {
@@ -197,10 +199,12 @@ impl Plot {
                     &sp.label,
                     0.5 * (x0 + x1),
                     top + 16.0 * s,
-                    0.9 * ts,
-                    Weight::Bold,
-                    Align::Centre,
-                    sp.colour.map(|v| (v as f32 * 0.6) as u8),
+                    Text {
+                        size: 0.9 * ts,
+                        weight: Weight::Bold,
+                        align: Align::Centre,
+                        colour: sp.colour.map(|v| (v as f32 * 0.6) as u8),
+                    },
                 );
             }
         }
@@ -232,10 +236,12 @@ impl Plot {
                     &number(v),
                     x,
                     top + ph + 20.0 * s,
-                    ts,
-                    Weight::Regular,
-                    Align::Centre,
-                    BLACK,
+                    Text {
+                        size: ts,
+                        weight: Weight::Regular,
+                        align: Align::Centre,
+                        colour: BLACK,
+                    },
                 );
             }
         }
@@ -246,10 +252,12 @@ impl Plot {
                     &number(v),
                     left - 8.0 * s,
                     y + 4.0 * s,
-                    ts,
-                    Weight::Regular,
-                    Align::Right,
-                    BLACK,
+                    Text {
+                        size: ts,
+                        weight: Weight::Regular,
+                        align: Align::Right,
+                        colour: BLACK,
+                    },
                 );
             }
         }
@@ -257,10 +265,12 @@ impl Plot {
             &self.x_label,
             left + 0.5 * pw,
             height as f32 - 14.0 * s,
-            ts,
-            Weight::Regular,
-            Align::Centre,
-            BLACK,
+            Text {
+                size: ts,
+                weight: Weight::Regular,
+                align: Align::Centre,
+                colour: BLACK,
+            },
         );
         c.text_upwards(&self.y_label, 18.0 * s, top + 0.5 * ph, ts, BLACK);
         for x in &self.series {
@@ -300,10 +310,12 @@ impl Plot {
                 x.label.as_deref().unwrap_or(""),
                 lx + 36.0 * s,
                 ly + 4.5 * s,
-                ts,
-                Weight::Regular,
-                Align::Left,
-                BLACK,
+                Text {
+                    size: ts,
+                    weight: Weight::Regular,
+                    align: Align::Left,
+                    colour: BLACK,
+                },
             );
         }
         c
@@ -322,65 +334,6 @@ pub const PALETTE: [Rgb; 8] = [
     [120, 120, 120],
     [240, 228, 66],
 ];
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A line of slope one on log axes is drawn where its points are: the
-    /// series' colour appears near the diagonal of the plot area and
-    /// nowhere far from it.
-    #[test]
-    fn a_series_is_drawn_through_its_points() {
-        let colour = [213, 94, 0];
-        let plot = Plot {
-            title: "test".into(),
-            x_label: "x".into(),
-            y_label: "y".into(),
-            x_log: true,
-            y_log: true,
-            series: vec![Series {
-                label: None,
-                points: (0..=30)
-                    .map(|k| 10f64.powf(k as f64 / 10.0))
-                    .map(|v| (v, v))
-                    .collect(),
-                pen: Pen::solid(colour, 2.0),
-                markers: false,
-            }],
-            ..Plot::default()
-        };
-        let c = plot.draw(400, 300);
-        let xa = |v: f64| {
-            let (lo, hi) = (-0.15, 3.15);
-            let s = 400.0 / 960.0;
-            let (left, right) = (82.0 * s, 400.0 - 24.0 * s);
-            left + (right - left) * ((v.log10() - lo) / (hi - lo)) as f32
-        };
-        let ya = |v: f64| {
-            let (lo, hi) = (-0.15, 3.15);
-            let s = 400.0 / 960.0;
-            let (top, bottom) = (48.0 * s, 300.0 - 58.0 * s);
-            bottom - (bottom - top) * ((v.log10() - lo) / (hi - lo)) as f32
-        };
-        let mut on = 0;
-        for y in 0..300 {
-            for x in 0..400 {
-                let p = c.get(x, y);
-                if p[0] > 180 && p[2] < 60 {
-                    on += 1;
-                    // Distance to the diagonal through (1, 1) and (1000, 1000).
-                    let (ax, ay, bx, by) = (xa(1.0), ya(1.0), xa(1000.0), ya(1000.0));
-                    let (dx, dy) = (bx - ax, by - ay);
-                    let d = ((x as f32 + 0.5 - ax) * dy - (y as f32 + 0.5 - ay) * dx).abs()
-                        / (dx * dx + dy * dy).sqrt();
-                    assert!(d < 3.0, "pixel ({x}, {y}) {d:.1} px off the line");
-                }
-            }
-        }
-        assert!(on > 200, "{on} pixels of the line");
-    }
-}
 
 /// The spectrum of levels: each level's Sq (and the RMS of its whole
 /// detail) against its cut-off wavelength, both axes log, with the bands'
@@ -445,4 +398,63 @@ pub fn spectrum(s: &crate::bands::spectrum::Spectrum, width: u32) -> Canvas {
         ..Plot::default()
     };
     plot.draw(width, width * 5 / 8)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A line of slope one on log axes is drawn where its points are: the
+    /// series' colour appears near the diagonal of the plot area and
+    /// nowhere far from it.
+    #[test]
+    fn a_series_is_drawn_through_its_points() {
+        let colour = [213, 94, 0];
+        let plot = Plot {
+            title: "test".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            x_log: true,
+            y_log: true,
+            series: vec![Series {
+                label: None,
+                points: (0..=30)
+                    .map(|k| 10f64.powf(k as f64 / 10.0))
+                    .map(|v| (v, v))
+                    .collect(),
+                pen: Pen::solid(colour, 2.0),
+                markers: false,
+            }],
+            ..Plot::default()
+        };
+        let c = plot.draw(400, 300);
+        let xa = |v: f64| {
+            let (lo, hi) = (-0.15, 3.15);
+            let s = 400.0 / 960.0;
+            let (left, right) = (82.0 * s, 400.0 - 24.0 * s);
+            left + (right - left) * ((v.log10() - lo) / (hi - lo)) as f32
+        };
+        let ya = |v: f64| {
+            let (lo, hi) = (-0.15, 3.15);
+            let s = 400.0 / 960.0;
+            let (top, bottom) = (48.0 * s, 300.0 - 58.0 * s);
+            bottom - (bottom - top) * ((v.log10() - lo) / (hi - lo)) as f32
+        };
+        let mut on = 0;
+        for y in 0..300 {
+            for x in 0..400 {
+                let p = c.get(x, y);
+                if p[0] > 180 && p[2] < 60 {
+                    on += 1;
+                    // Distance to the diagonal through (1, 1) and (1000, 1000).
+                    let (ax, ay, bx, by) = (xa(1.0), ya(1.0), xa(1000.0), ya(1000.0));
+                    let (dx, dy) = (bx - ax, by - ay);
+                    let d = ((x as f32 + 0.5 - ax) * dy - (y as f32 + 0.5 - ay) * dx).abs()
+                        / (dx * dx + dy * dy).sqrt();
+                    assert!(d < 3.0, "pixel ({x}, {y}) {d:.1} px off the line");
+                }
+            }
+        }
+        assert!(on > 200, "{on} pixels of the line");
+    }
 }
