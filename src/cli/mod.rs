@@ -615,11 +615,10 @@ fn pictures_and_report(
         return Ok(());
     }
     let spectrum = per_level(store, out, x.bands, x.threads, x.end_effects, ui)?;
-    let page = report::write(out, summary, &images, Some(&spectrum))
-        .with_context(|| format!("{}: cannot write the report", out.display()))?;
+    report::write(out, summary, &images, Some(&spectrum))?;
     ui.line(&format!(
-        "band pictures and {} in {}",
-        page.display(),
+        "band pictures, the spectrum of levels and {} in {}",
+        report::REPORT,
         out.display()
     ));
     Ok(())

@@ -245,12 +245,17 @@ pub fn render(
                     continue;
                 }
                 let is_edge = rim_px.as_ref().is_some_and(|r| (r[px] as f64) < band_limit);
+                let s = ((v.pixels.get(px) - centre) / limit).clamp(-1.0, 1.0);
+                let colour = table[((s + 1.0) * 0.5 * (table.len() - 1) as f64).round() as usize];
+                // Greyed, not hidden: a band all within its end effects
+                // still shows its pattern, faintly.
                 let base = if is_edge {
-                    EDGE_GREY
+                    [0, 1, 2].map(|c| {
+                        (EDGE_WEIGHT * EDGE_GREY[c] as f32 + (1.0 - EDGE_WEIGHT) * colour[c] as f32)
+                            .round() as u8
+                    })
                 } else {
-                    let s = ((v.pixels.get(px) - centre) / limit).clamp(-1.0, 1.0);
-                    let i = ((s + 1.0) * 0.5 * (table.len() - 1) as f64).round() as usize;
-                    table[i]
+                    colour
                 };
                 let k = shade[px];
                 canvas.set(x0 + x, y0 + y, base.map(|c| (c as f32 * k).round() as u8));
@@ -357,6 +362,9 @@ fn shading(coverage: &Coverage, form: &[f64], [right, up, toward]: [[f64; 3]; 3]
 
 /// The least light a lit pixel gets, so the colours stay readable.
 const AMBIENT: f64 = 0.55;
+
+/// How much of an edge pixel's colour is the edge grey.
+const EDGE_WEIGHT: f32 = 0.75;
 
 /// One band's values gathered for its picture.
 struct BandValues {

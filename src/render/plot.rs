@@ -34,6 +34,8 @@ pub struct Plot {
     pub y_label: String,
     pub x_log: bool,
     pub y_log: bool,
+    /// The x range shown; else the data's.
+    pub x_range: Option<(f64, f64)>,
     /// The y range shown; else the data's.
     pub y_range: Option<(f64, f64)>,
     pub series: Vec<Series>,
@@ -107,7 +109,9 @@ impl Axis {
                     if !self.contains(v) {
                         continue;
                     }
-                    let labelled = m == 1 || (decades < 2.5 && (m == 2 || m == 5));
+                    let labelled = m == 1
+                        || (decades < 2.5 && (m == 2 || m == 5))
+                        || (decades < 0.8 && m <= 5);
                     if labelled { &mut major } else { &mut minor }.push(v);
                 }
                 k += 1;
@@ -152,7 +156,7 @@ impl Plot {
         let (left, top, bottom) = (82.0 * s, 48.0 * s, 58.0 * s);
         let (pw, ph) = (width as f32 - left - right, height as f32 - top - bottom);
         let points = || self.series.iter().flat_map(|x| x.points.iter());
-        let mut xa = Axis::new(self.x_log, points().map(|p| p.0), None);
+        let mut xa = Axis::new(self.x_log, points().map(|p| p.0), self.x_range);
         let mut ya = Axis::new(
             self.y_log,
             points().map(|p| p.1).chain(self.h_lines.iter().copied()),
@@ -346,6 +350,13 @@ pub fn spectrum(s: &crate::bands::spectrum::Spectrum, width: u32) -> Canvas {
         .map(|r| (r.cutoff, r.parameters.map_or(f64::NAN, |p| p.sq)))
         .collect();
     let rms: Vec<(f64, f64)> = s.levels.iter().map(|r| (r.cutoff, r.rms)).collect();
+    // Room left of the first level for the shortest band's span, and
+    // right of the last for the form's.
+    let (first, last) = (
+        s.levels.first().map_or(1.0, |r| r.cutoff),
+        s.levels.last().map_or(1.0, |r| r.cutoff),
+    );
+    let x_range = (first > 0.0 && last >= first).then_some((first / 2.0, last * 1.6));
     let cutoffs = match s.cutoffs_from {
         crate::bands::spectrum::CutoffSource::Schedule => "scheduled",
         crate::bands::spectrum::CutoffSource::Measured => "measured",
@@ -364,6 +375,7 @@ pub fn spectrum(s: &crate::bands::spectrum::Spectrum, width: u32) -> Canvas {
         ),
         x_log: true,
         y_log: true,
+        x_range,
         series: vec![
             Series {
                 label: Some("Sq of the level's height".into()),

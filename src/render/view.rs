@@ -186,13 +186,14 @@ pub fn describe(toward: [f64; 3]) -> String {
 mod tests {
     use super::*;
 
-    fn shape_of(points: &[[f64; 3]], normal: [f64; 3], open: bool) -> (Vec<f64>, Vec<f64>) {
+    /// The positions and (normal, area) rows of `points`, each of unit
+    /// area with the normal `normal`.
+    fn shape_of(points: &[[f64; 3]], normal: [f64; 3]) -> (Vec<f64>, Vec<f64>) {
         let surface: Vec<f64> = points.iter().flatten().copied().collect();
         let form: Vec<f64> = points
             .iter()
             .flat_map(|_| [normal[0], normal[1], normal[2], 1.0])
             .collect();
-        let _ = open;
         (surface, form)
     }
 
@@ -209,7 +210,7 @@ mod tests {
             }
         }
         let n = unit([-0.1, 0.0, 1.0]).unwrap();
-        let (surface, form) = shape_of(&pts, n, true);
+        let (surface, form) = shape_of(&pts, n);
         let field = Field::Xyz;
         let shape = FormShape {
             field: &field,
@@ -222,7 +223,7 @@ mod tests {
         assert_eq!(toward, [0.0, 0.0, 1.0]);
         assert_eq!((right, up), ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
         // Normals facing down: seen from below.
-        let (surface, form) = shape_of(&pts, n.map(|c| -c), true);
+        let (surface, form) = shape_of(&pts, n.map(|c| -c));
         let shape = FormShape {
             surface: &surface,
             form: &form,
@@ -236,7 +237,7 @@ mod tests {
                 [0.1 * t.cos(), 0.1 * t.sin(), k as f64 / 10.0]
             })
             .collect();
-        let (surface, form) = shape_of(&rod, [0.0; 3], false);
+        let (surface, form) = shape_of(&rod, [0.0; 3]);
         let shape = FormShape {
             surface: &surface,
             form: &form,
