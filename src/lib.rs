@@ -15,6 +15,7 @@ pub mod progress;
 pub mod provenance;
 pub mod reference;
 pub mod relax;
+pub mod render;
 pub mod rim;
 pub mod stale;
 pub mod store;

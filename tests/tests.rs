@@ -17,6 +17,7 @@ mod leftovers;
 mod pipeline;
 mod realdata;
 mod reference;
+mod report;
 mod run_job;
 mod separation;
 mod slurm;

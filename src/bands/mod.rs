@@ -5,7 +5,9 @@ pub mod edge;
 mod output;
 pub mod params;
 mod residual;
+mod source;
 pub mod spec;
+pub mod spectrum;
 
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
@@ -29,8 +31,10 @@ use crate::provenance::Provenance;
 use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
 use crate::store::{Store, StoreError, ValuesFile, write_atomic};
-use crate::vocab::{Field, LengthUnit, Scheme};
-use edge::{EdgeCounts, EdgeRule, RimDistance};
+use crate::vocab::{Field, LengthUnit};
+use edge::{EdgeCounts, EdgeRule};
+pub use source::BandSource;
+pub(crate) use source::{geometry, height};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BandsError {
@@ -349,16 +353,6 @@ fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
     Ok(())
 }
 
-/// The store files a bands run reads besides the levels.
-const BANDS_READS: [&str; 6] = [
-    "values.mb",
-    "positions.mb",
-    "reference.mb",
-    "order.mb",
-    "faces.mb",
-    "rim.mb",
-];
-
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
 pub fn bands(
     root: &Path,
@@ -366,64 +360,20 @@ pub fn bands(
     cfg: &BandsConfig,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
-    let store = Store::open(root)?;
+    let BandSource {
+        store,
+        approx,
+        decomp,
+        have,
+        schedule,
+        bands,
+        unused,
+        needed,
+        levels,
+    } = BandSource::open(root, &cfg.bands, out, progress)?;
     let paths = &store.paths;
-    if !paths.approx().exists() {
-        return Err(BandsError::NotDecomposed {
-            path: root.to_path_buf(),
-        });
-    }
-    let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
-        path: paths.approx(),
-        msg: "byte 16: not a level of this store's shape".into(),
-    })?;
-    let have = approx.level;
-    let decomp = store.decomposition()?;
-    // Everything the bands are computed from is checked before it is used
-    // (the levels' frames are checked as they are read).
-    store.verify(&BANDS_READS)?;
-    let schedule = Schedule::of(&decomp.scheme, have);
-    let (mut bands, mut unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
-    let mut rim_early = None;
-    if cfg.bands.is_empty()
-        && let Scheme::Gaussian { cutoffs, .. } = &decomp.scheme
-    {
-        // The default bands by wavelength depend on how far end effects
-        // reach into this surface.
-        std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
-        let stats = &store.manifest.stats;
-        let farthest = crate::cutoff::end_effect_distance(&decomp, stats, have);
-        let rim = RimDistance::open(&store, out, farthest, progress)?;
-        let limits: Vec<f64> = (0..=have)
-            .map(|k| crate::cutoff::end_effect_distance(&decomp, stats, k))
-            .collect();
-        let included = edge::included_shares(&rim, &limits);
-        bands = default_bands_by_wavelength(&cutoffs[..have as usize], |k| included[k as usize]);
-        unused = Vec::new();
-        rim_early = Some(rim);
-    }
-    // Open (and so check) every selected level before writing anything.
-    let mut needed: Vec<u32> = bands
-        .iter()
-        .flat_map(|b| b.levels.iter().copied())
-        .collect();
-    needed.sort_unstable();
-    needed.dedup();
-    let levels: Vec<LevelFile> = needed
-        .iter()
-        .map(|&l| store.level_file(l))
-        .collect::<Result<_, _>>()?;
     let n = store.vertex_count();
     let width = store.width();
-    for lf in &levels {
-        if lf.shape.rows != n as u64 || lf.shape.width as usize != width {
-            return Err(StoreError::Corrupt {
-                path: lf.path().to_path_buf(),
-                msg: "byte 16: level shape differs from the store".into(),
-            }
-            .into());
-        }
-    }
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
     remove_leftovers(root, out, progress);
 
@@ -439,14 +389,8 @@ pub fn bands(
         Ok(())
     };
     stop()?;
-    progress.stage("form normals");
-    let form = FormGeometry::build(&store, &approx, out)?;
     let limits = edge::end_effect_limits(&bands, &decomp, &store, have);
-    let farthest = limits.iter().copied().fold(0.0, f64::max);
-    let rim = match rim_early {
-        Some(rim) => rim,
-        None => RimDistance::open(&store, out, farthest, progress)?,
-    };
+    let (form, rim) = source::geometry(&store, &approx, &limits, out, progress)?;
     let edge = EdgeRule::new(&rim, limits, cfg.end_effects);
     let command_line = cfg
         .command_line
@@ -762,11 +706,7 @@ fn band_frame(
             let row_start = rows.len();
             let d = &a[r * width..(r + 1) * width];
             let (nrm, area) = (&form[4 * i..4 * i + 3], form[4 * i + 3]);
-            let height = if xyz {
-                d[0] * nrm[0] + d[1] * nrm[1] + d[2] * nrm[2]
-            } else {
-                d[0]
-            };
+            let height = source::height(d, nrm, xyz);
             if xyz {
                 let base = &approx[i * 3..i * 3 + 3];
                 if b.approx {
@@ -843,13 +783,17 @@ fn form_points(
 /// The form's normals and areas: `levels/form.mb` written by decompose, or,
 /// if it is missing or stale, computed into a scratch map in the output
 /// directory (unlinked at once, so nothing is left behind).
-enum FormGeometry {
+pub(crate) enum FormGeometry {
     Stored(ValuesFile),
     Scratch(ScratchValues),
 }
 
 impl FormGeometry {
-    fn build(store: &Store, approx: &ValuesFile, out: &Path) -> Result<FormGeometry, StoreError> {
+    pub(crate) fn build(
+        store: &Store,
+        approx: &ValuesFile,
+        out: &Path,
+    ) -> Result<FormGeometry, StoreError> {
         if let Some(f) = geometry::open_form_geometry(store, approx.level) {
             return Ok(FormGeometry::Stored(f));
         }
@@ -860,7 +804,7 @@ impl FormGeometry {
     }
 
     /// Rows of (nx, ny, nz, area), store order.
-    fn data(&self) -> &[f64] {
+    pub(crate) fn data(&self) -> &[f64] {
         match self {
             FormGeometry::Stored(f) => f.values(),
             FormGeometry::Scratch(s) => s.values(),

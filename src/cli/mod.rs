@@ -15,11 +15,12 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use meshbands::bands::{self, BandsConfig};
+use meshbands::bands::{self, BandsConfig, Summary};
 use meshbands::batch::{self, Batch};
 use meshbands::import;
 use meshbands::job::{self, JobError};
 use meshbands::relax;
+use meshbands::render::{self, report};
 use meshbands::synth;
 
 /// A usage error found after parsing (exit code 2).
@@ -39,6 +40,7 @@ pub fn run(cli: Cli) -> Result<()> {
             | Command::Decompose(_)
             | Command::Bands(_)
             | Command::Batch(_)
+            | Command::Render(_)
     ) {
         catch_signals().context("cannot install the SIGINT/SIGTERM handlers")?;
     }
@@ -72,6 +74,15 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             job::decompose(&a.store, &ask, ui)
                 .map_err(|e| job_error(e, "run decompose again to resume"))?;
         }
+        Command::Bands(a) if a.per_level => {
+            let s = per_level(&a.store, &a.out, &a.bands, a.threads, a.end_effects, ui)?;
+            print_out(&s.table())?;
+            ui.line(&format!(
+                "levels.csv, levels.json and {} in {}",
+                report::SPECTRUM_PNG,
+                a.out.display()
+            ));
+        }
         Command::Bands(a) => {
             let mut cfg = BandsConfig {
                 bands: a.bands.clone(),
@@ -82,7 +93,29 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             a.output.apply(&mut cfg);
             let (s, _) = job::band(&a.store, &a.out, &cfg, ui)
                 .map_err(|e| job_error(e, "run bands again"))?;
+            let extras = Extras {
+                outputs: &a.outputs,
+                bands: &a.bands,
+                threads: a.threads,
+                end_effects: a.end_effects,
+            };
+            pictures_and_report(&a.store, &a.out, &s, &extras, ui)?;
             print_out(&band_table(&s)?)?;
+        }
+        Command::Render(a) => {
+            let cfg = a.pictures.config(&a.bands, a.threads, a.end_effects);
+            let images = render::render(&a.store, &a.out, &cfg, ui)
+                .map_err(|e| render_error(&a.store, e))?;
+            ui.finish();
+            ui.line(&format!(
+                "wrote {} in {}",
+                images
+                    .iter()
+                    .map(|i| i.file.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                a.out.display()
+            ));
         }
         Command::Info(a) => {
             let info = meshbands::info::info(&a.store, a.measure)?;
@@ -187,10 +220,17 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             Some(BatchAction::Sbatch(s)) => batch_sbatch(&s, ui)?,
         },
         Command::Run(a) => {
-            let cfg = run_config(a);
+            let cfg = run_config(&a);
             let plan = job::plan(&cfg).map_err(|e| job_error(e, "run it again to resume"))?;
             let r =
                 job::execute(&cfg, plan, ui).map_err(|e| job_error(e, "run it again to resume"))?;
+            let extras = Extras {
+                outputs: &a.outputs,
+                bands: &a.bands,
+                threads: a.threads,
+                end_effects: a.end_effects,
+            };
+            pictures_and_report(&r.store, &cfg.out, &r.summary, &extras, ui)?;
             print_out(&band_table(&r.summary)?)?;
             ui.line(&format!("bands and summary.json in {}", cfg.out.display()));
         }
@@ -233,6 +273,7 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
         &[
             &a.out.join("transmission.csv"),
             &a.out.join("transmission.svg"),
+            &a.out.join("transmission.png"),
         ],
         ui,
     );
@@ -242,10 +283,15 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
     })?;
     ui.finish();
     // Written before the table is printed, which a closed stdout ends.
-    let (csv, svg) = report.write(&a.out)?;
+    let [csv, svg, png] = report.write(&a.out)?;
     // The table is the result (like `info`'s), so --quiet keeps it.
     print_out(&report.table())?;
-    ui.line(&format!("wrote {} and {}", csv.display(), svg.display()));
+    ui.line(&format!(
+        "wrote {}, {} and {}",
+        csv.display(),
+        svg.display(),
+        png.display()
+    ));
     Ok(())
 }
 
@@ -295,14 +341,14 @@ fn remove_leftovers_of(targets: &[&Path], ui: &Ui) {
 }
 
 /// The job `run` asks for.
-fn run_config(a: RunArgs) -> job::JobConfig {
+fn run_config(a: &RunArgs) -> job::JobConfig {
     job::JobConfig {
-        source: a.mesh.map_or(job::Source::Builtin, job::Source::Mesh),
-        out: a.out,
+        source: a.mesh.clone().map_or(job::Source::Builtin, job::Source::Mesh),
+        out: a.out.clone(),
         import: a.import.config(false),
         scheme: a.scheme.ask(a.levels),
         tolerance: a.tolerance,
-        bands: a.bands,
+        bands: a.bands.clone(),
         threads: a.threads,
         end_effects: a.end_effects.policy(),
         force: a.force,
@@ -339,6 +385,99 @@ fn job_error(e: JobError, resume: &str) -> anyhow::Error {
         }
         .into(),
         other => other.into(),
+    }
+}
+
+/// What `bands` and `run` write besides the bands.
+struct Extras<'a> {
+    outputs: &'a PictureOutputs,
+    bands: &'a [String],
+    threads: Option<usize>,
+    end_effects: EndEffectsArg,
+}
+
+/// The band pictures (`--png`, `--report`) and, with `--report`, the
+/// spectrum of levels and report.html, beside the bands in `out`.
+fn pictures_and_report(
+    store: &Path,
+    out: &Path,
+    summary: &Summary,
+    x: &Extras,
+    ui: &Ui,
+) -> Result<()> {
+    let (png, report, pictures) = (x.outputs.png, x.outputs.report, &x.outputs.pictures);
+    if !(png || report) {
+        return Ok(());
+    }
+    let cfg = pictures.config(x.bands, x.threads, x.end_effects);
+    let images = render::render(store, out, &cfg, ui).map_err(|e| render_error(store, e))?;
+    ui.finish();
+    if !report {
+        ui.line(&format!("band pictures in {}", out.display()));
+        return Ok(());
+    }
+    let spectrum = per_level(store, out, x.bands, x.threads, x.end_effects, ui)?;
+    report::write(out, summary, &images, Some(&spectrum))?;
+    ui.line(&format!(
+        "band pictures, the spectrum of levels and {} in {}",
+        report::REPORT,
+        out.display()
+    ));
+    Ok(())
+}
+
+/// The spectrum of levels: computed, written to OUT/levels.{csv,json}
+/// and plotted to OUT/spectrum.png.
+fn per_level(
+    store: &Path,
+    out: &Path,
+    bands: &[String],
+    threads: Option<usize>,
+    end_effects: EndEffectsArg,
+    ui: &Ui,
+) -> Result<bands::spectrum::Spectrum> {
+    let cfg = bands::spectrum::SpectrumConfig {
+        bands: bands.to_vec(),
+        threads,
+        end_effects: end_effects.policy(),
+    };
+    let s = bands::spectrum::spectrum(store, out, &cfg, ui).map_err(|e| match e {
+        bands::BandsError::Spec(s) => spec_error(store, s),
+        bands::BandsError::Interrupted { out } => anyhow::Error::new(Interrupted {
+            kept: format!("no spectrum was written to {}", out.display()),
+        }),
+        other => other.into(),
+    })?;
+    ui.finish();
+    s.write(out)?;
+    let png = out.join(report::SPECTRUM_PNG);
+    meshbands::stale::remove_stale(out, |n| n == report::SPECTRUM_PNG);
+    render::plot::spectrum(&s, 960).save(&png)?;
+    Ok(s)
+}
+
+fn render_error(store: &Path, e: render::RenderError) -> anyhow::Error {
+    match e {
+        render::RenderError::Bands(bands::BandsError::Spec(s)) => spec_error(store, s),
+        render::RenderError::Interrupted { out } => anyhow::Error::new(Interrupted {
+            kept: format!(
+                "some pictures in {} may be missing; run the command again",
+                out.display()
+            ),
+        }),
+        other => other.into(),
+    }
+}
+
+/// A spec that does not fit the store is an error about the store; a
+/// malformed one is a usage error.
+fn spec_error(store: &Path, e: bands::SpecError) -> anyhow::Error {
+    use bands::SpecError;
+    match e {
+        SpecError::NotDecomposed { .. }
+        | SpecError::NotACutoff { .. }
+        | SpecError::NoSchedule { .. } => anyhow::anyhow!("{}: {e}", store.display()),
+        e => anyhow::Error::new(UsageError(e.to_string())),
     }
 }
 
