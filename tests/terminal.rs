@@ -192,3 +192,21 @@ fn completions_and_manual_pages_come_from_the_options() {
         );
     }
 }
+
+#[test]
+fn json_on_run_and_bands_is_the_summary_document() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let (code, stdout, err) = run(&["-q", "run", "-o", p(&out), "--levels", "4", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let file = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    let printed: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let written: serde_json::Value = serde_json::from_str(&file).unwrap();
+    assert_eq!(printed, written);
+    let b = dir.path().join("b");
+    let (code, stdout, err) = run(&["bands", p(&out.join("store")), "-o", p(&b), "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let printed: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let file = std::fs::read_to_string(b.join("summary.json")).unwrap();
+    assert_eq!(printed, serde_json::from_str::<serde_json::Value>(&file).unwrap());
+}

@@ -147,6 +147,9 @@ pub struct RunArgs {
     /// Edge vertices in the areal parameters: exclude or include (see `bands`).
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    /// Print summary.json's document on standard output instead of the table.
+    #[arg(long)]
+    pub json: bool,
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
@@ -302,6 +305,9 @@ pub struct BandsArgs {
     /// of its areal parameters (exclude, as ISO does with end effects) or kept.
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    /// Print summary.json's document on standard output instead of the table.
+    #[arg(long)]
+    pub json: bool,
     #[command(flatten)]
     pub output: OutputOpts,
     /// Instead of the bands, the spectrum: each level's RMS and areal

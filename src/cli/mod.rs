@@ -100,7 +100,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 end_effects: a.end_effects,
             };
             pictures_and_report(&a.store, &a.out, &s, &extras, ui)?;
-            print_out(&band_table(&s)?)?;
+            print_out(&summary_text(&s, a.json)?)?;
         }
         Command::Render(a) => {
             let cfg = a.pictures.config(&a.bands, a.threads, a.end_effects);
@@ -231,11 +231,21 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 end_effects: a.end_effects,
             };
             pictures_and_report(&r.store, &cfg.out, &r.summary, &extras, ui)?;
-            print_out(&band_table(&r.summary)?)?;
+            print_out(&summary_text(&r.summary, a.json)?)?;
             ui.line(&format!("bands and summary.json in {}", cfg.out.display()));
         }
     }
     Ok(())
+}
+
+/// What `bands` and `run` print: the table, or (`json`) summary.json's
+/// document.
+fn summary_text(s: &Summary, json: bool) -> Result<String> {
+    Ok(if json {
+        serde_json::to_string_pretty(s)? + "\n"
+    } else {
+        band_table(s)?
+    })
 }
 
 fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
