@@ -66,6 +66,7 @@ fn band_run(store: &Path, out: &Path, specs: &[&str], end_effects: EndEffects) -
         bands: specs.iter().map(|s| s.to_string()).collect(),
         threads: Some(2),
         end_effects,
+        ..Default::default()
     };
     bands(store, out, &cfg, &Silent).unwrap_or_else(|e| panic!("{e}"))
 }

@@ -36,6 +36,8 @@ pub enum BandsError {
     Store(#[from] StoreError),
     #[error(transparent)]
     Export(#[from] ExportError),
+    #[error(transparent)]
+    X3p(#[from] crate::export::X3pError),
     #[error("{}: store is not decomposed yet (no levels/approx.mb); run `meshbands decompose {}` first", path.display(), path.display())]
     NotDecomposed { path: PathBuf },
     /// Stopped at a safe point because [`Progress::interrupted`] said so;
@@ -52,6 +54,9 @@ pub struct BandsConfig {
     pub threads: Option<usize>,
     /// Whether vertices within a band's end effects count in its parameters.
     pub end_effects: EndEffects,
+    /// Also write each band as `NAME.x3p` on the store's grid (a store
+    /// imported from X3P with a reference).
+    pub x3p: bool,
 }
 
 /// What `bands` wrote, as also written to `summary.json`.
@@ -265,6 +270,10 @@ pub fn bands(
             .into());
         }
     }
+    let grid = match cfg.x3p {
+        true => Some(crate::export::x3p::band_grid(&store)?),
+        false => None,
+    };
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
     remove_leftovers(root, out, progress);
 
@@ -462,6 +471,10 @@ pub fn bands(
     }
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
     write_atomic(&out.join("summary.json"), &json)?;
+    if let Some(grid) = &grid {
+        let names: Vec<&str> = bands.iter().map(|b| b.name.as_str()).collect();
+        crate::export::x3p::write_bands(grid, out, &names)?;
+    }
     Ok(summary)
 }
 
@@ -472,6 +485,7 @@ pub fn bands(
 fn remove_leftovers(root: &Path, out: &Path, progress: &dyn Progress) {
     let in_out = |name: &str| {
         name.ends_with(".ply")
+            || name.ends_with(".x3p")
             || name.starts_with("rim-")
             || ["summary.json", "form-geometry"].contains(&name)
     };

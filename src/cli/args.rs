@@ -53,7 +53,8 @@ pub struct ImportOpts {
     pub field: String,
     /// Fit a nominal form (least squares, orthogonal distances) and relax each
     /// vertex's height over it instead of its position, so the form does not
-    /// shrink: plane, sphere, cylinder or quadric.
+    /// shrink: plane, sphere, cylinder or quadric. Default for an X3P file:
+    /// plane (its heights over the least-squares plane, in metres).
     #[arg(long, value_name = "SURFACE", value_parser = parse_reference, conflicts_with = "field")]
     pub reference: Option<ReferenceKind>,
     /// Boundary vertices: fixed (keep their value), free (eq. 6 as written), or rim (relaxed along the boundary curve). Default: fixed for positions (measured to distort the form least), free for heights over a --reference and for a --field, which have no rim pull to stop.
@@ -74,7 +75,8 @@ pub struct ImportOpts {
     #[arg(long, value_name = "DIR")]
     pub tmp: Option<PathBuf>,
     /// What one mesh unit is: m, mm (the default), um or nm. The store
-    /// records it; lengths are printed and written with it.
+    /// records it; lengths are printed and written with it. An X3P file's
+    /// unit is m (the format fixes it): another is refused.
     #[arg(long, value_name = "m|mm|um|nm", value_parser = parse_units)]
     pub units: Option<LengthUnit>,
 }
@@ -107,6 +109,9 @@ pub struct RunArgs {
     /// Edge vertices in the areal parameters: exclude or include (see `bands`).
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    /// Also write each band as OUT/NAME.x3p on the grid of an X3P input (see `bands --x3p`).
+    #[arg(long)]
+    pub x3p: bool,
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
@@ -222,6 +227,11 @@ pub struct BandsArgs {
     /// of its areal parameters (exclude, as ISO does with end effects) or kept.
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
+    /// Also write each band as OUT/NAME.x3p (ISO 25178-72) on the grid the
+    /// store was imported from: its heights in metres, NaN (not measured)
+    /// where the input had no valid point. Needs a store imported from X3P.
+    #[arg(long)]
+    pub x3p: bool,
 }
 
 #[derive(Args, Debug)]
@@ -347,10 +357,15 @@ pub enum SurfaceArg {
 }
 
 impl ImportOpts {
-    pub(super) fn config(&self, force: bool) -> ImportConfig {
+    /// The import of `mesh` (`None`: the built-in surface) these options ask
+    /// for. An X3P grid is heights: without --reference or --field its
+    /// heights over the fitted plane are relaxed.
+    pub(super) fn config(&self, mesh: Option<&std::path::Path>, force: bool) -> ImportConfig {
+        let x3p = mesh.is_some_and(import::is_x3p) && self.field == "xyz";
+        let reference = self.reference.or(x3p.then_some(ReferenceKind::Plane));
         ImportConfig {
             field: (self.field != "xyz").then(|| self.field.clone()),
-            reference: self.reference,
+            reference,
             weights: match self.weights {
                 WeightsArg::Cotan => WeightScheme::Cotan,
                 WeightsArg::Uniform => WeightScheme::Uniform,
@@ -362,7 +377,7 @@ impl ImportOpts {
                 // A fixed rim keeps its roughness in every band; for
                 // positions that is the lesser evil (free pulls the rim
                 // inward), for a scalar height it is the only one.
-                None if self.reference.is_some() || self.field != "xyz" => BoundaryPolicy::Free,
+                None if reference.is_some() || self.field != "xyz" => BoundaryPolicy::Free,
                 None => BoundaryPolicy::Fixed,
             },
             weld: if self.weld { Weld::Always } else { Weld::Auto },

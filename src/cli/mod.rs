@@ -49,8 +49,13 @@ pub fn run(cli: Cli) -> Result<()> {
 fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
     match command {
         Command::Import(a) => {
-            let m = import::import(&a.mesh, &a.out, &a.import.config(a.force), ui)
-                .map_err(interrupted_import)?;
+            let m = import::import(
+                &a.mesh,
+                &a.out,
+                &a.import.config(Some(&a.mesh), a.force),
+                ui,
+            )
+            .map_err(interrupted_import)?;
             ui.finish();
             ui.line(&format!(
                 "imported {} vertices, {} faces into {}",
@@ -75,6 +80,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 &a.bands,
                 a.threads,
                 a.end_effects.policy(),
+                a.x3p,
                 ui,
             )?;
             if !quiet {
@@ -158,7 +164,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
             check_run(&a, &store, false)?;
             std::fs::create_dir_all(&a.out)
                 .with_context(|| format!("{}: cannot create", a.out.display()))?;
-            let cfg = a.import.config(true);
+            let cfg = a.import.config(a.mesh.as_deref(), true);
             match &a.mesh {
                 Some(mesh) => {
                     import::import(mesh, &store, &cfg, ui).map_err(interrupted_import)?;
@@ -195,6 +201,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 &a.bands,
                 a.threads,
                 a.end_effects.policy(),
+                a.x3p,
                 ui,
             )?;
             print_out(&band_table(&s)?)?;
@@ -540,12 +547,14 @@ fn run_bands(
     specs: &[String],
     threads: Option<usize>,
     end_effects: bands::EndEffects,
+    x3p: bool,
     ui: &Ui,
 ) -> Result<Summary> {
     let cfg = BandsConfig {
         bands: specs.to_vec(),
         threads,
         end_effects,
+        x3p,
     };
     let s = bands::bands(store, out, &cfg, ui).map_err(|e| match e {
         bands::BandsError::Spec(s) => spec_error(store, s),

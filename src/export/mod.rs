@@ -1,8 +1,10 @@
-//! Binary PLY output and summary.json.
+//! Binary PLY output, X3P output of grid stores, and summary.json.
 
 mod ply;
+pub mod x3p;
 
 pub use ply::*;
+pub use x3p::{X3pError, X3pWriter};
 
 use std::path::PathBuf;
 

@@ -78,6 +78,10 @@ pub fn import(
     let target = claim_target(store_path, cfg.force)?;
     progress.stage("read");
     let input = Input::open(mesh_path)?;
+    let cfg = &ImportConfig {
+        units: source_units(mesh_path, cfg.units, input.units())?,
+        ..cfg.clone()
+    };
     let weld = cfg.weld == Weld::Always || (cfg.weld == Weld::Auto && input.is_stl());
     let building = Building::begin(store_path, target, cfg, progress)?;
     let opts = ReadOptions {
@@ -85,14 +89,22 @@ pub fn import(
         weld: cfg.weld,
     };
     let mut sink = StoreSink::new(&building, mesh_path, cfg.field.as_deref(), weld)?;
+    // A grid (X3P) keeps which of its points are the vertices.
+    let mut grid = match input.grid() {
+        Some(layout) => Some(store::GridWriter::create(&building.paths.grid(), layout)?),
+        None => None,
+    };
     // The hash reads the mapped bytes beside the parse, which is slower.
     let sha256 = std::thread::scope(|scope| {
         let hash = scope.spawn(|| input.sha256());
-        input.parse(mesh_path, &opts, &mut sink)?;
+        input.parse(mesh_path, &opts, &mut sink, grid.as_mut())?;
         Ok::<_, ImportError>(hash.join().expect("the hash does not panic"))
     })?;
     drop(input);
     let read = sink.finish()?;
+    if let Some(g) = grid {
+        g.commit()?;
+    }
     let meta = std::fs::metadata(mesh_path).ok();
     let source_bytes = meta.as_ref().map_or(0, |m| m.len());
     let mtime = meta
@@ -195,6 +207,28 @@ fn hold_thread_while(pool: &rayon::ThreadPool) -> Option<crossbeam_channel::Send
     });
     let _ = held_rx.recv();
     Some(release_tx)
+}
+
+/// The store's unit: the one given, else the one the source fixes (X3P:
+/// metres). A given unit that disagrees with the source's is refused: the
+/// unit labels the numbers and never rescales them, so it would make every
+/// length that many times wrong.
+fn source_units(
+    source: &Path,
+    given: Option<LengthUnit>,
+    fixed: Option<LengthUnit>,
+) -> Result<Option<LengthUnit>, ImportError> {
+    match (given, fixed) {
+        (Some(g), Some(f)) if g != f => Err(ImportError::Options {
+            path: source.to_path_buf(),
+            msg: format!(
+                "--units {} disagrees with the file, whose lengths are in {} (the format fixes it); leave --units out",
+                g.symbol(),
+                f.symbol()
+            ),
+        }),
+        (g, f) => Ok(g.or(f)),
+    }
 }
 
 /// Refuses a field together with a reference: the reference's heights are

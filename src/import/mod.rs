@@ -18,11 +18,12 @@ mod sink;
 mod stl;
 pub mod weights;
 mod weld;
+mod x3p;
 
 pub use budget::{default_memory, parse_size};
 pub use build::{ImportConfig, import, import_mesh};
 pub use error::{ImportError, Place};
-pub use read::{ReadOptions, Weld, read_mesh};
+pub use read::{ReadOptions, Weld, is_x3p, read_mesh, read_vertex_values};
 
 /// Parses `input` or `hilbert` (for `--order`).
 pub fn parse_order(s: &str) -> Result<crate::vocab::VertexOrder, String> {

@@ -1,7 +1,8 @@
 //! Reading a mesh file: format detection, the common validation of every
 //! reader's output, and welding of coincident vertices.
 //!
-//! The readers (`ply`, `stl`, `obj`, `off`) only parse; everything that holds
+//! The readers (`ply`, `stl`, `obj`, `off`, and `x3p`, which triangulates a
+//! grid) only parse; everything that holds
 //! for every format (indices in range, faces of 3+ corners, a non-empty
 //! mesh) is checked here once, after any reader. Coordinates and field values
 //! are checked as the readers emit them (`sink::Emit`), where the reader
@@ -16,9 +17,10 @@ use std::path::Path;
 use memmap2::Mmap;
 
 use super::sink::{Emit, MeshBuilder, MeshSink};
-use super::{ImportError, Place, obj, off, ply, stl};
+use super::{ImportError, Place, obj, off, ply, stl, x3p};
 use crate::mesh::Mesh;
-use crate::store::map_readonly;
+use crate::store::{GridLayout, GridWriter, map_readonly};
+use crate::vocab::LengthUnit;
 
 /// When to merge vertices whose coordinates are exactly equal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -41,10 +43,11 @@ pub struct ReadOptions {
     pub weld: Weld,
 }
 
-/// Reads a PLY, STL, OBJ or OFF file into a validated [`Mesh`].
+/// Reads a PLY, STL, OBJ, OFF or X3P file into a validated [`Mesh`].
 ///
-/// The format is found from the content (PLY and OFF magic, binary STL size,
-/// ASCII STL `solid`/`facet`), else from the extension. Positions and faces
+/// The format is found from the content (PLY, zip (X3P) and OFF magic,
+/// binary STL size, ASCII STL `solid`/`facet`), else from the extension.
+/// An X3P grid becomes the triangles of its valid points (`x3p.rs`). Positions and faces
 /// keep the file's order; polygons stay polygons. With welding (see [`Weld`]),
 /// vertices with equal coordinates (`-0.0 == 0.0`) become one, numbered in
 /// order of first appearance; the field keeps the first vertex's value.
@@ -55,18 +58,66 @@ pub fn read_mesh(path: &Path, opts: &ReadOptions) -> Result<Mesh, ImportError> {
     read_bytes(path, &bytes, opts)
 }
 
+/// Streams the values of the vertex property `name` of a PLY file, in file
+/// order, to `values`, and returns how many there were (outputs made from
+/// a band's PLY read it back this way, by the property's name).
+pub fn read_vertex_values(
+    path: &Path,
+    name: &str,
+    values: &mut dyn FnMut(&[f64]),
+) -> Result<u64, ImportError> {
+    struct Values<'f> {
+        values: &'f mut dyn FnMut(&[f64]),
+        count: u64,
+    }
+    impl MeshSink for Values<'_> {
+        fn vertices(&mut self, _: &[[f64; 3]], field: &[f64]) -> Result<(), ImportError> {
+            (self.values)(field);
+            self.count += field.len() as u64;
+            Ok(())
+        }
+        fn faces(&mut self, _: &[u64], _: &[u32]) -> Result<(), ImportError> {
+            Ok(())
+        }
+    }
+    let input = Input::open(path)?;
+    let opts = ReadOptions {
+        field: Some(name.to_string()),
+        weld: Weld::Never,
+    };
+    let mut sink = Values { values, count: 0 };
+    input.parse(path, &opts, &mut sink, None)?;
+    Ok(sink.count)
+}
+
 /// An input file mapped and its format detected, ready to be parsed into a
 /// [`MeshSink`] by the streaming import.
 pub(super) struct Input {
     bytes: FileBytes,
     format: Format,
+    /// An X3P container's header, read and checked on open.
+    x3p: Option<x3p::X3p>,
 }
 
 impl Input {
     pub(super) fn open(path: &Path) -> Result<Input, ImportError> {
         let bytes = load(path)?;
         let format = detect(path, &bytes)?;
-        Ok(Input { bytes, format })
+        let x3p = match format {
+            Format::X3p => Some(x3p::open(path, &bytes)?),
+            _ => None,
+        };
+        Ok(Input { bytes, format, x3p })
+    }
+
+    /// The grid the points lie on (X3P), in metres.
+    pub(super) fn grid(&self) -> Option<GridLayout> {
+        self.x3p.as_ref().map(|x| x.layout)
+    }
+
+    /// The length unit the format fixes (X3P: metres), if it does.
+    pub(super) fn units(&self) -> Option<LengthUnit> {
+        self.x3p.as_ref().map(|_| LengthUnit::M)
     }
 
     /// SHA-256 of the file's bytes, lower-case hex.
@@ -82,14 +133,22 @@ impl Input {
     }
 
     /// Parses the file into `sink` in file order, without validating or
-    /// welding (the streaming import does both).
+    /// welding (the streaming import does both); a grid's vertices are
+    /// marked in `grid`.
     pub(super) fn parse(
         &self,
         path: &Path,
         opts: &ReadOptions,
         sink: &mut dyn MeshSink,
+        grid: Option<&mut GridWriter>,
     ) -> Result<(), ImportError> {
-        parse_as(self.format, path, &self.bytes, opts, sink)
+        check_field(self.format, path, opts)?;
+        let mut out = Emit::new(sink, path, opts.field.as_deref());
+        match &self.x3p {
+            Some(h) => x3p::read(path, &self.bytes, h, &mut out, grid)?,
+            None => parse_into(self.format, path, &self.bytes, opts, &mut out)?,
+        }
+        out.finish()
     }
 }
 
@@ -101,6 +160,7 @@ pub(super) enum Format {
     StlAscii,
     Obj,
     Off,
+    X3p,
 }
 
 impl Format {
@@ -110,6 +170,7 @@ impl Format {
             Format::StlBinary | Format::StlAscii => "STL",
             Format::Obj => "OBJ",
             Format::Off => "OFF",
+            Format::X3p => "X3P",
         }
     }
 }
@@ -122,7 +183,15 @@ pub(super) fn read_bytes(
 ) -> Result<Mesh, ImportError> {
     let mut builder = MeshBuilder::new(opts.field.as_deref());
     let format = detect(path, data)?;
-    parse_as(format, path, data, opts, &mut builder)?;
+    check_field(format, path, opts)?;
+    {
+        let mut out = Emit::new(&mut builder, path, opts.field.as_deref());
+        match format {
+            Format::X3p => x3p::read(path, data, &x3p::open(path, data)?, &mut out, None)?,
+            _ => parse_into(format, path, data, opts, &mut out)?,
+        }
+        out.finish()?;
+    }
     let mut mesh = builder.into_mesh();
     validate(path, &mesh)?;
     let is_stl = matches!(format, Format::StlBinary | Format::StlAscii);
@@ -132,14 +201,8 @@ pub(super) fn read_bytes(
     Ok(mesh)
 }
 
-/// Runs the reader of `format` into `sink`.
-fn parse_as(
-    format: Format,
-    path: &Path,
-    data: &[u8],
-    opts: &ReadOptions,
-    sink: &mut dyn MeshSink,
-) -> Result<(), ImportError> {
+/// Refuses a field for a format without vertex properties.
+fn check_field(format: Format, path: &Path, opts: &ReadOptions) -> Result<(), ImportError> {
     if let Some(name) = &opts.field
         && format != Format::Ply
     {
@@ -149,21 +212,51 @@ fn parse_as(
         );
         return Err(ImportError::invalid(path, Place::File, msg));
     }
-    let mut out = Emit::new(sink, path, opts.field.as_deref());
+    Ok(())
+}
+
+/// Runs the reader of a mesh format (not X3P, whose header is read first)
+/// into `out`.
+fn parse_into(
+    format: Format,
+    path: &Path,
+    data: &[u8],
+    opts: &ReadOptions,
+    out: &mut Emit<'_>,
+) -> Result<(), ImportError> {
     match format {
-        Format::Ply => ply::read(path, data, opts.field.as_deref(), &mut out)?,
-        Format::StlBinary => stl::read_binary(path, data, &mut out)?,
-        Format::StlAscii => stl::read_ascii(path, data, &mut out)?,
-        Format::Obj => obj::read(path, data, &mut out)?,
-        Format::Off => off::read(path, data, &mut out)?,
+        Format::Ply => ply::read(path, data, opts.field.as_deref(), out),
+        Format::StlBinary => stl::read_binary(path, data, out),
+        Format::StlAscii => stl::read_ascii(path, data, out),
+        Format::Obj => obj::read(path, data, out),
+        Format::Off => off::read(path, data, out),
+        Format::X3p => unreachable!("X3P is read with its header"),
     }
-    out.finish()
+}
+
+/// Whether `path` is an X3P container (by its content, else its name), as
+/// `import` would read it.
+pub fn is_x3p(path: &Path) -> bool {
+    let mut head = [0u8; 4];
+    let content = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok();
+    (content && x3p::has_magic(&head)) || extension(path) == "x3p"
+}
+
+fn extension(path: &Path) -> String {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
 }
 
 /// Content first, then extension.
 fn detect(path: &Path, data: &[u8]) -> Result<Format, ImportError> {
     if data.starts_with(b"ply\n") || data.starts_with(b"ply\r\n") {
         return Ok(Format::Ply);
+    }
+    if x3p::has_magic(data) {
+        return Ok(Format::X3p);
     }
     // Before OFF: an STL header is free text and may start with anything.
     if stl::is_binary(data) {
@@ -175,13 +268,11 @@ fn detect(path: &Path, data: &[u8]) -> Result<Format, ImportError> {
     if stl::is_ascii(data) {
         return Ok(Format::StlAscii);
     }
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
-    match ext.as_str() {
+    match extension(path).as_str() {
         // The PLY reader reports the missing magic line.
         "ply" => Ok(Format::Ply),
+        // The X3P reader says why it is no zip.
+        "x3p" => Ok(Format::X3p),
         "stl" if stl::looks_ascii(data) => Ok(Format::StlAscii),
         // The binary reader says how the size disagrees with the facet count.
         "stl" => Ok(Format::StlBinary),
@@ -192,7 +283,7 @@ fn detect(path: &Path, data: &[u8]) -> Result<Format, ImportError> {
         _ => Err(ImportError::invalid(
             path,
             Place::File,
-            "not a mesh file (expected PLY, STL, OBJ or OFF)",
+            "not a mesh file (expected PLY, STL, OBJ, OFF or X3P)",
         )),
     }
 }
@@ -561,7 +652,7 @@ mod tests {
             &["file"],
         );
         assert!(
-            msg.contains("not a mesh file (expected PLY, STL, OBJ or OFF)"),
+            msg.contains("not a mesh file (expected PLY, STL, OBJ, OFF or X3P)"),
             "{msg}"
         );
     }

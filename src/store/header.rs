@@ -38,6 +38,7 @@ pub const MAGIC_FACES: [u8; 8] = *b"MBFACES\0";
 pub const MAGIC_LEVEL: [u8; 8] = *b"MBLEVEL\0";
 pub const MAGIC_REFERENCE: [u8; 8] = *b"MBREF\0\0\0";
 pub const MAGIC_RIM: [u8; 8] = *b"MBRIM\0\0\0";
+pub const MAGIC_GRID: [u8; 8] = *b"MBGRID\0\0";
 
 /// The versions of each kind of file: this release writes the last and
 /// reads the whole range. A kind's version is bumped when a reader of the
@@ -47,7 +48,7 @@ fn versions(magic: [u8; 8]) -> RangeInclusive<u32> {
         MAGIC_RIM => OLDEST_SUPPORTED_VERSION..=RIM_VERSION,
         MAGIC_LEVEL => OLDEST_SUPPORTED_VERSION..=LEVEL_VERSION,
         MAGIC_META | MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES
-        | MAGIC_REFERENCE => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
+        | MAGIC_REFERENCE | MAGIC_GRID => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
         _ => panic!(
             "no format version for magic {:?}",
             String::from_utf8_lossy(&magic)
@@ -160,6 +161,7 @@ fn kind_name(magic: [u8; 8]) -> &'static str {
         MAGIC_LEVEL => "detail level",
         MAGIC_REFERENCE => "reference",
         MAGIC_RIM => "rim distance",
+        MAGIC_GRID => "grid",
         _ => "store",
     }
 }

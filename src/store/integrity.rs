@@ -17,8 +17,8 @@ use rayon::prelude::*;
 
 use super::StoreError;
 use super::header::{
-    HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_ORDER, MAGIC_REFERENCE,
-    MAGIC_RIM, MAGIC_VALUES,
+    HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_GRID, MAGIC_ORDER,
+    MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES,
 };
 use super::mapped::MappedFile;
 
@@ -46,8 +46,9 @@ pub fn body_crc(bytes: &[u8]) -> u32 {
 }
 
 /// The files import seals, with their magic, in the order their checksums
-/// make the identity.
-pub const SEALED: [(&str, [u8; 8]); 8] = [
+/// make the identity (a file added later goes last, so that the stores
+/// without it keep their identity).
+pub const SEALED: [(&str, [u8; 8]); 9] = [
     ("csr.mb", MAGIC_CSR),
     ("geom.mb", MAGIC_GEOM),
     ("values.mb", MAGIC_VALUES),
@@ -56,6 +57,7 @@ pub const SEALED: [(&str, [u8; 8]); 8] = [
     ("faces.mb", MAGIC_FACES),
     ("reference.mb", MAGIC_REFERENCE),
     ("rim.mb", MAGIC_RIM),
+    ("grid.mb", MAGIC_GRID),
 ];
 
 /// The magic of the file whose bytes are `bytes` (a header this process

@@ -9,6 +9,7 @@ mod error;
 mod faces;
 pub mod form;
 mod frame;
+mod grid;
 mod header;
 pub mod integrity;
 pub mod level;
@@ -30,10 +31,11 @@ pub use csr::{CsrParts, CsrWriter};
 pub use direct::AlignedBytes;
 pub use error::StoreError;
 pub use faces::{FacesFile, FacesWriter};
+pub use grid::{GridFile, GridLayout, GridWriter};
 pub use header::{
-    AtomicFile, FORMAT_VERSION, HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_META,
-    MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up,
-    sync_dir, temp_name, write_atomic,
+    AtomicFile, FORMAT_VERSION, HEADER_LEN, Header, MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_GRID,
+    MAGIC_META, MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION,
+    align_up, sync_dir, temp_name, write_atomic,
 };
 pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, meminfo_bytes, section_offsets};
 pub(crate) use mapped::{map_readonly, map_writable};

@@ -45,6 +45,10 @@ impl StorePaths {
     pub fn rim(&self) -> PathBuf {
         self.root.join("rim.mb")
     }
+    /// The measurement grid (`grid.mb`; stores imported from X3P only).
+    pub fn grid(&self) -> PathBuf {
+        self.root.join("grid.mb")
+    }
     pub fn levels(&self) -> PathBuf {
         self.root.join("levels")
     }
