@@ -20,3 +20,4 @@ mod separation;
 mod tidy;
 mod tolerance;
 mod transmission;
+mod x3p;
