@@ -428,9 +428,8 @@ fn archive<'d>(path: &Path, data: &'d [u8]) -> Result<Archive<'d>, ImportError> 
 fn find_main(path: &Path, zip: &Archive<'_>) -> Result<String, ImportError> {
     let names: Vec<String> = zip
         .file_names()
-        .filter_map(Result::ok)
-        .filter(|n| (n == "main.xml" || n.ends_with("/main.xml")) && !n.starts_with("__MACOSX/"))
-        .map(|n| n.into_owned())
+        .filter(|n| (*n == "main.xml" || n.ends_with("/main.xml")) && !n.starts_with("__MACOSX/"))
+        .map(str::to_string)
         .collect();
     match names.as_slice() {
         _ if names.iter().any(|n| n == "main.xml") => Ok("main.xml".into()),
