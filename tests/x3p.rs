@@ -333,7 +333,9 @@ fn integer_heights_are_scaled_and_float_heights_are_metres_as_stored() {
     let dir = tempfile::tempdir().unwrap();
     let mut spec = Spec::new(4, 3);
     let raw: Vec<i32> = (0..12).map(|k| k * 7 - 30).collect();
-    let cases: [(&str, Vec<u8>, Option<&str>, fn(i32) -> f64); 4] = [
+    // (CZ DataType, the data, CZ Increment, the height of a raw value)
+    type Case = (&'static str, Vec<u8>, Option<&'static str>, fn(i32) -> f64);
+    let cases: [Case; 4] = [
         (
             "I",
             raw.iter().flat_map(|&v| (v as i16).to_le_bytes()).collect(),

@@ -175,7 +175,7 @@ pub(super) fn open(path: &Path, data: &[u8]) -> Result<X3p, ImportError> {
     let offset = |axis: &str| -> Result<f64, ImportError> {
         let at = format!("Record1/Axes/{axis}/Offset");
         let v = h.number(&at)?.unwrap_or(0.0);
-        if !(v.abs() <= MAX_MAGNITUDE) {
+        if !v.is_finite() || v.abs() > MAX_MAGNITUDE {
             return Err(h.error(
                 &at,
                 format!("{v} is not a finite offset within ±{MAX_MAGNITUDE:e}"),
