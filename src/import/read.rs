@@ -235,12 +235,15 @@ fn parse_into(
 }
 
 /// Whether `path` is an X3P container (by its content, else its name), as
-/// `import` would read it.
+/// `import` would read it. Only a regular file is opened (opening a pipe
+/// would wait for a writer); import refuses the others.
 pub fn is_x3p(path: &Path) -> bool {
     let mut head = [0u8; 4];
-    let content = std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-        .is_ok();
+    let regular = std::fs::metadata(path).is_ok_and(|m| m.is_file());
+    let content = regular
+        && std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+            .is_ok();
     (content && x3p::has_magic(&head)) || extension(path) == "x3p"
 }
 
