@@ -106,7 +106,6 @@ pub(super) fn has_magic(data: &[u8]) -> bool {
 pub(super) fn open(path: &Path, data: &[u8]) -> Result<X3p, ImportError> {
     let mut zip = archive(path, data)?;
     let main = find_main(path, &zip)?;
-    let dir = main.strip_suffix("main.xml").unwrap_or("").to_string();
     let fields = {
         let entry = zip
             .by_name(&main)
@@ -118,159 +117,16 @@ pub(super) fn open(path: &Path, data: &[u8]) -> Result<X3p, ImportError> {
         main: &main,
         fields: &fields,
     };
-    match h.text("Record1/FeatureType")? {
-        "SUR" => {}
-        "PRF" => {
-            return Err(h.unsupported("Record1/FeatureType", "PRF", "a profile, not a surface"));
-        }
-        "PCL" => {
-            return Err(h.unsupported("Record1/FeatureType", "PCL", "a point cloud, not a grid"));
-        }
-        other => return Err(h.unsupported("Record1/FeatureType", other, "not SUR, a surface")),
-    }
-    for axis in ["CX", "CY"] {
-        let at = format!("Record1/Axes/{axis}/AxisType");
-        match h.text(&at)? {
-            "I" => {}
-            other => {
-                let why = "only incremental (I) x and y axes, a grid, are read";
-                return Err(h.unsupported(&at, other, why));
-            }
-        }
-    }
-    match h.text("Record1/Axes/CZ/AxisType")? {
-        "A" => {}
-        other => {
-            return Err(h.unsupported(
-                "Record1/Axes/CZ/AxisType",
-                other,
-                "the z axis must be absolute (A)",
-            ));
-        }
-    }
-    let ty = match h.text("Record1/Axes/CZ/DataType")? {
-        "I" => DataType::I16,
-        "L" => DataType::I32,
-        "F" => DataType::F32,
-        "D" => DataType::F64,
-        other => {
-            let why = "not I, L, F or D";
-            return Err(h.unsupported("Record1/Axes/CZ/DataType", other, why));
-        }
-    };
-    // Lateral increments are required (they are the grid); the z axis's
-    // scales integer heights and defaults to 1.
-    let increment = |axis: &str| -> Result<f64, ImportError> {
-        let at = format!("Record1/Axes/{axis}/Increment");
-        let v = match h.number(&at)? {
-            Some(v) => v,
-            None if axis == "CZ" => 1.0,
-            None => return Err(h.error(&at, "missing: an incremental axis needs its spacing")),
-        };
-        if !(v.is_finite() && v != 0.0 && v.abs() <= MAX_MAGNITUDE) {
-            return Err(h.error(&at, format!("{v} is not a spacing (finite, not 0)")));
-        }
-        Ok(v)
-    };
-    let offset = |axis: &str| -> Result<f64, ImportError> {
-        let at = format!("Record1/Axes/{axis}/Offset");
-        let v = h.number(&at)?.unwrap_or(0.0);
-        if !v.is_finite() || v.abs() > MAX_MAGNITUDE {
-            return Err(h.error(
-                &at,
-                format!("{v} is not a finite offset within ±{MAX_MAGNITUDE:e}"),
-            ));
-        }
-        Ok(v)
-    };
-    let z = ZAxis {
-        ty,
-        increment: increment("CZ")?,
-        offset: offset("CZ")?,
-    };
-    if h.has("Record3/ListDimension") {
-        let why = "a list of points, not a matrix (MatrixDimension)";
-        return Err(h.unsupported("Record3/ListDimension", "present", why));
-    }
-    let size = |at: &str| -> Result<u64, ImportError> {
-        let s = h.text(at)?;
-        s.parse::<u64>()
-            .ok()
-            .filter(|&n| n > 0)
-            .ok_or_else(|| h.error(at, format!("`{s}` is not a positive whole number")))
-    };
-    let (nx, ny) = (
-        size("Record3/MatrixDimension/SizeX")?,
-        size("Record3/MatrixDimension/SizeY")?,
-    );
-    let layers = size("Record3/MatrixDimension/SizeZ")?;
-    if layers != 1 {
-        return Err(h.unsupported(
-            "Record3/MatrixDimension/SizeZ",
-            &layers.to_string(),
-            "only one layer is read",
-        ));
-    }
-    let points = nx.checked_mul(ny).filter(|&p| p <= MAX_POINTS);
-    let Some(points) = points else {
-        let at = "Record3/MatrixDimension/SizeX";
-        return Err(h.error(
-            at,
-            format!("a grid of {nx} × {ny} points is more than the {MAX_POINTS} read"),
-        ));
-    };
+    let z = h.z_axis()?;
+    let [nx, ny] = h.dimensions()?;
     let layout = GridLayout {
         size: [nx, ny],
-        increment: [increment("CX")?, increment("CY")?],
-        offset: [offset("CX")?, offset("CY")?],
+        increment: [h.increment("CX")?, h.increment("CY")?],
+        offset: [h.offset("CX")?, h.offset("CY")?],
     };
-    let data = if h.has("Record3/DataList") {
-        Data::List
-    } else {
-        let link = h.text("Record3/DataLink/PointDataLink")?;
-        let member = resolve(
-            path,
-            &zip,
-            &dir,
-            link,
-            "Record3/DataLink/PointDataLink",
-            &main,
-        )?;
-        let need = points * ty.bytes() as u64;
-        let has = entry_size(path, &mut zip, &member)?;
-        if has != need {
-            return Err(bad(
-                path,
-                format!(
-                    "{member}: {has} bytes, but SizeX × SizeY = {nx} × {ny} points of {} bytes (CZ DataType) need {need}",
-                    ty.bytes()
-                ),
-            ));
-        }
-        let md5 = h.digest("Record3/DataLink/MD5ChecksumPointData")?;
-        let valid = match h
-            .fields
-            .get("Record3/DataLink/ValidPointsLink")
-            .map(String::as_str)
-        {
-            None | Some("") => None,
-            Some(link) => {
-                let at = "Record3/DataLink/ValidPointsLink";
-                let valid = resolve(path, &zip, &dir, link, at, &main)?;
-                let need = points.div_ceil(8);
-                let has = entry_size(path, &mut zip, &valid)?;
-                if has != need {
-                    return Err(bad(
-                        path,
-                        format!(
-                            "{valid}: {has} bytes, but one bit for each of {nx} × {ny} points needs {need}"
-                        ),
-                    ));
-                }
-                Some((valid, h.digest("Record3/DataLink/MD5ChecksumValidPoints")?))
-            }
-        };
-        Data::Binary { member, md5, valid }
+    let data = match h.has("Record3/DataList") {
+        true => Data::List,
+        false => h.data_link(&mut zip, &layout, z.ty)?,
     };
     Ok(X3p {
         main,
@@ -278,6 +134,146 @@ pub(super) fn open(path: &Path, data: &[u8]) -> Result<X3p, ImportError> {
         z,
         data,
     })
+}
+
+impl Header<'_> {
+    /// A surface (`SUR`) on incremental x and y axes, and its z axis.
+    fn z_axis(&self) -> Result<ZAxis, ImportError> {
+        let feature = "Record1/FeatureType";
+        match self.text(feature)? {
+            "SUR" => {}
+            "PRF" => return Err(self.unsupported(feature, "PRF", "a profile, not a surface")),
+            "PCL" => return Err(self.unsupported(feature, "PCL", "a point cloud, not a grid")),
+            other => return Err(self.unsupported(feature, other, "not SUR, a surface")),
+        }
+        for axis in ["CX", "CY"] {
+            let at = format!("Record1/Axes/{axis}/AxisType");
+            match self.text(&at)? {
+                "I" => {}
+                other => {
+                    let why = "only incremental (I) x and y axes, a grid, are read";
+                    return Err(self.unsupported(&at, other, why));
+                }
+            }
+        }
+        let at = "Record1/Axes/CZ/AxisType";
+        match self.text(at)? {
+            "A" => {}
+            other => return Err(self.unsupported(at, other, "the z axis must be absolute (A)")),
+        }
+        let at = "Record1/Axes/CZ/DataType";
+        let ty = match self.text(at)? {
+            "I" => DataType::I16,
+            "L" => DataType::I32,
+            "F" => DataType::F32,
+            "D" => DataType::F64,
+            other => return Err(self.unsupported(at, other, "not I, L, F or D")),
+        };
+        Ok(ZAxis {
+            ty,
+            increment: self.increment("CZ")?,
+            offset: self.offset("CZ")?,
+        })
+    }
+
+    /// An axis's increment: required for x and y (the grid's spacing); the
+    /// z axis's scales integer heights and defaults to 1.
+    fn increment(&self, axis: &str) -> Result<f64, ImportError> {
+        let at = format!("Record1/Axes/{axis}/Increment");
+        let v = match self.number(&at)? {
+            Some(v) => v,
+            None if axis == "CZ" => 1.0,
+            None => return Err(self.error(&at, "missing: an incremental axis needs its spacing")),
+        };
+        if !(v.is_finite() && v != 0.0 && v.abs() <= MAX_MAGNITUDE) {
+            return Err(self.error(&at, format!("{v} is not a spacing (finite, not 0)")));
+        }
+        Ok(v)
+    }
+
+    /// An axis's offset, 0 if absent or empty.
+    fn offset(&self, axis: &str) -> Result<f64, ImportError> {
+        let at = format!("Record1/Axes/{axis}/Offset");
+        let v = self.number(&at)?.unwrap_or(0.0);
+        if !v.is_finite() || v.abs() > MAX_MAGNITUDE {
+            let msg = format!("{v} is not a finite offset within ±{MAX_MAGNITUDE:e}");
+            return Err(self.error(&at, msg));
+        }
+        Ok(v)
+    }
+
+    /// SizeX and SizeY of a matrix of one layer, at most [`MAX_POINTS`].
+    fn dimensions(&self) -> Result<[u64; 2], ImportError> {
+        if self.has("Record3/ListDimension") {
+            let why = "a list of points, not a matrix (MatrixDimension)";
+            return Err(self.unsupported("Record3/ListDimension", "present", why));
+        }
+        let size = |at: &str| -> Result<u64, ImportError> {
+            let s = self.text(at)?;
+            s.parse::<u64>()
+                .ok()
+                .filter(|&n| n > 0)
+                .ok_or_else(|| self.error(at, format!("`{s}` is not a positive whole number")))
+        };
+        let (nx, ny) = (
+            size("Record3/MatrixDimension/SizeX")?,
+            size("Record3/MatrixDimension/SizeY")?,
+        );
+        let layers = size("Record3/MatrixDimension/SizeZ")?;
+        if layers != 1 {
+            let at = "Record3/MatrixDimension/SizeZ";
+            return Err(self.unsupported(at, &layers.to_string(), "only one layer is read"));
+        }
+        if nx.checked_mul(ny).is_none_or(|p| p > MAX_POINTS) {
+            let msg = format!("a grid of {nx} × {ny} points is more than the {MAX_POINTS} read");
+            return Err(self.error("Record3/MatrixDimension/SizeX", msg));
+        }
+        Ok([nx, ny])
+    }
+
+    /// `Record3/DataLink`: the data file (and validity file) in the
+    /// container, each of the size the grid needs, and their checksums.
+    fn data_link(
+        &self,
+        zip: &mut Archive<'_>,
+        layout: &GridLayout,
+        ty: DataType,
+    ) -> Result<Data, ImportError> {
+        let [nx, ny] = layout.size;
+        let points = layout.points();
+        let dir = self.main.strip_suffix("main.xml").unwrap_or("");
+        let member_of = |zip: &mut Archive<'_>, at: &str, need: u64, what: &str| {
+            let name = resolve(self.path, zip, dir, self.text(at)?, at, self.main)?;
+            let has = entry_size(self.path, zip, &name)?;
+            if has != need {
+                let msg = format!(
+                    "{name}: {has} bytes, but {nx} × {ny} points (SizeX × SizeY) of {what} need {need}"
+                );
+                return Err(bad(self.path, msg));
+            }
+            Ok(name)
+        };
+        let what = format!("{} bytes (CZ DataType)", ty.bytes());
+        let member = member_of(
+            zip,
+            "Record3/DataLink/PointDataLink",
+            points * ty.bytes() as u64,
+            &what,
+        )?;
+        let valid_at = "Record3/DataLink/ValidPointsLink";
+        let valid = match self.fields.get(valid_at).map(String::as_str) {
+            None | Some("") => None,
+            Some(_) => Some((
+                member_of(zip, valid_at, points.div_ceil(8), "one bit")?,
+                self.digest("Record3/DataLink/MD5ChecksumValidPoints")?,
+            )),
+        };
+        Ok(Data::Binary {
+            member,
+            md5: self.digest("Record3/DataLink/MD5ChecksumPointData")?,
+            valid,
+        })
+    }
 }
 
 /// Reads every point of the container `x3p` was opened from into `out`:
