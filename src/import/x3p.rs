@@ -953,3 +953,57 @@ fn mark_cells(a: &mut Row, b: &mut Row) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::io::Write;
+
+    use super::super::read::fixture;
+
+    /// A 5 × 4 container, stored (not deflated) so that corruptions reach
+    /// the XML and the data: int16 heights and their validity bits.
+    fn container() -> Vec<u8> {
+        let data: Vec<u8> = (0..20i16).flat_map(|k| (k * 5 - 7).to_le_bytes()).collect();
+        let bits = [0xef_u8, 0xfb, 0x0f];
+        let md5 = |b: &[u8]| super::hex(&<md5::Md5 as md5::Digest>::digest(b));
+        let main = format!(
+            "<?xml version=\"1.0\"?><p:ISO5436_2 xmlns:p=\"x\"><Record1><FeatureType>SUR</FeatureType><Axes>\
+<CX><AxisType>I</AxisType><Increment>1e-6</Increment><Offset>0</Offset></CX>\
+<CY><AxisType>I</AxisType><Increment>2e-6</Increment></CY>\
+<CZ><AxisType>A</AxisType><DataType>I</DataType><Increment>1e-9</Increment><Offset/></CZ></Axes></Record1>\
+<Record3><MatrixDimension><SizeX>5</SizeX><SizeY>4</SizeY><SizeZ>1</SizeZ></MatrixDimension>\
+<DataLink><PointDataLink>bindata/data.bin</PointDataLink><MD5ChecksumPointData>{}</MD5ChecksumPointData>\
+<ValidPointsLink>bindata/valid.bin</ValidPointsLink><MD5ChecksumValidPoints>{}</MD5ChecksumValidPoints></DataLink></Record3></p:ISO5436_2>",
+            md5(&data),
+            md5(&bits)
+        );
+        let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let stored = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
+        for (name, bytes) in [
+            ("main.xml", main.as_bytes()),
+            ("bindata/data.bin", &data[..]),
+            ("bindata/valid.bin", &bits[..]),
+        ] {
+            w.start_file(name, stored).unwrap();
+            w.write_all(bytes).unwrap();
+        }
+        w.finish().unwrap().into_inner()
+    }
+
+    #[test]
+    fn a_small_container_reads_with_its_invalid_points_left_out() {
+        let dir = fixture::Dir::new();
+        let path = dir.write("small.x3p", &container());
+        let m = fixture::read(&path, &Default::default()).unwrap();
+        // Points 4 and 10 are cleared in the bits; vertex 4 is point 5,
+        // (0, 1), of raw height 5 · 5 − 7.
+        assert_eq!(m.positions.len(), 18);
+        assert_eq!(m.positions[4], [0.0, 2e-6, 18.0 * 1e-9]);
+    }
+
+    #[test]
+    fn damaged_containers_never_panic() {
+        fixture::no_panic("small.x3p", &container());
+    }
+}
