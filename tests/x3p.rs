@@ -746,6 +746,11 @@ fn x3p_bands_need_a_grid_store() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("no grid.mb") && err.contains("X3P"), "{err}");
     assert!(!bands.exists());
+    // `run` says so before it imports anything.
+    let again = dir.path().join("again");
+    let (code, _, err) = run(&["run", "-o", p(&again), "--x3p", "--quiet"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--x3p") && !again.exists(), "{err}");
 }
 
 /// A real measurement (`sample-land.x3p`, a Sensofar confocal scan of a

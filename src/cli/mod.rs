@@ -356,6 +356,12 @@ fn check_decompose_opts(
 /// the ISO series it is drawn from, once imported against the schedule.
 fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
     check_decompose_opts(a.levels, a.tolerance, DEFAULT_CHUNK_ROWS)?;
+    if a.x3p && !a.mesh.as_deref().is_some_and(import::is_x3p) {
+        return Err(UsageError(
+            "--x3p writes the bands on an X3P input's grid: give an .x3p file".into(),
+        )
+        .into());
+    }
     use bands::SpecError;
     let planned = planned_scheme(
         a.levels,
