@@ -3,7 +3,9 @@
 //! imported, banded and written back as X3P, and the outputs are read by
 //! this crate's reader and by an independent one (scripts/x3p-check, which
 //! runs x3pio; where it is not installed the comparison is skipped, except
-//! under CI=true, where that fails).
+//! under CI=true, where that fails). The independent reader compares the
+//! grid's size, increments and offsets, which points are measured, and
+//! every height, bit for bit, and checks the MD5 checksums.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -219,17 +221,13 @@ fn independent_check(file: &Path, layout: &GridLayout, heights: &[f64]) {
     let args: Vec<String> = vec![
         p(&script).into(),
         p(file).into(),
-        "--size".into(),
-        layout.size[0].to_string(),
-        layout.size[1].to_string(),
-        "--increment".into(),
-        format!("{:e}", layout.increment[0]),
-        format!("{:e}", layout.increment[1]),
-        "--offset".into(),
-        format!("{:e}", layout.offset[0]),
-        format!("{:e}", layout.offset[1]),
-        "--heights".into(),
-        p(&expected).into(),
+        format!("--size={},{}", layout.size[0], layout.size[1]),
+        format!(
+            "--increment={:e},{:e}",
+            layout.increment[0], layout.increment[1]
+        ),
+        format!("--offset={:e},{:e}", layout.offset[0], layout.offset[1]),
+        format!("--heights={}", p(&expected)),
     ];
     let out = std::process::Command::new("python3").args(&args).output();
     let out = match out {
@@ -243,7 +241,8 @@ fn independent_check(file: &Path, layout: &GridLayout, heights: &[f64]) {
     let stderr = String::from_utf8_lossy(&out.stderr);
     match out.status.code() {
         Some(0) => {}
-        Some(2) if std::env::var("CI").as_deref() != Ok("true") => {
+        // 3: x3pio is not installed (2 is a usage error, a failure).
+        Some(3) if std::env::var("CI").as_deref() != Ok("true") => {
             eprintln!("{stderr}the independent check is skipped (not under CI)");
         }
         _ => panic!("x3p-check failed on {}: {stderr}", file.display()),
