@@ -208,5 +208,8 @@ fn json_on_run_and_bands_is_the_summary_document() {
     assert_eq!(code, 0, "{err}");
     let printed: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let file = std::fs::read_to_string(b.join("summary.json")).unwrap();
-    assert_eq!(printed, serde_json::from_str::<serde_json::Value>(&file).unwrap());
+    assert_eq!(
+        printed,
+        serde_json::from_str::<serde_json::Value>(&file).unwrap()
+    );
 }

@@ -26,3 +26,4 @@ mod tidy;
 mod tolerance;
 mod transmission;
 mod viewers;
+mod x3p;

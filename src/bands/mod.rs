@@ -44,6 +44,8 @@ pub enum BandsError {
     Store(#[from] StoreError),
     #[error(transparent)]
     Export(#[from] ExportError),
+    #[error(transparent)]
+    X3p(#[from] crate::export::X3pError),
     #[error("{}: store is not decomposed yet (no levels/approx.mb); run `meshbands decompose {}` first", path.display(), path.display())]
     NotDecomposed { path: PathBuf },
     /// Stopped at a safe point because [`Progress::interrupted`] said so;
@@ -69,6 +71,9 @@ pub struct BandsConfig {
     pub precision: Precision,
     /// A file per band, or one for all bands.
     pub layout: Layout,
+    /// Also write each band as `NAME.x3p` on the store's grid (a store
+    /// imported from X3P with a reference).
+    pub x3p: bool,
 }
 
 /// The `format` of the `summary.json` this release writes (FORMAT.md).
@@ -374,6 +379,10 @@ pub fn bands(
     let paths = &store.paths;
     let n = store.vertex_count();
     let width = store.width();
+    let grid = match cfg.x3p {
+        true => Some(crate::export::x3p::band_grid(&store)?),
+        false => None,
+    };
     std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
     remove_leftovers(root, out, progress);
 
@@ -618,6 +627,10 @@ pub fn bands(
     }
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
     write_atomic(&out.join("summary.json"), &json)?;
+    if let Some(grid) = &grid {
+        let names: Vec<&str> = bands.iter().map(|b| b.name.as_str()).collect();
+        crate::export::x3p::write_bands(grid, out, &names)?;
+    }
     Ok(summary)
 }
 
@@ -646,6 +659,7 @@ fn remove_leftovers(root: &Path, out: &Path, progress: &dyn Progress) {
     let in_out = |name: &str| {
         name.ends_with(".ply")
             || name.ends_with(".vtp")
+            || name.ends_with(".x3p")
             || name.starts_with("rim-")
             || ["summary.json", "form-geometry"].contains(&name)
     };

@@ -6,9 +6,7 @@
 use std::path::Path;
 
 use super::edge::RimDistance;
-use super::{
-    Band, BandsError, FormGeometry, Schedule, default_bands_by_wavelength, resolve_bands,
-};
+use super::{Band, BandsError, FormGeometry, Schedule, default_bands_by_wavelength, resolve_bands};
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::{Decomposition, Store, StoreError, ValuesFile};
@@ -79,9 +77,8 @@ impl BandSource {
                 .collect();
             let rim = RimDistance::open(&store, out, limits[have as usize], progress)?;
             let included = super::edge::included_shares(&rim, &limits);
-            bands = default_bands_by_wavelength(&cutoffs[..have as usize], |k| {
-                included[k as usize]
-            });
+            bands =
+                default_bands_by_wavelength(&cutoffs[..have as usize], |k| included[k as usize]);
             unused = Vec::new();
         }
         let mut needed: Vec<u32> = bands

@@ -81,7 +81,8 @@ pub struct ImportOpts {
     pub field: String,
     /// Fit a nominal form (least squares, orthogonal distances) and relax each
     /// vertex's height over it instead of its position, so the form does not
-    /// shrink: plane, sphere, cylinder or quadric.
+    /// shrink: plane, sphere, cylinder or quadric. Default for an X3P file:
+    /// plane (its heights over the least-squares plane, in metres).
     #[arg(long, value_name = "SURFACE", value_parser = parse_reference, conflicts_with = "field")]
     pub reference: Option<ReferenceKind>,
     /// Boundary vertices: fixed (keep their value), free (relaxed over their
@@ -111,7 +112,8 @@ pub struct ImportOpts {
     #[arg(long, value_name = "DIR")]
     pub tmp: Option<PathBuf>,
     /// What one mesh unit is: m, mm (the default), um or nm. The store
-    /// records it; lengths are printed and written with it.
+    /// records it; lengths are printed and written with it. An X3P file's
+    /// unit is m (the format fixes it): another is refused.
     #[arg(long, value_name = "m|mm|um|nm", value_parser = parse_units)]
     pub units: Option<LengthUnit>,
 }
@@ -150,6 +152,9 @@ pub struct RunArgs {
     /// Print summary.json's document on standard output instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also write each band as OUT/NAME.x3p on the grid of an X3P input (see `bands --x3p`).
+    #[arg(long)]
+    pub x3p: bool,
     /// Quantise details within T (see `decompose --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<f64>,
@@ -308,6 +313,11 @@ pub struct BandsArgs {
     /// Print summary.json's document on standard output instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also write each band as OUT/NAME.x3p (ISO 25178-72) on the grid the
+    /// store was imported from: its heights in metres, NaN (not measured)
+    /// where the input had no valid point. Needs a store imported from X3P.
+    #[arg(long)]
+    pub x3p: bool,
     #[command(flatten)]
     pub output: OutputOpts,
     /// Instead of the bands, the spectrum: each level's RMS and areal
@@ -570,10 +580,15 @@ pub enum SurfaceArg {
 }
 
 impl ImportOpts {
-    pub(super) fn config(&self, force: bool) -> ImportConfig {
+    /// The import of `mesh` (`None`: the built-in surface) these options ask
+    /// for. An X3P grid is heights: without --reference or --field its
+    /// heights over the fitted plane are relaxed.
+    pub(super) fn config(&self, mesh: Option<&std::path::Path>, force: bool) -> ImportConfig {
+        let x3p = mesh.is_some_and(import::is_x3p) && self.field == "xyz";
+        let reference = self.reference.or(x3p.then_some(ReferenceKind::Plane));
         ImportConfig {
             field: (self.field != "xyz").then(|| self.field.clone()),
-            reference: self.reference,
+            reference,
             weights: match self.weights {
                 WeightsArg::Cotan => WeightScheme::Cotan,
                 WeightsArg::Uniform => WeightScheme::Uniform,
@@ -582,9 +597,7 @@ impl ImportOpts {
                 Some(BoundaryArg::Free) => BoundaryPolicy::Free,
                 Some(BoundaryArg::Fixed) => BoundaryPolicy::Fixed,
                 Some(BoundaryArg::Rim) => BoundaryPolicy::Rim,
-                None => {
-                    meshbands::job::default_boundary(self.field != "xyz", self.reference.is_some())
-                }
+                None => meshbands::job::default_boundary(self.field != "xyz", reference.is_some()),
             },
             weld: if self.weld { Weld::Always } else { Weld::Auto },
             force,

@@ -53,8 +53,13 @@ pub fn run(cli: Cli) -> Result<()> {
 fn dispatch(command: Command, ui: &Ui) -> Result<()> {
     match command {
         Command::Import(a) => {
-            let m = import::import(&a.mesh, &a.out, &a.import.config(a.force), ui)
-                .map_err(interrupted_import)?;
+            let m = import::import(
+                &a.mesh,
+                &a.out,
+                &a.import.config(Some(&a.mesh), a.force),
+                ui,
+            )
+            .map_err(interrupted_import)?;
             ui.finish();
             ui.line(&format!(
                 "imported {} vertices, {} faces into {}",
@@ -91,6 +96,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 ..Default::default()
             };
             a.output.apply(&mut cfg);
+            cfg.x3p = a.x3p;
             let (s, _) = job::band(&a.store, &a.out, &cfg, ui)
                 .map_err(|e| job_error(e, "run bands again"))?;
             let extras = Extras {
@@ -220,6 +226,12 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             Some(BatchAction::Sbatch(s)) => batch_sbatch(&s, ui)?,
         },
         Command::Run(a) => {
+            if a.x3p && !a.mesh.as_deref().is_some_and(import::is_x3p) {
+                return Err(UsageError(
+                    "--x3p writes the bands on an X3P input's grid: give an .x3p file".into(),
+                )
+                .into());
+            }
             let cfg = run_config(&a);
             let plan = job::plan(&cfg).map_err(|e| job_error(e, "run it again to resume"))?;
             let r =
@@ -353,9 +365,12 @@ fn remove_leftovers_of(targets: &[&Path], ui: &Ui) {
 /// The job `run` asks for.
 fn run_config(a: &RunArgs) -> job::JobConfig {
     job::JobConfig {
-        source: a.mesh.clone().map_or(job::Source::Builtin, job::Source::Mesh),
+        source: a
+            .mesh
+            .clone()
+            .map_or(job::Source::Builtin, job::Source::Mesh),
         out: a.out.clone(),
-        import: a.import.config(false),
+        import: a.import.config(a.mesh.as_deref(), false),
         scheme: a.scheme.ask(a.levels),
         tolerance: a.tolerance,
         bands: a.bands.clone(),
@@ -363,7 +378,10 @@ fn run_config(a: &RunArgs) -> job::JobConfig {
         end_effects: a.end_effects.policy(),
         force: a.force,
         files: {
-            let mut files = BandsConfig::default();
+            let mut files = BandsConfig {
+                x3p: a.x3p,
+                ..Default::default()
+            };
             a.output.apply(&mut files);
             files
         },

@@ -1,13 +1,15 @@
 //! The band files' formats: binary PLY and VTK XML PolyData, written
-//! through one mapped vertex table.
+//! through one mapped vertex table, and X3P of grid stores.
 
 mod file;
 mod ply;
 mod vtp;
+pub mod x3p;
 
 pub use file::{Column, OutFile, PendingFaces, write_pending_faces};
 pub use ply::*;
 pub use vtp::create_vtp_deferred;
+pub use x3p::{X3pError, X3pWriter};
 
 use std::path::PathBuf;
 
