@@ -365,6 +365,7 @@ pub struct PictureOpts {
 
 #[derive(Args, Debug)]
 pub struct RenderArgs {
+    /// The decomposed store to picture.
     pub store: PathBuf,
     /// The bands to picture, NAME=SPEC (repeatable; default: the default
     /// split, as `bands`).
@@ -689,6 +690,7 @@ pub struct BatchSbatchArgs {
     /// Tasks running at once (the array's %M).
     #[arg(long, value_name = "M", default_value_t = 32)]
     pub max_running: usize,
+    /// Cores per task (sbatch --cpus-per-task; each task's --threads).
     #[arg(long, value_name = "C", default_value_t = 2)]
     pub cpus_per_task: usize,
     /// Memory per task (default: estimated from the largest entry).
@@ -697,6 +699,7 @@ pub struct BatchSbatchArgs {
     /// The tasks' time limit, as sbatch --time reads it.
     #[arg(long)]
     pub time: Option<String>,
+    /// The partition to submit to, as sbatch --partition reads it.
     #[arg(long)]
     pub partition: Option<String>,
     #[command(flatten)]
@@ -707,31 +710,43 @@ pub struct BatchSbatchArgs {
 /// options of `run` of the same names).
 #[derive(Args, Debug, Default)]
 pub struct BatchSettingsArgs {
+    /// Value relaxed: xyz or a vertex property (as `run --field`).
     #[arg(long, value_name = "xyz|PROPERTY")]
     pub field: Option<String>,
+    /// Fitted nominal form, the F-operator: plane, sphere, cylinder or quadric (as `run --reference`).
     #[arg(long, value_name = "SURFACE")]
     pub reference: Option<String>,
+    /// Boundary vertices: fixed, free or rim (as `run --boundary`).
     #[arg(long, value_name = "fixed|free|rim")]
     pub boundary: Option<String>,
+    /// Edge weights: cotan or uniform (as `run --weights`).
     #[arg(long, value_name = "cotan|uniform")]
     pub weights: Option<String>,
+    /// Vertex order in the store: hilbert or input (as `run --order`).
     #[arg(long, value_name = "hilbert|input")]
     pub order: Option<String>,
+    /// What one mesh unit is: m, mm, um or nm (as `run --units`).
     #[arg(long, value_name = "m|mm|um|nm")]
     pub units: Option<String>,
+    /// Level operator: relax or gaussian (as `run --scheme`).
     #[arg(long, value_name = "relax|gaussian")]
     pub scheme: Option<String>,
+    /// relax's damping step (as `run --step`).
     #[arg(long, value_name = "S")]
     pub step: Option<String>,
+    /// gaussian's cut-off wavelengths, with units (as `run --cutoffs`).
     #[arg(long, value_name = "L,...")]
     pub cutoffs: Option<String>,
+    /// Levels of relax (as `run --levels`).
     #[arg(long, value_name = "N")]
     pub levels: Option<String>,
+    /// Quantise details within T (as `run --tolerance`).
     #[arg(long, value_name = "T")]
     pub tolerance: Option<String>,
     /// A band, NAME=SPEC (repeatable), as `run --band`.
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
+    /// Edge vertices in the parameters: exclude or include (as `run --end-effects`).
     #[arg(long, value_name = "exclude|include")]
     pub end_effects: Option<String>,
 }
