@@ -243,7 +243,7 @@ fn a_failing_entry_is_recorded_and_the_others_run_and_a_held_entry_is_left_alone
     let csv = std::fs::read_to_string(root.join("collect.csv")).unwrap();
     let head = csv.lines().next().unwrap();
     assert!(
-        head.starts_with("entry,status,band,levels,Sa,Sq,Sp,Sv,Sz,Ssk,Sku,"),
+        head.starts_with("entry,status,band,levels,units,Sa,Sq,Sp,Sv,Sz,Ssk,Sku,"),
         "{head}"
     );
     assert_eq!(
