@@ -47,6 +47,12 @@ pub fn from_mm(mm: f64, units: LengthUnit) -> f64 {
     mm / units.millimetres()
 }
 
+/// Whether two cut-offs are the same one: equal to 1e-9 (a limit given in
+/// another unit, or converted back from mesh units, names it).
+pub fn same_cutoff(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
+}
+
 /// Mesh units to millimetres.
 pub fn to_mm(mesh: f64, units: LengthUnit) -> f64 {
     mesh * units.millimetres()

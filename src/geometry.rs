@@ -111,16 +111,18 @@ pub fn form_surface<'a>(store: &'a Store, approx: &'a [f64]) -> &'a [f64] {
     }
 }
 
-/// Writes `levels/form.mb` for the form surface of level `level`,
-/// computing in a mapped file so memory does not grow with the mesh.
-pub fn write_form_geometry(store: &Store, approx: &[f64], level: u32) -> Result<(), StoreError> {
+/// Writes `levels/form.mb` for the form surface of the approximation
+/// labelled `label` (`approx.mb`'s p2, which is its level unless a re-band
+/// inserted levels below it), computing in a mapped file so memory does
+/// not grow with the mesh.
+pub fn write_form_geometry(store: &Store, approx: &[f64], label: u32) -> Result<(), StoreError> {
     let mut file = FormWriter::create(&store.paths, store.vertex_count(), store.id)?;
     let crc = vertex_normals_and_areas(store, form_surface(store, approx), file.values_mut());
-    file.commit(level, crc)
+    file.commit(label, crc)
 }
 
-/// `levels/form.mb` if it describes level `level` of this store (and is
-/// intact).
-pub fn open_form_geometry(store: &Store, level: u32) -> Option<ValuesFile> {
-    crate::store::form::open_form(&store.paths, store.vertex_count(), level, store.id)
+/// `levels/form.mb` if it describes the approximation labelled `label` of
+/// this store (and is intact).
+pub fn open_form_geometry(store: &Store, label: u32) -> Option<ValuesFile> {
+    crate::store::form::open_form(&store.paths, store.vertex_count(), label, store.id)
 }

@@ -61,16 +61,25 @@ pub struct LevelCutoff {
 pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
     let store = Store::open(root)?;
     let paths = &store.paths;
-    let levels = ValuesFile::open(&paths.approx()).map_or(0, |a| a.level);
+    let decomp = store.decomposition().ok();
+    let levels = match (ValuesFile::open(&paths.approx()), &decomp) {
+        (Ok(a), Some(d)) => d.level_of_label(a.level),
+        (Ok(a), None) => a.level,
+        (Err(_), _) => 0,
+    };
     let mut detail_levels = Vec::new();
     let mut detail_bytes = 0u64;
-    for l in paths.detail_levels() {
-        if let Ok(lf) = store.level_file(l) {
-            detail_bytes += lf.file_len();
-            detail_levels.push(l);
+    if let Some(d) = &decomp {
+        for file in paths.detail_files() {
+            if let Some(l) = d.level_of_file(file)
+                && let Ok(lf) = store.detail_file(file)
+            {
+                detail_bytes += lf.file_len();
+                detail_levels.push(l);
+            }
         }
     }
-    let decomp = store.decomposition().ok();
+    detail_levels.sort_unstable();
     let mut cutoffs = Vec::new();
     let mut cutoffs_unavailable = None;
     let units = match decomp.as_ref().map(|d| &d.scheme) {

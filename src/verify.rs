@@ -21,7 +21,8 @@ pub struct FileCheck {
     /// `ok`, `damaged`, or `unchecked` (a file that carries no checksum:
     /// written before stores were sealed).
     pub status: Status,
-    /// What is wrong, or why it is unchecked.
+    /// What is wrong, why it is unchecked, or what the file is when its
+    /// name does not say (a re-banded store's detail files).
     pub detail: Option<String>,
 }
 
@@ -31,6 +32,24 @@ pub enum Status {
     Ok,
     Damaged,
     Unchecked,
+}
+
+/// The report's line for `file`: its check's result, and `note` (what the
+/// file is, when its name does not say) for a file that passed.
+fn line(file: &str, r: Result<Status, StoreError>, note: Option<String>) -> FileCheck {
+    let (status, detail) = match r {
+        Ok(Status::Unchecked) => (
+            Status::Unchecked,
+            Some("carries no checksum (written before stores were sealed)".into()),
+        ),
+        Ok(s) => (s, note),
+        Err(e) => (Status::Damaged, Some(e.to_string())),
+    };
+    FileCheck {
+        file: file.to_string(),
+        status,
+        detail,
+    }
 }
 
 impl Report {
@@ -62,37 +81,27 @@ impl Report {
 pub fn verify(root: &Path) -> Result<Report, StoreError> {
     let store = Store::open(root)?;
     let paths = &store.paths;
-    let mut files = Vec::new();
-    let mut push = |file: &str, r: Result<Status, StoreError>| {
-        let (status, detail) = match r {
-            Ok(Status::Unchecked) => (
-                Status::Unchecked,
-                Some("carries no checksum (written before stores were sealed)".into()),
-            ),
-            Ok(s) => (s, None),
-            Err(e) => (Status::Damaged, Some(e.to_string())),
-        };
-        files.push(FileCheck {
-            file: file.to_string(),
-            status,
-            detail,
-        });
-    };
-    push("manifest.mb", Ok(Status::Ok));
+    let mut files = vec![line("manifest.mb", Ok(Status::Ok), None)];
     for (name, _) in crate::store::integrity::SEALED {
-        match store.verify_file(name) {
-            Ok(None) => {}
-            Ok(Some(true)) => push(name, Ok(Status::Ok)),
-            Ok(Some(false)) => push(name, Ok(Status::Unchecked)),
-            Err(e) => push(name, Err(e)),
-        }
+        let r = match store.verify_file(name) {
+            Ok(None) => continue,
+            Ok(Some(true)) => Ok(Status::Ok),
+            Ok(Some(false)) => Ok(Status::Unchecked),
+            Err(e) => Err(e),
+        };
+        files.push(line(name, r, None));
     }
-    if paths.decomposition().exists() {
-        push(
-            "levels/decomp.mb",
-            store.decomposition().map(|_| Status::Ok),
-        );
-    }
+    let decomp = if paths.decomposition().exists() {
+        let d = store.decomposition();
+        let (r, d) = match d {
+            Ok(d) => (Ok(Status::Ok), Some(d)),
+            Err(e) => (Err(e), None),
+        };
+        files.push(line("levels/decomp.mb", r, None));
+        d
+    } else {
+        None
+    };
     if paths.approx().exists() {
         let approx = store.approx().and_then(|a| {
             a.ok_or_else(|| StoreError::Corrupt {
@@ -100,21 +109,21 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
                 msg: "byte 16: shape differs from the store".into(),
             })
         });
-        let level = approx.as_ref().map_or(0, |a| a.level);
-        push("levels/approx.mb", approx.map(|_| Status::Ok));
+        let label = approx.as_ref().map_or(0, |a| a.level);
+        files.push(line("levels/approx.mb", approx.map(|_| Status::Ok), None));
         if paths.form().exists() {
-            let r = match crate::geometry::open_form_geometry(&store, level) {
+            let r = match crate::geometry::open_form_geometry(&store, label) {
                 Some(_) => Ok(Status::Ok),
                 None => Err(StoreError::Corrupt {
                     path: paths.form(),
                     msg: "not the form of the stored approximation, or damaged (a cache: decompose writes it again)".into(),
                 }),
             };
-            push("levels/form.mb", r);
+            files.push(line("levels/form.mb", r, None));
         }
     }
-    for level in paths.detail_levels() {
-        let r = store.level_file(level).and_then(|lf| {
+    for file in paths.detail_files() {
+        let r = store.detail_file(file).and_then(|lf| {
             let mut out = Vec::new();
             for f in 0..lf.shape.frame_count() {
                 let (r0, r1) = lf.shape.frame_range(f);
@@ -123,7 +132,17 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
             }
             Ok(Status::Ok)
         });
-        push(&format!("levels/detail-{level:04}.mbl"), r);
+        let note = match decomp.as_ref().map_or(Some(file), |d| d.level_of_file(file)) {
+            Some(l) if l == file => None,
+            Some(l) => Some(format!("level {l}")),
+            // Not a level: written by a re-band that was interrupted before
+            // it recorded the file, or replaced by one whose cleanup was.
+            None => Some(
+                "of no level (left by an interrupted re-band; the next decompose removes it)"
+                    .into(),
+            ),
+        };
+        files.push(line(&format!("levels/detail-{file:04}.mbl"), r, note));
     }
     Ok(Report {
         store: root.display().to_string(),

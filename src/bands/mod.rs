@@ -42,6 +42,15 @@ pub enum BandsError {
     /// no band file of this run was renamed into `out`.
     #[error("{}: interrupted before any band was written", out.display())]
     Interrupted { out: PathBuf },
+    /// Wavelength limits that are not cut-offs of the store, which could
+    /// not be added to its schedule.
+    #[error("band `{arg}`: {limits} mm not a cut-off of this store ({listed} mm), and cannot be added: {source}")]
+    CannotAdd {
+        arg: String,
+        limits: String,
+        listed: String,
+        source: crate::relax::DecomposeError,
+    },
 }
 
 #[derive(Debug, Clone, Default)]
@@ -219,10 +228,30 @@ const BANDS_READS: [&str; 6] = [
 ];
 
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
+/// On a `gaussian` store, wavelength limits that are not cut-offs of it
+/// are added to its schedule first (a re-band: `relax::add_cutoffs`).
 pub fn bands(
     root: &Path,
     out: &Path,
     cfg: &BandsConfig,
+    progress: &dyn Progress,
+) -> Result<Summary, BandsError> {
+    bands_of_store(root, out, cfg, Adding::Allowed, progress)
+}
+
+/// Whether `bands` may still add cut-offs to the store (once, before the
+/// bands are resolved).
+#[derive(Clone, Copy, PartialEq)]
+enum Adding {
+    Allowed,
+    Done,
+}
+
+fn bands_of_store(
+    root: &Path,
+    out: &Path,
+    cfg: &BandsConfig,
+    adding: Adding,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
     let store = Store::open(root)?;
@@ -236,12 +265,22 @@ pub fn bands(
         path: paths.approx(),
         msg: "byte 16: not a level of this store's shape".into(),
     })?;
-    let have = approx.level;
     let decomp = store.decomposition()?;
+    let have = decomp.level_of_label(approx.level);
+    let schedule = Schedule::of(&decomp.scheme, have);
+    if let Some(s) = schedule.as_ref().filter(|_| adding == Adding::Allowed) {
+        let missing = spec::missing_cutoffs(&cfg.bands, s);
+        if !missing.is_empty() {
+            // Every band must make sense with them before the work.
+            resolve_bands(&cfg.bands, have + missing.len() as u32, Some(&s.with(&missing)))?;
+            drop((approx, store));
+            add_cutoffs(root, out, cfg, s, &missing, progress)?;
+            return bands_of_store(root, out, cfg, Adding::Done, progress);
+        }
+    }
     // Everything the bands are computed from is checked before it is used
     // (the levels' frames are checked as they are read).
     store.verify(&BANDS_READS)?;
-    let schedule = Schedule::of(&decomp.scheme, have);
     let (bands, unused) = resolve_bands(&cfg.bands, have, schedule.as_ref())?;
     // Open (and so check) every selected level before writing anything.
     let mut needed: Vec<u32> = bands
@@ -252,7 +291,7 @@ pub fn bands(
     needed.dedup();
     let levels: Vec<LevelFile> = needed
         .iter()
-        .map(|&l| store.level_file(l))
+        .map(|&l| store.level_file(&decomp, l))
         .collect::<Result<_, _>>()?;
     let n = store.vertex_count();
     let width = store.width();
@@ -463,6 +502,49 @@ pub fn bands(
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
     write_atomic(&out.join("summary.json"), &json)?;
     Ok(summary)
+}
+
+/// Adds the limits `missing` (mm) that the bands of `cfg` name to the
+/// store's schedule `schedule`, saying why first (`out`: the bands' output
+/// directory, which an interruption names).
+fn add_cutoffs(
+    root: &Path,
+    out: &Path,
+    cfg: &BandsConfig,
+    schedule: &Schedule,
+    missing: &[f64],
+    progress: &dyn Progress,
+) -> Result<(), BandsError> {
+    let mm = |v: &[f64]| v.iter().map(|c| format!("{c}")).collect::<Vec<_>>().join(", ");
+    let naming: Vec<&str> = cfg
+        .bands
+        .iter()
+        .filter(|a| !spec::missing_cutoffs(std::slice::from_ref(a), schedule).is_empty())
+        .map(String::as_str)
+        .collect();
+    let (limits, listed) = (mm(missing), mm(&schedule.cutoffs_mm));
+    progress.note(&format!(
+        "{}: adding cut-off{} {limits} mm to the schedule ({listed} mm), for band{} {}",
+        root.display(),
+        if missing.len() == 1 { "" } else { "s" },
+        if naming.len() == 1 { "" } else { "s" },
+        naming.join(" ")
+    ));
+    use crate::relax::DecomposeError;
+    match crate::relax::add_cutoffs(root, missing, cfg.threads, progress) {
+        Ok(_) => Ok(()),
+        Err(DecomposeError::Interrupted { .. } | DecomposeError::RebandInterrupted { .. }) => {
+            Err(BandsError::Interrupted {
+                out: out.to_path_buf(),
+            })
+        }
+        Err(source) => Err(BandsError::CannotAdd {
+            arg: naming.join(" "),
+            limits: format!("{limits} {}", if missing.len() == 1 { "is" } else { "are" }),
+            listed,
+            source,
+        }),
+    }
 }
 
 /// Removes what a killed `bands` left: its temporaries in `out` (band

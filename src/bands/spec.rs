@@ -104,6 +104,15 @@ impl Schedule {
         }
     }
 
+    /// The schedule once the cut-offs `mm` are added to it (what a re-band
+    /// of the store makes it).
+    pub fn with(&self, mm: &[f64]) -> Schedule {
+        let mut cutoffs_mm: Vec<f64> = self.cutoffs_mm.iter().chain(mm).copied().collect();
+        cutoffs_mm.sort_by(f64::total_cmp);
+        cutoffs_mm.dedup_by(|a, b| crate::cutoff::same_cutoff(*a, *b));
+        Schedule { cutoffs_mm }
+    }
+
     /// The level whose cut-off is `mm` (0 for a limit of 0).
     fn level_of(&self, mm: f64, arg: &str) -> Result<u32, SpecError> {
         if mm == 0.0 {
@@ -111,7 +120,7 @@ impl Schedule {
         }
         self.cutoffs_mm
             .iter()
-            .position(|&c| (c - mm).abs() <= 1e-9 * c.abs().max(mm.abs()))
+            .position(|&c| crate::cutoff::same_cutoff(c, mm))
             .map(|k| k as u32 + 1)
             .ok_or_else(|| SpecError::NotACutoff {
                 arg: arg.to_string(),
@@ -177,6 +186,91 @@ fn is_wavelength_part(part: &str) -> bool {
         || part.contains("m-")
 }
 
+/// The lower and upper wavelength limits (mm) of one wavelength part of
+/// band `arg`: `None` below for everything from 0, `None` above for
+/// everything longer, with the approximation.
+fn wavelength_limits(part: &str, arg: &str) -> Result<(Option<f64>, Option<f64>), SpecError> {
+    let bad = |msg: &str| SpecError::Malformed {
+        arg: arg.to_string(),
+        msg: msg.to_string(),
+    };
+    let wl = |s: &str| {
+        parse_wavelength(s).ok_or_else(|| {
+            bad(&format!(
+                "`{s}` is not a wavelength (millimetres, or with um, mm or m)"
+            ))
+        })
+    };
+    let range = |a: f64, b: f64| {
+        if b <= a {
+            return Err(bad(&format!(
+                "wavelength range `{part}` is empty or backwards"
+            )));
+        }
+        Ok((Some(a), Some(b)))
+    };
+    if let Some((a, b)) = part.split_once("..") {
+        // A bare integer beside `..` could be meant as a level.
+        let limit = |s: &str| {
+            if s.trim().parse::<u32>().is_ok() {
+                return Err(bad(&format!(
+                    "`{part}`: write the limit `{s}` with a unit or a point (`{s}mm`, `{s}.0`); plain integers are levels"
+                )));
+            }
+            wl(s)
+        };
+        match (a.trim(), b.trim()) {
+            ("", "") => Err(bad(&format!(
+                "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
+            ))),
+            ("", b) => Ok((None, Some(limit(b)?))),
+            (a, "") => Ok((Some(limit(a)?), None)),
+            (a, b) => range(limit(a)?, limit(b)?),
+        }
+    } else if let Some(v) = part.strip_prefix('<') {
+        Ok((None, Some(wl(v)?)))
+    } else if let Some(v) = part.strip_prefix('>') {
+        Ok((Some(wl(v)?), None))
+    } else {
+        let (a, b) = part.split_once('-').ok_or_else(|| {
+            bad(&format!(
+                "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
+            ))
+        })?;
+        range(wl(a)?, wl(b)?)
+    }
+}
+
+/// The wavelength limits (mm, ascending, each once) that the band
+/// arguments `args` name and `schedule` does not have: the cut-offs a
+/// re-band adds before the bands resolve (`bands` does). Arguments that do
+/// not parse name none; resolving them reports why.
+pub fn missing_cutoffs(args: &[String], schedule: &Schedule) -> Vec<f64> {
+    let mut missing: Vec<f64> = Vec::new();
+    for arg in args {
+        let Some((_, spec)) = arg.split_once('=') else {
+            continue;
+        };
+        for part in spec.split('+').map(str::trim) {
+            if part == "approx" || !is_wavelength_part(part) {
+                continue;
+            }
+            let Ok((lo, hi)) = wavelength_limits(part, arg) else {
+                continue;
+            };
+            for mm in [lo, hi].into_iter().flatten() {
+                let known = |c: &f64| crate::cutoff::same_cutoff(*c, mm);
+                if mm > 0.0 && !schedule.cutoffs_mm.iter().any(known) && !missing.iter().any(known)
+                {
+                    missing.push(mm);
+                }
+            }
+        }
+    }
+    missing.sort_by(f64::total_cmp);
+    missing
+}
+
 /// Parses one `NAME=SPEC` argument of level numbers; levels are checked
 /// against the store later.
 pub fn parse_band(arg: &str) -> Result<Band, SpecError> {
@@ -231,67 +325,15 @@ pub fn parse_band_with(arg: &str, schedule: Option<&Schedule>) -> Result<Band, S
                     arg: arg.to_string(),
                 });
             };
-            let wl = |s: &str| {
-                parse_wavelength(s).ok_or_else(|| {
-                    bad(&format!(
-                        "`{s}` is not a wavelength (millimetres, or with um, mm or m)"
-                    ))
-                })
-            };
+            let (lo, hi) = wavelength_limits(part, arg)?;
             let n = schedule.cutoffs_mm.len() as u32;
-            let (first, last, with_approx) = if let Some((a, b)) = part.split_once("..") {
-                // A bare integer beside `..` could be meant as a level.
-                let limit = |s: &str| {
-                    if s.trim().parse::<u32>().is_ok() {
-                        return Err(bad(&format!(
-                            "`{part}`: write the limit `{s}` with a unit or a point (`{s}mm`, `{s}.0`); plain integers are levels"
-                        )));
-                    }
-                    wl(s)
-                };
-                match (a.trim(), b.trim()) {
-                    ("", "") => {
-                        return Err(bad(&format!(
-                            "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
-                        )));
-                    }
-                    ("", b) => (1, schedule.level_of(limit(b)?, arg)?, false),
-                    (a, "") => (schedule.level_of(limit(a)?, arg)? + 1, n, true),
-                    (a, b) => {
-                        let (a, b) = (limit(a)?, limit(b)?);
-                        if b <= a {
-                            return Err(bad(&format!(
-                                "wavelength range `{part}` is empty or backwards"
-                            )));
-                        }
-                        (
-                            schedule.level_of(a, arg)? + 1,
-                            schedule.level_of(b, arg)?,
-                            false,
-                        )
-                    }
-                }
-            } else if let Some(v) = part.strip_prefix('<') {
-                (1, schedule.level_of(wl(v)?, arg)?, false)
-            } else if let Some(v) = part.strip_prefix('>') {
-                (schedule.level_of(wl(v)?, arg)? + 1, n, true)
-            } else {
-                let (a, b) = part.split_once('-').ok_or_else(|| {
-                    bad(&format!(
-                        "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
-                    ))
-                })?;
-                let (a, b) = (wl(a)?, wl(b)?);
-                if b <= a {
-                    return Err(bad(&format!(
-                        "wavelength range `{part}` is empty or backwards"
-                    )));
-                }
-                (
-                    schedule.level_of(a, arg)? + 1,
-                    schedule.level_of(b, arg)?,
-                    false,
-                )
+            let first = match lo {
+                None => 1,
+                Some(a) => schedule.level_of(a, arg)? + 1,
+            };
+            let (last, with_approx) = match hi {
+                None => (n, true),
+                Some(b) => (schedule.level_of(b, arg)?, false),
             };
             if with_approx {
                 if approx {

@@ -18,12 +18,12 @@ use super::pass::{relax_rows, undo_rows};
 use crate::progress::Progress;
 use crate::store::codec::Codec;
 use crate::store::level::{
-    EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelShape, LevelWriter, SealedLevel,
+    EncodedFrame, FRAME_BLOCK, FrameEncoder, LevelFile, LevelShape, LevelWriter, SealedLevel,
 };
 use crate::store::lock::lock_store;
 use crate::store::work::{ScratchValues, WorkBuffers};
 use crate::store::{
-    AlignedBytes, Decomposition, Store, StoreError, ValuesFile, write_decomposition,
+    AlignedBytes, Decomposition, LevelLayout, Store, StoreError, ValuesFile, write_decomposition,
 };
 use crate::vocab::Scheme;
 
@@ -58,6 +58,17 @@ impl Default for DecomposeConfig {
     }
 }
 
+/// A level a re-band inserted (`reband.rs`).
+#[derive(Debug, Clone, Default)]
+pub struct Inserted {
+    /// Its cut-off, mesh units.
+    pub cutoff: f64,
+    /// Its level, once inserted (the levels above it moved up by one).
+    pub level: u32,
+    pub passes: u64,
+    pub secs: f64,
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct DecomposeReport {
     /// Levels in the store after this run.
@@ -73,6 +84,8 @@ pub struct DecomposeReport {
     /// Streamed passes over the operator this run made (one per relax
     /// level; a Gaussian level makes one per Chebyshev term).
     pub passes: u64,
+    /// Levels of new cut-offs inserted between stored ones, in order.
+    pub inserted: Vec<Inserted>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -88,6 +101,11 @@ pub enum DecomposeError {
     /// buffers kept for the next run to resume from.
     #[error("{}: interrupted with levels up to {levels} durable", path.display())]
     Interrupted { path: PathBuf, levels: u32 },
+    /// Stopped at a safe point before the level of cut-off `cutoff_mm` was
+    /// recorded: the store is as it was before it (with the cut-offs the
+    /// run inserted earlier).
+    #[error("{}: interrupted before cut-off {cutoff_mm} mm was inserted", path.display())]
+    RebandInterrupted { path: PathBuf, cutoff_mm: f64 },
 }
 
 /// Decomposes (or resumes, or extends) the store at `root` to `cfg.levels` levels.
@@ -110,6 +128,9 @@ pub fn decompose(
         msg,
     })?;
     pool.install(|| {
+        if let Some(rb) = super::reband::planned(&store, cfg)? {
+            return super::reband::run(&store, cfg, rb, progress);
+        }
         let plan = plan(&store, cfg)?;
         execute(&store, cfg, plan, progress)
     })
@@ -117,7 +138,7 @@ pub fn decompose(
 
 /// The store files a decompose reads (the operator, the input values, the
 /// faces and order for the form's geometry).
-const DECOMPOSE_READS: [&str; 7] = [
+pub(super) const DECOMPOSE_READS: [&str; 7] = [
     "csr.mb",
     "geom.mb",
     "values.mb",
@@ -128,7 +149,7 @@ const DECOMPOSE_READS: [&str; 7] = [
 ];
 
 /// What a decompose will do, decided before anything is written.
-struct Plan {
+pub(super) struct Plan {
     /// The decomposition the store will record.
     decomp: Decomposition,
     /// Whether `decomp.mb` must be written (new, or a longer schedule).
@@ -144,7 +165,7 @@ struct Plan {
 }
 
 /// Every check of a decompose, in the store's terms, before any write.
-fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
+pub(super) fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
     let paths = &store.paths;
     if cfg.levels == 0 {
         return Err(DecomposeError::Conflict {
@@ -154,33 +175,48 @@ fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
     }
     let dpath = paths.decomposition();
     let mut bound = None;
-    let (decomp, record) = if dpath.exists() {
-        let existing = store.decomposition()?;
-        let wanted = check_against_recorded(&dpath, &existing, cfg)?;
-        let record = wanted != existing;
-        if record {
-            refuse_quantised_extension(&dpath, &existing)?;
-            bound = check_scheme(store, &wanted.scheme, cfg.levels)?;
+    let recorded = dpath
+        .exists()
+        .then(|| store.decomposition())
+        .transpose()?;
+    let (decomp, record) = match &recorded {
+        Some(existing) => {
+            let mut wanted = check_against_recorded(&dpath, existing, cfg)?;
+            wanted.extend_layout(wanted.next_free_file(&paths.detail_files()));
+            let record = wanted != *existing;
+            if record {
+                refuse_quantised_extension(&dpath, existing)?;
+                bound = check_scheme(store, &wanted.scheme, cfg.levels)?;
+            }
+            (wanted, record)
         }
-        (wanted, record)
-    } else {
-        bound = check_scheme(store, &cfg.scheme, cfg.levels)?;
-        let d = Decomposition {
-            scheme: cfg.scheme.clone(),
-            frame_rows: FRAME_ROWS,
-            tolerance: cfg.tolerance,
-        };
-        (d, true)
+        None => {
+            bound = check_scheme(store, &cfg.scheme, cfg.levels)?;
+            let d = Decomposition {
+                scheme: cfg.scheme.clone(),
+                frame_rows: FRAME_ROWS,
+                tolerance: cfg.tolerance,
+                layout: LevelLayout::default(),
+            };
+            (d, true)
+        }
     };
     let width = store.width();
     // approx.mb is durable and self-sufficient: levels below it may even have
     // been deleted. Detail files after it (from a killed run) are replayed.
     let approx = store.approx()?;
-    let approx_level = approx.as_ref().map_or(0, |a| a.level);
+    let approx_level = approx.as_ref().map_or(0, |a| decomp.level_of_label(a.level));
     if approx.is_some() && cfg.levels > approx_level {
         refuse_quantised_extension(&dpath, &decomp)?;
     }
-    let have = contiguous_levels(store, approx_level, decomp.frame_rows, width);
+    // Only the files of the recorded schedule can hold a killed run's
+    // levels: one beyond it is an interrupted re-band's, not a level.
+    let have = contiguous_levels(
+        store,
+        recorded.as_ref().unwrap_or(&decomp),
+        approx_level,
+        width,
+    );
     // A killed quantised run must resume with its own level count: its
     // levels are rounded to 2T/N for that N, and mixing steps would break
     // the bound of T per band.
@@ -188,12 +224,12 @@ fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, DecomposeError> {
         && approx.is_none()
         && have > 0
     {
-        let first = paths.level(1);
-        if let Codec::Quantized { step } = store.level_file(1)?.shape.codec {
+        let first = store.level_file(&decomp, 1)?;
+        if let Codec::Quantized { step } = first.shape.codec {
             let want = 2.0 * t / cfg.levels as f64;
             if (step - want).abs() > 1e-12 * want {
                 return Err(DecomposeError::Conflict {
-                    path: first,
+                    path: first.path().to_path_buf(),
                     msg: format!(
                         "this quantised decomposition was started with --levels {}; resume it with that many levels",
                         (2.0 * t / step).round()
@@ -290,7 +326,7 @@ fn check_against_recorded(
 /// Carries out a plan: records the decomposition, replays what a killed
 /// run left, computes the remaining levels and makes the last one
 /// `approx.mb`.
-fn execute(
+pub(super) fn execute(
     store: &Store,
     cfg: &DecomposeConfig,
     plan: Plan,
@@ -298,14 +334,7 @@ fn execute(
 ) -> Result<DecomposeReport, DecomposeError> {
     let paths = &store.paths;
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
-    let (bytes, files) = remove_stale_temporaries(&paths.levels());
-    if files > 0 {
-        progress.note(&format!(
-            "removed {files} temporary files ({:.1} MB) left by a killed decompose in {}",
-            bytes as f64 / 1e6,
-            paths.levels().display()
-        ));
-    }
+    tidy_levels(store, &plan.decomp, progress);
     if plan.record {
         write_decomposition(&paths.decomposition(), &plan.decomp, store.id)?;
     }
@@ -319,14 +348,15 @@ fn execute(
     };
     if plan.approx_level == cfg.levels {
         // A run killed after approx.mb but before form.mb left it stale.
+        let label = plan.decomp.label_of(plan.approx_level);
         if let Some(a) = &plan.approx
-            && crate::geometry::open_form_geometry(store, plan.approx_level).is_none()
+            && crate::geometry::open_form_geometry(store, label).is_none()
         {
-            crate::geometry::write_form_geometry(store, a.values(), plan.approx_level)?;
+            crate::geometry::write_form_geometry(store, a.values(), label)?;
         }
         return Ok(report);
     }
-    let mut work = WorkBuffers::open(paths, n, width, plan.have, store.id)?;
+    let mut work = WorkBuffers::open(paths, n, width, plan.have, store.id, plan.decomp.layout.inserted)?;
     let base: &[f64] = match &plan.approx {
         Some(a) => a.values(),
         None => store.values.values(),
@@ -354,7 +384,7 @@ fn execute(
     let run = LevelRun {
         store,
         op: &op,
-        frame_rows: plan.decomp.frame_rows,
+        decomp: &plan.decomp,
         codec: plan.codec,
         start,
         levels: cfg.levels,
@@ -365,7 +395,7 @@ fn execute(
     let computed = compute_levels(&run, &mut work, base, &mut report)?;
     let sizes: Vec<u64> = computed
         .iter()
-        .map(|(l, _)| std::fs::metadata(paths.level(*l)).map_or(0, |m| m.len()))
+        .map(|&(l, _)| std::fs::metadata(paths.level(run.shape(l).level)).map_or(0, |m| m.len()))
         .collect();
     report.computed = computed
         .iter()
@@ -399,8 +429,6 @@ fn replay(
     if plan.decomp.tolerance.is_some() {
         return Ok(start);
     }
-    let width = store.width();
-    let mut detail = vec![0.0; plan.decomp.frame_rows as usize * width];
     for level in start + 1..=plan.have.min(levels) {
         if progress.interrupted() {
             return Err(DecomposeError::Interrupted {
@@ -408,18 +436,9 @@ fn replay(
                 levels: plan.have,
             });
         }
-        let lf = store.level_file(level)?;
+        let lf = store.level_file(&plan.decomp, level)?;
         let (slot, prev, next) = work.next(base);
-        for f in 0..lf.shape.frame_count() {
-            let (r0, r1) = lf.shape.frame_range(f);
-            let d = &mut detail[..(r1 - r0) * width];
-            lf.read_frame(f, d)?;
-            undo_rows(
-                &prev[r0 * width..r1 * width],
-                d,
-                &mut next[r0 * width..r1 * width],
-            );
-        }
+        undo_level(&lf, prev, next)?;
         let crc = crc32fast::hash(bytemuck::cast_slice(&next[..]));
         work.finish(slot, level, crc);
         report.replayed += 1;
@@ -427,11 +446,30 @@ fn replay(
     Ok(start + report.replayed)
 }
 
+/// `next = prev − d` for the detail `d` of level file `lf`, frames in
+/// parallel: the level after `prev`, bitwise as it was computed (lossless
+/// details).
+pub(super) fn undo_level(lf: &LevelFile, prev: &[f64], next: &mut [f64]) -> Result<(), StoreError> {
+    let width = lf.shape.width as usize;
+    let frame_len = lf.shape.frame_rows as usize * width;
+    next.par_chunks_mut(frame_len)
+        .enumerate()
+        .try_for_each_init(Vec::new, |detail, (f, out)| {
+            let at = f * frame_len;
+            detail.resize(out.len(), 0.0);
+            lf.read_frame(f, detail)?;
+            undo_rows(&prev[at..at + out.len()], detail, out);
+            Ok(())
+        })
+}
+
 /// What [`compute_levels`] computes: levels `start+1..=levels` of `op`.
 struct LevelRun<'a> {
     store: &'a Store,
     op: &'a LevelOp<'a>,
-    frame_rows: u64,
+    /// The decomposition being computed: its frame size, and the file of
+    /// each level.
+    decomp: &'a Decomposition,
     codec: Codec,
     start: u32,
     levels: u32,
@@ -443,13 +481,13 @@ struct LevelRun<'a> {
 }
 
 impl LevelRun<'_> {
-    /// The shape of level `level`'s file.
+    /// The shape of level `level`'s file (named by its file number).
     fn shape(&self, level: u32) -> LevelShape {
         LevelShape {
-            level,
+            level: self.decomp.file_of(level).expect("checked against the schedule"),
             rows: self.store.vertex_count() as u64,
             width: self.store.width() as u32,
-            frame_rows: self.frame_rows,
+            frame_rows: self.decomp.frame_rows,
             codec: self.codec,
         }
     }
@@ -468,30 +506,10 @@ fn compute_levels(
     let store = run.store;
     let paths = &store.paths;
     let (n, width) = (store.vertex_count(), store.width());
-    let (tx, rx) = bounded::<ToWriter>(FRAMES_QUEUED);
-    let (done_tx, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
-    // Frame buffers go back from the writer to the encoders, so steady state
-    // allocates (and page-faults) nothing per frame.
-    let (recycle_tx, recycle_rx) = bounded::<AlignedBytes>(FRAMES_QUEUED);
-    let (details_back, details) = bounded(16);
-    let pipe = Pipeline {
-        tx,
-        pools: Pools {
-            frames: recycle_rx,
-            details,
-            details_back,
-        },
-        width,
-        chunk_rows: run.chunk_rows,
-        progress: run.progress,
-    };
-    // A Gaussian level's Chebyshev terms, in two scratch maps unlinked at
-    // once (they are never read after a kill).
+    let (pipe, writer_ends, done_rx) = Pipeline::new(width, run.chunk_rows, run.progress);
     let mut terms = match run.op {
         LevelOp::Relax { .. } => Vec::new(),
-        LevelOp::Gaussian { .. } => (0..2)
-            .map(|w| ScratchValues::create(&paths.chebyshev(w), n * width))
-            .collect::<Result<Vec<_>, _>>()?,
+        LevelOp::Gaussian { .. } => chebyshev_terms(store, n * width)?,
     };
     // When the work buffers are more than the page cache lets stay dirty,
     // it writes them back anyway, throttling the level being written; a
@@ -505,7 +523,7 @@ fn compute_levels(
     let levels = run.levels;
     type Computed = (Vec<(u32, f64)>, u32);
     let computed: Result<Computed, StoreError> = std::thread::scope(|s| {
-        let writer = s.spawn(move || write_levels(rx, done_tx, recycle_tx));
+        let writer = s.spawn(move || writer_ends.run());
         let mut secs: Vec<(u32, f64)> = Vec::new();
         let mut committed = run.start;
         // The last level handed whole to the writer: durable once it is joined.
@@ -534,7 +552,7 @@ fn compute_levels(
             let t0 = Instant::now();
             let sh = run.shape(level);
             let (slot, prev, next) = work.next(base);
-            let lw = match LevelWriter::create(&paths.level(level), sh, store.id) {
+            let lw = match LevelWriter::create(&paths.level(sh.level), sh, store.id) {
                 Ok(w) => w,
                 Err(e) => {
                     drop(pipe);
@@ -542,7 +560,7 @@ fn compute_levels(
                     return Err(e);
                 }
             };
-            if pipe.tx.send(ToWriter::Begin(Box::new(lw))).is_err() {
+            if pipe.tx.send(ToWriter::Begin(Box::new(lw), level)).is_err() {
                 break;
             }
             let streamed = match run.op {
@@ -565,16 +583,9 @@ fn compute_levels(
                     } else {
                         cutoffs[level as usize - 2]
                     };
-                    let beta = (gauss::heat_time(cutoffs[level as usize - 1])
-                        - gauss::heat_time(from))
-                        * bound
-                        / 2.0;
-                    let step = GaussStep {
-                        scale,
-                        bound: *bound,
-                        coeffs: gauss::chebyshev_coefficients(beta),
-                    };
-                    let terms_m = step.coeffs.len() - 1;
+                    let step =
+                        GaussStep::between(scale, *bound, from, cutoffs[level as usize - 1]);
+                    let terms_m = step.passes();
                     passes += terms_m as u64;
                     run.progress.note(&format!(
                         "level {level}: cut-off {:.4e}, {terms_m} passes (spectral bound {bound:.4e})",
@@ -610,7 +621,9 @@ fn compute_levels(
         let form = work
             .current()
             .filter(|_| ended == levels)
-            .map(|last| crate::geometry::write_form_geometry(store, last, levels));
+            .map(|last| {
+                crate::geometry::write_form_geometry(store, last, run.decomp.label_of(levels))
+            });
         // A failed send above means the writer stopped on an error: this
         // join returns it.
         writer.join().expect("level writer thread panicked")?;
@@ -671,11 +684,60 @@ fn check_tolerance(
     Ok(())
 }
 
+/// Removes what killed runs left in `levels/` (see the two functions it
+/// calls) and says so; safe because we hold the store's lock, so no other
+/// writer exists.
+pub(super) fn tidy_levels(store: &Store, decomp: &Decomposition, progress: &dyn Progress) {
+    let levels = store.paths.levels();
+    let (bytes, files) = remove_stale_temporaries(&levels);
+    if files > 0 {
+        progress.note(&format!(
+            "removed {files} temporary files ({:.1} MB) left by a killed decompose in {}",
+            bytes as f64 / 1e6,
+            levels.display()
+        ));
+    }
+    let (bytes, files) = remove_leftover_details(store, decomp);
+    if files > 0 {
+        progress.note(&format!(
+            "removed {files} detail files ({:.1} MB) of no level, left by an interrupted re-band in {}",
+            bytes as f64 / 1e6,
+            levels.display()
+        ));
+    }
+}
+
+/// Removes the detail files of a `gaussian` store that `decomp` gives to
+/// no level: an interrupted re-band's, written before it recorded them or
+/// replaced after. (A `relax` decomposition names no bound, and every file
+/// may be a killed run's level.) Returns the bytes removed and how many
+/// files.
+fn remove_leftover_details(store: &Store, decomp: &Decomposition) -> (u64, usize) {
+    let mut removed = (0, 0);
+    if decomp.scheduled_levels().is_none() {
+        return removed;
+    }
+    for file in store.paths.detail_files() {
+        if decomp.level_of_file(file).is_some() {
+            continue;
+        }
+        let path = store.paths.level(file);
+        let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+        if std::fs::remove_file(&path).is_ok() {
+            removed.0 += bytes;
+            removed.1 += 1;
+        }
+    }
+    if removed.1 > 0 {
+        crate::store::sync_dir(&store.paths.decomposition());
+    }
+    removed
+}
+
 /// Removes temporary files a killed run left in `levels/` (level and form
 /// files being written, Chebyshev scratch caught between its creation and
-/// unlinking); safe because we hold the store's lock, so no other writer
-/// exists. The work buffers are not temporaries: they are what a resume
-/// starts from. Returns the bytes removed and how many files.
+/// unlinking). The work buffers are not temporaries: they are what a
+/// resume starts from. Returns the bytes removed and how many files.
 fn remove_stale_temporaries(dir: &Path) -> (u64, usize) {
     let Ok(rd) = std::fs::read_dir(dir) else {
         return (0, 0);
@@ -695,16 +757,17 @@ fn remove_stale_temporaries(dir: &Path) -> (u64, usize) {
     removed
 }
 
-/// The last level k such that detail files `after+1..=k` all open cleanly and
-/// have this store's shape (`after` if there are none).
-fn contiguous_levels(store: &Store, after: u32, frame_rows: u64, width: usize) -> u32 {
+/// The last level k such that the detail files of `decomp`'s levels
+/// `after+1..=k` all open cleanly and have this store's shape (`after` if
+/// there are none).
+fn contiguous_levels(store: &Store, decomp: &Decomposition, after: u32, width: usize) -> u32 {
     let mut k = after;
     loop {
-        match store.level_file(k + 1) {
+        match store.level_file(decomp, k + 1) {
             Ok(lf)
                 if lf.shape.rows == store.vertex_count() as u64
                     && lf.shape.width as usize == width
-                    && lf.shape.frame_rows == frame_rows =>
+                    && lf.shape.frame_rows == decomp.frame_rows =>
             {
                 k += 1
             }
@@ -723,43 +786,69 @@ struct Pools {
 }
 
 /// Messages to the writer thread.
-enum ToWriter {
-    Begin(Box<LevelWriter>),
+pub(super) enum ToWriter {
+    /// A level file to fill, and the level it holds (for the progress
+    /// reports of the done channel).
+    Begin(Box<LevelWriter>, u32),
     Frame(EncodedFrame),
     End,
 }
 
+/// The writer thread's ends of [`Pipeline`]'s channels.
+pub(super) struct WriterEnds {
+    rx: crossbeam_channel::Receiver<ToWriter>,
+    done: crossbeam_channel::Sender<(u32, u64)>,
+    recycle: crossbeam_channel::Sender<AlignedBytes>,
+}
+
+impl WriterEnds {
+    /// The writer thread's work, until the pipeline is dropped: see
+    /// [`write_levels`].
+    pub(super) fn run(self) -> Result<(), StoreError> {
+        write_levels(self.rx, self.done, self.recycle)
+    }
+}
+
+/// A Gaussian level's Chebyshev terms, in two scratch maps unlinked at once
+/// (they are never read after a kill).
+pub(super) fn chebyshev_terms(store: &Store, len: usize) -> Result<Vec<ScratchValues>, StoreError> {
+    (0..2)
+        .map(|w| ScratchValues::create(&store.paths.chebyshev(w), len))
+        .collect()
+}
+
 /// The writer thread: appends frames to the current level file; at `End`
 /// seals it and hands it to a syncer thread, which makes it durable and
-/// renames it into place while this thread goes on with the next level.
+/// renames it into place while this thread goes on with the next level,
+/// and then reports (level, bytes) on `done`.
 fn write_levels(
     rx: crossbeam_channel::Receiver<ToWriter>,
     done: crossbeam_channel::Sender<(u32, u64)>,
     recycle: crossbeam_channel::Sender<AlignedBytes>,
 ) -> Result<(), StoreError> {
-    let (sync_tx, sync_rx) = crossbeam_channel::unbounded::<SealedLevel>();
+    let (sync_tx, sync_rx) = crossbeam_channel::unbounded::<(SealedLevel, u32)>();
     let syncer = std::thread::spawn(move || -> Result<(), StoreError> {
-        for sealed in sync_rx {
-            let (level, bytes) = (sealed.level, sealed.bytes);
+        for (sealed, level) in sync_rx {
+            let bytes = sealed.bytes;
             sealed.commit()?;
             let _ = done.send((level, bytes));
         }
         Ok(())
     });
-    let mut current: Option<LevelWriter> = None;
+    let mut current: Option<(LevelWriter, u32)> = None;
     let mut last_bytes = None;
     let written = (|| -> Result<(), StoreError> {
         for msg in rx {
             match msg {
-                ToWriter::Begin(mut w) => {
+                ToWriter::Begin(mut w, level) => {
                     // Reserved space lets the level's writes proceed side by
                     // side; levels shrink slowly, so the one before is the
                     // best guess of its size.
                     w.preallocate(last_bytes.unwrap_or_else(|| w.shape().typical_bytes()));
-                    current = Some(*w);
+                    current = Some((*w, level));
                 }
                 ToWriter::Frame(f) => {
-                    let w = current.as_mut().expect("Begin precedes frames");
+                    let (w, _) = current.as_mut().expect("Begin precedes frames");
                     w.push(f)?;
                     // Hand written buffers back for later frames; if the
                     // pool is full they are simply freed.
@@ -768,10 +857,10 @@ fn write_levels(
                     }
                 }
                 ToWriter::End => {
-                    let w = current.take().expect("Begin precedes End");
+                    let (w, level) = current.take().expect("Begin precedes End");
                     let sealed = w.seal()?;
                     last_bytes = Some(sealed.bytes);
-                    if sync_tx.send(sealed).is_err() {
+                    if sync_tx.send((sealed, level)).is_err() {
                         // The syncer stopped on an error; it is reported below.
                         return Ok(());
                     }
@@ -787,12 +876,42 @@ fn write_levels(
 
 /// The level pipeline's shared ends: the writer's queue, the buffer
 /// pools, and how frames are cut into tasks.
-struct Pipeline<'a> {
-    tx: crossbeam_channel::Sender<ToWriter>,
+pub(super) struct Pipeline<'a> {
+    pub(super) tx: crossbeam_channel::Sender<ToWriter>,
     pools: Pools,
     width: usize,
     chunk_rows: usize,
     progress: &'a dyn Progress,
+}
+
+impl<'a> Pipeline<'a> {
+    /// A pipeline for rows of `width` values in tasks of `chunk_rows`, the
+    /// ends its writer thread runs ([`WriterEnds::run`]), and the channel on
+    /// which that thread reports each level made durable (level, bytes).
+    pub(super) fn new(
+        width: usize,
+        chunk_rows: usize,
+        progress: &'a dyn Progress,
+    ) -> (Pipeline<'a>, WriterEnds, crossbeam_channel::Receiver<(u32, u64)>) {
+        let (tx, rx) = bounded::<ToWriter>(FRAMES_QUEUED);
+        let (done, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
+        // Frame buffers go back from the writer to the encoders, so steady
+        // state allocates (and page-faults) nothing per frame.
+        let (recycle, recycle_rx) = bounded::<AlignedBytes>(FRAMES_QUEUED);
+        let (details_back, details) = bounded(16);
+        let pipe = Pipeline {
+            tx,
+            pools: Pools {
+                frames: recycle_rx,
+                details,
+                details_back,
+            },
+            width,
+            chunk_rows,
+            progress,
+        };
+        (pipe, WriterEnds { rx, done, recycle }, done_rx)
+    }
 }
 
 impl Pipeline<'_> {
@@ -807,7 +926,7 @@ impl Pipeline<'_> {
     /// fills the rows from `r0` of the new level and their detail. Returns the
     /// CRC-32 of the new approximation, or `None` if the writer stopped (it
     /// reports why) or the run was interrupted (before a frame).
-    fn stream(
+    pub(super) fn stream(
         &self,
         shape: LevelShape,
         prev: &[f64],
@@ -905,7 +1024,7 @@ impl Pipeline<'_> {
     /// running sum kept in `next`, the terms alternating between the two
     /// scratch buffers; the last pass is streamed to the writer like a relax
     /// level.
-    fn gaussian(
+    pub(super) fn gaussian(
         &self,
         step: &GaussStep<'_>,
         terms: &mut [ScratchValues],
@@ -1041,7 +1160,7 @@ struct InOrder<'a> {
 }
 
 /// Fills rows `r0..` of a new level (`next`) and their detail.
-type RowsFn<'a> = dyn Fn(usize, &mut [f64], &mut [f64]) + Sync + 'a;
+pub(super) type RowsFn<'a> = dyn Fn(usize, &mut [f64], &mut [f64]) + Sync + 'a;
 
 /// How each level is computed from the one before.
 enum LevelOp<'a> {
@@ -1079,10 +1198,33 @@ impl<'a> LevelOp<'a> {
 
 /// One Gaussian level's operator: the heat kernel of the level's step in
 /// heat time, as Chebyshev coefficients of the scaled operator.
-struct GaussStep<'a> {
+pub(super) struct GaussStep<'a> {
     scale: &'a gauss::RowScale<'a>,
     bound: f64,
     coeffs: Vec<f64>,
+}
+
+impl<'a> GaussStep<'a> {
+    /// From the level of cut-off `from` (0: the input) to that of `to`:
+    /// `exp(−(τ(to) − τ(from)) L)`, the semigroup's step.
+    pub(super) fn between(
+        scale: &'a gauss::RowScale<'a>,
+        bound: f64,
+        from: f64,
+        to: f64,
+    ) -> GaussStep<'a> {
+        let beta = (gauss::heat_time(to) - gauss::heat_time(from)) * bound / 2.0;
+        GaussStep {
+            scale,
+            bound,
+            coeffs: gauss::chebyshev_coefficients(beta),
+        }
+    }
+
+    /// The streamed passes the step takes (one per Chebyshev term).
+    pub(super) fn passes(&self) -> usize {
+        self.coeffs.len() - 1
+    }
 }
 
 /// The longest gaussian cut-off, in bounding-box diagonals.
@@ -1105,7 +1247,7 @@ fn refuse_quantised_extension(dpath: &Path, d: &Decomposition) -> Result<(), Dec
 /// Refuses a scheme this store cannot run, before anything is written.
 /// Returns the spectral bound it computed for a gaussian scheme (a pass
 /// over every row), so the run need not compute it again.
-fn check_scheme(
+pub(super) fn check_scheme(
     store: &Store,
     scheme: &Scheme,
     levels: u32,

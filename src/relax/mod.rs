@@ -4,7 +4,10 @@
 mod decompose;
 pub mod gauss;
 pub mod pass;
+mod reband;
 
 pub use decompose::{
-    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, decompose,
+    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, Inserted,
+    decompose,
 };
+pub use reband::add_cutoffs;

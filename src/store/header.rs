@@ -23,6 +23,10 @@ const RIM_VERSION: u32 = 2;
 /// of version 1 would refuse such a file as damaged; version 1 files read
 /// the same.
 const LEVEL_VERSION: u32 = 2;
+/// The newest version of any metadata kind: `decomp.mb` version 2 holds
+/// the level map of a re-banded store (`manifest.mb` is at version 1);
+/// `meta.rs` checks each kind against its own.
+const META_VERSION: u32 = 2;
 
 /// Bytes in a header; data sections start here and every section starts on a
 /// multiple of `ALIGN`.
@@ -46,7 +50,8 @@ fn versions(magic: [u8; 8]) -> RangeInclusive<u32> {
     match magic {
         MAGIC_RIM => OLDEST_SUPPORTED_VERSION..=RIM_VERSION,
         MAGIC_LEVEL => OLDEST_SUPPORTED_VERSION..=LEVEL_VERSION,
-        MAGIC_META | MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES
+        MAGIC_META => OLDEST_SUPPORTED_VERSION..=META_VERSION,
+        MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES
         | MAGIC_REFERENCE => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
         _ => panic!(
             "no format version for magic {:?}",
@@ -78,6 +83,12 @@ impl Header {
             params,
             store: 0,
         }
+    }
+
+    /// The same header at format version `version` (for kinds that share
+    /// a magic but not a version: the metadata files).
+    pub fn with_version(self, version: u32) -> Self {
+        Header { version, ..self }
     }
 
     /// The same header, bound to store `id`.
@@ -289,7 +300,7 @@ mod tests {
             (MAGIC_RIM, 3),
             (MAGIC_RIM, 0),
             (MAGIC_CSR, 2),
-            (MAGIC_META, 2),
+            (MAGIC_META, 3),
         ] {
             match Header::decode(&with_version(magic, v), magic, p) {
                 Err(e @ StoreError::Version { .. }) => {

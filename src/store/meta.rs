@@ -9,7 +9,8 @@ use bincode::config::{Configuration, Fixint, LittleEndian, NoLimit};
 use serde::{Deserialize, Serialize};
 
 use super::StoreError;
-use super::header::{HEADER_LEN, Header, MAGIC_META, write_atomic};
+use super::header::{HEADER_LEN, Header, MAGIC_META, OLDEST_SUPPORTED_VERSION, write_atomic};
+use super::layout::LevelLayout;
 use crate::vocab::{BoundaryPolicy, Field, MeshStats, Scheme, VertexOrder, WeightScheme};
 
 /// The store's description, written once by import.
@@ -33,18 +34,50 @@ pub struct Manifest {
     pub stats: MeshStats,
 }
 
-/// The decomposition's parameters, fixed by the first `decompose` of a store.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The decomposition's parameters, fixed by the first `decompose` of a
+/// store, except that a `gaussian` schedule grows: by longer cut-offs, and
+/// by cut-offs a re-band inserts.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Decomposition {
     pub scheme: Scheme,
     pub frame_rows: u64,
     /// Absolute error bound of every band against lossless details, when
     /// details are quantised.
     pub tolerance: Option<f64>,
+    /// Which file holds each level, once a re-band inserted one.
+    pub layout: LevelLayout,
+}
+
+/// `decomp.mb` version 1: a decomposition whose layout is the identity.
+#[derive(Serialize, Deserialize)]
+struct DecompositionV1 {
+    scheme: Scheme,
+    frame_rows: u64,
+    tolerance: Option<f64>,
+}
+
+/// `decomp.mb` version 2: version 1's fields, then the level map.
+#[derive(Serialize, Deserialize)]
+struct DecompositionV2 {
+    scheme: Scheme,
+    frame_rows: u64,
+    tolerance: Option<f64>,
+    files: Vec<u32>,
+    inserted: u32,
 }
 
 const META_MANIFEST: u32 = 1;
 const META_DECOMPOSITION: u32 = 2;
+
+/// The format version each metadata kind is written in and the newest it
+/// reads; the header admits the newest of any kind (`header::versions`).
+const MANIFEST_VERSION: u32 = 1;
+/// `decomp.mb` version 2 adds the level map of re-banded stores. A reader
+/// of version 1 would ignore it and open the wrong files, so a
+/// decomposition whose map is the identity is written as version 1, the
+/// bytes it always had, and stores never re-banded stay readable by
+/// earlier releases.
+const DECOMPOSITION_VERSION: u32 = 2;
 
 /// The one bincode configuration of every metadata payload: little-endian,
 /// integers at their full fixed width. Changing it changes the bytes of
@@ -53,7 +86,7 @@ const BINCODE: Configuration<LittleEndian, Fixint, NoLimit> = bincode::config::s
     .with_little_endian()
     .with_fixed_int_encoding();
 
-fn encode_meta<T: Serialize>(kind: u32, value: &T, store: u32) -> Vec<u8> {
+fn encode_meta<T: Serialize>(kind: u32, version: u32, value: &T, store: u32) -> Vec<u8> {
     let payload = bincode::serde::encode_to_vec(value, BINCODE).expect("in-memory encode");
     let h = Header::new(
         MAGIC_META,
@@ -66,16 +99,16 @@ fn encode_meta<T: Serialize>(kind: u32, value: &T, store: u32) -> Vec<u8> {
             0,
         ],
     )
+    .with_version(version)
     .with_store(store);
     let mut out = h.encode().to_vec();
     out.extend_from_slice(&payload);
     out
 }
 
-fn decode_meta<T: for<'de> Deserialize<'de>>(
-    path: &Path,
-    kind: u32,
-) -> Result<(T, u32), StoreError> {
+/// The payload of the metadata file at `path`, of `kind` and at most
+/// version `newest`, and its header.
+fn meta_payload(path: &Path, kind: u32, newest: u32) -> Result<(Vec<u8>, Header), StoreError> {
     let bytes = std::fs::read(path).map_err(|e| StoreError::io(path, e))?;
     let h = Header::decode(&bytes, MAGIC_META, path)?;
     if h.flags != kind {
@@ -83,6 +116,14 @@ fn decode_meta<T: for<'de> Deserialize<'de>>(
             path,
             format!("byte 12: metadata kind {} is not {kind}", h.flags),
         ));
+    }
+    if h.version > newest {
+        return Err(StoreError::Version {
+            path: path.to_path_buf(),
+            found: h.version,
+            oldest: OLDEST_SUPPORTED_VERSION,
+            current: newest,
+        });
     }
     let len = h.params[0] as usize;
     let payload = bytes
@@ -99,35 +140,88 @@ fn decode_meta<T: for<'de> Deserialize<'de>>(
             format!("byte {HEADER_LEN}: payload checksum mismatch"),
         ));
     }
+    Ok((payload.to_vec(), h))
+}
+
+fn decode_payload<T: for<'de> Deserialize<'de>>(path: &Path, payload: &[u8]) -> Result<T, StoreError> {
     let (v, _) = bincode::serde::decode_from_slice(payload, BINCODE)
         .map_err(|e| StoreError::corrupt(path, format!("byte {HEADER_LEN}: cannot decode: {e}")))?;
-    Ok((v, h.store))
+    Ok(v)
 }
 
 /// Writes `manifest.mb` of store `store` (its identity; 0 for none).
 pub fn write_manifest(path: &Path, m: &Manifest, store: u32) -> Result<(), StoreError> {
-    write_atomic(path, &encode_meta(META_MANIFEST, m, store))
+    write_atomic(
+        path,
+        &encode_meta(META_MANIFEST, MANIFEST_VERSION, m, store),
+    )
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
-    decode_meta(path, META_MANIFEST).map(|(m, _)| m)
+    read_manifest_and_id(path).map(|(m, _)| m)
 }
 
 /// The manifest and the store identity its header carries.
 pub fn read_manifest_and_id(path: &Path) -> Result<(Manifest, u32), StoreError> {
-    decode_meta(path, META_MANIFEST)
+    let (payload, h) = meta_payload(path, META_MANIFEST, MANIFEST_VERSION)?;
+    Ok((decode_payload(path, &payload)?, h.store))
 }
 
-/// Writes `levels/decomp.mb`, bound to store `store`.
+/// Writes `levels/decomp.mb`, bound to store `store`: version 1 while the
+/// layout is the identity, else version 2.
 pub fn write_decomposition(path: &Path, d: &Decomposition, store: u32) -> Result<(), StoreError> {
-    write_atomic(path, &encode_meta(META_DECOMPOSITION, d, store))
+    let bytes = if d.layout.is_identity() {
+        let v1 = DecompositionV1 {
+            scheme: d.scheme.clone(),
+            frame_rows: d.frame_rows,
+            tolerance: d.tolerance,
+        };
+        encode_meta(META_DECOMPOSITION, 1, &v1, store)
+    } else {
+        let v2 = DecompositionV2 {
+            scheme: d.scheme.clone(),
+            frame_rows: d.frame_rows,
+            tolerance: d.tolerance,
+            files: d.layout.files.clone(),
+            inserted: d.layout.inserted,
+        };
+        encode_meta(META_DECOMPOSITION, DECOMPOSITION_VERSION, &v2, store)
+    };
+    write_atomic(path, &bytes)
 }
 
 /// Reads `levels/decomp.mb`; `store`: the identity it must be bound to
 /// (0 accepts any, as for stores without one).
 pub fn read_decomposition(path: &Path, store: u32) -> Result<Decomposition, StoreError> {
-    let (d, id) = decode_meta(path, META_DECOMPOSITION)?;
-    super::integrity::check_identity(path, id, store)?;
+    let (payload, h) = meta_payload(path, META_DECOMPOSITION, DECOMPOSITION_VERSION)?;
+    super::integrity::check_identity(path, h.store, store)?;
+    let d = if h.version >= 2 {
+        let v: DecompositionV2 = decode_payload(path, &payload)?;
+        Decomposition {
+            scheme: v.scheme,
+            frame_rows: v.frame_rows,
+            tolerance: v.tolerance,
+            layout: LevelLayout {
+                files: v.files,
+                inserted: v.inserted,
+            },
+        }
+    } else {
+        let v: DecompositionV1 = decode_payload(path, &payload)?;
+        Decomposition {
+            scheme: v.scheme,
+            frame_rows: v.frame_rows,
+            tolerance: v.tolerance,
+            layout: LevelLayout::default(),
+        }
+    };
+    if h.version >= 2 && d.layout.is_identity() {
+        return Err(StoreError::corrupt(
+            path,
+            format!("byte {HEADER_LEN}: version 2 without a level map"),
+        ));
+    }
+    d.check_layout(path)?;
     Ok(d)
 }
 

@@ -11,6 +11,7 @@ pub mod form;
 mod frame;
 mod header;
 pub mod integrity;
+mod layout;
 pub mod level;
 pub mod lock;
 mod mapped;
@@ -35,6 +36,7 @@ pub use header::{
     MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION, align_up,
     sync_dir, temp_name, write_atomic,
 };
+pub use layout::LevelLayout;
 pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, meminfo_bytes, section_offsets};
 pub(crate) use mapped::{map_readonly, map_writable};
 pub use meta::{

@@ -9,7 +9,7 @@ use super::csr::CsrParts;
 use super::header::{MAGIC_CSR, MAGIC_FACES, MAGIC_GEOM, MAGIC_ORDER};
 use super::integrity;
 use super::mapped::{MappedFile, section_offsets};
-use super::meta::{Manifest, read_manifest_and_id};
+use super::meta::{Decomposition, Manifest, read_manifest_and_id};
 use super::paths::StorePaths;
 use super::sections::SectionsFile;
 use super::values::ValuesFile;
@@ -161,15 +161,35 @@ impl Store {
         Ok(Some(h.params[4] & integrity::BODY_CRC != 0))
     }
 
-    /// Detail level `level`'s file, checked to be that level of this store.
-    pub fn level_file(&self, level: u32) -> Result<super::level::LevelFile, StoreError> {
-        let path = self.paths.level(level);
+    /// Detail level `level`'s file in decomposition `decomp` (read once by
+    /// the caller, so that every level it opens is of the same layout),
+    /// checked to be that file of this store.
+    pub fn level_file(
+        &self,
+        decomp: &Decomposition,
+        level: u32,
+    ) -> Result<super::level::LevelFile, StoreError> {
+        let file = decomp.file_of(level).ok_or_else(|| {
+            StoreError::corrupt(
+                &self.paths.decomposition(),
+                format!(
+                    "level {level} is not in the schedule of {} levels",
+                    decomp.scheduled_levels().unwrap_or(0)
+                ),
+            )
+        })?;
+        self.detail_file(file)
+    }
+
+    /// Detail file number `file`, checked to be that file of this store.
+    pub fn detail_file(&self, file: u32) -> Result<super::level::LevelFile, StoreError> {
+        let path = self.paths.level(file);
         let lf = super::level::LevelFile::open(&path)?;
-        if lf.shape.level != level {
+        if lf.shape.level != file {
             return Err(StoreError::corrupt(
                 &path,
                 format!(
-                    "byte 16: holds level {}, not level {level} (renamed or copied)",
+                    "byte 16: holds level {}, not level {file} (renamed or copied)",
                     lf.shape.level
                 ),
             ));
@@ -179,12 +199,13 @@ impl Store {
     }
 
     /// `levels/decomp.mb`, checked to be this store's.
-    pub fn decomposition(&self) -> Result<super::meta::Decomposition, StoreError> {
+    pub fn decomposition(&self) -> Result<Decomposition, StoreError> {
         super::meta::read_decomposition(&self.paths.decomposition(), self.id)
     }
 
     /// `levels/approx.mb` if it is a level of this store, its values checked
-    /// against the checksum its header carries.
+    /// against the checksum its header carries. Its `level` is the label in
+    /// its header: `Decomposition::level_of_label` says which level it holds.
     pub fn approx(&self) -> Result<Option<ValuesFile>, StoreError> {
         let path = self.paths.approx();
         if !path.exists() {

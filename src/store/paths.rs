@@ -65,9 +65,11 @@ impl StorePaths {
     pub fn chebyshev(&self, which: usize) -> PathBuf {
         self.levels().join(format!("cheb-{which}.mb"))
     }
-    /// The levels whose detail files are in `levels/`, ascending (whether
-    /// or not the files are intact).
-    pub fn detail_levels(&self) -> Vec<u32> {
+    /// The numbers of the detail files in `levels/`, ascending (whether
+    /// or not the files are intact): each is a level of the decomposition
+    /// or, in a `gaussian` store, what an interrupted re-band left
+    /// (`Decomposition::level_of_file`).
+    pub fn detail_files(&self) -> Vec<u32> {
         let Ok(rd) = std::fs::read_dir(self.levels()) else {
             return Vec::new();
         };
@@ -85,8 +87,11 @@ impl StorePaths {
         found
     }
 
-    pub fn level(&self, level: u32) -> PathBuf {
-        level::level_path(&self.levels(), level)
+    /// Detail file number `file` (`Decomposition::file_of` says which
+    /// file holds a level; level k is file k unless a re-band inserted one
+    /// below it).
+    pub fn level(&self, file: u32) -> PathBuf {
+        level::level_path(&self.levels(), file)
     }
     pub fn lock(&self) -> PathBuf {
         self.root.join("lock")

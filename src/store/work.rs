@@ -33,18 +33,23 @@ pub struct WorkBuffers {
     rows: usize,
     width: usize,
     store: u32,
+    /// Levels a re-band inserted below the ones the buffers hold: a header
+    /// says the level less this (its label, as `approx.mb`'s).
+    inserted: u32,
 }
 
 impl WorkBuffers {
     /// Maps (creating where needed) the store's work buffers for `rows` ×
     /// `width` values, and reads which level each holds; levels above
-    /// `usable` (whose detail files are missing) are not held.
+    /// `usable` (whose detail files are missing) are not held. `inserted`:
+    /// the decomposition's `LevelLayout::inserted`.
     pub fn open(
         paths: &StorePaths,
         rows: usize,
         width: usize,
         usable: u32,
         store: u32,
+        inserted: u32,
     ) -> Result<WorkBuffers, StoreError> {
         let len = HEADER_LEN + 8 * rows * width;
         let bufs = (0..WORK_BUFFERS)
@@ -52,7 +57,11 @@ impl WorkBuffers {
             .collect::<Result<Vec<_>, _>>()?;
         let held = bufs
             .iter()
-            .map(|b| valid_level(b, rows, width, store).filter(|&l| l <= usable))
+            .map(|b| {
+                valid_level(b, rows, width, store)
+                    .map(|label| label + inserted)
+                    .filter(|&l| l <= usable)
+            })
             .collect();
         Ok(WorkBuffers {
             bufs,
@@ -61,6 +70,7 @@ impl WorkBuffers {
             rows,
             width,
             store,
+            inserted,
         })
     }
 
@@ -117,7 +127,7 @@ impl WorkBuffers {
             [
                 self.rows as u64,
                 self.width as u64,
-                level as u64,
+                level.saturating_sub(self.inserted) as u64,
                 crc as u64,
                 0,
             ],
@@ -161,8 +171,8 @@ impl WorkBuffers {
 #[derive(Debug, Clone, Copy)]
 pub struct Slot(usize);
 
-/// The level a work buffer holds, if its header says so and its checksum
-/// matches its values.
+/// The label of the level a work buffer holds, if its header says so and
+/// its checksum matches its values.
 fn valid_level(buf: &MappedMut, rows: usize, width: usize, store: u32) -> Option<u32> {
     let h = Header::decode(buf.bytes(), MAGIC_VALUES, buf.path()).ok()?;
     let [r, w, level, crc, _] = h.params;
