@@ -132,7 +132,10 @@ pub fn verify(root: &Path) -> Result<Report, StoreError> {
             }
             Ok(Status::Ok)
         });
-        let note = match decomp.as_ref().map_or(Some(file), |d| d.level_of_file(file)) {
+        let note = match decomp
+            .as_ref()
+            .map_or(Some(file), |d| d.level_of_file(file))
+        {
             Some(l) if l == file => None,
             Some(l) => Some(format!("level {l}")),
             // Not a level: written by a re-band that was interrupted before

@@ -15,6 +15,7 @@ mod interrupts;
 mod leftovers;
 mod pipeline;
 mod realdata;
+mod reband;
 mod reference;
 mod separation;
 mod tidy;

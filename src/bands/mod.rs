@@ -16,7 +16,8 @@ use serde::Serialize;
 pub use edge::{EdgeSummary, EndEffects};
 pub use params::{ArealParams, Moments};
 pub use spec::{
-    Band, Schedule, SpecError, default_bands, parse_band, parse_band_with, resolve_bands,
+    Band, Schedule, SpecError, default_bands, parse_band, parse_band_with, parse_wavelength,
+    resolve_bands, resolve_bands_adding,
 };
 
 use crate::export::{ExportError, PlyOut, PlyType};
@@ -44,7 +45,9 @@ pub enum BandsError {
     Interrupted { out: PathBuf },
     /// Wavelength limits that are not cut-offs of the store, which could
     /// not be added to its schedule.
-    #[error("band `{arg}`: {limits} mm not a cut-off of this store ({listed} mm), and cannot be added: {source}")]
+    #[error(
+        "band `{arg}`: {limits} mm not a cut-off of this store ({listed} mm), and cannot be added: {source}"
+    )]
     CannotAdd {
         arg: String,
         limits: String,
@@ -272,7 +275,7 @@ fn bands_of_store(
         let missing = spec::missing_cutoffs(&cfg.bands, s);
         if !missing.is_empty() {
             // Every band must make sense with them before the work.
-            resolve_bands(&cfg.bands, have + missing.len() as u32, Some(&s.with(&missing)))?;
+            spec::resolve_bands_adding(&cfg.bands, have, Some(s))?;
             drop((approx, store));
             add_cutoffs(root, out, cfg, s, &missing, progress)?;
             return bands_of_store(root, out, cfg, Adding::Done, progress);
@@ -515,7 +518,12 @@ fn add_cutoffs(
     missing: &[f64],
     progress: &dyn Progress,
 ) -> Result<(), BandsError> {
-    let mm = |v: &[f64]| v.iter().map(|c| format!("{c}")).collect::<Vec<_>>().join(", ");
+    let mm = |v: &[f64]| {
+        v.iter()
+            .map(|c| format!("{c}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let naming: Vec<&str> = cfg
         .bands
         .iter()

@@ -162,7 +162,7 @@ impl Schedule {
 }
 
 /// A wavelength in mm from `0.8`, `0.8mm`, `800um` or `0.0008m`.
-fn parse_wavelength(s: &str) -> Option<f64> {
+pub fn parse_wavelength(s: &str) -> Option<f64> {
     let s = s.trim();
     let (num, scale) = if let Some(v) = s.strip_suffix("um").or_else(|| s.strip_suffix("µm")) {
         (v, 0.001)
@@ -452,6 +452,21 @@ pub fn resolve_bands(
         .filter(|l| !bands.iter().any(|b| b.levels.contains(l)))
         .collect();
     Ok((bands, unused))
+}
+
+/// [`resolve_bands`] as the bands will resolve once `schedule` has every
+/// wavelength limit they name ([`missing_cutoffs`]): what `bands` adds to
+/// a `gaussian` store's schedule before it resolves them.
+pub fn resolve_bands_adding(
+    args: &[String],
+    have: u32,
+    schedule: Option<&Schedule>,
+) -> Result<(Vec<Band>, Vec<u32>), SpecError> {
+    let Some(s) = schedule else {
+        return resolve_bands(args, have, None);
+    };
+    let missing = missing_cutoffs(args, s);
+    resolve_bands(args, have + missing.len() as u32, Some(&s.with(&missing)))
 }
 
 #[cfg(test)]

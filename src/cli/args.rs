@@ -92,8 +92,9 @@ pub struct RunArgs {
     /// list (31-32+approx). On a gaussian store also wavelengths: ..0.8mm
     /// (below 0.8 mm), 0.8mm..8mm (between), 8mm.. (above, with the
     /// approximation), each limit with a unit (um, mm, m) or a point (0.8 is
-    /// mm) and on one of the store's cut-offs. These need no shell quoting;
-    /// the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
+    /// mm); a limit that is not one of the store's cut-offs is added to its
+    /// schedule first (as decompose --add-cutoffs). These need no shell
+    /// quoting; the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
     /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
@@ -167,6 +168,15 @@ pub(super) fn parse_threads(s: &str) -> Result<usize, String> {
     Ok(n)
 }
 
+/// A cut-off of `--add-cutoffs`, in millimetres.
+pub(super) fn parse_cutoff(s: &str) -> Result<f64, String> {
+    meshbands::bands::parse_wavelength(s)
+        .filter(|&mm| mm > 0.0)
+        .ok_or_else(|| {
+            format!("`{s}` is not a cut-off (a positive length in um, mm or m, or millimetres)")
+        })
+}
+
 pub(super) fn parse_units(s: &str) -> Result<LengthUnit, String> {
     LengthUnit::parse(s).ok_or_else(|| format!("unknown unit `{s}`: use m, mm or um"))
 }
@@ -189,6 +199,13 @@ pub struct DecomposeArgs {
     pub tolerance: Option<f64>,
     #[command(flatten)]
     pub scheme: SchemeOpts,
+    /// Add cut-offs to a gaussian store's schedule, each with a unit (um,
+    /// mm, m) or in millimetres, e.g. 0.3mm,2.5mm. One between two of its
+    /// cut-offs becomes a level of its own, computed from the level below
+    /// it (the levels above it move up by one); one above the last extends
+    /// the schedule. `bands` adds the wavelength limits its bands name.
+    #[arg(long, value_name = "L,...", value_delimiter = ',', value_parser = parse_cutoff)]
+    pub add_cutoffs: Vec<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -202,8 +219,9 @@ pub struct BandsArgs {
     /// list (31-32+approx). On a gaussian store also wavelengths: ..0.8mm
     /// (below 0.8 mm), 0.8mm..8mm (between), 8mm.. (above, with the
     /// approximation), each limit with a unit (um, mm, m) or a point (0.8 is
-    /// mm) and on one of the store's cut-offs. These need no shell quoting;
-    /// the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
+    /// mm); a limit that is not one of the store's cut-offs is added to its
+    /// schedule first (as decompose --add-cutoffs). These need no shell
+    /// quoting; the older forms '<0.8', 0.8-8 and '>8' are still read, quoted.
     /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,

@@ -59,6 +59,7 @@ fn dispatch(command: Command, quiet: bool, ui: &Ui) -> Result<()> {
                 a.out.display()
             ));
         }
+        Command::Decompose(a) if !a.add_cutoffs.is_empty() => add_cutoffs(&a, ui)?,
         Command::Decompose(a) => {
             decompose(
                 &a.store,
@@ -340,25 +341,23 @@ fn check_run(a: &RunArgs, store: &Path, imported: bool) -> Result<()> {
         )
         .into());
     }
+    // Wavelength limits that are not cut-offs are added to the schedule by
+    // the bands step, so they are checked as they will be then.
     let Some((scheme, n)) = planned else {
         let iso = bands::Schedule {
             cutoffs_mm: cutoff::ISO_SERIES_MM.to_vec(),
         };
         let most = cutoff::ISO_SERIES_MM.len() as u32;
-        return match bands::resolve_bands(&a.bands, most, Some(&iso)) {
+        return match bands::resolve_bands_adding(&a.bands, most, Some(&iso)) {
             Ok(_) => Ok(()),
-            Err(SpecError::NotACutoff { arg, limit, listed }) => Err(UsageError(format!(
-                "band `{arg}`: {limit} mm is not an ISO cut-off ({listed} mm), so the default gaussian schedule cannot have it; give --cutoffs"
-            ))
-            .into()),
-            Err(SpecError::NotDecomposed { arg, level, .. }) => Err(UsageError(format!(
-                "band `{arg}`: level {level}, but the default gaussian schedule has at most {most} levels"
+            Err(SpecError::NotDecomposed { arg, level, have, .. }) => Err(UsageError(format!(
+                "band `{arg}`: level {level}, but the default gaussian schedule has at most {have} levels"
             ))
             .into()),
             Err(e) => Err(spec_error(store, e)),
         };
     };
-    bands::resolve_bands(&a.bands, n, bands::Schedule::of(&scheme, n).as_ref())
+    bands::resolve_bands_adding(&a.bands, n, bands::Schedule::of(&scheme, n).as_ref())
         .map_err(|e| spec_error(store, e))?;
     Ok(())
 }
@@ -382,7 +381,37 @@ fn decompose(
         tolerance,
     };
     let t0 = Instant::now();
-    let r = relax::decompose(store, &cfg, ui).map_err(|e| match e {
+    let r = relax::decompose(store, &cfg, ui).map_err(decompose_error)?;
+    report_decompose(store, &r, t0, ui);
+    Ok(())
+}
+
+/// `decompose STORE --add-cutoffs`: the store's recorded scheme and
+/// tolerance, with the cut-offs added.
+fn add_cutoffs(a: &DecomposeArgs, ui: &Ui) -> Result<()> {
+    let s = &a.scheme;
+    if a.levels.is_some()
+        || a.tolerance.is_some()
+        || s.scheme.is_some()
+        || s.step.is_some()
+        || !s.cutoffs.is_empty()
+        || s.units.is_some()
+    {
+        return Err(UsageError(
+            "--add-cutoffs adds to the schedule the store records; give it without --levels, --tolerance, --scheme, --step, --cutoffs and --units".into(),
+        )
+        .into());
+    }
+    check_decompose_opts(None, None, a.chunk_rows)?;
+    let t0 = Instant::now();
+    let r = relax::add_cutoffs(&a.store, &a.add_cutoffs, a.threads, ui).map_err(decompose_error)?;
+    report_decompose(&a.store, &r, t0, ui);
+    Ok(())
+}
+
+/// A decompose's interruption as the line of what is kept.
+fn decompose_error(e: relax::DecomposeError) -> anyhow::Error {
+    match e {
         relax::DecomposeError::Interrupted { path, levels } => {
             let kept = match levels {
                 0 => "no level was finished".to_string(),
@@ -396,19 +425,40 @@ fn decompose(
                 ),
             })
         }
+        relax::DecomposeError::RebandInterrupted { path, cutoff_mm } => {
+            anyhow::Error::new(Interrupted {
+                kept: format!(
+                    "cut-off {cutoff_mm} mm was not added to {}, whose levels are as they were before it; run the command again to add it",
+                    path.display()
+                ),
+            })
+        }
         other => other.into(),
-    })?;
+    }
+}
+
+/// The lines that sum up a decompose.
+fn report_decompose(store: &Path, r: &relax::DecomposeReport, t0: Instant, ui: &Ui) {
     ui.finish();
     let vl = r.computed.len() as f64 * r.vertices as f64;
     let bytes: u64 = r.computed.iter().map(|c| c.2).sum();
     let secs = t0.elapsed().as_secs_f64();
-    if r.computed.is_empty() {
+    if !r.inserted.is_empty() {
+        ui.line(&format!(
+            "{}: {} cut-off{} inserted, {} levels now",
+            store.display(),
+            r.inserted.len(),
+            if r.inserted.len() == 1 { "" } else { "s" },
+            r.levels
+        ));
+    }
+    if r.computed.is_empty() && r.inserted.is_empty() {
         ui.line(&format!(
             "{}: already decomposed to {} levels; nothing to do",
             store.display(),
             r.levels
         ));
-    } else {
+    } else if !r.computed.is_empty() {
         ui.line(&format!(
             "decomposed {} to {} levels ({} computed{}) in {:.2} s: {:.1} M vertex-levels/s, {:.2} bytes per vertex per level",
             store.display(),
@@ -427,7 +477,6 @@ fn decompose(
             ));
         }
     }
-    Ok(())
 }
 
 fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {

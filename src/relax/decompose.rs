@@ -175,10 +175,7 @@ pub(super) fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, Decompo
     }
     let dpath = paths.decomposition();
     let mut bound = None;
-    let recorded = dpath
-        .exists()
-        .then(|| store.decomposition())
-        .transpose()?;
+    let recorded = dpath.exists().then(|| store.decomposition()).transpose()?;
     let (decomp, record) = match &recorded {
         Some(existing) => {
             let mut wanted = check_against_recorded(&dpath, existing, cfg)?;
@@ -205,7 +202,9 @@ pub(super) fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, Decompo
     // approx.mb is durable and self-sufficient: levels below it may even have
     // been deleted. Detail files after it (from a killed run) are replayed.
     let approx = store.approx()?;
-    let approx_level = approx.as_ref().map_or(0, |a| decomp.level_of_label(a.level));
+    let approx_level = approx
+        .as_ref()
+        .map_or(0, |a| decomp.level_of_label(a.level));
     if approx.is_some() && cfg.levels > approx_level {
         refuse_quantised_extension(&dpath, &decomp)?;
     }
@@ -356,7 +355,14 @@ pub(super) fn execute(
         }
         return Ok(report);
     }
-    let mut work = WorkBuffers::open(paths, n, width, plan.have, store.id, plan.decomp.layout.inserted)?;
+    let mut work = WorkBuffers::open(
+        paths,
+        n,
+        width,
+        plan.have,
+        store.id,
+        plan.decomp.layout.inserted,
+    )?;
     let base: &[f64] = match &plan.approx {
         Some(a) => a.values(),
         None => store.values.values(),
@@ -484,7 +490,10 @@ impl LevelRun<'_> {
     /// The shape of level `level`'s file (named by its file number).
     fn shape(&self, level: u32) -> LevelShape {
         LevelShape {
-            level: self.decomp.file_of(level).expect("checked against the schedule"),
+            level: self
+                .decomp
+                .file_of(level)
+                .expect("checked against the schedule"),
             rows: self.store.vertex_count() as u64,
             width: self.store.width() as u32,
             frame_rows: self.decomp.frame_rows,
@@ -583,8 +592,7 @@ fn compute_levels(
                     } else {
                         cutoffs[level as usize - 2]
                     };
-                    let step =
-                        GaussStep::between(scale, *bound, from, cutoffs[level as usize - 1]);
+                    let step = GaussStep::between(scale, *bound, from, cutoffs[level as usize - 1]);
                     let terms_m = step.passes();
                     passes += terms_m as u64;
                     run.progress.note(&format!(
@@ -618,12 +626,9 @@ fn compute_levels(
         // per `bands` run, computed while the writer finishes the last
         // level; written before approx.mb so that a finished store always
         // has them (a kill in between is repaired by the next decompose).
-        let form = work
-            .current()
-            .filter(|_| ended == levels)
-            .map(|last| {
-                crate::geometry::write_form_geometry(store, last, run.decomp.label_of(levels))
-            });
+        let form = work.current().filter(|_| ended == levels).map(|last| {
+            crate::geometry::write_form_geometry(store, last, run.decomp.label_of(levels))
+        });
         // A failed send above means the writer stopped on an error: this
         // join returns it.
         writer.join().expect("level writer thread panicked")?;
@@ -892,7 +897,11 @@ impl<'a> Pipeline<'a> {
         width: usize,
         chunk_rows: usize,
         progress: &'a dyn Progress,
-    ) -> (Pipeline<'a>, WriterEnds, crossbeam_channel::Receiver<(u32, u64)>) {
+    ) -> (
+        Pipeline<'a>,
+        WriterEnds,
+        crossbeam_channel::Receiver<(u32, u64)>,
+    ) {
         let (tx, rx) = bounded::<ToWriter>(FRAMES_QUEUED);
         let (done, done_rx) = crossbeam_channel::unbounded::<(u32, u64)>();
         // Frame buffers go back from the writer to the encoders, so steady

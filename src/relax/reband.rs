@@ -103,7 +103,10 @@ pub(super) struct Reband {
 /// one below the last. Every check of the whole run is made here; anything
 /// else (a plain extension, another scheme) is `decompose`'s to plan or
 /// refuse.
-pub(super) fn planned(store: &Store, cfg: &DecomposeConfig) -> Result<Option<Reband>, DecomposeError> {
+pub(super) fn planned(
+    store: &Store,
+    cfg: &DecomposeConfig,
+) -> Result<Option<Reband>, DecomposeError> {
     let dpath = store.paths.decomposition();
     if !dpath.exists() {
         return Ok(None);
@@ -214,7 +217,15 @@ pub(super) fn run(
     let scale = RowScale::of_store(store)?;
     for &cutoff in &rb.inserts {
         let decomp = store.decomposition()?;
-        let ins = insert(store, &decomp, cutoff, &scale, rb.bound, cfg.chunk_rows, progress)?;
+        let ins = insert(
+            store,
+            &decomp,
+            cutoff,
+            &scale,
+            rb.bound,
+            cfg.chunk_rows,
+            progress,
+        )?;
         done.passes += ins.passes;
         done.inserted.push(ins);
     }
@@ -279,7 +290,10 @@ fn insert(
     let (n, width) = (store.vertex_count(), store.width());
     let len = n * width;
     let scratch = |w: usize| {
-        ScratchValues::create(&temp_name(&paths.levels().join(format!("reband-{w}.mb")), "tmp"), len)
+        ScratchValues::create(
+            &temp_name(&paths.levels().join(format!("reband-{w}.mb")), "tmp"),
+            len,
+        )
     };
     // M_k and M_{k+1}, in either of two buffers.
     let mut bufs = [scratch(0)?, scratch(1)?];
@@ -333,6 +347,8 @@ fn insert(
     };
     let (pipe, writer_ends, done_rx) = Pipeline::new(width, chunk_rows, progress);
     let (k1, k2) = (k as u32 + 1, k as u32 + 2);
+    // Each level's seconds, to its end handed to the writer.
+    let mut secs = [0.0; 2];
     let written = std::thread::scope(|s| -> Result<bool, StoreError> {
         let writer = s.spawn(move || writer_ends.run());
         let streamed = (|| -> Result<bool, StoreError> {
@@ -348,6 +364,7 @@ fn insert(
             {
                 return Ok(false);
             }
+            secs[0] = t0.elapsed().as_secs_f64();
             let sh = shape(files[1]);
             let lw = LevelWriter::create(&paths.level(files[1]), sh, store.id)?;
             if pipe.tx.send(ToWriter::Begin(Box::new(lw), k2)).is_err() {
@@ -363,6 +380,7 @@ fn insert(
                     *d = p - o;
                 }
             });
+            secs[1] = t0.elapsed().as_secs_f64() - secs[0];
             Ok(rewritten.is_some() && pipe.tx.send(ToWriter::End).is_ok())
         })();
         drop(pipe);
@@ -374,10 +392,10 @@ fn insert(
     if !written {
         return Err(interrupted(store, cutoff, *units));
     }
-    let secs = t0.elapsed().as_secs_f64();
     for (level, bytes) in done_rx.try_iter() {
-        progress.level_done(level, levels + 1, secs, bytes);
+        progress.level_done(level, levels + 1, secs[(level - k1) as usize], bytes);
     }
+    let secs = t0.elapsed().as_secs_f64();
     let (next, replaced) = decomp.with_inserted(cutoff, k, files);
     write_decomposition(&paths.decomposition(), &next, store.id)?;
     let _ = std::fs::remove_file(paths.level(replaced));

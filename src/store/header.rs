@@ -51,8 +51,9 @@ fn versions(magic: [u8; 8]) -> RangeInclusive<u32> {
         MAGIC_RIM => OLDEST_SUPPORTED_VERSION..=RIM_VERSION,
         MAGIC_LEVEL => OLDEST_SUPPORTED_VERSION..=LEVEL_VERSION,
         MAGIC_META => OLDEST_SUPPORTED_VERSION..=META_VERSION,
-        MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES
-        | MAGIC_REFERENCE => OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION,
+        MAGIC_CSR | MAGIC_GEOM | MAGIC_VALUES | MAGIC_ORDER | MAGIC_FACES | MAGIC_REFERENCE => {
+            OLDEST_SUPPORTED_VERSION..=FORMAT_VERSION
+        }
         _ => panic!(
             "no format version for magic {:?}",
             String::from_utf8_lossy(&magic)

@@ -86,7 +86,9 @@ impl Decomposition {
         };
         let n = cutoffs.len();
         assert!(at < n, "an insertion goes below a stored level");
-        let mut map: Vec<u32> = (1..=n as u32).map(|l| self.file_of(l).expect("in the schedule")).collect();
+        let mut map: Vec<u32> = (1..=n as u32)
+            .map(|l| self.file_of(l).expect("in the schedule"))
+            .collect();
         let replaced = map[at];
         map.splice(at..=at, files);
         let mut c = cutoffs.clone();

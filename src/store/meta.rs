@@ -143,7 +143,10 @@ fn meta_payload(path: &Path, kind: u32, newest: u32) -> Result<(Vec<u8>, Header)
     Ok((payload.to_vec(), h))
 }
 
-fn decode_payload<T: for<'de> Deserialize<'de>>(path: &Path, payload: &[u8]) -> Result<T, StoreError> {
+fn decode_payload<T: for<'de> Deserialize<'de>>(
+    path: &Path,
+    payload: &[u8],
+) -> Result<T, StoreError> {
     let (v, _) = bincode::serde::decode_from_slice(payload, BINCODE)
         .map_err(|e| StoreError::corrupt(path, format!("byte {HEADER_LEN}: cannot decode: {e}")))?;
     Ok(v)
