@@ -390,11 +390,13 @@ fn wavelength_bands_are_the_levels_of_their_cut_offs() {
     let (code, out, err) = run(&["bands", p(&s), "--band", "w=0.25-0.8", "-o", p(&by_mm)]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("0.25-0.8") && out.contains(" 3 "), "{out}");
+    // A limit that is not a cut-off is added (tests/reband.rs), unless it
+    // cannot be: then nothing is.
     for (spec, code_want, msg) in [
         (
-            "w=0.3-0.8",
+            "w=0.3-5000",
             1,
-            "0.3 mm is not a cut-off of this store; its levels' cut-offs are 0.08, 0.25, 0.8, 2.5 mm",
+            "0.3, 5000 mm cannot be added to this store's cut-offs (0.08, 0.25, 0.8, 2.5 mm)",
         ),
         ("w=0.8-0.25", 2, "empty or backwards"),
         ("w=0.8-x", 2, "not a wavelength"),
@@ -622,17 +624,8 @@ fn run_refuses_what_decompose_or_bands_would_before_importing() {
     let mesh = dir.path().join("plane.ply");
     write_mesh(&mesh, &synth_mesh(Surface::Plane, |c| c.grid = 16).mesh);
     let out = dir.path().join("out");
+    // Limits that are not cut-offs are added (tests/reband.rs).
     for (args, code_want, msg) in [
-        (
-            vec!["--cutoffs", "0.08,0.25", "--band", "r=..0.8mm"],
-            1,
-            "0.8 mm is not a cut-off of this store",
-        ),
-        (
-            vec!["--band", "roughness=<0.3"],
-            2,
-            "0.3 mm is not an ISO cut-off",
-        ),
         (vec!["--band", "r=1-20"], 2, "at most 15 levels"),
         (vec!["--band", "r=..8"], 2, "plain integers are levels"),
         (vec!["--boundary", "rim"], 2, "--boundary rim"),

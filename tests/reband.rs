@@ -197,3 +197,283 @@ fn a_rebanded_store_equals_a_fresh_decomposition_with_its_cutoffs() {
         worst / diag
     );
 }
+
+/// The band PLY bodies and summary (`--band` by levels and on the
+/// store's cut-offs, so that nothing is added) of `store`, written to `out`.
+fn bands_bytes(store: &Path, out: &Path) -> Vec<(String, Vec<u8>)> {
+    let mm = schedule(store);
+    all_bands(store, out, &mm);
+    files_of(out)
+        .into_iter()
+        .filter(|(n, _)| n.ends_with(".ply"))
+        .map(|(n, b)| {
+            let body = ply_body(&n, &b).to_vec();
+            (n, body)
+        })
+        .collect()
+}
+
+/// What a kill must leave: a store that opens, verifies, and reads to the
+/// bands of before the re-band or of after it.
+fn assert_before_or_after(
+    store: &Path,
+    before: &(Vec<f64>, Vec<(String, Vec<u8>)>),
+    after: &(Vec<f64>, Vec<(String, Vec<u8>)>),
+    what: &str,
+) -> &'static str {
+    Store::open(store).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let (code, out, err) = run(&["verify", p(store)]);
+    assert_eq!(code, 0, "{what}: verify\n{out}{err}");
+    let now = schedule(store);
+    let (expected, which) = if now == before.0 {
+        (before, "before")
+    } else if now == after.0 {
+        (after, "after")
+    } else {
+        panic!("{what}: schedule {now:?} is neither before's nor after's")
+    };
+    let out = store.with_extension("bands");
+    let _ = std::fs::remove_dir_all(&out);
+    assert!(
+        bands_bytes(store, &out) == expected.1,
+        "{what}: bands differ"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+    which
+}
+
+/// The states a kill can leave, made from a real run's files: its
+/// temporaries; the new detail files durable but not recorded (one or
+/// both); recorded, with the replaced file not yet removed. Each opens,
+/// verifies and reads to the bands of before or after, and the next run
+/// removes what is left and ends with the files of a run never stopped.
+#[test]
+fn every_state_a_killed_reband_can_leave_reads_as_before_or_after() {
+    let dir = tempfile::tempdir().unwrap();
+    let before = saddle_store(dir.path(), "s", 60);
+    decompose_mm(&before, &[0.1, 0.3, 0.9], None);
+    let after = dir.path().join("after.store");
+    copy_dir(&before, &after);
+    add_cutoffs(&after, &[0.2], Some(2), &Silent).unwrap();
+    let (b, a) = (
+        (
+            schedule(&before),
+            bands_bytes(&before, &dir.path().join("b")),
+        ),
+        (schedule(&after), bands_bytes(&after, &dir.path().join("a"))),
+    );
+    assert_ne!(a.0, b.0);
+    let names = |s: &Path| -> Vec<String> { level_files(s).into_iter().map(|f| f.0).collect() };
+    let new: Vec<String> = names(&after)
+        .into_iter()
+        .filter(|n| !names(&before).contains(n))
+        .collect();
+    let replaced: Vec<String> = names(&before)
+        .into_iter()
+        .filter(|n| !names(&after).contains(n))
+        .collect();
+    assert_eq!(new, ["detail-0004.mbl", "detail-0005.mbl"]);
+    assert_eq!(
+        replaced,
+        ["detail-0002.mbl"],
+        "level 2 (0.3 mm) was rewritten"
+    );
+
+    let case = |what: &str, from: &Path, add: &[&str], other: &Path| {
+        let s = dir.path().join(format!("{what}.store"));
+        copy_dir(from, &s);
+        for name in add {
+            std::fs::copy(other.join("levels").join(name), s.join("levels").join(name)).unwrap();
+        }
+        s
+    };
+    let states = [
+        ("computing", case("computing", &before, &[], &before)),
+        (
+            "first file durable",
+            case("first", &before, &["detail-0004.mbl"], &after),
+        ),
+        (
+            "both files durable",
+            case(
+                "both",
+                &before,
+                &["detail-0004.mbl", "detail-0005.mbl"],
+                &after,
+            ),
+        ),
+        (
+            "recorded",
+            case("recorded", &after, &["detail-0002.mbl"], &before),
+        ),
+    ];
+    // What the computing run left: a level file being written, scratch.
+    let levels = states[0].1.join("levels");
+    std::fs::write(levels.join(".detail-0004.mbl.tmp-999999"), b"half a level").unwrap();
+    std::fs::write(levels.join(".reband-0.mb.tmp-999999"), b"scratch").unwrap();
+    for (what, s) in &states {
+        assert_before_or_after(s, &b, &a, what);
+        let (code, _, err) = run(&["-q", "decompose", p(s), "--add-cutoffs", "0.2mm"]);
+        assert_eq!(code, 0, "{what}: {err}");
+        assert_resumed_like_clean(&after, s, what);
+    }
+}
+
+/// `meshbands decompose --add-cutoffs`, SIGKILLed at points of its work
+/// (computing the new level, once a new file is durable, once decomp.mb
+/// is rewritten): the store reads as before or after, and the next run
+/// finishes to the files of a run never stopped.
+#[test]
+fn a_sigkilled_reband_leaves_the_store_as_before_or_after() {
+    let dir = tempfile::tempdir().unwrap();
+    // About a second of passes for the new level, on two threads.
+    let before = saddle_store(dir.path(), "s", 500);
+    decompose_mm(&before, &[0.02, 0.4], None);
+    let after = dir.path().join("after.store");
+    copy_dir(&before, &after);
+    add_cutoffs(&after, &[0.3], Some(2), &Silent).unwrap();
+    let (b, a) = (
+        (
+            schedule(&before),
+            bands_bytes(&before, &dir.path().join("b")),
+        ),
+        (schedule(&after), bands_bytes(&after, &dir.path().join("a"))),
+    );
+    let decomp = std::fs::read(before.join("levels/decomp.mb")).unwrap();
+    let conditions: [(&str, &dyn Fn(&Path) -> bool); 3] = [
+        ("computing", &|l: &Path| {
+            std::fs::read_dir(l)
+                .unwrap()
+                .flatten()
+                .any(|e| e.file_name().to_string_lossy().starts_with(".detail-"))
+        }),
+        ("a new file durable", &|l: &Path| {
+            l.join("detail-0003.mbl").exists()
+        }),
+        ("decomp.mb rewritten", &|l: &Path| {
+            std::fs::read(l.join("decomp.mb")).is_ok_and(|d| d != decomp)
+        }),
+    ];
+    for (what, cond) in conditions {
+        let s = dir.path().join("victim.store");
+        let _ = std::fs::remove_dir_all(&s);
+        copy_dir(&before, &s);
+        let mut child = bin()
+            .args([
+                "-q",
+                "decompose",
+                p(&s),
+                "--add-cutoffs",
+                "0.3mm",
+                "--threads",
+                "2",
+            ])
+            .spawn()
+            .unwrap();
+        let levels = s.join("levels");
+        let t0 = std::time::Instant::now();
+        while !cond(&levels) && t0.elapsed() < std::time::Duration::from_secs(120) {
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        let ended = child.try_wait().unwrap().is_some();
+        let _ = child.kill();
+        child.wait().unwrap();
+        let state = assert_before_or_after(&s, &b, &a, &format!("killed when {what}"));
+        eprintln!(
+            "killed when {what}: {state}{}",
+            if ended { " (the run had ended)" } else { "" }
+        );
+        let (code, _, err) = run(&["-q", "decompose", p(&s), "--add-cutoffs", "0.3mm"]);
+        assert_eq!(code, 0, "{what}: {err}");
+        assert_resumed_like_clean(&after, &s, what);
+    }
+}
+
+/// A re-band takes the store's lock: while another process holds it,
+/// neither `bands` nor `decompose --add-cutoffs` adds a cut-off, and
+/// nothing is written.
+#[test]
+fn a_reband_waits_for_no_lock_and_writes_nothing_while_another_holds_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = saddle_store(dir.path(), "s", 40);
+    decompose_mm(&s, &[0.1, 0.4], None);
+    let levels = level_files(&s);
+    let out = dir.path().join("out");
+    let lock = meshbands::store::lock::lock_store(&s).unwrap();
+    for args in [
+        vec!["bands", p(&s), "--band", "r=..0.2mm", "-o", p(&out)],
+        vec!["decompose", p(&s), "--add-cutoffs", "0.2mm"],
+    ] {
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(err.contains("store is locked"), "{args:?}: {err}");
+        assert!(level_files(&s) == levels, "{args:?}: levels untouched");
+        assert!(!out.exists(), "{args:?}: no output");
+    }
+    drop(lock);
+    let (code, _, err) = run(&["bands", p(&s), "--band", "r=..0.2mm", "-o", p(&out)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("adding cut-off 0.2 mm to the schedule (0.1, 0.4 mm), for band r=..0.2mm")
+            && err.contains("inserted cut-off 0.2 mm as level 2 of 3, between 0.1 and 0.4 mm"),
+        "{err}"
+    );
+    assert_eq!(schedule(&s), [0.1, 0.2, 0.4]);
+}
+
+/// Quantised details are known within their bound only: a level between
+/// them would not keep it, so the re-band is refused, saying how to get
+/// that schedule, before anything is written.
+#[test]
+fn a_quantised_store_refuses_a_cutoff_between_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = saddle_store(dir.path(), "s", 40);
+    decompose_mm(&s, &[0.1, 0.4], Some(1e-5));
+    let levels = level_files(&s);
+    let out = dir.path().join("out");
+    for args in [
+        vec!["bands", p(&s), "--band", "w=0.2mm..0.4mm", "-o", p(&out)],
+        vec!["decompose", p(&s), "--add-cutoffs", "0.2mm"],
+    ] {
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(
+            err.contains("quantised within 1e-5")
+                && err.contains("import again and decompose with --cutoffs 0.1,0.2,0.4"),
+            "{args:?}: {err}"
+        );
+        assert!(level_files(&s) == levels, "{args:?}: levels untouched");
+        assert!(!out.exists(), "{args:?}: no output");
+    }
+}
+
+/// `run` takes wavelength limits its schedule (given or the ISO default)
+/// lacks: its bands step adds them.
+#[test]
+fn run_adds_the_cutoffs_its_bands_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("plane.ply");
+    write_mesh(&mesh, &synth_mesh(Surface::Plane, |c| c.grid = 16).mesh);
+    for (k, args) in [
+        vec!["--cutoffs", "0.08,0.25", "--band", "r=..0.8mm"],
+        vec!["--band", "roughness=<0.3"],
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let out = dir.path().join(format!("out{k}"));
+        let mut all = vec!["run", p(&mesh), "-o", p(&out), "--scheme", "gaussian"];
+        all.extend(&args);
+        let (code, _, err) = run(&all);
+        assert_eq!(code, 0, "{args:?}: {err}");
+        let limit = if k == 0 { "0.8" } else { "0.3" };
+        assert!(
+            err.contains(&format!("adding cut-off {limit} mm")),
+            "{args:?}: {err}"
+        );
+        assert!(schedule(&out.join("store")).contains(&limit.parse().unwrap()));
+    }
+}

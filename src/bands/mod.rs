@@ -46,7 +46,7 @@ pub enum BandsError {
     /// Wavelength limits that are not cut-offs of the store, which could
     /// not be added to its schedule.
     #[error(
-        "band `{arg}`: {limits} mm not a cut-off of this store ({listed} mm), and cannot be added: {source}"
+        "band `{arg}`: {limits} mm cannot be added to this store's cut-offs ({listed} mm): {source}"
     )]
     CannotAdd {
         arg: String,
@@ -548,7 +548,7 @@ fn add_cutoffs(
         }
         Err(source) => Err(BandsError::CannotAdd {
             arg: naming.join(" "),
-            limits: format!("{limits} {}", if missing.len() == 1 { "is" } else { "are" }),
+            limits,
             listed,
             source,
         }),

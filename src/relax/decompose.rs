@@ -150,6 +150,8 @@ pub(super) const DECOMPOSE_READS: [&str; 7] = [
 
 /// What a decompose will do, decided before anything is written.
 pub(super) struct Plan {
+    /// The decomposition the store records now, if any.
+    recorded: Option<Decomposition>,
     /// The decomposition the store will record.
     decomp: Decomposition,
     /// Whether `decomp.mb` must be written (new, or a longer schedule).
@@ -266,6 +268,7 @@ pub(super) fn plan(store: &Store, cfg: &DecomposeConfig) -> Result<Plan, Decompo
         check_tolerance(store, t, cfg.levels, base)?;
     }
     Ok(Plan {
+        recorded,
         decomp,
         record,
         bound,
@@ -333,7 +336,13 @@ pub(super) fn execute(
 ) -> Result<DecomposeReport, DecomposeError> {
     let paths = &store.paths;
     std::fs::create_dir_all(paths.levels()).map_err(|e| StoreError::io(paths.levels(), e))?;
-    tidy_levels(store, &plan.decomp, progress);
+    // Leftovers are files the recorded layout names for no level, removed
+    // before a longer schedule could give their numbers a level.
+    tidy_levels(
+        store,
+        plan.recorded.as_ref().unwrap_or(&plan.decomp),
+        progress,
+    );
     if plan.record {
         write_decomposition(&paths.decomposition(), &plan.decomp, store.id)?;
     }
