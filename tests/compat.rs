@@ -18,7 +18,9 @@ use crate::util::*;
 
 /// The sets, by store format version, and their cases (the same in all:
 /// v1 and v2 differ only in `rim.mb`'s version; v3 seals the arrays, binds
-/// every file to its store and writes level files of version 2).
+/// every file to its store and writes level files of version 2; v4 adds a
+/// re-banded store, whose `decomp.mb` is version 2, and writes the others
+/// as v3 did).
 const CASES: &[&str] = &[
     "gaussian",
     "relax-lossless",
@@ -26,7 +28,20 @@ const CASES: &[&str] = &[
     "residual-plane",
     "scalar-field",
 ];
-const SETS: [(&str, &[&str]); 3] = [("v1", CASES), ("v2", CASES), ("v3", CASES)];
+const CASES_V4: &[&str] = &[
+    "gaussian",
+    "gaussian-rebanded",
+    "relax-lossless",
+    "relax-tolerance",
+    "residual-plane",
+    "scalar-field",
+];
+const SETS: [(&str, &[&str]); 4] = [
+    ("v1", CASES),
+    ("v2", CASES),
+    ("v3", CASES),
+    ("v4", CASES_V4),
+];
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/compat")

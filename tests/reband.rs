@@ -477,3 +477,26 @@ fn run_adds_the_cutoffs_its_bands_name() {
         assert!(schedule(&out.join("store")).contains(&limit.parse().unwrap()));
     }
 }
+
+/// A decomposition never re-banded is written as `decomp.mb` version 1,
+/// the bytes earlier releases wrote and read; the re-banded fixture's is
+/// version 2 and reads back to the same bytes.
+#[test]
+fn decomp_mb_stays_version_1_until_a_reband_maps_its_levels() {
+    let compat = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/compat");
+    let dir = tempfile::tempdir().unwrap();
+    for (case, version) in [("v3/gaussian", 1), ("v4/gaussian-rebanded", 2)] {
+        let path = compat.join(case).join("store/levels/decomp.mb");
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(
+            u32::from_le_bytes(bytes[8..12].try_into().unwrap()),
+            version,
+            "{case}"
+        );
+        let store = u32::from_le_bytes(bytes[56..60].try_into().unwrap());
+        let d = meshbands::store::read_decomposition(&path, store).unwrap();
+        let again = dir.path().join("decomp.mb");
+        meshbands::store::write_decomposition(&again, &d, store).unwrap();
+        assert!(std::fs::read(&again).unwrap() == bytes, "{case}: rewritten");
+    }
+}

@@ -272,3 +272,95 @@ pub fn not_a_store(root: &Path) -> Result<Option<String>, StoreError> {
         Err(e) => Err(e),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vocab::LengthUnit;
+
+    fn gaussian(layout: LevelLayout) -> Decomposition {
+        Decomposition {
+            scheme: Scheme::Gaussian {
+                cutoffs: vec![0.1, 0.2, 0.4],
+                units: LengthUnit::Mm,
+            },
+            frame_rows: 65536,
+            tolerance: None,
+            layout,
+        }
+    }
+
+    /// The identity layout is version 1, the payload version 1 always had;
+    /// a level map is version 2, which reads back, and which earlier
+    /// releases (newest metadata version 1) refuse rather than misread.
+    #[test]
+    fn a_level_map_makes_decomp_mb_version_2_and_the_identity_stays_version_1() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("decomp.mb");
+        let plain = gaussian(LevelLayout::default());
+        write_decomposition(&path, &plain, 7).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 1);
+        let v1 = DecompositionV1 {
+            scheme: plain.scheme.clone(),
+            frame_rows: plain.frame_rows,
+            tolerance: plain.tolerance,
+        };
+        assert_eq!(bytes, encode_meta(META_DECOMPOSITION, 1, &v1, 7));
+        assert_eq!(read_decomposition(&path, 7).unwrap(), plain);
+
+        let mapped = gaussian(LevelLayout {
+            files: vec![1, 4, 3],
+            inserted: 1,
+        });
+        write_decomposition(&path, &mapped, 7).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 2);
+        assert_eq!(read_decomposition(&path, 7).unwrap(), mapped);
+        match meta_payload(&path, META_DECOMPOSITION, 1) {
+            Err(e @ StoreError::Version { .. }) => {
+                assert!(
+                    e.to_string().contains("use a later meshbands release"),
+                    "{e}"
+                )
+            }
+            other => panic!("a version 1 reader: {other:?}"),
+        }
+
+        // A map that does not fit the schedule is damage.
+        let bad = gaussian(LevelLayout {
+            files: vec![1, 1, 3],
+            inserted: 1,
+        });
+        write_decomposition(&path, &bad, 7).unwrap();
+        let e = read_decomposition(&path, 7).unwrap_err().to_string();
+        assert!(e.contains("decomp.mb") && e.contains("level map"), "{e}");
+    }
+
+    /// The manifest is still version 1: a manifest of version 2 is newer
+    /// than this release, though the metadata header admits 2.
+    #[test]
+    fn a_manifest_newer_than_its_kind_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("manifest.mb");
+        let d = gaussian(LevelLayout::default());
+        let v1 = DecompositionV1 {
+            scheme: d.scheme,
+            frame_rows: d.frame_rows,
+            tolerance: d.tolerance,
+        };
+        std::fs::write(&path, encode_meta(META_MANIFEST, 2, &v1, 0)).unwrap();
+        let e = read_manifest(&path).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                StoreError::Version {
+                    found: 2,
+                    current: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+}
