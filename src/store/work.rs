@@ -4,7 +4,8 @@
 //!
 //! A work buffer is a values file (MBVALS header, rows × width f64) whose
 //! header says, once a level is finished in it, which level it holds and
-//! the CRC-32 of its values (flags `WORK_VALID`, p2 the level, p3 the
+//! the CRC-32 of its values (flags `WORK_VALID`, p2 the level's label, as
+//! `approx.mb`'s: the level less the levels a re-band inserted; p3 the
 //! CRC). After a kill, a buffer whose header and checksum hold is a level
 //! `decompose` can resume from; after a power loss it fails the checksum
 //! and is not used.
