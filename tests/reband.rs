@@ -8,26 +8,16 @@ use std::path::{Path, PathBuf};
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
-use meshbands::relax::{DecomposeConfig, add_cutoffs, decompose};
+use meshbands::relax::add_cutoffs;
 use meshbands::store::Store;
 use meshbands::synth::Surface;
-use meshbands::vocab::{BoundaryPolicy, LengthUnit, Scheme};
+use meshbands::vocab::{BoundaryPolicy, Scheme};
 
 use crate::util::*;
 
-/// Decomposes `store` with the cut-offs `mm` (millimetres, the store's unit).
+/// Decomposes `store` (in mm) with the cut-offs `mm` on two threads.
 fn decompose_mm(store: &Path, mm: &[f64], tolerance: Option<f64>) {
-    let cfg = DecomposeConfig {
-        levels: mm.len() as u32,
-        threads: Some(2),
-        scheme: Scheme::Gaussian {
-            cutoffs: mm.to_vec(),
-            units: LengthUnit::Mm,
-        },
-        tolerance,
-        ..Default::default()
-    };
-    decompose(store, &cfg, &Silent).expect("decompose");
+    decompose_gaussian_mm(store, mm, 2, tolerance);
 }
 
 /// The schedule of a decomposed store, in its units (mm here).
@@ -213,21 +203,55 @@ fn bands_bytes(store: &Path, out: &Path) -> Vec<(String, Vec<u8>)> {
         .collect()
 }
 
+/// A store's schedule and the band bodies it reads to.
+struct Reading {
+    schedule: Vec<f64>,
+    bands: Vec<(String, Vec<u8>)>,
+}
+
+impl Reading {
+    fn of(store: &Path, out: &Path) -> Reading {
+        Reading {
+            schedule: schedule(store),
+            bands: bands_bytes(store, out),
+        }
+    }
+}
+
+/// A saddle store of `grid`² vertices in `dir` decomposed with the cut-offs
+/// `mm`, a copy of it given `added` by a run never stopped, and what each
+/// reads to.
+fn before_and_after(
+    dir: &Path,
+    grid: usize,
+    mm: &[f64],
+    added: f64,
+) -> (PathBuf, PathBuf, Reading, Reading) {
+    let before = saddle_store(dir, "s", grid);
+    decompose_mm(&before, mm, None);
+    let after = dir.join("after.store");
+    copy_dir(&before, &after);
+    add_cutoffs(&after, &[added], Some(2), &Silent).unwrap();
+    let b = Reading::of(&before, &dir.join("b"));
+    let a = Reading::of(&after, &dir.join("a"));
+    (before, after, b, a)
+}
+
 /// What a kill must leave: a store that opens, verifies, and reads to the
-/// bands of before the re-band or of after it.
+/// bands of before the re-band or of after it (which it says).
 fn assert_before_or_after(
     store: &Path,
-    before: &(Vec<f64>, Vec<(String, Vec<u8>)>),
-    after: &(Vec<f64>, Vec<(String, Vec<u8>)>),
+    before: &Reading,
+    after: &Reading,
     what: &str,
 ) -> &'static str {
     Store::open(store).unwrap_or_else(|e| panic!("{what}: {e}"));
     let (code, out, err) = run(&["verify", p(store)]);
     assert_eq!(code, 0, "{what}: verify\n{out}{err}");
     let now = schedule(store);
-    let (expected, which) = if now == before.0 {
+    let (expected, which) = if now == before.schedule {
         (before, "before")
-    } else if now == after.0 {
+    } else if now == after.schedule {
         (after, "after")
     } else {
         panic!("{what}: schedule {now:?} is neither before's nor after's")
@@ -235,7 +259,7 @@ fn assert_before_or_after(
     let out = store.with_extension("bands");
     let _ = std::fs::remove_dir_all(&out);
     assert!(
-        bands_bytes(store, &out) == expected.1,
+        bands_bytes(store, &out) == expected.bands,
         "{what}: bands differ"
     );
     std::fs::remove_dir_all(&out).unwrap();
@@ -250,19 +274,8 @@ fn assert_before_or_after(
 #[test]
 fn every_state_a_killed_reband_can_leave_reads_as_before_or_after() {
     let dir = tempfile::tempdir().unwrap();
-    let before = saddle_store(dir.path(), "s", 60);
-    decompose_mm(&before, &[0.1, 0.3, 0.9], None);
-    let after = dir.path().join("after.store");
-    copy_dir(&before, &after);
-    add_cutoffs(&after, &[0.2], Some(2), &Silent).unwrap();
-    let (b, a) = (
-        (
-            schedule(&before),
-            bands_bytes(&before, &dir.path().join("b")),
-        ),
-        (schedule(&after), bands_bytes(&after, &dir.path().join("a"))),
-    );
-    assert_ne!(a.0, b.0);
+    let (before, after, b, a) = before_and_after(dir.path(), 60, &[0.1, 0.3, 0.9], 0.2);
+    assert_ne!(a.schedule, b.schedule);
     let names = |s: &Path| -> Vec<String> { level_files(s).into_iter().map(|f| f.0).collect() };
     let new: Vec<String> = names(&after)
         .into_iter()
@@ -327,20 +340,10 @@ fn every_state_a_killed_reband_can_leave_reads_as_before_or_after() {
 fn a_sigkilled_reband_leaves_the_store_as_before_or_after() {
     let dir = tempfile::tempdir().unwrap();
     // About a second of passes for the new level, on two threads.
-    let before = saddle_store(dir.path(), "s", 500);
-    decompose_mm(&before, &[0.02, 0.4], None);
-    let after = dir.path().join("after.store");
-    copy_dir(&before, &after);
-    add_cutoffs(&after, &[0.3], Some(2), &Silent).unwrap();
-    let (b, a) = (
-        (
-            schedule(&before),
-            bands_bytes(&before, &dir.path().join("b")),
-        ),
-        (schedule(&after), bands_bytes(&after, &dir.path().join("a"))),
-    );
+    let (before, after, b, a) = before_and_after(dir.path(), 500, &[0.02, 0.4], 0.3);
     let decomp = std::fs::read(before.join("levels/decomp.mb")).unwrap();
-    let conditions: [(&str, &dyn Fn(&Path) -> bool); 3] = [
+    type Cue<'a> = (&'a str, &'a dyn Fn(&Path) -> bool);
+    let conditions: [Cue; 3] = [
         ("computing", &|l: &Path| {
             std::fs::read_dir(l)
                 .unwrap()

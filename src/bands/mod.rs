@@ -52,7 +52,7 @@ pub enum BandsError {
         arg: String,
         limits: String,
         listed: String,
-        source: crate::relax::DecomposeError,
+        source: Box<crate::relax::DecomposeError>,
     },
 }
 
@@ -550,7 +550,7 @@ fn add_cutoffs(
             arg: naming.join(" "),
             limits,
             listed,
-            source,
+            source: Box::new(source),
         }),
     }
 }

@@ -605,4 +605,48 @@ mod tests {
             "{e}"
         );
     }
+
+    /// The limits a re-band must add are those that are not cut-offs (to
+    /// 1e-9, in any unit), once each, ascending; with them added every band
+    /// resolves as it will on the re-banded store, and bad specs are still
+    /// refused for what they are.
+    #[test]
+    fn limits_that_are_not_cutoffs_are_the_ones_to_add() {
+        let s = iso();
+        let args: Vec<String> = [
+            "r=..300um",
+            "w=0.3mm..0.8mm",
+            "x=<0.04",
+            "f=800um..",
+            "l=1-2",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect();
+        assert_eq!(missing_cutoffs(&args, &s), vec![0.04, 0.3]);
+        assert!(
+            resolve_bands(&args, 6, Some(&s)).is_err(),
+            "not cut-offs yet"
+        );
+        let (bands, _) = resolve_bands_adding(&args, 6, Some(&s)).unwrap();
+        // 0.025 0.04 0.08 0.25 0.3 0.8 2.5 8
+        assert_eq!(bands[0].levels, vec![1, 2, 3, 4, 5]);
+        assert_eq!(bands[1].levels, vec![6]);
+        assert_eq!(bands[2].levels, vec![1, 2]);
+        assert_eq!(
+            (bands[3].levels.clone(), bands[3].approx),
+            (vec![7, 8], true)
+        );
+        assert_eq!(
+            s.with(&[0.3, 0.04, 0.8000000000001]).cutoffs_mm,
+            vec![0.025, 0.04, 0.08, 0.25, 0.3, 0.8, 2.5, 8.0]
+        );
+        for bad in ["r=..0.3mm+0.04mm..0.8mm", "w=0.5mm..0.3mm", "r=..9"] {
+            assert!(
+                resolve_bands_adding(&[bad.to_string()], 6, Some(&s)).is_err(),
+                "{bad} accepted"
+            );
+        }
+        assert!(missing_cutoffs(&["r=1-2".into(), "broken".into()], &s).is_empty());
+    }
 }

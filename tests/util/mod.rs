@@ -66,6 +66,22 @@ pub fn decompose_store(store: &Path, levels: u32, threads: usize, chunk_rows: us
     decompose(store, &cfg, &Silent).expect("decompose");
 }
 
+/// Decomposes `store` with the gaussian scheme, cut-offs `mm` in
+/// millimetres (mesh units are mm), on `threads` threads.
+pub fn decompose_gaussian_mm(store: &Path, mm: &[f64], threads: usize, tolerance: Option<f64>) {
+    let cfg = DecomposeConfig {
+        levels: mm.len() as u32,
+        threads: Some(threads),
+        scheme: meshbands::vocab::Scheme::Gaussian {
+            cutoffs: mm.to_vec(),
+            units: meshbands::vocab::LengthUnit::Mm,
+        },
+        tolerance,
+        ..Default::default()
+    };
+    decompose(store, &cfg, &Silent).expect("decompose");
+}
+
 /// A binary little-endian PLY of `double` and `uchar` vertex properties, as
 /// `bands` writes; every value read as f64.
 pub struct PlyTable {
