@@ -69,14 +69,15 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
     };
     let mut detail_levels = Vec::new();
     let mut detail_bytes = 0u64;
-    if let Some(d) = &decomp {
-        for file in paths.detail_files() {
-            if let Some(l) = d.level_of_file(file)
-                && let Ok(lf) = store.detail_file(file)
-            {
-                detail_bytes += lf.file_len();
-                detail_levels.push(l);
-            }
+    for file in paths.detail_files() {
+        let level = decomp
+            .as_ref()
+            .map_or(Some(file), |d| d.level_of_file(file));
+        if let Some(l) = level
+            && let Ok(lf) = store.detail_file(file)
+        {
+            detail_bytes += lf.file_len();
+            detail_levels.push(l);
         }
     }
     detail_levels.sort_unstable();

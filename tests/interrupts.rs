@@ -2,9 +2,7 @@
 //! temporaries, says in one line what is kept, exits 128 + the signal, and
 //! the next run finishes the job to the same bytes.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Stdio};
 
 use meshbands::bands::{BandsConfig, bands};
 use meshbands::progress::Silent;
@@ -12,42 +10,6 @@ use meshbands::synth::Surface;
 use meshbands::vocab::BoundaryPolicy;
 
 use crate::util::*;
-
-/// Starts `meshbands ARGS` with stderr piped (so it writes one plain line
-/// per stage and level), reads its lines until one contains `cue`, sends
-/// `signal` and waits. Returns the exit code and the whole stderr.
-fn signal_at(args: &[&str], cue: &str, signal: &str) -> (i32, String) {
-    let mut child: Child = bin()
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let mut err = String::new();
-    let mut sent = false;
-    for line in lines.by_ref() {
-        let line = line.unwrap();
-        err.push_str(&line);
-        err.push('\n');
-        if line.contains(cue) {
-            let kill = std::process::Command::new("kill")
-                .args([&format!("-{signal}"), &child.id().to_string()])
-                .status()
-                .unwrap();
-            assert!(kill.success(), "kill -{signal}");
-            sent = true;
-            break;
-        }
-    }
-    for line in lines {
-        err.push_str(&line.unwrap());
-        err.push('\n');
-    }
-    let code = child.wait().unwrap().code().unwrap_or(-1);
-    assert!(sent, "the run ended before `{cue}`:\n{err}");
-    (code, err)
-}
 
 /// A store that takes a few seconds to decompose to 32 levels.
 fn big_store(dir: &Path) -> std::path::PathBuf {

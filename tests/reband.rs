@@ -334,10 +334,10 @@ fn every_state_a_killed_reband_can_leave_reads_as_before_or_after() {
 
 /// `meshbands decompose --add-cutoffs`, SIGKILLed at points of its work
 /// (computing the new level, once a new file is durable, once decomp.mb
-/// is rewritten): the store reads as before or after, and the next run
-/// finishes to the files of a run never stopped.
+/// is rewritten), or stopped by SIGTERM: the store reads as before or
+/// after, and the next run finishes to the files of a run never stopped.
 #[test]
-fn a_sigkilled_reband_leaves_the_store_as_before_or_after() {
+fn a_killed_or_interrupted_reband_leaves_the_store_as_before_or_after() {
     let dir = tempfile::tempdir().unwrap();
     // About a second of passes for the new level, on two threads.
     let (before, after, b, a) = before_and_after(dir.path(), 500, &[0.02, 0.4], 0.3);
@@ -393,6 +393,36 @@ fn a_sigkilled_reband_leaves_the_store_as_before_or_after() {
         assert_eq!(code, 0, "{what}: {err}");
         assert_resumed_like_clean(&after, &s, what);
     }
+    // SIGTERM: it stops at the next safe point, says the cut-off was not
+    // added, and leaves no temporary.
+    let s = dir.path().join("victim.store");
+    let _ = std::fs::remove_dir_all(&s);
+    copy_dir(&before, &s);
+    let args = [
+        "decompose",
+        p(&s),
+        "--add-cutoffs",
+        "0.3mm",
+        "--threads",
+        "2",
+    ];
+    let (code, err) = signal_at(&args, "re-band: cut-off 0.3 mm, level 2 of 3", "TERM");
+    assert_eq!(code, 143, "{err}");
+    assert_eq!(
+        err.lines().last().unwrap(),
+        format!(
+            "meshbands: interrupted; cut-off 0.3 mm was not added to {}, whose levels are as they were before it; run the command again to add it",
+            s.display()
+        )
+    );
+    assert_eq!(
+        assert_before_or_after(&s, &b, &a, "stopped by SIGTERM"),
+        "before"
+    );
+    assert_eq!(temporaries(&s), Vec::<PathBuf>::new());
+    let (code, _, err) = run(&["-q", "decompose", p(&s), "--add-cutoffs", "0.3mm"]);
+    assert_eq!(code, 0, "{err}");
+    assert_resumed_like_clean(&after, &s, "stopped by SIGTERM");
 }
 
 /// A re-band takes the store's lock: while another process holds it,

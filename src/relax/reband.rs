@@ -287,6 +287,13 @@ fn insert(
     for w in 0..crate::store::work::WORK_BUFFERS {
         let _ = std::fs::remove_file(paths.work(w));
     }
+    let mm = |c: f64| to_mm(c, *units);
+    progress.stage(&format!(
+        "re-band: cut-off {} mm, level {} of {}",
+        mm(cutoff),
+        k + 1,
+        levels + 1
+    ));
     let (n, width) = (store.vertex_count(), store.width());
     let len = n * width;
     let scratch = |w: usize| {
@@ -400,7 +407,6 @@ fn insert(
     write_decomposition(&paths.decomposition(), &next, store.id)?;
     let _ = std::fs::remove_file(paths.level(replaced));
     crate::store::sync_dir(&paths.decomposition());
-    let mm = |c: f64| to_mm(c, *units);
     let place = match k {
         0 => format!("below the first ({} mm)", mm(cutoffs[0])),
         _ => format!("between {} and {} mm", mm(cutoffs[k - 1]), mm(cutoffs[k])),

@@ -4,8 +4,9 @@
 
 pub mod fuzz;
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 
 use meshbands::export::write_mesh_ply;
 use meshbands::import::{ImportConfig, import};
@@ -344,6 +345,42 @@ pub fn copy_imported_store(from: &Path, to: &Path) {
     ] {
         std::fs::copy(from.join(f), to.join(f)).unwrap();
     }
+}
+
+/// Starts `meshbands ARGS` with stderr piped (so it writes one plain line
+/// per stage and level), reads its lines until one contains `cue`, sends
+/// `signal` and waits. Returns the exit code and the whole stderr.
+pub fn signal_at(args: &[&str], cue: &str, signal: &str) -> (i32, String) {
+    let mut child: Child = bin()
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut err = String::new();
+    let mut sent = false;
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        err.push_str(&line);
+        err.push('\n');
+        if line.contains(cue) {
+            let kill = std::process::Command::new("kill")
+                .args([&format!("-{signal}"), &child.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(kill.success(), "kill -{signal}");
+            sent = true;
+            break;
+        }
+    }
+    for line in lines {
+        err.push_str(&line.unwrap());
+        err.push('\n');
+    }
+    let code = child.wait().unwrap().code().unwrap_or(-1);
+    assert!(sent, "the run ended before `{cue}`:\n{err}");
+    (code, err)
 }
 
 /// Runs `meshbands ARGS` (a decompose of `store`) once per level in
