@@ -16,6 +16,7 @@ mod interrupts;
 mod leftovers;
 mod pipeline;
 mod realdata;
+mod reband;
 mod reference;
 mod report;
 mod run_job;

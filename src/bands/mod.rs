@@ -21,7 +21,7 @@ pub use output::{Layout, ONE_FILE};
 pub use params::{ArealParams, Moments};
 pub use spec::{
     Band, Schedule, SpecError, default_bands, default_bands_by_wavelength, parse_band,
-    parse_band_with, resolve_bands,
+    parse_band_with, parse_wavelength, resolve_bands, resolve_bands_adding,
 };
 
 use crate::export::{ExportError, Format, OutFile, Precision, ValueType};
@@ -52,6 +52,17 @@ pub enum BandsError {
     /// no band file of this run was renamed into `out`.
     #[error("{}: interrupted before any band was written", out.display())]
     Interrupted { out: PathBuf },
+    /// Wavelength limits that are not cut-offs of the store, which could
+    /// not be added to its schedule.
+    #[error(
+        "band `{arg}`: {limits} mm cannot be added to this store's cut-offs ({listed} mm): {source}"
+    )]
+    CannotAdd {
+        arg: String,
+        limits: String,
+        listed: String,
+        source: Box<crate::relax::DecomposeError>,
+    },
 }
 
 #[derive(Debug, Clone, Default)]
@@ -359,12 +370,58 @@ fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
 }
 
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
+/// On a `gaussian` store, wavelength limits that are not cut-offs of it
+/// are added to its schedule first (a re-band: `relax::add_cutoffs`).
 pub fn bands(
     root: &Path,
     out: &Path,
     cfg: &BandsConfig,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
+    bands_of_store(root, out, cfg, Adding::Allowed, progress)
+}
+
+/// Whether `bands` may still add cut-offs to the store (once, before the
+/// bands are resolved).
+#[derive(Clone, Copy, PartialEq)]
+enum Adding {
+    Allowed,
+    Done,
+}
+
+fn bands_of_store(
+    root: &Path,
+    out: &Path,
+    cfg: &BandsConfig,
+    adding: Adding,
+    progress: &dyn Progress,
+) -> Result<Summary, BandsError> {
+    {
+        let store = Store::open(root)?;
+        let paths = &store.paths;
+        if !paths.approx().exists() {
+            return Err(BandsError::NotDecomposed {
+                path: root.to_path_buf(),
+            });
+        }
+        let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
+            path: paths.approx(),
+            msg: "byte 16: not a level of this store's shape".into(),
+        })?;
+        let decomp = store.decomposition()?;
+        let have = decomp.level_of_label(approx.level);
+        let schedule = Schedule::of(&decomp.scheme, have);
+        if let Some(s) = schedule.as_ref().filter(|_| adding == Adding::Allowed) {
+            let missing = spec::missing_cutoffs(&cfg.bands, s);
+            if !missing.is_empty() {
+                // Every band must make sense with them before the work.
+                spec::resolve_bands_adding(&cfg.bands, have, Some(s))?;
+                drop((approx, store));
+                add_cutoffs(root, out, cfg, s, &missing, progress)?;
+                return bands_of_store(root, out, cfg, Adding::Done, progress);
+            }
+        }
+    }
     let BandSource {
         store,
         approx,
@@ -649,6 +706,54 @@ fn band_comment(b: &Band, asked: &str, passband: Option<Passband>, p: &Provenanc
         };
     }
     c + ")"
+}
+
+/// Adds the limits `missing` (mm) that the bands of `cfg` name to the
+/// store's schedule `schedule`, saying why first (`out`: the bands' output
+/// directory, which an interruption names).
+fn add_cutoffs(
+    root: &Path,
+    out: &Path,
+    cfg: &BandsConfig,
+    schedule: &Schedule,
+    missing: &[f64],
+    progress: &dyn Progress,
+) -> Result<(), BandsError> {
+    let mm = |v: &[f64]| {
+        v.iter()
+            .map(|c| format!("{c}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let naming: Vec<&str> = cfg
+        .bands
+        .iter()
+        .filter(|a| !spec::missing_cutoffs(std::slice::from_ref(a), schedule).is_empty())
+        .map(String::as_str)
+        .collect();
+    let (limits, listed) = (mm(missing), mm(&schedule.cutoffs_mm));
+    progress.note(&format!(
+        "{}: adding cut-off{} {limits} mm to the schedule ({listed} mm), for band{} {}",
+        root.display(),
+        if missing.len() == 1 { "" } else { "s" },
+        if naming.len() == 1 { "" } else { "s" },
+        naming.join(" ")
+    ));
+    use crate::relax::DecomposeError;
+    match crate::relax::add_cutoffs(root, missing, cfg.threads, progress) {
+        Ok(_) => Ok(()),
+        Err(DecomposeError::Interrupted { .. } | DecomposeError::RebandInterrupted { .. }) => {
+            Err(BandsError::Interrupted {
+                out: out.to_path_buf(),
+            })
+        }
+        Err(source) => Err(BandsError::CannotAdd {
+            arg: naming.join(" "),
+            limits,
+            listed,
+            source: Box::new(source),
+        }),
+    }
 }
 
 /// Removes what a killed `bands` left: its temporaries in `out` (band

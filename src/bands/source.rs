@@ -60,8 +60,9 @@ impl BandSource {
             path: paths.approx(),
             msg: "byte 16: not a level of this store's shape".into(),
         })?;
-        let have = approx.level;
         let decomp = store.decomposition()?;
+        // A re-banded store labels its levels apart from their numbers.
+        let have = decomp.level_of_label(approx.level);
         store.verify(&BANDS_READS)?;
         let schedule = Schedule::of(&decomp.scheme, have);
         let (mut bands, mut unused) = resolve_bands(specs, have, schedule.as_ref())?;
@@ -87,7 +88,7 @@ impl BandSource {
             .collect();
         needed.sort_unstable();
         needed.dedup();
-        let levels = open_levels(&store, &needed)?;
+        let levels = open_levels(&store, &decomp, &needed)?;
         Ok(BandSource {
             store,
             approx,
@@ -173,10 +174,14 @@ pub(crate) fn geometry(
 
 /// Opens (and so checks) the level files `levels` of `store`, each of the
 /// store's shape.
-pub fn open_levels(store: &Store, levels: &[u32]) -> Result<Vec<LevelFile>, StoreError> {
+pub fn open_levels(
+    store: &Store,
+    decomp: &Decomposition,
+    levels: &[u32],
+) -> Result<Vec<LevelFile>, StoreError> {
     let levels: Vec<LevelFile> = levels
         .iter()
-        .map(|&l| store.level_file(l))
+        .map(|&l| store.level_file(decomp, l))
         .collect::<Result<_, _>>()?;
     let (n, width) = (store.vertex_count(), store.width());
     for lf in &levels {

@@ -104,6 +104,15 @@ impl Schedule {
         }
     }
 
+    /// The schedule once the cut-offs `mm` are added to it (what a re-band
+    /// of the store makes it).
+    pub fn with(&self, mm: &[f64]) -> Schedule {
+        let mut cutoffs_mm: Vec<f64> = self.cutoffs_mm.iter().chain(mm).copied().collect();
+        cutoffs_mm.sort_by(f64::total_cmp);
+        cutoffs_mm.dedup_by(|a, b| crate::cutoff::same_cutoff(*a, *b));
+        Schedule { cutoffs_mm }
+    }
+
     /// The level whose cut-off is `mm` (0 for a limit of 0).
     fn level_of(&self, mm: f64, arg: &str) -> Result<u32, SpecError> {
         if mm == 0.0 {
@@ -111,7 +120,7 @@ impl Schedule {
         }
         self.cutoffs_mm
             .iter()
-            .position(|&c| (c - mm).abs() <= 1e-9 * c.abs().max(mm.abs()))
+            .position(|&c| crate::cutoff::same_cutoff(c, mm))
             .map(|k| k as u32 + 1)
             .ok_or_else(|| SpecError::NotACutoff {
                 arg: arg.to_string(),
@@ -153,7 +162,7 @@ impl Schedule {
 }
 
 /// A wavelength in mm from `0.8`, `0.8mm`, `800um` or `0.0008m`.
-fn parse_wavelength(s: &str) -> Option<f64> {
+pub fn parse_wavelength(s: &str) -> Option<f64> {
     let s = s.trim();
     let (num, scale) = if let Some(v) = s.strip_suffix("um").or_else(|| s.strip_suffix("µm")) {
         (v, 0.001)
@@ -175,6 +184,91 @@ fn is_wavelength_part(part: &str) -> bool {
         || part.contains('.')
         || part.ends_with('m')
         || part.contains("m-")
+}
+
+/// The lower and upper wavelength limits (mm) of one wavelength part of
+/// band `arg`: `None` below for everything from 0, `None` above for
+/// everything longer, with the approximation.
+fn wavelength_limits(part: &str, arg: &str) -> Result<(Option<f64>, Option<f64>), SpecError> {
+    let bad = |msg: &str| SpecError::Malformed {
+        arg: arg.to_string(),
+        msg: msg.to_string(),
+    };
+    let wl = |s: &str| {
+        parse_wavelength(s).ok_or_else(|| {
+            bad(&format!(
+                "`{s}` is not a wavelength (millimetres, or with um, mm or m)"
+            ))
+        })
+    };
+    let range = |a: f64, b: f64| {
+        if b <= a {
+            return Err(bad(&format!(
+                "wavelength range `{part}` is empty or backwards"
+            )));
+        }
+        Ok((Some(a), Some(b)))
+    };
+    if let Some((a, b)) = part.split_once("..") {
+        // A bare integer beside `..` could be meant as a level.
+        let limit = |s: &str| {
+            if s.trim().parse::<u32>().is_ok() {
+                return Err(bad(&format!(
+                    "`{part}`: write the limit `{s}` with a unit or a point (`{s}mm`, `{s}.0`); plain integers are levels"
+                )));
+            }
+            wl(s)
+        };
+        match (a.trim(), b.trim()) {
+            ("", "") => Err(bad(&format!(
+                "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
+            ))),
+            ("", b) => Ok((None, Some(limit(b)?))),
+            (a, "") => Ok((Some(limit(a)?), None)),
+            (a, b) => range(limit(a)?, limit(b)?),
+        }
+    } else if let Some(v) = part.strip_prefix('<') {
+        Ok((None, Some(wl(v)?)))
+    } else if let Some(v) = part.strip_prefix('>') {
+        Ok((Some(wl(v)?), None))
+    } else {
+        let (a, b) = part.split_once('-').ok_or_else(|| {
+            bad(&format!(
+                "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
+            ))
+        })?;
+        range(wl(a)?, wl(b)?)
+    }
+}
+
+/// The wavelength limits (mm, ascending, each once) that the band
+/// arguments `args` name and `schedule` does not have: the cut-offs a
+/// re-band adds before the bands resolve (`bands` does). Arguments that do
+/// not parse name none; resolving them reports why.
+pub fn missing_cutoffs(args: &[String], schedule: &Schedule) -> Vec<f64> {
+    let mut missing: Vec<f64> = Vec::new();
+    for arg in args {
+        let Some((_, spec)) = arg.split_once('=') else {
+            continue;
+        };
+        for part in spec.split('+').map(str::trim) {
+            if part == "approx" || !is_wavelength_part(part) {
+                continue;
+            }
+            let Ok((lo, hi)) = wavelength_limits(part, arg) else {
+                continue;
+            };
+            for mm in [lo, hi].into_iter().flatten() {
+                let known = |c: &f64| crate::cutoff::same_cutoff(*c, mm);
+                if mm > 0.0 && !schedule.cutoffs_mm.iter().any(known) && !missing.iter().any(known)
+                {
+                    missing.push(mm);
+                }
+            }
+        }
+    }
+    missing.sort_by(f64::total_cmp);
+    missing
 }
 
 /// Parses one `NAME=SPEC` argument of level numbers; levels are checked
@@ -231,67 +325,15 @@ pub fn parse_band_with(arg: &str, schedule: Option<&Schedule>) -> Result<Band, S
                     arg: arg.to_string(),
                 });
             };
-            let wl = |s: &str| {
-                parse_wavelength(s).ok_or_else(|| {
-                    bad(&format!(
-                        "`{s}` is not a wavelength (millimetres, or with um, mm or m)"
-                    ))
-                })
-            };
+            let (lo, hi) = wavelength_limits(part, arg)?;
             let n = schedule.cutoffs_mm.len() as u32;
-            let (first, last, with_approx) = if let Some((a, b)) = part.split_once("..") {
-                // A bare integer beside `..` could be meant as a level.
-                let limit = |s: &str| {
-                    if s.trim().parse::<u32>().is_ok() {
-                        return Err(bad(&format!(
-                            "`{part}`: write the limit `{s}` with a unit or a point (`{s}mm`, `{s}.0`); plain integers are levels"
-                        )));
-                    }
-                    wl(s)
-                };
-                match (a.trim(), b.trim()) {
-                    ("", "") => {
-                        return Err(bad(&format!(
-                            "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
-                        )));
-                    }
-                    ("", b) => (1, schedule.level_of(limit(b)?, arg)?, false),
-                    (a, "") => (schedule.level_of(limit(a)?, arg)? + 1, n, true),
-                    (a, b) => {
-                        let (a, b) = (limit(a)?, limit(b)?);
-                        if b <= a {
-                            return Err(bad(&format!(
-                                "wavelength range `{part}` is empty or backwards"
-                            )));
-                        }
-                        (
-                            schedule.level_of(a, arg)? + 1,
-                            schedule.level_of(b, arg)?,
-                            false,
-                        )
-                    }
-                }
-            } else if let Some(v) = part.strip_prefix('<') {
-                (1, schedule.level_of(wl(v)?, arg)?, false)
-            } else if let Some(v) = part.strip_prefix('>') {
-                (schedule.level_of(wl(v)?, arg)? + 1, n, true)
-            } else {
-                let (a, b) = part.split_once('-').ok_or_else(|| {
-                    bad(&format!(
-                        "`{part}`: expected ..L, L1..L2 or L.. (e.g. ..0.8mm, 0.8mm..8mm, 8mm..)"
-                    ))
-                })?;
-                let (a, b) = (wl(a)?, wl(b)?);
-                if b <= a {
-                    return Err(bad(&format!(
-                        "wavelength range `{part}` is empty or backwards"
-                    )));
-                }
-                (
-                    schedule.level_of(a, arg)? + 1,
-                    schedule.level_of(b, arg)?,
-                    false,
-                )
+            let first = match lo {
+                None => 1,
+                Some(a) => schedule.level_of(a, arg)? + 1,
+            };
+            let (last, with_approx) = match hi {
+                None => (n, true),
+                Some(b) => (schedule.level_of(b, arg)?, false),
             };
             if with_approx {
                 if approx {
@@ -451,6 +493,21 @@ pub fn resolve_bands(
         .filter(|l| !bands.iter().any(|b| b.levels.contains(l)))
         .collect();
     Ok((bands, unused))
+}
+
+/// [`resolve_bands`] as the bands will resolve once `schedule` has every
+/// wavelength limit they name ([`missing_cutoffs`]): what `bands` adds to
+/// a `gaussian` store's schedule before it resolves them.
+pub fn resolve_bands_adding(
+    args: &[String],
+    have: u32,
+    schedule: Option<&Schedule>,
+) -> Result<(Vec<Band>, Vec<u32>), SpecError> {
+    let Some(s) = schedule else {
+        return resolve_bands(args, have, None);
+    };
+    let missing = missing_cutoffs(args, s);
+    resolve_bands(args, have + missing.len() as u32, Some(&s.with(&missing)))
 }
 
 #[cfg(test)]
@@ -624,5 +681,49 @@ mod tests {
             e.contains("`8mm`") && e.contains("plain integers are levels"),
             "{e}"
         );
+    }
+
+    /// The limits a re-band must add are those that are not cut-offs (to
+    /// 1e-9, in any unit), once each, ascending; with them added every band
+    /// resolves as it will on the re-banded store, and bad specs are still
+    /// refused for what they are.
+    #[test]
+    fn limits_that_are_not_cutoffs_are_the_ones_to_add() {
+        let s = iso();
+        let args: Vec<String> = [
+            "r=..300um",
+            "w=0.3mm..0.8mm",
+            "x=<0.04",
+            "f=800um..",
+            "l=1-2",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect();
+        assert_eq!(missing_cutoffs(&args, &s), vec![0.04, 0.3]);
+        assert!(
+            resolve_bands(&args, 6, Some(&s)).is_err(),
+            "not cut-offs yet"
+        );
+        let (bands, _) = resolve_bands_adding(&args, 6, Some(&s)).unwrap();
+        // 0.025 0.04 0.08 0.25 0.3 0.8 2.5 8
+        assert_eq!(bands[0].levels, vec![1, 2, 3, 4, 5]);
+        assert_eq!(bands[1].levels, vec![6]);
+        assert_eq!(bands[2].levels, vec![1, 2]);
+        assert_eq!(
+            (bands[3].levels.clone(), bands[3].approx),
+            (vec![7, 8], true)
+        );
+        assert_eq!(
+            s.with(&[0.3, 0.04, 0.8000000000001]).cutoffs_mm,
+            vec![0.025, 0.04, 0.08, 0.25, 0.3, 0.8, 2.5, 8.0]
+        );
+        for bad in ["r=..0.3mm+0.04mm..0.8mm", "w=0.5mm..0.3mm", "r=..9"] {
+            assert!(
+                resolve_bands_adding(&[bad.to_string()], 6, Some(&s)).is_err(),
+                "{bad} accepted"
+            );
+        }
+        assert!(missing_cutoffs(&["r=1-2".into(), "broken".into()], &s).is_empty());
     }
 }

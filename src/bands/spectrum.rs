@@ -94,7 +94,7 @@ pub fn spectrum(
     let store = &src.store;
     let have = src.have;
     let all: Vec<u32> = (1..=have).collect();
-    let levels = open_levels(store, &all)?;
+    let levels = open_levels(store, &src.decomp, &all)?;
     std::fs::create_dir_all(scratch).map_err(|e| StoreError::io(scratch, e))?;
     let stop = || -> Result<(), BandsError> {
         if progress.interrupted() {

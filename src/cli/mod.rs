@@ -68,6 +68,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 a.out.display()
             ));
         }
+        Command::Decompose(a) if !a.add_cutoffs.is_empty() => add_cutoffs(&a, ui)?,
         Command::Decompose(a) => {
             let ask = job::DecomposeAsk {
                 scheme: a.scheme.ask(a.levels),
@@ -359,6 +360,61 @@ fn remove_leftovers_of(targets: &[&Path], ui: &Ui) {
                 target.display()
             ));
         }
+    }
+}
+
+/// `decompose --add-cutoffs`: a re-band of a gaussian store.
+fn add_cutoffs(a: &DecomposeArgs, ui: &Ui) -> Result<()> {
+    let s = &a.scheme;
+    if a.levels.is_some()
+        || a.tolerance.is_some()
+        || s.scheme.is_some()
+        || s.step.is_some()
+        || !s.cutoffs.is_empty()
+        || a.units.is_some()
+    {
+        return Err(UsageError(
+            "--add-cutoffs adds to the schedule the store records; give it without --levels, --tolerance, --scheme, --step, --cutoffs and --units".into(),
+        )
+        .into());
+    }
+    if a.chunk_rows == 0 {
+        return Err(UsageError("--chunk-rows must be at least 1".into()).into());
+    }
+    let t0 = std::time::Instant::now();
+    let r = relax::add_cutoffs(&a.store, &a.add_cutoffs, a.threads, ui).map_err(decompose_error)?;
+    ui.finish();
+    let secs = t0.elapsed().as_secs_f64();
+    if r.inserted.is_empty() {
+        ui.line(&format!(
+            "{}: every cut-off is in the schedule already; nothing to do",
+            a.store.display()
+        ));
+    } else {
+        ui.line(&format!(
+            "{}: {} cut-off{} inserted in {secs:.2} s ({} passes), {} levels now",
+            a.store.display(),
+            r.inserted.len(),
+            if r.inserted.len() == 1 { "" } else { "s" },
+            r.passes,
+            r.levels
+        ));
+    }
+    Ok(())
+}
+
+/// A re-band's interruption as the line of what is kept.
+fn decompose_error(e: relax::DecomposeError) -> anyhow::Error {
+    match e {
+        relax::DecomposeError::RebandInterrupted { path, cutoff_mm } => {
+            anyhow::Error::new(Interrupted {
+                kept: format!(
+                    "cut-off {cutoff_mm} mm was not added to {}, whose levels are as they were before it; run the command again to add it",
+                    path.display()
+                ),
+            })
+        }
+        other => job_error(JobError::Decompose(other), "run decompose again to resume"),
     }
 }
 

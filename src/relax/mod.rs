@@ -4,8 +4,10 @@
 mod decompose;
 pub mod gauss;
 pub mod pass;
+mod reband;
 
 pub use decompose::{
-    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS,
+    DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, Inserted,
     MAX_CUTOFF_PER_SIZE, decompose,
 };
+pub use reband::add_cutoffs;

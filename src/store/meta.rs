@@ -9,7 +9,8 @@ use bincode::config::{Configuration, Fixint, LittleEndian, NoLimit};
 use serde::{Deserialize, Serialize};
 
 use super::StoreError;
-use super::header::{HEADER_LEN, Header, MAGIC_META, write_atomic};
+use super::header::{HEADER_LEN, Header, MAGIC_META, OLDEST_SUPPORTED_VERSION, write_atomic};
+use super::layout::LevelLayout;
 use crate::vocab::{
     BoundaryPolicy, Field, LengthUnit, MeshStats, Scheme, VertexOrder, WeightScheme,
 };
@@ -53,18 +54,50 @@ pub struct Recorded {
     pub source_mtime: Option<i64>,
 }
 
-/// The decomposition's parameters, fixed by the first `decompose` of a store.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The decomposition's parameters, fixed by the first `decompose` of a
+/// store, except that a `gaussian` schedule grows: by longer cut-offs, and
+/// by cut-offs a re-band inserts.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Decomposition {
     pub scheme: Scheme,
     pub frame_rows: u64,
     /// Absolute error bound of every band against lossless details, when
     /// details are quantised.
     pub tolerance: Option<f64>,
+    /// Which file holds each level, once a re-band inserted one.
+    pub layout: LevelLayout,
+}
+
+/// `decomp.mb` version 1: a decomposition whose layout is the identity.
+#[derive(Serialize, Deserialize)]
+struct DecompositionV1 {
+    scheme: Scheme,
+    frame_rows: u64,
+    tolerance: Option<f64>,
+}
+
+/// `decomp.mb` version 2: version 1's fields, then the level map.
+#[derive(Serialize, Deserialize)]
+struct DecompositionV2 {
+    scheme: Scheme,
+    frame_rows: u64,
+    tolerance: Option<f64>,
+    files: Vec<u32>,
+    inserted: u32,
 }
 
 const META_MANIFEST: u32 = 1;
 const META_DECOMPOSITION: u32 = 2;
+
+/// The format version each metadata kind is written in and the newest it
+/// reads; the header admits the newest of any kind (`header::versions`).
+const MANIFEST_VERSION: u32 = 1;
+/// `decomp.mb` version 2 adds the level map of re-banded stores. A reader
+/// of version 1 would ignore it and open the wrong files, so a
+/// decomposition whose map is the identity is written as version 1, the
+/// bytes it always had, and stores never re-banded stay readable by
+/// earlier releases.
+const DECOMPOSITION_VERSION: u32 = 2;
 
 /// The one bincode configuration of every metadata payload: little-endian,
 /// integers at their full fixed width. Changing it changes the bytes of
@@ -73,12 +106,12 @@ const BINCODE: Configuration<LittleEndian, Fixint, NoLimit> = bincode::config::s
     .with_little_endian()
     .with_fixed_int_encoding();
 
-fn encode_meta<T: Serialize>(kind: u32, value: &T, store: u32) -> Vec<u8> {
+fn encode_meta<T: Serialize>(kind: u32, version: u32, value: &T, store: u32) -> Vec<u8> {
     let payload = bincode::serde::encode_to_vec(value, BINCODE).expect("in-memory encode");
-    encode_payload(kind, payload, store)
+    encode_payload(kind, version, payload, store)
 }
 
-fn encode_payload(kind: u32, payload: Vec<u8>, store: u32) -> Vec<u8> {
+fn encode_payload(kind: u32, version: u32, payload: Vec<u8>, store: u32) -> Vec<u8> {
     let h = Header::new(
         MAGIC_META,
         kind,
@@ -90,34 +123,16 @@ fn encode_payload(kind: u32, payload: Vec<u8>, store: u32) -> Vec<u8> {
             0,
         ],
     )
+    .with_version(version)
     .with_store(store);
     let mut out = h.encode().to_vec();
     out.extend_from_slice(&payload);
     out
 }
 
-fn decode_meta<T: for<'de> Deserialize<'de>>(
-    path: &Path,
-    kind: u32,
-) -> Result<(T, u32), StoreError> {
-    let (bytes, store) = meta_payload(path, kind)?;
-    let (v, _) = decode_at(&bytes, HEADER_LEN, path)?;
-    Ok((v, store))
-}
-
-/// `T` from the payload bytes at `at` (a file offset, for the message), and
-/// the bytes it took.
-fn decode_at<T: for<'de> Deserialize<'de>>(
-    payload: &[u8],
-    at: usize,
-    path: &Path,
-) -> Result<(T, usize), StoreError> {
-    bincode::serde::decode_from_slice(payload, BINCODE)
-        .map_err(|e| StoreError::corrupt(path, format!("byte {at}: cannot decode: {e}")))
-}
-
-/// A metadata file's checked payload and store identity.
-fn meta_payload(path: &Path, kind: u32) -> Result<(Vec<u8>, u32), StoreError> {
+/// The payload of the metadata file at `path`, of `kind` and at most
+/// version `newest`, and its header.
+fn meta_payload(path: &Path, kind: u32, newest: u32) -> Result<(Vec<u8>, Header), StoreError> {
     let bytes = std::fs::read(path).map_err(|e| StoreError::io(path, e))?;
     let h = Header::decode(&bytes, MAGIC_META, path)?;
     if h.flags != kind {
@@ -125,6 +140,14 @@ fn meta_payload(path: &Path, kind: u32) -> Result<(Vec<u8>, u32), StoreError> {
             path,
             format!("byte 12: metadata kind {} is not {kind}", h.flags),
         ));
+    }
+    if h.version > newest {
+        return Err(StoreError::Version {
+            path: path.to_path_buf(),
+            found: h.version,
+            oldest: OLDEST_SUPPORTED_VERSION,
+            current: newest,
+        });
     }
     let len = h.params[0] as usize;
     let payload = bytes
@@ -141,14 +164,35 @@ fn meta_payload(path: &Path, kind: u32) -> Result<(Vec<u8>, u32), StoreError> {
             format!("byte {HEADER_LEN}: payload checksum mismatch"),
         ));
     }
-    Ok((payload.to_vec(), h.store))
+    Ok((payload.to_vec(), h))
+}
+
+fn decode_payload<T: for<'de> Deserialize<'de>>(
+    path: &Path,
+    payload: &[u8],
+) -> Result<T, StoreError> {
+    decode_at(path, payload, HEADER_LEN).map(|(v, _)| v)
+}
+
+/// `T` from `payload`, which starts at byte `at` of the file (for the
+/// message), and the bytes it took.
+fn decode_at<T: for<'de> Deserialize<'de>>(
+    path: &Path,
+    payload: &[u8],
+    at: usize,
+) -> Result<(T, usize), StoreError> {
+    bincode::serde::decode_from_slice(payload, BINCODE)
+        .map_err(|e| StoreError::corrupt(path, format!("byte {at}: cannot decode: {e}")))
 }
 
 /// Writes `manifest.mb` of store `store` (its identity; 0 for none).
 pub fn write_manifest(path: &Path, m: &Manifest, store: u32) -> Result<(), StoreError> {
     let mut payload = bincode::serde::encode_to_vec(m, BINCODE).expect("in-memory encode");
     payload.extend(bincode::serde::encode_to_vec(&m.recorded, BINCODE).expect("in-memory encode"));
-    write_atomic(path, &encode_payload(META_MANIFEST, payload, store))
+    write_atomic(
+        path,
+        &encode_payload(META_MANIFEST, MANIFEST_VERSION, payload, store),
+    )
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
@@ -157,24 +201,69 @@ pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
 
 /// The manifest and the store identity its header carries.
 pub fn read_manifest_and_id(path: &Path) -> Result<(Manifest, u32), StoreError> {
-    let (payload, store) = meta_payload(path, META_MANIFEST)?;
-    let (mut m, used): (Manifest, usize) = decode_at(&payload, HEADER_LEN, path)?;
+    let (payload, h) = meta_payload(path, META_MANIFEST, MANIFEST_VERSION)?;
+    let (mut m, used): (Manifest, usize) = decode_at(path, &payload, HEADER_LEN)?;
     if used < payload.len() {
-        m.recorded = decode_at(&payload[used..], HEADER_LEN + used, path)?.0;
+        m.recorded = decode_at(path, &payload[used..], HEADER_LEN + used)?.0;
     }
-    Ok((m, store))
+    Ok((m, h.store))
 }
 
-/// Writes `levels/decomp.mb`, bound to store `store`.
+/// Writes `levels/decomp.mb`, bound to store `store`: version 1 while the
+/// layout is the identity, else version 2.
 pub fn write_decomposition(path: &Path, d: &Decomposition, store: u32) -> Result<(), StoreError> {
-    write_atomic(path, &encode_meta(META_DECOMPOSITION, d, store))
+    let bytes = if d.layout.is_identity() {
+        let v1 = DecompositionV1 {
+            scheme: d.scheme.clone(),
+            frame_rows: d.frame_rows,
+            tolerance: d.tolerance,
+        };
+        encode_meta(META_DECOMPOSITION, 1, &v1, store)
+    } else {
+        let v2 = DecompositionV2 {
+            scheme: d.scheme.clone(),
+            frame_rows: d.frame_rows,
+            tolerance: d.tolerance,
+            files: d.layout.files.clone(),
+            inserted: d.layout.inserted,
+        };
+        encode_meta(META_DECOMPOSITION, DECOMPOSITION_VERSION, &v2, store)
+    };
+    write_atomic(path, &bytes)
 }
 
 /// Reads `levels/decomp.mb`; `store`: the identity it must be bound to
 /// (0 accepts any, as for stores without one).
 pub fn read_decomposition(path: &Path, store: u32) -> Result<Decomposition, StoreError> {
-    let (d, id) = decode_meta(path, META_DECOMPOSITION)?;
-    super::integrity::check_identity(path, id, store)?;
+    let (payload, h) = meta_payload(path, META_DECOMPOSITION, DECOMPOSITION_VERSION)?;
+    super::integrity::check_identity(path, h.store, store)?;
+    let d = if h.version >= 2 {
+        let v: DecompositionV2 = decode_payload(path, &payload)?;
+        Decomposition {
+            scheme: v.scheme,
+            frame_rows: v.frame_rows,
+            tolerance: v.tolerance,
+            layout: LevelLayout {
+                files: v.files,
+                inserted: v.inserted,
+            },
+        }
+    } else {
+        let v: DecompositionV1 = decode_payload(path, &payload)?;
+        Decomposition {
+            scheme: v.scheme,
+            frame_rows: v.frame_rows,
+            tolerance: v.tolerance,
+            layout: LevelLayout::default(),
+        }
+    };
+    if h.version >= 2 && d.layout.is_identity() {
+        return Err(StoreError::corrupt(
+            path,
+            format!("byte {HEADER_LEN}: version 2 without a level map"),
+        ));
+    }
+    d.check_layout(path)?;
     Ok(d)
 }
 
@@ -220,5 +309,97 @@ pub fn not_a_store(root: &Path) -> Result<Option<String>, StoreError> {
         Err(StoreError::Version { .. }) => Ok(None),
         Err(StoreError::Corrupt { msg, .. }) => Ok(Some(format!("manifest.mb: {msg}"))),
         Err(e) => Err(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vocab::LengthUnit;
+
+    fn gaussian(layout: LevelLayout) -> Decomposition {
+        Decomposition {
+            scheme: Scheme::Gaussian {
+                cutoffs: vec![0.1, 0.2, 0.4],
+                units: LengthUnit::Mm,
+            },
+            frame_rows: 65536,
+            tolerance: None,
+            layout,
+        }
+    }
+
+    /// The identity layout is version 1, the payload version 1 always had;
+    /// a level map is version 2, which reads back, and which earlier
+    /// releases (newest metadata version 1) refuse rather than misread.
+    #[test]
+    fn a_level_map_makes_decomp_mb_version_2_and_the_identity_stays_version_1() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("decomp.mb");
+        let plain = gaussian(LevelLayout::default());
+        write_decomposition(&path, &plain, 7).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 1);
+        let v1 = DecompositionV1 {
+            scheme: plain.scheme.clone(),
+            frame_rows: plain.frame_rows,
+            tolerance: plain.tolerance,
+        };
+        assert_eq!(bytes, encode_meta(META_DECOMPOSITION, 1, &v1, 7));
+        assert_eq!(read_decomposition(&path, 7).unwrap(), plain);
+
+        let mapped = gaussian(LevelLayout {
+            files: vec![1, 4, 3],
+            inserted: 1,
+        });
+        write_decomposition(&path, &mapped, 7).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 2);
+        assert_eq!(read_decomposition(&path, 7).unwrap(), mapped);
+        match meta_payload(&path, META_DECOMPOSITION, 1) {
+            Err(e @ StoreError::Version { .. }) => {
+                assert!(
+                    e.to_string().contains("use a later meshbands release"),
+                    "{e}"
+                )
+            }
+            other => panic!("a version 1 reader: {other:?}"),
+        }
+
+        // A map that does not fit the schedule is damage.
+        let bad = gaussian(LevelLayout {
+            files: vec![1, 1, 3],
+            inserted: 1,
+        });
+        write_decomposition(&path, &bad, 7).unwrap();
+        let e = read_decomposition(&path, 7).unwrap_err().to_string();
+        assert!(e.contains("decomp.mb") && e.contains("level map"), "{e}");
+    }
+
+    /// The manifest is still version 1: a manifest of version 2 is newer
+    /// than this release, though the metadata header admits 2.
+    #[test]
+    fn a_manifest_newer_than_its_kind_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("manifest.mb");
+        let d = gaussian(LevelLayout::default());
+        let v1 = DecompositionV1 {
+            scheme: d.scheme,
+            frame_rows: d.frame_rows,
+            tolerance: d.tolerance,
+        };
+        std::fs::write(&path, encode_meta(META_MANIFEST, 2, &v1, 0)).unwrap();
+        let e = read_manifest(&path).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                StoreError::Version {
+                    found: 2,
+                    current: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 }

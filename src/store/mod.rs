@@ -12,6 +12,7 @@ mod frame;
 mod grid;
 mod header;
 pub mod integrity;
+mod layout;
 pub mod level;
 pub mod lock;
 mod mapped;
@@ -37,6 +38,7 @@ pub use header::{
     MAGIC_META, MAGIC_ORDER, MAGIC_REFERENCE, MAGIC_RIM, MAGIC_VALUES, OLDEST_SUPPORTED_VERSION,
     align_up, sync_dir, temp_name, write_atomic,
 };
+pub use layout::LevelLayout;
 pub use mapped::{MappedFile, MappedMut, dirty_background_bytes, meminfo_bytes, section_offsets};
 pub(crate) use mapped::{map_readonly, map_writable};
 pub use meta::{
