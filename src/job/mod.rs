@@ -375,14 +375,17 @@ fn scheme_on_store(
     Ok((s, n, w))
 }
 
-/// Refuses bands that the decomposition `scheme` to `levels` cannot give.
+/// Refuses bands that the decomposition `scheme` to `levels`, with the
+/// cut-offs the bands add, cannot give.
 fn check_bands(
     store: &Path,
     bands: &[String],
     scheme: &Scheme,
     levels: u32,
 ) -> Result<(), JobError> {
-    bands::resolve_bands(bands, levels, Schedule::of(scheme, levels).as_ref())
+    // A wavelength limit the schedule lacks is added by the bands step
+    // (the heat kernel's semigroup), so it is checked as if added.
+    bands::resolve_bands_adding(bands, levels, Schedule::of(scheme, levels).as_ref())
         .map_err(|e| JobError::spec(store, e))?;
     Ok(())
 }

@@ -310,10 +310,11 @@ fn iso_limits(bands: &[String]) -> Result<Vec<(String, usize)>, SpecError> {
 }
 
 /// Checks `bands` against the default gaussian schedule before the mesh is
-/// known: every limit on the ISO series, every level within it.
+/// known: every level within it (limits off the series are added to the
+/// store's schedule by the bands step).
 pub(crate) fn check_bands_before_mesh(bands: &[String]) -> Result<(), JobError> {
     let most = ISO_SERIES_MM.len() as u32;
-    match bands::resolve_bands(bands, most, Some(&iso_schedule())) {
+    match bands::resolve_bands_adding(bands, most, Some(&iso_schedule())) {
         Ok(_) => Ok(()),
         Err(SpecError::NotACutoff { arg, limit, listed }) => Err(JobError::Usage(format!(
             "band `{arg}`: {limit} mm is not an ISO cut-off ({listed} mm), so the default gaussian schedule cannot have it; give --cutoffs"
