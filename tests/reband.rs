@@ -357,22 +357,22 @@ fn a_killed_or_interrupted_reband_leaves_the_store_as_before_or_after() {
             std::fs::read(l.join("decomp.mb")).is_ok_and(|d| d != decomp)
         }),
     ];
-    for (what, cond) in conditions {
-        let s = dir.path().join("victim.store");
+    let s = dir.path().join("victim.store");
+    let victim = || {
         let _ = std::fs::remove_dir_all(&s);
         copy_dir(&before, &s);
-        let mut child = bin()
-            .args([
-                "-q",
-                "decompose",
-                p(&s),
-                "--add-cutoffs",
-                "0.3mm",
-                "--threads",
-                "2",
-            ])
-            .spawn()
-            .unwrap();
+    };
+    let add = [
+        "decompose",
+        p(&s),
+        "--add-cutoffs",
+        "0.3mm",
+        "--threads",
+        "2",
+    ];
+    for (what, cond) in conditions {
+        victim();
+        let mut child = bin().arg("-q").args(add).spawn().unwrap();
         let levels = s.join("levels");
         let t0 = std::time::Instant::now();
         while !cond(&levels) && t0.elapsed() < std::time::Duration::from_secs(120) {
@@ -389,24 +389,14 @@ fn a_killed_or_interrupted_reband_leaves_the_store_as_before_or_after() {
             "killed when {what}: {state}{}",
             if ended { " (the run had ended)" } else { "" }
         );
-        let (code, _, err) = run(&["-q", "decompose", p(&s), "--add-cutoffs", "0.3mm"]);
+        let (code, _, err) = run(&add);
         assert_eq!(code, 0, "{what}: {err}");
         assert_resumed_like_clean(&after, &s, what);
     }
     // SIGTERM: it stops at the next safe point, says the cut-off was not
     // added, and leaves no temporary.
-    let s = dir.path().join("victim.store");
-    let _ = std::fs::remove_dir_all(&s);
-    copy_dir(&before, &s);
-    let args = [
-        "decompose",
-        p(&s),
-        "--add-cutoffs",
-        "0.3mm",
-        "--threads",
-        "2",
-    ];
-    let (code, err) = signal_at(&args, "re-band: cut-off 0.3 mm, level 2 of 3", "TERM");
+    victim();
+    let (code, err) = signal_at(&add, "re-band: cut-off 0.3 mm, level 2 of 3", "TERM");
     assert_eq!(code, 143, "{err}");
     assert_eq!(
         err.lines().last().unwrap(),
@@ -420,7 +410,7 @@ fn a_killed_or_interrupted_reband_leaves_the_store_as_before_or_after() {
         "before"
     );
     assert_eq!(temporaries(&s), Vec::<PathBuf>::new());
-    let (code, _, err) = run(&["-q", "decompose", p(&s), "--add-cutoffs", "0.3mm"]);
+    let (code, _, err) = run(&add);
     assert_eq!(code, 0, "{err}");
     assert_resumed_like_clean(&after, &s, "stopped by SIGTERM");
 }
