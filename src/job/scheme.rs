@@ -292,7 +292,11 @@ fn iso_limits(bands: &[String]) -> Result<Vec<(String, usize)>, SpecError> {
                 Err(SpecError::NoSchedule { .. }) => {}
                 _ => continue,
             }
-            let b = bands::parse_band_with(&one, Some(&iso))?;
+            // A limit off the series is added by the bands step.
+            let b = match bands::parse_band_with(&one, Some(&iso)) {
+                Err(SpecError::NotACutoff { .. }) => continue,
+                b => b?,
+            };
             let (first, last) = match (b.levels.first(), b.levels.last()) {
                 (Some(&f), Some(&l)) => (f, l),
                 // `L..` at the last cut-off of the series: no level above.
