@@ -403,6 +403,8 @@ mod tests {
             .collect();
         // 0.025 mm is index 4, 0.25 mm index 6.
         assert_eq!(got, vec![4, 4, 6, 6]);
-        assert!(iso_limits(&["r=..0.3mm".to_string()]).is_err());
+        // A limit off the series is not one of them: the bands step adds it.
+        assert_eq!(iso_limits(&["r=..0.3mm".to_string()]).unwrap(), vec![]);
+        assert!(iso_limits(&["r=..xmm".to_string()]).is_err());
     }
 }
