@@ -397,19 +397,7 @@ fn bands_of_store(
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
     {
-        let store = Store::open(root)?;
-        let paths = &store.paths;
-        if !paths.approx().exists() {
-            return Err(BandsError::NotDecomposed {
-                path: root.to_path_buf(),
-            });
-        }
-        let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
-            path: paths.approx(),
-            msg: "byte 16: not a level of this store's shape".into(),
-        })?;
-        let decomp = store.decomposition()?;
-        let have = decomp.level_of_label(approx.level);
+        let (store, approx, decomp, have) = source::open_decomposed(root)?;
         let schedule = Schedule::of(&decomp.scheme, have);
         if let Some(s) = schedule.as_ref().filter(|_| adding == Adding::Allowed) {
             let missing = spec::missing_cutoffs(&cfg.bands, s);

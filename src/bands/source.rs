@@ -49,20 +49,7 @@ impl BandSource {
         out: &Path,
         progress: &dyn Progress,
     ) -> Result<BandSource, BandsError> {
-        let store = Store::open(root)?;
-        let paths = &store.paths;
-        if !paths.approx().exists() {
-            return Err(BandsError::NotDecomposed {
-                path: root.to_path_buf(),
-            });
-        }
-        let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
-            path: paths.approx(),
-            msg: "byte 16: not a level of this store's shape".into(),
-        })?;
-        let decomp = store.decomposition()?;
-        // A re-banded store labels its levels apart from their numbers.
-        let have = decomp.level_of_label(approx.level);
+        let (store, approx, decomp, have) = open_decomposed(root)?;
         store.verify(&BANDS_READS)?;
         let schedule = Schedule::of(&decomp.scheme, have);
         let (mut bands, mut unused) = resolve_bands(specs, have, schedule.as_ref())?;
@@ -153,6 +140,28 @@ pub(crate) fn height(d: &[f64], normal: &[f64], xyz: bool) -> f64 {
     } else {
         d[0]
     }
+}
+
+/// The decomposed store at `root`: the store, its approximation, its
+/// decomposition and its number of levels.
+pub(crate) fn open_decomposed(
+    root: &Path,
+) -> Result<(Store, ValuesFile, Decomposition, u32), BandsError> {
+    let store = Store::open(root)?;
+    let paths = &store.paths;
+    if !paths.approx().exists() {
+        return Err(BandsError::NotDecomposed {
+            path: root.to_path_buf(),
+        });
+    }
+    let approx = store.approx()?.ok_or_else(|| StoreError::Corrupt {
+        path: paths.approx(),
+        msg: "byte 16: not a level of this store's shape".into(),
+    })?;
+    let decomp = store.decomposition()?;
+    // A re-banded store labels its levels apart from their numbers.
+    let have = decomp.level_of_label(approx.level);
+    Ok((store, approx, decomp, have))
 }
 
 /// What a band's rows stand on: the form's normals and areas, and the
