@@ -25,7 +25,7 @@ use crate::store::work::{ScratchValues, WorkBuffers};
 use crate::store::{
     AlignedBytes, Decomposition, LevelLayout, Store, StoreError, ValuesFile, write_decomposition,
 };
-use crate::vocab::Scheme;
+use crate::vocab::{LengthUnit, Scheme};
 
 /// Rows per compressed frame: a store constant recorded in `decomp.mb`, so
 /// level files are byte-identical whatever chunk size or thread count made them.
@@ -595,6 +595,7 @@ fn compute_levels(
                     scale,
                     bound,
                     cutoffs,
+                    units,
                 } => {
                     let from = if level == 1 {
                         0.0
@@ -604,9 +605,12 @@ fn compute_levels(
                     let step = GaussStep::between(scale, *bound, from, cutoffs[level as usize - 1]);
                     let terms_m = step.passes();
                     passes += terms_m as u64;
+                    // The bound is an eigenvalue of the Laplace-Beltrami
+                    // operator: per unit length squared.
                     run.progress.note(&format!(
-                        "level {level}: cut-off {:.4e}, {terms_m} passes (spectral bound {bound:.4e})",
-                        cutoffs[level as usize - 1],
+                        "level {level}: cut-off {}, {terms_m} passes (spectral bound {bound:.4e} per {}²)",
+                        units.show(cutoffs[level as usize - 1]),
+                        units.symbol()
                     ));
                     run.progress
                         .level_start(level, levels, sh.frame_count() * terms_m);
@@ -1189,6 +1193,8 @@ enum LevelOp<'a> {
         scale: gauss::RowScale<'a>,
         bound: f64,
         cutoffs: Vec<f64>,
+        /// What one mesh unit is, for the lengths the levels report.
+        units: LengthUnit,
     },
 }
 
@@ -1201,13 +1207,14 @@ impl<'a> LevelOp<'a> {
     ) -> Result<LevelOp<'a>, StoreError> {
         Ok(match scheme {
             Scheme::Relax { step } => LevelOp::Relax { step: *step },
-            Scheme::Gaussian { cutoffs, .. } => {
+            Scheme::Gaussian { cutoffs, units } => {
                 let scale = gauss::RowScale::of_store(store)?;
                 let bound = bound.unwrap_or_else(|| scale.spectral_bound());
                 LevelOp::Gaussian {
                     scale,
                     bound,
                     cutoffs: cutoffs.clone(),
+                    units: *units,
                 }
             }
         })
@@ -1279,7 +1286,7 @@ pub(super) fn check_scheme(
             Err(conflict(format!("--step must be in (0, 1], got {step}")))
         }
         Scheme::Relax { .. } => Ok(None),
-        Scheme::Gaussian { cutoffs, .. } => {
+        Scheme::Gaussian { cutoffs, units } => {
             if store.manifest.weights != crate::vocab::WeightScheme::Cotan {
                 return Err(conflict(
                     "the gaussian scheme needs cotangent weights; this store was imported with --weights uniform".into(),
@@ -1305,8 +1312,10 @@ pub(super) fn check_scheme(
             if !cutoffs.iter().all(|c| c.is_finite() && *c > 0.0)
                 || cutoffs.windows(2).any(|w| w[1] <= w[0])
             {
+                let shown: Vec<String> = cutoffs.iter().map(|&c| units.show(c)).collect();
                 return Err(conflict(format!(
-                    "cut-offs must be positive and increasing, got {cutoffs:?}"
+                    "cut-offs must be positive and increasing, got {}",
+                    shown.join(", ")
                 )));
             }
             // Past ten times the mesh's size a cut-off filters nothing that
@@ -1314,7 +1323,9 @@ pub(super) fn check_scheme(
             let size = store.manifest.stats.bbox_diagonal();
             if let Some(c) = cutoffs.iter().find(|&&c| c > MAX_CUTOFF_PER_SIZE * size) {
                 return Err(conflict(format!(
-                    "a cut-off of {c:e} mesh units is more than {MAX_CUTOFF_PER_SIZE} times the mesh's size ({size:e}, the bounding-box diagonal); is --units right?"
+                    "a cut-off of {} is more than {MAX_CUTOFF_PER_SIZE} times the mesh's size ({}, the bounding-box diagonal); is --units right?",
+                    units.show(*c),
+                    units.show(size)
                 )));
             }
             let bound = gauss::RowScale::of_store(store)?.spectral_bound();
@@ -1324,8 +1335,9 @@ pub(super) fn check_scheme(
                 let passes = gauss::passes_estimate(beta);
                 if passes > gauss::MAX_PASSES_PER_LEVEL {
                     return Err(conflict(format!(
-                        "level {}: a cut-off of {c:e} mesh units is {:.0} mean edge lengths and would take about {passes} passes (more than {}); is --units right?",
+                        "level {}: a cut-off of {} is {:.0} mean edge lengths and would take about {passes} passes (more than {}); is --units right?",
                         k + 1,
+                        units.show(c),
                         c / store.manifest.stats.mean_edge_length,
                         gauss::MAX_PASSES_PER_LEVEL
                     )));
