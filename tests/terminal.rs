@@ -213,3 +213,98 @@ fn json_on_run_and_bands_is_the_summary_document() {
         serde_json::from_str::<serde_json::Value>(&file).unwrap()
     );
 }
+
+#[test]
+fn import_logs_its_stages_in_bytes_then_vertices_and_quiet_shows_none() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("m.ply");
+    let (code, _, err) = run(&["-q", "synth", "saddle", "--grid", "40", "-o", p(&mesh)]);
+    assert_eq!(code, 0, "{err}");
+    let bytes = std::fs::metadata(&mesh).unwrap().len();
+    let (code, stdout, log) = run(&["import", p(&mesh), "-o", p(&dir.path().join("s"))]);
+    assert_eq!(code, 0, "{log}");
+    assert!(stdout.is_empty(), "{stdout}");
+    for line in log.lines() {
+        assert!(is_log_line(line), "not a log line: {line:?}");
+    }
+    // Each measured stage says its size in the user's terms, in order.
+    let mut at = 0;
+    for stage in [
+        format!("] read: {bytes} bytes"),
+        "] order: 1600 vertices".into(),
+        "] neighbours: 3042 faces".into(),
+        "] weights: 3042 faces".into(),
+        "] operator: 1600 vertices".into(),
+        "] write store".into(),
+        "] imported 1600 vertices, 3042 faces".into(),
+    ] {
+        let found = log[at..]
+            .find(&stage)
+            .unwrap_or_else(|| panic!("{stage} in {log}"));
+        at += found + stage.len();
+    }
+    let (code, stdout, stderr) = run(&["-q", "import", p(&mesh), "-o", p(&dir.path().join("q"))]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.is_empty() && stdout.is_empty(), "{stderr}{stdout}");
+}
+
+/// Runs `args` with a terminal (80 columns) as standard error, through
+/// util-linux `script`; `None` where it is not installed.
+fn on_a_terminal(args: &[&str]) -> Option<String> {
+    let command = std::iter::once(env!("CARGO_BIN_EXE_meshbands"))
+        .chain(args.iter().copied())
+        .map(|a| format!("'{a}'"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let out = std::process::Command::new("script")
+        .args([
+            "-qec",
+            &format!("stty cols 80 rows 24; {command}"),
+            "/dev/null",
+        ])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())?;
+    Some(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+#[test]
+fn on_a_terminal_each_finished_import_stage_keeps_a_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("m.ply");
+    let (code, _, err) = run(&["-q", "synth", "saddle", "--grid", "60", "-o", p(&mesh)]);
+    assert_eq!(code, 0, "{err}");
+    let Some(screen) = on_a_terminal(&["import", p(&mesh), "-o", p(&dir.path().join("s"))]) else {
+        eprintln!("util-linux `script` is not runnable here; the terminal check is skipped");
+        return;
+    };
+    // A finished stage's line ends the line: nothing drawn later (a
+    // carriage return, a cursor move) can overwrite it.
+    let mut at = 0;
+    for (stage, what) in [
+        ("read", " KiB in "),
+        ("order", " 3,600 vertices in "),
+        ("neighbours", " 6,962 faces in "),
+        ("weights", " 6,962 faces in "),
+        ("operator", " 3,600 vertices in "),
+        ("rim distance", " in "),
+        ("write store", " in "),
+    ] {
+        let start = format!("  {stage} done");
+        let found = screen[at..]
+            .find(&start)
+            .unwrap_or_else(|| panic!("no `{start}` in {screen:?}"));
+        let line = &screen[at + found..];
+        let line = &line[..line.find('\n').expect("a line ends")];
+        assert!(line.contains(what), "{line:?}");
+        assert!(
+            !line.trim_end_matches('\r').contains(['\r', '\x1b']),
+            "drawn over: {line:?}"
+        );
+        at += found + line.len();
+    }
+    assert!(
+        screen[at..].contains("] imported 3600 vertices"),
+        "{screen:?}"
+    );
+}

@@ -4,9 +4,11 @@
 use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{
+    BinaryBytes, HumanCount, ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle,
+};
 
 use meshbands::import;
 use meshbands::progress::Progress;
@@ -81,8 +83,8 @@ struct Bar {
 enum BarKind {
     /// A stage of unknown length.
     Spinner,
-    /// A stage of known size, in items.
-    Measured,
+    /// A stage of known size, in items of `unit` ("bytes": shown as sizes).
+    Measured { unit: &'static str },
     /// The levels of a decompose: position in thousandths of a level.
     Levels {
         first: u32,
@@ -144,32 +146,50 @@ impl Ui {
         }
     }
 
-    /// Replaces the bar on screen by `bar`.
-    fn show(&self, bar: ProgressBar, what: BarKind) {
+    /// Replaces the bar on screen by `bar`, ticking every `tick`; the old
+    /// one stays on screen above it, as it ended.
+    fn show(&self, bar: ProgressBar, what: BarKind, tick: Duration) {
         let mut slot = self.bar.lock().expect("progress lock");
         if let Some(old) = slot.take() {
             finish(old);
         }
+        // Made hidden and drawn only once the old one is finished, so that
+        // the two do not share a line.
+        bar.set_draw_target(ProgressDrawTarget::stderr());
+        bar.enable_steady_tick(tick);
         *slot = Some(Bar { bar, what });
     }
 }
 
+/// Draws `b` as it ended and leaves it on its line.
 fn finish(b: Bar) {
     match b.what {
         BarKind::Spinner => {
             b.bar.set_style(
-                ProgressStyle::with_template("  {msg} done ({elapsed})").expect("valid template"),
+                ProgressStyle::with_template("  {msg} done in {elapsed}").expect("valid template"),
             );
             b.bar.finish();
         }
-        BarKind::Measured => {
+        BarKind::Measured { unit } => {
             if let Some(len) = b.bar.length() {
                 b.bar.set_position(len);
             }
+            let done = match unit {
+                "bytes" => "  {prefix} done: {binary_total_bytes} in {elapsed}{mean}".to_string(),
+                unit => format!("  {{prefix}} done: {{human_len}} {unit} in {{elapsed}}{{mean}}"),
+            };
+            b.bar.set_style(with_rates(
+                ProgressStyle::with_template(&done).expect("valid template"),
+                unit,
+            ));
             b.bar.finish();
         }
         BarKind::Levels { .. } => b.bar.finish(),
     }
+    // A finished bar leaves the cursor at its end: what comes next (a bar,
+    // a log line, an error) starts on the line below.
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr());
 }
 
 fn style(template: &str) -> ProgressStyle {
@@ -178,20 +198,45 @@ fn style(template: &str) -> ProgressStyle {
         .progress_chars("=> ")
 }
 
+/// `style` with `{rate}`, the current items of `unit` per second, and
+/// `{mean}`, the stage's mean rate so far (`, 1,234/s`; nothing within its
+/// first tenth of a second), in whole items or as sizes for bytes.
+fn with_rates(style: ProgressStyle, unit: &'static str) -> ProgressStyle {
+    let show = move |per_sec: f64| match unit {
+        "bytes" => BinaryBytes(per_sec as u64).to_string(),
+        _ => HumanCount(per_sec as u64).to_string(),
+    };
+    style
+        .with_key(
+            "rate",
+            move |s: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = write!(w, "{}/s", show(s.per_sec()));
+            },
+        )
+        .with_key(
+            "mean",
+            move |s: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let secs = s.elapsed().as_secs_f64();
+                if secs >= 0.1 {
+                    let _ = write!(w, ", {}/s", show(s.pos() as f64 / secs));
+                }
+            },
+        )
+}
+
 impl Progress for Ui {
     fn stage(&self, name: &str) {
         match self.mode {
             Mode::Quiet => {}
             Mode::Lines => self.line(name),
             Mode::Bars => {
-                let b = ProgressBar::new_spinner();
+                let b = ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
                 b.set_style(
                     ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
                         .expect("valid template"),
                 );
                 b.set_message(name.to_string());
-                b.enable_steady_tick(std::time::Duration::from_millis(120));
-                self.show(b, BarKind::Spinner);
+                self.show(b, BarKind::Spinner, Duration::from_millis(120));
             }
         }
     }
@@ -201,13 +246,21 @@ impl Progress for Ui {
             Mode::Quiet => {}
             Mode::Lines => self.line(&format!("{name}: {total} {unit}")),
             Mode::Bars => {
-                let b = ProgressBar::new(total);
-                b.set_style(style(&format!(
-                    "{{prefix}} [{{bar:40}}] {{human_pos}}/{{human_len}} {unit}, {{per_sec}}, {{elapsed}} elapsed, ETA {{eta}}"
-                )));
+                let b = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden());
+                // The bar takes what the terminal's width leaves, so the
+                // line does not wrap.
+                let counts = match unit {
+                    "bytes" => "{binary_bytes}/{binary_total_bytes}".to_string(),
+                    unit => format!("{{human_pos}}/{{human_len}} {unit}"),
+                };
+                b.set_style(with_rates(
+                    style(&format!(
+                        "{{prefix}} [{{wide_bar}}] {counts}, {{rate}}, {{elapsed}} elapsed, ETA {{eta}}"
+                    )),
+                    unit,
+                ));
                 b.set_prefix(name.to_string());
-                b.enable_steady_tick(std::time::Duration::from_millis(250));
-                self.show(b, BarKind::Measured);
+                self.show(b, BarKind::Measured { unit }, Duration::from_millis(250));
             }
         }
     }
@@ -252,12 +305,14 @@ impl Progress for Ui {
             return;
         }
         drop(slot);
-        let b = ProgressBar::new((last - level + 1) as u64 * LEVEL_TICKS);
+        let b = ProgressBar::with_draw_target(
+            Some((last - level + 1) as u64 * LEVEL_TICKS),
+            ProgressDrawTarget::hidden(),
+        );
         b.set_style(style(
-            "{prefix:>13} [{bar:40}] {percent:>3}% {msg} {elapsed} elapsed, ETA {eta}",
+            "{prefix:>13} [{wide_bar}] {percent:>3}% {msg} {elapsed} elapsed, ETA {eta}",
         ));
         b.set_prefix(format!("level {level}/{last}"));
-        b.enable_steady_tick(std::time::Duration::from_millis(250));
         self.show(
             b,
             BarKind::Levels {
@@ -266,6 +321,7 @@ impl Progress for Ui {
                 level_at: 0,
                 per_frame,
             },
+            Duration::from_millis(250),
         );
     }
 

@@ -76,7 +76,6 @@ pub fn import(
 ) -> Result<Manifest, ImportError> {
     check_options(mesh_path, cfg)?;
     let target = claim_target(store_path, cfg.force)?;
-    progress.stage("read");
     let input = Input::open(mesh_path)?;
     let cfg = &ImportConfig {
         units: source_units(mesh_path, cfg.units, input.units())?,
@@ -94,10 +93,12 @@ pub fn import(
         Some(layout) => Some(store::GridWriter::create(&building.paths.grid(), layout)?),
         None => None,
     };
+    let (extent, unit) = input.extent();
+    progress.measured("read", extent, unit);
     // The hash reads the mapped bytes beside the parse, which is slower.
     let sha256 = std::thread::scope(|scope| {
         let hash = scope.spawn(|| input.sha256());
-        input.parse(mesh_path, &opts, &mut sink, grid.as_mut())?;
+        input.parse(mesh_path, &opts, &mut sink, grid.as_mut(), progress)?;
         Ok::<_, ImportError>(hash.join().expect("the hash does not panic"))
     })?;
     drop(input);
@@ -375,12 +376,32 @@ impl Building {
 
     /// Begins stage `name` of the import, unless the caller asked to stop.
     fn stage(&self, progress: &dyn Progress, name: &str) -> Result<(), ImportError> {
+        self.go_on(progress)?;
+        progress.stage(name);
+        Ok(())
+    }
+
+    /// Begins stage `name` of `total` items of `unit`, unless the caller
+    /// asked to stop.
+    fn measured(
+        &self,
+        progress: &dyn Progress,
+        name: &str,
+        total: u64,
+        unit: &'static str,
+    ) -> Result<(), ImportError> {
+        self.go_on(progress)?;
+        progress.measured(name, total, unit);
+        Ok(())
+    }
+
+    /// The interruption, if the caller asked to stop.
+    fn go_on(&self, progress: &dyn Progress) -> Result<(), ImportError> {
         if progress.interrupted() {
             return Err(ImportError::Interrupted {
                 path: self.store_path.clone(),
             });
         }
-        progress.stage(name);
         Ok(())
     }
 
@@ -396,15 +417,18 @@ impl Building {
     ) -> Result<Manifest, ImportError> {
         let (face_count, triangle_count) = (read.faces, read.triangles);
         let (positions, values, n) = if weld {
-            self.stage(progress, "weld")?;
+            self.measured(progress, "weld", read.n, "vertices")?;
             let w = weld::weld(
                 source.path,
                 read.positions,
                 read.field,
-                &self.scratch.path("faces-input.mb"),
-                &self.paths.faces(),
+                weld::FacesTo {
+                    input: &self.scratch.path("faces-input.mb"),
+                    output: &self.paths.faces(),
+                },
                 &self.scratch,
                 &self.budget,
+                progress,
             )?;
             (w.positions, w.field, w.n)
         } else {
@@ -419,10 +443,14 @@ impl Building {
         }
         let n = n as usize;
 
-        self.stage(progress, "order")?;
+        self.measured(progress, "order", n as u64, "vertices")?;
         let mut stats = MeshStats::default();
         let separate = field != Field::Xyz || cfg.reference.is_some();
-        let origin = self.order(positions, values, n, cfg.order, separate, &mut stats)?;
+        let order_to = OrderTo {
+            order: cfg.order,
+            separate,
+        };
+        let origin = self.order(positions, values, n, order_to, &mut stats, progress)?;
 
         let order = store::open_order(&self.paths.order(), n)?;
         let values = store::ValuesFile::open(&if separate {
@@ -445,7 +473,7 @@ impl Building {
             None => None,
         };
 
-        self.stage(progress, "weights")?;
+        self.go_on(progress)?;
         let faces = FacesFile::open(&self.paths.faces())?;
         let (faces_path, rim_path) = (self.paths.faces(), self.paths.rim());
         let rim_surface = crate::rim::Surface {
@@ -498,6 +526,11 @@ impl Building {
                     progress,
                 )
             });
+            // The rim's march may outlast the operator; it is waited for
+            // here, a stage of its own when it is kept.
+            if plan.is_ok() && stats.boundary_edges > 0 {
+                progress.stage("rim distance");
+            }
             (plan, rim.join().expect("rim distance thread panicked"))
         });
         let plan = plan?;
@@ -517,7 +550,7 @@ impl Building {
         // A closed mesh's rim file (and any error computing it) is dropped:
         // its temporary file goes with it.
         if stats.boundary_edges > 0 {
-            self.stage(progress, "rim distance")?;
+            self.go_on(progress)?;
             rim?.commit()?;
         }
         drop((faces, order, values));
@@ -548,17 +581,19 @@ impl Building {
     }
 
     /// Pass 3: bounding box, vertex order, `order.mb`, and the positions in
-    /// store order: to `positions.mb` if `separate` (then the field's values,
-    /// if any, to `values.mb`), else to `values.mb`. Returns the origin.
+    /// store order: to `positions.mb` if `to.separate` (then the field's
+    /// values, if any, to `values.mb`), else to `values.mb`; the vertices
+    /// written are reported to `progress`. Returns the origin.
     fn order(
         &self,
         positions: Spilled<[f64; 3]>,
         field: Option<Spilled<f64>>,
         n: usize,
-        order: VertexOrder,
-        separate: bool,
+        to: OrderTo,
         stats: &mut MeshStats,
+        progress: &dyn Progress,
     ) -> Result<[f64; 3], ImportError> {
+        let OrderTo { order, separate } = to;
         let pos_map = positions.map()?;
         let pos = pos_map.as_slice();
         stats.bbox_min = [f64::INFINITY; 3];
@@ -608,6 +643,7 @@ impl Building {
                     for (i, (a, b)) in s2i.iter_mut().zip(i2s.iter_mut()).enumerate() {
                         (*a, *b) = (i as u32, i as u32);
                         out.push(pos[i], fvals.get(i).copied().unwrap_or(0.0))?;
+                        report_every(progress, i + 1);
                     }
                 }
                 VertexOrder::Hilbert => {
@@ -638,6 +674,7 @@ impl Building {
                         s2i[s] = k.vertex;
                         i2s[k.vertex as usize] = s as u32;
                         s += 1;
+                        report_every(progress, s);
                         out.push(k.position, k.field)
                     })?;
                 }
@@ -685,6 +722,26 @@ impl Building {
         self.tmp.keep = true;
         store::sync_dir(store_path);
         Ok(())
+    }
+}
+
+/// Where pass 3 puts the vertices: in which order, and whether the
+/// positions go to a file of their own.
+#[derive(Clone, Copy)]
+struct OrderTo {
+    order: VertexOrder,
+    separate: bool,
+}
+
+/// Items of a measured stage between two reports of its progress.
+pub(super) const REPORT_ITEMS: usize = 1 << 16;
+
+/// Reports [`REPORT_ITEMS`] more items done when `done` items are a
+/// multiple of it (the stage's end fills the bar).
+#[inline]
+pub(super) fn report_every(progress: &dyn Progress, done: usize) {
+    if done.is_multiple_of(REPORT_ITEMS) {
+        progress.advance(REPORT_ITEMS as u64);
     }
 }
 

@@ -48,6 +48,13 @@ impl<'a> Iterator for Lines<'a> {
     }
 }
 
+/// The byte offset in `data` just past `part`, a slice of it (a line just
+/// read): how far a reader has come.
+pub(super) fn end_of(data: &[u8], part: &[u8]) -> u64 {
+    let at = part.as_ptr().addr().saturating_sub(data.as_ptr().addr());
+    (at + part.len()) as u64
+}
+
 /// Whitespace-separated tokens of a line.
 pub(super) fn tokens(line: &[u8]) -> impl Iterator<Item = &[u8]> {
     line.split(|b| b.is_ascii_whitespace())

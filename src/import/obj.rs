@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::lex::{Lines, parse_f64, show, tokens};
+use super::lex::{Lines, end_of, parse_f64, show, tokens};
 use super::read::MAX_VERTICES;
 use super::sink::Emit;
 use super::{ImportError, Place};
@@ -28,6 +28,7 @@ pub(super) fn read(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), Impor
     let mut joined: Vec<u8> = Vec::new();
     let mut joined_from = 0;
     for (n, line) in Lines::new(data) {
+        out.reached(end_of(data, line));
         // Line continuation: collect, and handle the whole at its last line.
         let trimmed = line.trim_ascii_end();
         if let Some(head) = trimmed.strip_suffix(b"\\") {

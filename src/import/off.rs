@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use super::lex::{Lines, parse_f64, parse_int, show, tokens};
+use super::lex::{Lines, end_of, parse_f64, parse_int, show, tokens};
 use super::read::index_out_of_range;
 use super::sink::Emit;
 use super::{ImportError, Place};
@@ -93,6 +93,7 @@ pub(super) fn read(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), Impor
             *c = parse_f64(path, n, tok)?;
         }
         out.vertex(xyz, 0.0, Place::Line(n))?;
+        out.reached(end_of(data, line));
     }
 
     for f in 0..nf {
@@ -120,6 +121,7 @@ pub(super) fn read(path: &Path, data: &[u8], out: &mut Emit) -> Result<(), Impor
         }
         // Anything after the corners is a colour.
         out.end_face()?;
+        out.reached(end_of(data, line));
     }
     Ok(())
 }

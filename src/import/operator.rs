@@ -82,11 +82,13 @@ impl Buckets {
 }
 
 /// Calls `f(face, triangles)` for batches of faces with the triangles of
-/// their fan triangulations in store numbering, in face order. A corner
-/// outside `0..n` is an error naming the face (the first such face, its first
-/// such corner, as `read.rs`'s validation).
+/// their fan triangulations in store numbering, in face order, and reports
+/// each batch's faces to `progress`. A corner outside `0..n` is an error
+/// naming the face (the first such face, its first such corner, as
+/// `read.rs`'s validation).
 fn for_each_batch(
     inp: &Input,
+    progress: &dyn Progress,
     mut f: impl FnMut(&[[u32; 3]]) -> Result<(), ImportError>,
 ) -> Result<(), ImportError> {
     let i2s = inp.input_to_store;
@@ -111,6 +113,7 @@ fn for_each_batch(
             }
         }
         f(&tris)?;
+        progress.advance((faces.len() - batch).min(FACE_BATCH) as u64);
     }
     Ok(())
 }
@@ -118,10 +121,16 @@ fn for_each_batch(
 /// Counts each row's records into `slot` and cuts the rows into buckets of
 /// at most `cap` records (a block of rows with more is a bucket of its own);
 /// then turns each row's count into its first slot within its bucket.
-fn plan(inp: &Input, cap: usize, slot: &mut [u32]) -> Result<Buckets, ImportError> {
+fn plan(
+    inp: &Input,
+    cap: usize,
+    slot: &mut [u32],
+    progress: &dyn Progress,
+) -> Result<Buckets, ImportError> {
     let n = inp.input_to_store.len();
     let mut overflow = None;
-    for_each_batch(inp, |tris| {
+    progress.measured("neighbours", inp.faces.len() as u64, "faces");
+    for_each_batch(inp, progress, |tris| {
         for &[a, b, c] in tris {
             if a != b && b != c && a != c {
                 for v in [a, b, c] {
@@ -249,7 +258,7 @@ pub(super) fn build(
     let cap = budget.sort_items(std::mem::size_of::<HalfEdge>());
     let mut slot_array = ScratchArray::<u32>::zeroed(n, budget, scratch, "row-slots")?;
     let slot = slot_array.as_mut_slice();
-    let buckets = plan(inp, cap, slot)?;
+    let buckets = plan(inp, cap, slot, progress)?;
     let in_memory = buckets.len() == 1;
 
     // Pass 2: triangles → records into buckets, areas into geom.mb; a group
@@ -260,6 +269,7 @@ pub(super) fn build(
     let mut filled: Vec<Filled> = Vec::with_capacity(buckets.len());
     let mut degenerate = 0u64;
     let passes = buckets.len().div_ceil(OPEN_BUCKETS);
+    progress.measured("weights", (passes * inp.faces.len()) as u64, "faces");
     let mut edges = Vec::new();
     for pass in 0..passes {
         let group = pass * OPEN_BUCKETS..((pass + 1) * OPEN_BUCKETS).min(buckets.len());
@@ -274,7 +284,7 @@ pub(super) fn build(
             });
         }
         let first = pass == 0;
-        for_each_batch(inp, |tris| {
+        for_each_batch(inp, progress, |tris| {
             if in_memory || first {
                 tris.par_iter()
                     .map(|&t| triangle_edges(inp.positions, t))
@@ -327,7 +337,8 @@ pub(super) fn build(
     stats.degenerate_faces = degenerate;
 
     // Pass 3: bucket after bucket, ordered and reduced in row order.
-    progress.stage("operator");
+    progress.measured("operator", n as u64, "vertices");
+    let mut rows_done = 0;
     let mut parent = ScratchArray::<u32>::zeroed(n, budget, scratch, "boundary-loops")?;
     let mut reducer = RowReducer::new(
         inp.positions,
@@ -355,6 +366,8 @@ pub(super) fn build(
         let ends = &slot[rows.clone()];
         reducer.reduce_grouped(rows, records, ends, sort_row, |row| {
             cot_row_sum[row.index] = row.cot_row_sum;
+            rows_done += 1;
+            super::build::report_every(progress, rows_done);
             csr.push_row(row.cols, row.weights)
         })?;
     }

@@ -539,6 +539,7 @@ fn read_binary(
             Role::Strips(sp) => binary_strips(&bin, pos, el, sp, plan.vertex_count, out)?,
             Role::Skip => skip_binary(&bin, pos, el)?,
         };
+        out.reached(pos as u64);
     }
     if pos < data.len() {
         let msg = format!("{} bytes after the last element", data.len() - pos);
@@ -712,6 +713,7 @@ fn binary_vertices(
             &values.ok_or_else(internal)?,
             row,
         )?;
+        out.reached((pos + b * rows + batch.len()) as u64);
     }
     Ok(end)
 }
@@ -752,6 +754,7 @@ fn binary_vertices_by_row(
             }
         }
         out.vertex(xyz, fv, row)?;
+        out.reached(cur.pos as u64);
     }
     check_vertex_count(path, el.count)?;
     Ok(cur.pos)
@@ -785,12 +788,14 @@ fn binary_faces(
             push_indices(bytes, item, order, out.corners()).map_err(|ix| bad_index(f, ix))?;
             out.end_face()?;
             at += 1 + 4 * n;
+            out.reached(at as u64);
         }
         return Ok(at);
     }
     let item = el.value_ty(fp.list);
-    list_rows(bin, pos, el, fp.list, |f, _, bytes| {
+    list_rows(bin, pos, el, fp.list, |f, at, bytes| {
         push_indices(bytes, item, order, out.corners()).map_err(|ix| bad_index(f, ix))?;
+        out.reached(at as u64);
         out.end_face()
     })
 }
@@ -818,6 +823,7 @@ fn binary_strips(
             }
         }
         strip.end();
+        out.reached(at as u64);
         Ok(())
     })
 }
@@ -934,6 +940,7 @@ fn read_ascii(
                 );
                 ImportError::invalid(path, Place::Line(lines.number()), msg)
             })?;
+            out.reached(lines.pos() as u64);
             let bad = |msg: String| ImportError::invalid(path, Place::Line(n), msg);
             let mut toks = tokens(line);
             let mut next = |prop: &Property| {

@@ -19,6 +19,7 @@ use memmap2::Mmap;
 use super::sink::{Emit, MeshBuilder, MeshSink};
 use super::{ImportError, Place, obj, off, ply, stl, x3p};
 use crate::mesh::Mesh;
+use crate::progress::Progress;
 use crate::store::{GridLayout, GridWriter, map_readonly};
 use crate::vocab::LengthUnit;
 
@@ -86,7 +87,7 @@ pub fn read_vertex_values(
         weld: Weld::Never,
     };
     let mut sink = Values { values, count: 0 };
-    input.parse(path, &opts, &mut sink, None)?;
+    input.parse(path, &opts, &mut sink, None, &crate::progress::Silent)?;
     Ok(sink.count)
 }
 
@@ -120,6 +121,15 @@ impl Input {
         self.x3p.as_ref().map(|_| LengthUnit::M)
     }
 
+    /// How far there is to read, and in what: the file's bytes, or an X3P
+    /// grid's points (its data are compressed inside the container).
+    pub(super) fn extent(&self) -> (u64, &'static str) {
+        match &self.x3p {
+            Some(x) => (x.layout.points(), "points"),
+            None => (self.bytes.len() as u64, "bytes"),
+        }
+    }
+
     /// SHA-256 of the file's bytes, lower-case hex.
     pub(super) fn sha256(&self) -> String {
         use sha2::Digest;
@@ -134,16 +144,18 @@ impl Input {
 
     /// Parses the file into `sink` in file order, without validating or
     /// welding (the streaming import does both); a grid's vertices are
-    /// marked in `grid`.
+    /// marked in `grid`. How far it has read goes to `progress` (in the
+    /// units of [`Input::extent`]).
     pub(super) fn parse(
         &self,
         path: &Path,
         opts: &ReadOptions,
         sink: &mut dyn MeshSink,
         grid: Option<&mut GridWriter>,
+        progress: &dyn Progress,
     ) -> Result<(), ImportError> {
         check_field(self.format, path, opts)?;
-        let mut out = Emit::new(sink, path, opts.field.as_deref());
+        let mut out = Emit::new(sink, path, opts.field.as_deref()).reporting(progress);
         match &self.x3p {
             Some(h) => x3p::read(path, &self.bytes, h, &mut out, grid)?,
             None => parse_into(self.format, path, &self.bytes, opts, &mut out)?,

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use super::{ImportError, Place};
 use crate::mesh::{FaceBuf, MAX_FACE_CORNERS, Mesh};
+use crate::progress::Progress;
 
 /// The largest magnitude a coordinate or field value may have. The areal
 /// parameters sum vertex areas times fourth powers of heights: sixth
@@ -29,6 +30,10 @@ pub(super) trait MeshSink {
 /// Items buffered before they are handed to the sink.
 const CHUNK: usize = 1 << 16;
 
+/// How far (bytes, or a grid's points) a reader goes between two reports
+/// of where it is.
+const REPORT_EVERY: u64 = 1 << 16;
+
 /// A reader's output: buffers vertices and faces and hands them to the sink
 /// in chunks, so a reader never holds more than a chunk.
 ///
@@ -46,6 +51,10 @@ pub(super) struct Emit<'a> {
     indices: Vec<u32>,
     vertex_count: u64,
     face_count: u64,
+    /// Where the reader's progress goes, and how far it had read when it
+    /// was last reported there.
+    progress: Option<&'a dyn Progress>,
+    reported: u64,
 }
 
 impl<'a> Emit<'a> {
@@ -66,6 +75,29 @@ impl<'a> Emit<'a> {
             indices: Vec::new(),
             vertex_count: 0,
             face_count: 0,
+            progress: None,
+            reported: 0,
+        }
+    }
+
+    /// Reports how far the reader has read to `progress`, as
+    /// [`Progress::advance`] of the measured stage it is in.
+    pub(super) fn reporting(self, progress: &'a dyn Progress) -> Emit<'a> {
+        Emit {
+            progress: Some(progress),
+            ..self
+        }
+    }
+
+    /// The reader has read its input up to `pos`: a byte offset, or for a
+    /// grid (X3P) the points read. Cheap enough for every line or row.
+    #[inline]
+    pub(super) fn reached(&mut self, pos: u64) {
+        if pos >= self.reported + REPORT_EVERY {
+            if let Some(p) = self.progress {
+                p.advance(pos - self.reported);
+            }
+            self.reported = pos;
         }
     }
 

@@ -87,6 +87,7 @@ pub(super) fn read_binary(path: &Path, data: &[u8], out: &mut Emit) -> Result<()
         }
         // Each facet's own three vertices, `(0 1 2) (3 4 5) ...`.
         out.face(&[first, first + 1, first + 2])?;
+        out.reached((HEADER + FACET * (i + 1)) as u64);
     }
     Ok(())
 }
@@ -182,6 +183,7 @@ pub(super) fn read_ascii(path: &Path, data: &[u8], out: &mut Emit) -> Result<(),
             out.corner(c as u32);
         }
         out.end_face()?;
+        out.reached(toks.lines.pos() as u64);
     }
     Ok(())
 }

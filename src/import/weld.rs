@@ -7,8 +7,10 @@ use std::path::Path;
 
 use super::ImportError;
 use super::budget::Budget;
+use super::build::report_every;
 use super::read::index_out_of_range;
 use super::scratch::{ExternalSorter, Scratch, ScratchArray, SpillWriter, Spilled};
+use crate::progress::Progress;
 use crate::store::{FacesFile, FacesWriter};
 
 /// The welded vertices (input order of first appearance) and field.
@@ -27,18 +29,29 @@ struct WeldKey {
     pad: u32,
 }
 
-/// Welds `positions` (and `field`), renumbering the faces of `faces_in`
-/// into `faces_out`. Face indices are checked against the vertex count here
-/// (errors name `source`).
+/// The faces a weld renumbers: read from `input`, written to `output`.
+pub(super) struct FacesTo<'a> {
+    pub(super) input: &'a Path,
+    pub(super) output: &'a Path,
+}
+
+/// Welds `positions` (and `field`), renumbering the faces of `faces.input`
+/// into `faces.output`. Face indices are checked against the vertex count
+/// here (errors name `source`). The vertices sorted are reported to
+/// `progress`.
 pub(super) fn weld(
     source: &Path,
     positions: Spilled<[f64; 3]>,
     field: Option<Spilled<f64>>,
-    faces_in: &Path,
-    faces_out: &Path,
+    faces: FacesTo,
     scratch: &Scratch,
     budget: &Budget,
+    progress: &dyn Progress,
 ) -> Result<Welded, ImportError> {
+    let FacesTo {
+        input: faces_in,
+        output: faces_out,
+    } = faces;
     let n0 = positions.len() as usize;
     let pos_map = positions.map()?;
     let pos = pos_map.as_slice();
@@ -56,7 +69,10 @@ pub(super) fn weld(
     let mut map = ScratchArray::<u32>::zeroed(n0, budget, scratch, "weld-map")?;
     let m = map.as_mut_slice();
     let mut group: Option<([u64; 3], u32)> = None;
+    let mut sorted = 0;
     sorter.for_each(|k| {
+        sorted += 1;
+        report_every(progress, sorted);
         let rep = match group {
             Some((bits, rep)) if bits == k.bits => rep,
             _ => {

@@ -908,6 +908,7 @@ impl Mesher {
                 g.mark(row.j * nx + i as u64);
             }
         }
+        out.reached((row.j + 1) * nx);
         Ok(())
     }
 
