@@ -135,7 +135,7 @@ fn on_a_flat_patch_edge_flags_are_exactly_the_vertices_within_the_end_effect_dis
     let area = flat_areas();
     for (k, b) in ex.bands.iter().enumerate() {
         assert_eq!(b.end_effects.distance, want_d[k], "{}", b.name);
-        let t = read_ply_table(&out.join(&b.file));
+        let t = read_ply_table(&out.join(b.file.as_deref().unwrap()));
         assert_eq!(t.names.last().map(String::as_str), Some("edge"));
         let flags = t.col("edge");
         let want: Vec<f64> = rim
@@ -231,7 +231,7 @@ fn relax_bands_flag_below_the_estimated_end_effect_distance_of_their_last_level(
             "{}",
             b.name
         );
-        let flags = read_ply_table(&out.join(&b.file)).col("edge");
+        let flags = read_ply_table(&out.join(b.file.as_deref().unwrap())).col("edge");
         for (v, (&f, &d)) in flags.iter().zip(&by_input).enumerate() {
             assert_eq!(
                 f == 1.0,
@@ -265,7 +265,7 @@ fn a_sphere_has_no_edge_vertices_and_no_rim_file() {
         assert_eq!(x.end_effects.excluded_vertices, 0);
         assert!(x.end_effects.distance > 0.0);
         assert_eq!(x.parameters, y.parameters);
-        let flags = read_ply_table(&ex.join(&x.file)).col("edge");
+        let flags = read_ply_table(&ex.join(x.file.as_deref().unwrap())).col("edge");
         assert!(flags.iter().all(|&f| f == 0.0));
     }
     assert!(

@@ -698,18 +698,23 @@ fn gaussian_levels_log_their_cut_offs_in_the_stores_unit() {
     let mesh = dir.path().join("saddle.ply");
     let (code, _, err) = run(&["-q", "synth", "saddle", "--grid", "40", "-o", p(&mesh)]);
     assert_eq!(code, 0, "{err}");
-    let store = dir.path().join("s");
-    let (code, _, err) = run(&["-q", "import", p(&mesh), "-o", p(&store), "--units", "um"]);
-    assert_eq!(code, 0, "{err}");
+    // A store of the saddle in um, decomposed with the gaussian `cutoffs`.
+    let decomposed = |name: &str, cutoffs: &str| {
+        let store = dir.path().join(name);
+        let (code, _, err) = run(&["-q", "import", p(&mesh), "-o", p(&store), "--units", "um"]);
+        assert_eq!(code, 0, "{err}");
+        let args = [
+            "decompose",
+            p(&store),
+            "--scheme",
+            "gaussian",
+            "--cutoffs",
+            cutoffs,
+        ];
+        run(&args)
+    };
     // 250 nm is shown as it is in the store's unit, um.
-    let (code, _, err) = run(&[
-        "decompose",
-        p(&store),
-        "--scheme",
-        "gaussian",
-        "--cutoffs",
-        "250nm,0.8um",
-    ]);
+    let (code, _, err) = decomposed("s", "250nm,0.8um");
     assert_eq!(code, 0, "{err}");
     for level in ["level 1: cut-off 0.25 um, ", "level 2: cut-off 0.8 um, "] {
         let line = err
@@ -722,17 +727,7 @@ fn gaussian_levels_log_their_cut_offs_in_the_stores_unit() {
         );
     }
     // The refusal of a cut-off too long for the mesh says it with units.
-    let t = dir.path().join("t");
-    let (code, _, err) = run(&["-q", "import", p(&mesh), "-o", p(&t), "--units", "um"]);
-    assert_eq!(code, 0, "{err}");
-    let (code, _, err) = run(&[
-        "decompose",
-        p(&t),
-        "--scheme",
-        "gaussian",
-        "--cutoffs",
-        "1mm",
-    ]);
+    let (code, _, err) = decomposed("t", "1mm");
     assert_eq!(code, 1, "{err}");
     assert!(
         err.contains("a cut-off of 1 mm is more than 10 times"),

@@ -2,6 +2,7 @@
 
 mod util;
 
+mod bands_cli;
 mod batch;
 mod compat;
 mod edges;

@@ -124,7 +124,9 @@ pub struct BandSummary {
     pub spec: String,
     pub levels: Vec<u32>,
     pub approx: bool,
-    pub file: String,
+    /// Its file in the output directory; `None` when no band file is
+    /// written ([`Layout::NoFiles`]).
+    pub file: Option<String>,
     /// What the parameters describe: the band's `height` (detail-only
     /// bands), or the height of its detail part over the form (bands with
     /// `approx`); `None` for the approximation alone.
@@ -508,8 +510,16 @@ fn bands_of_store(
         pending,
         writers,
         names: file_names,
-        surface,
     } = output::create(out, cfg, &bands, &props, &band_comments, n, store.faces())?;
+    // Where each band's rows begin in a frame's rows, per row of the frame.
+    let row_starts: Vec<usize> = props
+        .iter()
+        .scan(0, |at, p| {
+            let start = *at;
+            *at += p.len();
+            Some(start)
+        })
+        .collect();
 
     stop()?;
     progress.measured("bands", n as u64, "vertices");
@@ -553,23 +563,27 @@ fn bands_of_store(
                             // Each task writes its own rows (in parallel, faulting
                             // in the output pages on every thread): on the main
                             // thread this was a serial quarter of a 4M bands run.
-                            let mut at = 0;
-                            for (bi, p) in props.iter().map(Vec::len).enumerate() {
-                                let rows = &fo.rows[at..at + (r1 - r0) * p];
-                                let flags = &fo.edges[bi * (r1 - r0)..(bi + 1) * (r1 - r0)];
-                                tables.write(bi, f, rows, p, flags);
-                                at += (r1 - r0) * p;
-                            }
-                            if surface {
-                                let rows = form_points(
-                                    r0..r1,
-                                    xyz,
-                                    origin,
-                                    positions,
-                                    approx_v,
-                                    reference,
-                                );
-                                tables.write(bands.len(), f, &rows, 3, &[]);
+                            let m = r1 - r0;
+                            for (wi, w) in writers.iter().enumerate() {
+                                match w.rows {
+                                    output::Rows::Band(bi) => {
+                                        let (at, p) = (m * row_starts[bi], props[bi].len());
+                                        let rows = &fo.rows[at..at + m * p];
+                                        let flags = &fo.edges[bi * m..(bi + 1) * m];
+                                        tables.write(wi, f, rows, p, flags);
+                                    }
+                                    output::Rows::Surface => {
+                                        let rows = form_points(
+                                            r0..r1,
+                                            xyz,
+                                            origin,
+                                            positions,
+                                            approx_v,
+                                            reference,
+                                        );
+                                        tables.write(wi, f, &rows, 3, &[]);
+                                    }
+                                }
                             }
                             Ok(FrameOut {
                                 rows: Vec::new(),
@@ -707,19 +721,8 @@ fn add_cutoffs(
     missing: &[f64],
     progress: &dyn Progress,
 ) -> Result<(), BandsError> {
-    let mm = |v: &[f64]| {
-        v.iter()
-            .map(|c| format!("{c}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let naming: Vec<&str> = cfg
-        .bands
-        .iter()
-        .filter(|a| !spec::missing_cutoffs(std::slice::from_ref(a), schedule).is_empty())
-        .map(String::as_str)
-        .collect();
-    let (limits, listed) = (mm(missing), mm(&schedule.cutoffs_mm));
+    let (limits, listed) = (mm_list(missing), mm_list(&schedule.cutoffs_mm));
+    let naming = adding_bands(&cfg.bands, schedule);
     progress.note(&format!(
         "{}: adding cut-off{} {limits} mm to the schedule ({listed} mm), for band{} {}",
         root.display(),
@@ -735,13 +738,76 @@ fn add_cutoffs(
                 out: out.to_path_buf(),
             })
         }
-        Err(source) => Err(BandsError::CannotAdd {
-            arg: naming.join(" "),
-            limits,
-            listed,
-            source: Box::new(source),
-        }),
+        Err(source) => Err(cannot_add(&cfg.bands, schedule, missing, source)),
     }
+}
+
+/// Cut-offs in millimetres, as the messages list them.
+fn mm_list(v: &[f64]) -> String {
+    v.iter()
+        .map(|c| format!("{c}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The band arguments of `specs` that name a limit `schedule` lacks.
+fn adding_bands<'s>(specs: &'s [String], schedule: &Schedule) -> Vec<&'s str> {
+    specs
+        .iter()
+        .filter(|a| !spec::missing_cutoffs(std::slice::from_ref(a), schedule).is_empty())
+        .map(String::as_str)
+        .collect()
+}
+
+/// The error of limits `missing` that the store of `schedule` refused.
+fn cannot_add(
+    specs: &[String],
+    schedule: &Schedule,
+    missing: &[f64],
+    source: crate::relax::DecomposeError,
+) -> BandsError {
+    BandsError::CannotAdd {
+        arg: adding_bands(specs, schedule).join(" "),
+        limits: mm_list(missing),
+        listed: mm_list(&schedule.cutoffs_mm),
+        source: Box::new(source),
+    }
+}
+
+/// What [`check`] checks a store for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reading {
+    /// [`bands`]: the bands with the cut-offs they add to the store's
+    /// schedule; with `x3p`, the grid the X3Ps go on.
+    Bands { x3p: bool },
+    /// The spectrum of levels ([`spectrum::spectrum`]), whose bands are
+    /// only spans: the store's schedule as it is.
+    Spectrum,
+}
+
+/// The checks that [`bands`] (or the spectrum, as `reading` says) makes of
+/// the store at `root` before its work, without doing the work: the store
+/// opens decomposed; the bands `specs` resolve against its levels and
+/// schedule, and a cut-off they add is one the store accepts; with an
+/// X3P, the store has its grid. Writes nothing.
+pub fn check(root: &Path, specs: &[String], reading: Reading) -> Result<(), BandsError> {
+    let (store, _, decomp, have) = source::open_decomposed(root)?;
+    let schedule = Schedule::of(&decomp.scheme, have);
+    match (&schedule, reading) {
+        (Some(s), Reading::Bands { .. }) if !spec::missing_cutoffs(specs, s).is_empty() => {
+            let missing = spec::missing_cutoffs(specs, s);
+            spec::resolve_bands_adding(specs, have, Some(s))?;
+            crate::relax::check_add_cutoffs(root, &missing)
+                .map_err(|e| cannot_add(specs, s, &missing, e))?;
+        }
+        _ => {
+            resolve_bands(specs, have, schedule.as_ref())?;
+        }
+    }
+    if reading == (Reading::Bands { x3p: true }) {
+        crate::export::x3p::band_grid(&store)?;
+    }
+    Ok(())
 }
 
 /// Removes what a killed `bands` left: its temporaries in `out` (band

@@ -1,4 +1,4 @@
-//! The band files of a run: one per band or one for all bands
+//! The band files of a run: one per band, one for all bands, or none
 //! ([`Layout`]), PLY or VTP, double or float, and which column of which
 //! file each value of a band's rows goes to.
 
@@ -19,15 +19,20 @@ pub enum Layout {
     /// `OUT/bands.ply` (or `.vtp`): the form surface once, each band's
     /// value and edge flags as fields of it.
     OneFile,
+    /// No band file: the parameters alone (`summary.json`, the table).
+    NoFiles,
 }
 
 /// The file name (without extension) of [`Layout::OneFile`].
 pub const ONE_FILE: &str = "bands";
 
 /// Where one writer's rows go: the writers are the bands, in order, then,
-/// for [`Layout::OneFile`], the surface (the rows of `x y z`).
+/// for [`Layout::OneFile`], the surface (the rows of `x y z`); none for
+/// [`Layout::NoFiles`].
 #[derive(Debug)]
 pub(super) struct Writer {
+    /// Whose rows these are.
+    pub rows: Rows,
     /// The file, an index into [`BandFiles::outs`].
     pub file: usize,
     /// `(value, column)`: value `value` of each row goes to that column.
@@ -36,15 +41,22 @@ pub(super) struct Writer {
     pub flag: Option<usize>,
 }
 
+/// The rows a [`Writer`] writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Rows {
+    /// Band `i`'s rows and edge flags.
+    Band(usize),
+    /// The form surface's points (`x y z`).
+    Surface,
+}
+
 /// The created files, their faces still to write, and the writers.
 pub(super) struct BandFiles {
     pub outs: Vec<OutFile>,
     pub pending: Vec<PendingFaces>,
     pub writers: Vec<Writer>,
-    /// Each band's file name (in `OUT`).
-    pub names: Vec<String>,
-    /// Whether the frame tasks write the surface rows (the last writer).
-    pub surface: bool,
+    /// Each band's file name (in `OUT`), `None` where it has no file.
+    pub names: Vec<Option<String>>,
 }
 
 /// Creates the band files in `out`: for band `i`, `props[i]` are the
@@ -66,9 +78,9 @@ pub(super) fn create(
         pending: Vec::new(),
         writers: Vec::new(),
         names: Vec::new(),
-        surface: o.layout == Layout::OneFile,
     };
     match o.layout {
+        Layout::NoFiles => files.names = vec![None; bands.len()],
         Layout::PerBand => {
             for (bi, (b, p)) in bands.iter().zip(props).enumerate() {
                 let mut typed: Vec<(&str, ValueType)> =
@@ -91,8 +103,9 @@ pub(super) fn create(
                 )?;
                 files.outs.push(file);
                 files.pending.push(faces);
-                files.names.push(name);
+                files.names.push(Some(name));
                 files.writers.push(Writer {
+                    rows: Rows::Band(bi),
                     file: bi,
                     values: (0..p.len()).map(|j| (j, j)).collect(),
                     flag: Some(p.len()),
@@ -130,14 +143,16 @@ pub(super) fn create(
                 if bi == 0 {
                     values.push((value, 3 + count));
                 }
-                files.names.push(name.clone());
+                files.names.push(Some(name.clone()));
                 files.writers.push(Writer {
+                    rows: Rows::Band(bi),
                     file: 0,
                     values,
                     flag: Some(4 + count + bi),
                 });
             }
             files.writers.push(Writer {
+                rows: Rows::Surface,
                 file: 0,
                 values: vec![(0, 0), (1, 1), (2, 2)],
                 flag: None,

@@ -333,7 +333,7 @@ fn run_entry(
                 .summary
                 .bands
                 .iter()
-                .map(|b| b.file.clone())
+                .filter_map(|b| b.file.clone())
                 .collect();
             rec.outputs.push("summary.json".into());
             Outcome::Done

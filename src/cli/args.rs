@@ -8,7 +8,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use meshbands::bands;
 use meshbands::export::{Format, Precision};
 use meshbands::import::{self, ImportConfig, Weld};
-use meshbands::job::{Length, SchemeAsk, SchemeKind};
+use meshbands::job::{FilesAsk, Length, SchemeAsk, SchemeKind};
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::DEFAULT_CHUNK_ROWS;
 use meshbands::render::{self, ColourRange, View};
@@ -299,8 +299,10 @@ pub struct DecomposeArgs {
 
 #[derive(Args, Debug)]
 pub struct BandsArgs {
-    /// The decomposed store to band.
-    pub store: PathBuf,
+    /// The decomposed store to band, or several: each one's outputs then go
+    /// to OUT/NAME, NAME its directory's name.
+    #[arg(required = true, value_name = "STORE")]
+    pub stores: Vec<PathBuf>,
     /// A band to write, NAME=SPEC (repeatable). Default: roughness=1-2,
     /// waviness=3-(n-2), form=(n-1)-n+approx, which sum to the input; on a
     /// store with a cut-off schedule, by wavelength (see README).
@@ -317,7 +319,8 @@ pub struct BandsArgs {
     /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
-    /// Output directory for the band files and summary.json (created if needed).
+    /// Output directory for the band files and summary.json (created if
+    /// needed); with several stores, for a directory per store.
     #[arg(short, long)]
     pub out: PathBuf,
     /// Worker threads (default: one per core; at most 4 per core).
@@ -328,7 +331,8 @@ pub struct BandsArgs {
     /// of its areal parameters (exclude, as ISO does with end effects) or kept.
     #[arg(long, value_enum, default_value_t = EndEffectsArg::Exclude)]
     pub end_effects: EndEffectsArg,
-    /// Print summary.json's document on standard output instead of the table.
+    /// Print summary.json's document on standard output instead of the
+    /// table (with several stores, a JSON array of them, in their order).
     #[arg(long)]
     pub json: bool,
     /// Also write each band as OUT/NAME.x3p (ISO 25178-72) on the grid the
@@ -420,21 +424,27 @@ impl PictureOpts {
     }
 }
 
-/// The band files' format, precision and layout.
+/// The band files' format, precision and layout, or none.
 #[derive(Args, Debug)]
 pub struct OutputOpts {
-    /// Band file format: ply (binary PLY; MeshLab, CloudCompare, Open3D,
-    /// trimesh) or vtp (VTK XML PolyData: ParaView and VTK see every array).
-    #[arg(long, value_enum, default_value_t = FormatArg::Ply)]
-    pub format: FormatArg,
+    /// Band file format: ply (binary PLY, the default; MeshLab,
+    /// CloudCompare, Open3D, trimesh) or vtp (VTK XML PolyData: ParaView
+    /// and VTK see every array).
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
     /// Type of the real-valued properties: double (exact, the default) or
     /// float (about 7 significant digits, half the size; what most viewers use).
-    #[arg(long, value_enum, default_value_t = PrecisionArg::Double)]
-    pub precision: PrecisionArg,
+    #[arg(long, value_enum)]
+    pub precision: Option<PrecisionArg>,
     /// Write one file, OUT/bands.ply (or .vtp), holding every band as a
     /// field of the form surface, instead of a file per band.
     #[arg(long)]
     pub one_file: bool,
+    /// Write no band file (no PLY, VTP or X3P): only the parameters, in
+    /// summary.json and the table (or --json). Not with --format,
+    /// --precision, --one-file or --x3p.
+    #[arg(long)]
+    pub no_mesh: bool,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -450,21 +460,21 @@ pub enum PrecisionArg {
 }
 
 impl OutputOpts {
-    /// Sets `cfg`'s output options.
-    pub(super) fn apply(&self, cfg: &mut bands::BandsConfig) {
-        cfg.format = match self.format {
-            FormatArg::Ply => Format::Ply,
-            FormatArg::Vtp => Format::Vtp,
-        };
-        cfg.precision = match self.precision {
-            PrecisionArg::Double => Precision::Double,
-            PrecisionArg::Float => Precision::Float,
-        };
-        cfg.layout = if self.one_file {
-            bands::Layout::OneFile
-        } else {
-            bands::Layout::PerBand
-        };
+    /// The library's view of these options and `x3p`.
+    pub(super) fn ask(&self, x3p: bool) -> FilesAsk {
+        FilesAsk {
+            format: self.format.map(|f| match f {
+                FormatArg::Ply => Format::Ply,
+                FormatArg::Vtp => Format::Vtp,
+            }),
+            precision: self.precision.map(|p| match p {
+                PrecisionArg::Double => Precision::Double,
+                PrecisionArg::Float => Precision::Float,
+            }),
+            one_file: self.one_file,
+            x3p,
+            no_mesh: self.no_mesh,
+        }
     }
 }
 

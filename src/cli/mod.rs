@@ -80,35 +80,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             job::decompose(&a.store, &ask, ui)
                 .map_err(|e| job_error(e, "run decompose again to resume"))?;
         }
-        Command::Bands(a) if a.per_level => {
-            let s = per_level(&a.store, &a.out, &a.bands, a.threads, a.end_effects, ui)?;
-            print_out(&s.table())?;
-            ui.line(&format!(
-                "levels.csv, levels.json and {} in {}",
-                report::SPECTRUM_PNG,
-                a.out.display()
-            ));
-        }
-        Command::Bands(a) => {
-            let mut cfg = BandsConfig {
-                bands: a.bands.clone(),
-                threads: a.threads,
-                end_effects: a.end_effects.policy(),
-                ..Default::default()
-            };
-            a.output.apply(&mut cfg);
-            cfg.x3p = a.x3p;
-            let (s, _) = job::band(&a.store, &a.out, &cfg, ui)
-                .map_err(|e| job_error(e, "run bands again"))?;
-            let extras = Extras {
-                outputs: &a.outputs,
-                bands: &a.bands,
-                threads: a.threads,
-                end_effects: a.end_effects,
-            };
-            pictures_and_report(&a.store, &a.out, &s, &extras, ui)?;
-            print_out(&summary_text(&s, a.json)?)?;
-        }
+        Command::Bands(a) => bands_command(&a, ui)?,
         Command::Render(a) => {
             let cfg = a.pictures.config(&a.bands, a.threads, a.end_effects);
             let images = render::render(&a.store, &a.out, &cfg, ui)
@@ -233,7 +205,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 )
                 .into());
             }
-            let cfg = run_config(&a);
+            let cfg = run_config(&a).map_err(|e| job_error(e, "run it again to resume"))?;
             let plan = job::plan(&cfg).map_err(|e| job_error(e, "run it again to resume"))?;
             let r =
                 job::execute(&cfg, plan, ui).map_err(|e| job_error(e, "run it again to resume"))?;
@@ -245,10 +217,102 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             };
             pictures_and_report(&r.store, &cfg.out, &r.summary, &extras, ui)?;
             print_out(&summary_text(&r.summary, a.json)?)?;
-            ui.line(&format!("bands and summary.json in {}", cfg.out.display()));
+            let what = match cfg.files.layout {
+                bands::Layout::NoFiles => "summary.json",
+                _ => "bands and summary.json",
+            };
+            ui.line(&format!("{what} in {}", cfg.out.display()));
         }
     }
     Ok(())
+}
+
+/// `bands STORE... -o OUT`: each store banded into its directory (OUT
+/// itself for one store), every store checked before the first is banded;
+/// its table printed as it is done, or all summaries at the end (`--json`).
+fn bands_command(a: &BandsArgs, ui: &Ui) -> Result<()> {
+    let several = a.stores.len() > 1;
+    // Where a store's block begins, with several stores.
+    let heading = |t: &job::BandTarget| {
+        format!(
+            "store {} (outputs in {})\n",
+            t.store.display(),
+            t.out.display()
+        )
+    };
+    let checked = |reading| {
+        job::band_targets(&a.stores, &a.out, &a.bands, reading)
+            .map_err(|e| job_error(e, "run bands again"))
+    };
+    if a.per_level {
+        for (i, t) in checked(bands::Reading::Spectrum)?.iter().enumerate() {
+            if several {
+                ui.line(&format!(
+                    "{}: spectrum of levels into {}",
+                    t.store.display(),
+                    t.out.display()
+                ));
+            }
+            let s = per_level(&t.store, &t.out, &a.bands, a.threads, a.end_effects, ui)?;
+            match several {
+                true => print_out(&(gap(i) + &heading(t) + &s.table()))?,
+                false => print_out(&s.table())?,
+            }
+            ui.line(&format!(
+                "levels.csv, levels.json and {} in {}",
+                report::SPECTRUM_PNG,
+                t.out.display()
+            ));
+        }
+        return Ok(());
+    }
+    let cfg = BandsConfig {
+        bands: a.bands.clone(),
+        threads: a.threads,
+        end_effects: a.end_effects.policy(),
+        ..a.output
+            .ask(a.x3p)
+            .config()
+            .map_err(|e| job_error(e, "run bands again"))?
+    };
+    let extras = Extras {
+        outputs: &a.outputs,
+        bands: &a.bands,
+        threads: a.threads,
+        end_effects: a.end_effects,
+    };
+    let targets = checked(bands::Reading::Bands { x3p: cfg.x3p })?;
+    let mut summaries = Vec::with_capacity(targets.len());
+    for (i, t) in targets.iter().enumerate() {
+        if several {
+            ui.line(&format!(
+                "{}: bands into {}",
+                t.store.display(),
+                t.out.display()
+            ));
+        }
+        let (s, _) =
+            job::band(&t.store, &t.out, &cfg, ui).map_err(|e| job_error(e, "run bands again"))?;
+        pictures_and_report(&t.store, &t.out, &s, &extras, ui)?;
+        match (a.json, several) {
+            (true, _) => {}
+            (false, true) => print_out(&(gap(i) + &heading(t) + &band_table(&s)?))?,
+            (false, false) => print_out(&band_table(&s)?)?,
+        }
+        summaries.push(s);
+    }
+    if a.json {
+        match &summaries[..] {
+            [one] => print_out(&summary_text(one, true)?)?,
+            all => print_out(&(serde_json::to_string_pretty(all)? + "\n"))?,
+        }
+    }
+    Ok(())
+}
+
+/// The blank line between two stores' blocks (none before the first).
+fn gap(i: usize) -> String {
+    if i == 0 { String::new() } else { "\n".into() }
 }
 
 /// What `bands` and `run` print: the table, or (`json`) summary.json's
@@ -419,8 +483,8 @@ fn decompose_error(e: relax::DecomposeError) -> anyhow::Error {
 }
 
 /// The job `run` asks for.
-fn run_config(a: &RunArgs) -> job::JobConfig {
-    job::JobConfig {
+fn run_config(a: &RunArgs) -> Result<job::JobConfig, JobError> {
+    Ok(job::JobConfig {
         source: a
             .mesh
             .clone()
@@ -433,15 +497,8 @@ fn run_config(a: &RunArgs) -> job::JobConfig {
         threads: a.threads,
         end_effects: a.end_effects.policy(),
         force: a.force,
-        files: {
-            let mut files = BandsConfig {
-                x3p: a.x3p,
-                ..Default::default()
-            };
-            a.output.apply(&mut files);
-            files
-        },
-    }
+        files: a.output.ask(a.x3p).config()?,
+    })
 }
 
 /// A job's error for the user: usage errors exit 2; an interrupted step

@@ -4,14 +4,18 @@
 //! left), decomposes (resuming), bands, and removes the band files of an
 //! earlier run that are no longer asked for.
 
+mod files;
 mod reuse;
 mod scheme;
+mod targets;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+pub use files::FilesAsk;
 pub use reuse::{SourceId, sha256_file};
 pub use scheme::{Length, MIN_ASKED_CUTOFF_EDGES, SchemeAsk, SchemeKind};
+pub use targets::{BandTarget, band_targets};
 
 use scheme::Planned;
 
@@ -597,7 +601,7 @@ pub fn band(
             compact_levels(&s.unused_levels)
         ));
     }
-    let now: Vec<String> = s.bands.iter().map(|b| b.file.clone()).collect();
+    let now: Vec<String> = s.bands.iter().filter_map(|b| b.file.clone()).collect();
     let removed = reuse::remove_stale_bands(out, &earlier, &now)?;
     if !removed.is_empty() {
         progress.note(&format!(

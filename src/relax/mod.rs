@@ -10,4 +10,4 @@ pub use decompose::{
     DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport, FRAME_ROWS, Inserted,
     MAX_CUTOFF_PER_SIZE, decompose,
 };
-pub use reband::add_cutoffs;
+pub use reband::{add_cutoffs, check_add_cutoffs};

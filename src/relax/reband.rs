@@ -49,7 +49,29 @@ pub fn add_cutoffs(
     threads: Option<usize>,
     progress: &dyn Progress,
 ) -> Result<DecomposeReport, DecomposeError> {
+    let cfg = with_cutoffs(&Store::open(root)?, mm, threads)?;
+    super::decompose(root, &cfg, progress)
+}
+
+/// The checks of [`add_cutoffs`], without its work: whether adding `mm` to
+/// the schedule of the store at `root` would be refused. Writes nothing.
+pub fn check_add_cutoffs(root: &Path, mm: &[f64]) -> Result<(), DecomposeError> {
     let store = Store::open(root)?;
+    let cfg = with_cutoffs(&store, mm, None)?;
+    if planned(&store, &cfg)?.is_none() {
+        plan(&store, &cfg)?;
+    }
+    Ok(())
+}
+
+/// The decompose that adds the cut-offs `mm` (millimetres) to the schedule
+/// `store` records.
+fn with_cutoffs(
+    store: &Store,
+    mm: &[f64],
+    threads: Option<usize>,
+) -> Result<DecomposeConfig, DecomposeError> {
+    let root = &store.paths.root;
     let dpath = store.paths.decomposition();
     if !dpath.exists() {
         return Err(DecomposeError::Conflict {
@@ -74,7 +96,7 @@ pub fn add_cutoffs(
         }
     }
     all.sort_by(f64::total_cmp);
-    let cfg = DecomposeConfig {
+    Ok(DecomposeConfig {
         levels: all.len() as u32,
         threads,
         scheme: Scheme::Gaussian {
@@ -82,9 +104,7 @@ pub fn add_cutoffs(
             units,
         },
         ..Default::default()
-    };
-    drop(store);
-    super::decompose(root, &cfg, progress)
+    })
 }
 
 /// A re-band decided before anything is written.

@@ -184,7 +184,11 @@ fn parameters(h: &mut String, summary: &Summary) {
             };
             let _ = write!(h, "<td>{text}</td>");
         }
-        let _ = write!(h, "<td><code>{}</code></td>", esc(&b.file));
+        let _ = write!(
+            h,
+            "<td><code>{}</code></td>",
+            b.file.as_deref().map_or("–".into(), esc)
+        );
         match &b.parameters {
             Some(p) => {
                 for (key, v) in [
