@@ -413,6 +413,7 @@ impl PictureOpts {
             bands: bands.to_vec(),
             view: self.view,
             width: self.image_width,
+            style: render::Style::Figure,
             colour_range: self.colour_range,
             end_effects: end_effects.policy(),
             threads,

@@ -18,6 +18,8 @@ pub struct Layout {
 
 /// Band pictures are at least this wide, so the caption fits.
 pub const MIN_WIDTH: u32 = 480;
+/// Bare pictures (thumbnails) are at least this wide.
+pub const MIN_BARE_WIDTH: u32 = 16;
 
 impl Layout {
     /// The layout for a picture `width` pixels wide of a surface whose
@@ -30,8 +32,7 @@ impl Layout {
         let bar_column = (160.0 * s).round() as u32;
         let footer = (52.0 * s).round() as u32;
         let pw = width - 2 * margin - bar_column;
-        let aspect = if aspect.is_finite() { aspect } else { 1.0 };
-        let ph = (pw as f64 * aspect.clamp(0.35, 1.2)).round() as u32;
+        let ph = panel_height(pw, aspect);
         Layout {
             width,
             height: caption + ph + footer,
@@ -39,6 +40,28 @@ impl Layout {
             text: 20.0 * s,
         }
     }
+
+    /// The layout of a bare picture: the panel alone, `width` pixels wide
+    /// (at least [`MIN_BARE_WIDTH`]), as high as a figure's panel of that
+    /// width would be.
+    pub fn bare(width: u32, aspect: f64) -> Layout {
+        let width = width.max(MIN_BARE_WIDTH);
+        let height = panel_height(width, aspect);
+        Layout {
+            width,
+            height,
+            panel: [0, 0, width, height],
+            text: 0.0,
+        }
+    }
+}
+
+/// The height of a panel `width` pixels wide showing a surface `aspect`
+/// times as high as wide; very flat or tall surfaces get a panel of
+/// bounded shape, the camera fitting them inside.
+fn panel_height(width: u32, aspect: f64) -> u32 {
+    let aspect = if aspect.is_finite() { aspect } else { 1.0 };
+    (width as f64 * aspect.clamp(0.35, 1.2)).round() as u32
 }
 
 /// What the decorations say.

@@ -13,6 +13,7 @@
 pub mod canvas;
 pub mod colour;
 pub mod figure;
+pub(crate) mod page;
 pub mod plot;
 pub mod raster;
 pub mod report;
@@ -21,7 +22,7 @@ pub mod view;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::bands::edge::{EdgeRule, EndEffects, end_effect_limits};
 use crate::bands::{BandSource, BandsError, Moments};
@@ -76,13 +77,25 @@ impl ColourRange {
     }
 }
 
+/// What a band picture holds besides its surface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Style {
+    /// Caption, colour bar and scale bar: a picture that explains itself.
+    #[default]
+    Figure,
+    /// The surface alone, any width: a thumbnail whose page says what it
+    /// shows.
+    Bare,
+}
+
 #[derive(Debug, Clone)]
 pub struct RenderConfig {
     /// `NAME=SPEC` arguments; empty means the default split.
     pub bands: Vec<String>,
     pub view: View,
-    /// Picture width, pixels (at least [`figure::MIN_WIDTH`]).
+    /// Picture width, pixels (a figure at least [`figure::MIN_WIDTH`]).
     pub width: u32,
+    pub style: Style,
     pub colour_range: ColourRange,
     /// Whether edge vertices count in the Sq of the caption (as in `bands`).
     pub end_effects: EndEffects,
@@ -95,6 +108,7 @@ impl Default for RenderConfig {
             bands: Vec::new(),
             view: View::Auto,
             width: DEFAULT_WIDTH,
+            style: Style::Figure,
             colour_range: ColourRange::default(),
             end_effects: EndEffects::Exclude,
             threads: None,
@@ -103,7 +117,7 @@ impl Default for RenderConfig {
 }
 
 /// One picture written.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BandImage {
     pub band: String,
     /// The PNG's name in the output directory.
@@ -192,7 +206,10 @@ pub fn render(
     let basis = view::basis(cfg.view, &shape);
     let extent = extent(surface, basis);
     let aspect = (extent[3] - extent[2]) / (extent[1] - extent[0]);
-    let layout = Layout::new(cfg.width, aspect);
+    let layout = match cfg.style {
+        Style::Figure => Layout::new(cfg.width, aspect),
+        Style::Bare => Layout::bare(cfg.width, aspect),
+    };
     let [_, _, pw, ph] = layout.panel;
     let margin = (pw.min(ph) / 40).max(2);
     let camera = Camera::fit(basis, extent, pw, ph, margin);
@@ -261,26 +278,28 @@ pub fn render(
                 canvas.set(x0 + x, y0 + y, base.map(|c| (c as f32 * k).round() as u8));
             }
         }
-        let caption = caption(&src, bi, sq, rms, limit, cfg.colour_range, unit);
-        // Positions are lengths whatever the field, so every picture has a scale.
-        let scale = Some((camera.scale, unit));
-        let edges = v.edge_vertices;
-        let edge_key = (edges > 0).then(|| format!("edge ({edges} vertices)"));
-        figure::decorate(
-            &mut canvas,
-            &layout,
-            &Decorations {
-                title: &b.name,
-                subtitle: &caption.0,
-                detail: &caption.1,
-                quantity: &caption.2,
-                unit: &caption.3,
-                limit,
-                scale,
-                view: &view::describe(basis[2]),
-                edge_key: edge_key.as_deref(),
-            },
-        );
+        if cfg.style == Style::Figure {
+            let caption = caption(&src, bi, sq, rms, limit, cfg.colour_range, unit);
+            // Positions are lengths whatever the field, so every picture has a scale.
+            let scale = Some((camera.scale, unit));
+            let edges = v.edge_vertices;
+            let edge_key = (edges > 0).then(|| format!("edge ({edges} vertices)"));
+            figure::decorate(
+                &mut canvas,
+                &layout,
+                &Decorations {
+                    title: &b.name,
+                    subtitle: &caption.0,
+                    detail: &caption.1,
+                    quantity: &caption.2,
+                    unit: &caption.3,
+                    limit,
+                    scale,
+                    view: &view::describe(basis[2]),
+                    edge_key: edge_key.as_deref(),
+                },
+            );
+        }
         let file = format!("{}.png", b.name);
         canvas.save(&out.join(&file))?;
         written.push(BandImage {

@@ -11,6 +11,7 @@ use serde_json::Value;
 
 use super::BandImage;
 use super::figure::number;
+use super::page::{self, esc, sci};
 use crate::bands::Summary;
 use crate::bands::spectrum::Spectrum;
 use crate::store::{StoreError, write_atomic};
@@ -33,38 +34,6 @@ pub fn write(
     Ok(path)
 }
 
-const STYLE: &str = r#"
-body { font-family: "DejaVu Sans", "Helvetica Neue", Arial, sans-serif; color: #111;
-       max-width: 1100px; margin: 1.5em auto; padding: 0 1em; line-height: 1.4; }
-h1 { font-size: 1.6em; margin-bottom: 0.2em; }
-h2 { font-size: 1.25em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.92em; }
-th, td { padding: 0.2em 0.65em; border-bottom: 1px solid #e2e2e2; text-align: right;
-         font-variant-numeric: tabular-nums; white-space: nowrap; }
-th { background: #f3f3f3; white-space: normal; }
-th:first-child, td:first-child { text-align: left; }
-table.provenance th, table.provenance td { text-align: left; vertical-align: top; }
-code { font-family: "DejaVu Sans Mono", monospace; font-size: 0.92em; }
-figure { margin: 1em 0 1.6em; break-inside: avoid; page-break-inside: avoid; }
-img { max-width: 100%; height: auto; border: 1px solid #ddd; }
-figcaption { color: #444; font-size: 0.9em; margin-top: 0.3em; }
-.note { color: #444; font-size: 0.9em; }
-footer { margin-top: 2em; color: #666; font-size: 0.85em; }
-@page { margin: 14mm; }
-@media print {
-  body { max-width: none; margin: 0; padding: 0; }
-  h2 { break-after: avoid; page-break-after: avoid; }
-  table { break-inside: avoid; }
-}
-"#;
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
 /// A JSON value as text for a person: strings plain, lists joined,
 /// objects as `key: value` pairs.
 fn plain(v: &Value) -> String {
@@ -82,21 +51,9 @@ fn plain(v: &Value) -> String {
     }
 }
 
-/// A parameter for the tables: five significant digits.
-fn sci(v: f64) -> String {
-    format!("{v:.4e}")
-}
-
 fn html(summary: &Summary, images: &[BandImage], spectrum: Option<&Spectrum>) -> String {
-    let mut h = String::new();
+    let mut h = page::start(&format!("meshbands report: {}", esc(&summary.store)), "");
     let json = serde_json::to_value(summary).expect("summary serialises");
-    let _ = write!(
-        h,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
-         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n\
-         <title>meshbands report: {}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
-        esc(&summary.store)
-    );
     let _ = writeln!(
         h,
         "<h1>meshbands report</h1>\n<p>Bands of <code>{}</code>: {} vertices, {} levels.</p>",
@@ -151,10 +108,9 @@ fn html(summary: &Summary, images: &[BandImage], spectrum: Option<&Spectrum>) ->
     if let Some(s) = spectrum {
         spectrum_section(&mut h, s);
     }
-    let _ = writeln!(
-        h,
-        "<footer>meshbands {}; summary.json beside this page has every number at full precision.</footer>\n</body>\n</html>",
-        env!("CARGO_PKG_VERSION")
+    page::end(
+        &mut h,
+        "summary.json beside this page has every number at full precision.",
     );
     h
 }
@@ -167,7 +123,11 @@ fn parameters(h: &mut String, summary: &Summary) {
     if wl {
         h.push_str("<th>wavelengths</th>");
     }
-    h.push_str("<th>file</th><th>Sa</th><th>Sq</th><th>Sp</th><th>Sv</th><th>Sz</th><th>Ssk</th><th>Sku</th><th>edge vertices</th><th>left out</th><th>error bound</th></tr>\n");
+    let _ = writeln!(
+        h,
+        "<th>file</th>{}<th>edge vertices</th><th>left out</th><th>error bound</th></tr>",
+        page::parameter_heads()
+    );
     for b in &summary.bands {
         let _ = write!(
             h,
@@ -176,39 +136,19 @@ fn parameters(h: &mut String, summary: &Summary) {
             esc(&b.spec)
         );
         if wl {
-            let text = match b.wavelengths.map(|w| (w.from, w.to)) {
-                Some((0.0, Some(hi))) => format!("&lt; {}", show(hi)),
-                Some((lo, Some(hi))) => format!("{} – {}", show(lo), show(hi)),
-                Some((lo, None)) => format!("&gt; {}", show(lo)),
-                None => "–".into(),
-            };
+            let text = page::wavelengths(b.wavelengths.map(|w| (w.from, w.to)), show);
             let _ = write!(h, "<td>{text}</td>");
         }
         let _ = write!(h, "<td><code>{}</code></td>", esc(&b.file));
-        match &b.parameters {
-            Some(p) => {
-                for (key, v) in [
-                    ("Sa", p.sa),
-                    ("Sq", p.sq),
-                    ("Sp", p.sp),
-                    ("Sv", p.sv),
-                    ("Sz", p.sz),
-                ] {
-                    let _ = write!(h, "<td data-key=\"{key}\">{}</td>", sci(v));
-                }
-                for (key, v) in [("Ssk", p.ssk), ("Sku", p.sku)] {
-                    let _ = write!(h, "<td data-key=\"{key}\">{v:.4}</td>");
-                }
-            }
-            None => {
-                let what = if b.levels.is_empty() {
-                    "(surface)"
-                } else {
-                    "(no vertex)"
-                };
-                let _ = write!(h, "<td colspan=\"7\">{what}</td>");
-            }
-        }
+        let what = if b.levels.is_empty() {
+            "(surface)"
+        } else {
+            "(no vertex)"
+        };
+        let params = b
+            .parameters
+            .map(|p| [p.sa, p.sq, p.sp, p.sv, p.sz, p.ssk, p.sku]);
+        page::parameter_cells(h, params, what);
         let _ = writeln!(
             h,
             "<td data-key=\"edge_vertices\">{}</td><td>{}</td><td>{}</td></tr>",
