@@ -201,6 +201,111 @@ fn png_size(png: &[u8]) -> (u32, u32) {
     (be(16), be(20))
 }
 
+/// What a page looked like in the browser.
+struct Seen {
+    /// What the probe returned.
+    page: Value,
+    /// A screenshot of the whole page, and the page printed to PDF.
+    png: Vec<u8>,
+    pdf: Vec<u8>,
+    /// Console messages and page errors of level error.
+    errors: Vec<Value>,
+}
+
+/// Opens `page` in headless Chromium at 1100 px wide, evaluates `probe`
+/// (an expression giving a JSON string) once it has loaded, and takes a
+/// screenshot and a PDF print of it.
+fn look_at(exe: &Path, dir: &Path, page: &Path, probe: &str) -> Seen {
+    let mut b = Browser::start(exe, dir);
+    let target = b.call(None, "Target.createTarget", json!({"url": "about:blank"}));
+    let attached = b.call(
+        None,
+        "Target.attachToTarget",
+        json!({"targetId": target["targetId"], "flatten": true}),
+    );
+    let session = attached["sessionId"].as_str().unwrap().to_string();
+    let s = Some(session.as_str());
+    for domain in ["Page.enable", "Runtime.enable", "Log.enable"] {
+        b.call(s, domain, json!({}));
+    }
+    b.call(
+        s,
+        "Emulation.setDeviceMetricsOverride",
+        json!({"width": 1100, "height": 900, "deviceScaleFactor": 1, "mobile": false}),
+    );
+    let url = format!("file://{}", page.display());
+    b.call(s, "Page.navigate", json!({"url": url}));
+    b.wait_for("Page.loadEventFired");
+    let probed = b.call(
+        s,
+        "Runtime.evaluate",
+        json!({"expression": probe, "returnByValue": true}),
+    );
+    let page: Value = serde_json::from_str(probed["result"]["value"].as_str().unwrap()).unwrap();
+    let metrics = b.call(s, "Page.getLayoutMetrics", json!({}));
+    let (cw, ch) = (
+        metrics["cssContentSize"]["width"].as_f64().unwrap(),
+        metrics["cssContentSize"]["height"].as_f64().unwrap(),
+    );
+    let shot = b.call(
+        s,
+        "Page.captureScreenshot",
+        json!({"format": "png", "captureBeyondViewport": true,
+               "clip": {"x": 0, "y": 0, "width": cw, "height": ch, "scale": 1}}),
+    );
+    let png = base64(shot["data"].as_str().unwrap());
+    let pdf = b.call(
+        s,
+        "Page.printToPDF",
+        json!({"printBackground": true, "preferCSSPageSize": true}),
+    );
+    let pdf = base64(pdf["data"].as_str().unwrap());
+    let _ = b.call(None, "Browser.close", json!({}));
+    let errors = b
+        .events
+        .iter()
+        .filter(|e| {
+            let m = e["method"].as_str().unwrap_or("");
+            (m == "Runtime.consoleAPICalled" && e["params"]["type"] == json!("error"))
+                || m == "Runtime.exceptionThrown"
+                || (m == "Log.entryAdded" && e["params"]["entry"]["level"] == json!("error"))
+        })
+        .cloned()
+        .collect();
+    Seen {
+        page,
+        png,
+        pdf,
+        errors,
+    }
+}
+
+impl Seen {
+    /// Writes the screenshot and the PDF, `NAME-screenshot.png` and
+    /// `NAME.pdf`, to `target/tmp/report/TEST/`, which outlives the test's
+    /// temporary directory, so that CI keeps them as artifacts and a
+    /// person can look at them; prints where they are.
+    fn keep(&self, test: &str, name: &str) {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join("report")
+            .join(test);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (png, pdf) = (
+            dir.join(format!("{name}-screenshot.png")),
+            dir.join(format!("{name}.pdf")),
+        );
+        std::fs::write(&png, &self.png).unwrap();
+        std::fs::write(&pdf, &self.pdf).unwrap();
+        eprintln!(
+            "{test} test: screenshot {} ({:?} px), PDF {} ({} bytes)",
+            png.display(),
+            png_size(&self.png),
+            pdf.display(),
+            self.pdf.len()
+        );
+    }
+}
+
 /// What the page holds, read in the page.
 const PROBE: &str = r#"JSON.stringify({
   title: document.title,
@@ -232,60 +337,9 @@ fn the_report_opens_in_a_browser_with_every_picture_and_number() {
         assert!(w >= 480 && h > 200, "{f}: {w} × {h}");
     }
 
-    let mut b = Browser::start(&exe, dir.path());
-    let target = b.call(None, "Target.createTarget", json!({"url": "about:blank"}));
-    let attached = b.call(
-        None,
-        "Target.attachToTarget",
-        json!({"targetId": target["targetId"], "flatten": true}),
-    );
-    let session = attached["sessionId"].as_str().unwrap().to_string();
-    let s = Some(session.as_str());
-    for domain in ["Page.enable", "Runtime.enable", "Log.enable"] {
-        b.call(s, domain, json!({}));
-    }
-    b.call(
-        s,
-        "Emulation.setDeviceMetricsOverride",
-        json!({"width": 1100, "height": 900, "deviceScaleFactor": 1, "mobile": false}),
-    );
-    let url = format!("file://{}", out.join("report.html").display());
-    b.call(s, "Page.navigate", json!({"url": url}));
-    b.wait_for("Page.loadEventFired");
-    let probe = b.call(
-        s,
-        "Runtime.evaluate",
-        json!({"expression": PROBE, "returnByValue": true}),
-    );
-    let page: Value = serde_json::from_str(probe["result"]["value"].as_str().unwrap()).unwrap();
-
-    // Screenshot of the whole page, and the page printed to PDF.
-    let metrics = b.call(s, "Page.getLayoutMetrics", json!({}));
-    let (cw, ch) = (
-        metrics["cssContentSize"]["width"].as_f64().unwrap(),
-        metrics["cssContentSize"]["height"].as_f64().unwrap(),
-    );
-    let shot = b.call(
-        s,
-        "Page.captureScreenshot",
-        json!({"format": "png", "captureBeyondViewport": true,
-               "clip": {"x": 0, "y": 0, "width": cw, "height": ch, "scale": 1}}),
-    );
-    let screenshot = dir.path().join("report-screenshot.png");
-    let png = base64(shot["data"].as_str().unwrap());
-    std::fs::write(&screenshot, &png).unwrap();
-    let pdf = b.call(s, "Page.printToPDF", json!({"printBackground": true}));
-    let pdf = base64(pdf["data"].as_str().unwrap());
-    let pdf_path = dir.path().join("report.pdf");
-    std::fs::write(&pdf_path, &pdf).unwrap();
-    let _ = b.call(None, "Browser.close", json!({}));
-    eprintln!(
-        "report test: screenshot {} ({:?} px), PDF {} ({} bytes)",
-        screenshot.display(),
-        png_size(&png),
-        pdf_path.display(),
-        pdf.len()
-    );
+    let seen = look_at(&exe, dir.path(), &out.join("report.html"), PROBE);
+    seen.keep("report", "report");
+    let page = &seen.page;
 
     // Every picture loaded: the three bands and the spectrum.
     let images = page["images"].as_array().unwrap();
@@ -345,22 +399,12 @@ fn the_report_opens_in_a_browser_with_every_picture_and_number() {
     }
     assert_eq!(page["levels"], json!(9), "a header and 8 levels");
     // No console message or page error of level error.
-    let errors: Vec<&Value> = b
-        .events
-        .iter()
-        .filter(|e| {
-            let m = e["method"].as_str().unwrap_or("");
-            (m == "Runtime.consoleAPICalled" && e["params"]["type"] == json!("error"))
-                || m == "Runtime.exceptionThrown"
-                || (m == "Log.entryAdded" && e["params"]["entry"]["level"] == json!("error"))
-        })
-        .collect();
-    assert!(errors.is_empty(), "console errors: {errors:?}");
+    assert!(seen.errors.is_empty(), "console errors: {:?}", seen.errors);
     // The screenshot is the page: wider than the pictures, taller than
     // three of them; the PDF has pages.
-    let (w, h) = png_size(&png);
+    let (w, h) = png_size(&seen.png);
     assert!(w >= 1000 && h > 1500, "{w} × {h}");
-    assert!(pdf.starts_with(b"%PDF"), "a PDF");
+    assert!(seen.pdf.starts_with(b"%PDF"), "a PDF");
     if std::env::var_os("MESHBANDS_KEEP_REPORT").is_some() {
         let kept = dir.keep();
         eprintln!("report test: kept {}", kept.display());
