@@ -1,8 +1,10 @@
 //! Pictures and the report as a person would look at them: `run --png
 //! --report` opened in headless Chromium (driven over its DevTools pipe),
 //! every image loaded, the parameter table holding summary.json's numbers,
-//! no console error, a screenshot and a PDF print; and the numbers the
-//! pictures and the spectrum show are those `bands` computes.
+//! no console error, a screenshot and a PDF print (kept in
+//! target/tmp/report/); `batch collect`'s page of a fleet likewise, against
+//! collect.json; and the numbers the pictures and the spectrum show are
+//! those `bands` computes.
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -559,4 +561,194 @@ fn per_level_writes_the_spectrum_and_no_ply() {
         assert_eq!(code, 2, "{args:?}: {stderr}");
         assert!(stderr.contains(what), "{args:?}: {stderr}");
     }
+}
+
+/// What the fleet page holds, read in the page: every image, and each
+/// entry's state, head, band rows (cells by key) and error.
+const FLEET_PROBE: &str = r#"JSON.stringify({
+  title: document.title,
+  counts: document.getElementById('counts').textContent,
+  images: Array.from(document.images).map(i => ({src: i.getAttribute('src'), complete: i.complete, naturalWidth: i.naturalWidth, naturalHeight: i.naturalHeight})),
+  entries: Array.from(document.querySelectorAll('#entries tbody[data-entry]')).map(tb => ({
+    entry: tb.dataset.entry,
+    state: tb.dataset.state,
+    head: tb.querySelector('tr.entry').textContent,
+    bands: Array.from(tb.querySelectorAll('tr[data-band]')).map(tr => ({
+      band: tr.dataset.band,
+      images: tr.querySelectorAll('img').length,
+      cells: Object.fromEntries(Array.from(tr.querySelectorAll('td[data-key]')).map(td => [td.dataset.key, td.textContent]))
+    })),
+    error: (tb.querySelector('td[data-key=error]') || {}).textContent || null
+  }))
+})"#;
+
+/// Whether `shown`, a number as the page prints it, is `value` to the
+/// digits it prints: within half a unit of its last digit.
+fn shows_to_its_digits(shown: &str, value: f64) -> bool {
+    let Ok(v) = shown.parse::<f64>() else {
+        return false;
+    };
+    let (mantissa, exponent) = match shown.split_once('e') {
+        Some((m, e)) => (m, e.parse::<i32>().unwrap()),
+        None => (shown, 0),
+    };
+    let decimals = mantissa.split_once('.').map_or(0, |(_, d)| d.len()) as i32;
+    let half_unit = 0.5 * 10f64.powi(exponent - decimals);
+    (v - value).abs() <= half_unit * (1.0 + 1e-9)
+}
+
+#[test]
+fn the_fleet_page_shows_every_entry_with_its_numbers_and_pictures() {
+    let Some(exe) = chromium() else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "chromium is missing: CI must install it (.ci/run)"
+        );
+        eprintln!("fleet page test: no chromium on the PATH (apt-get install chromium); not run");
+        return;
+    };
+    use meshbands::synth::Surface;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Three good entries (relax on a saddle and an egg-box, gaussian with
+    // wavelength bands on a plane), one bad mesh, and one added to the
+    // manifest after the batch ran (pending).
+    for (name, surface, grid) in [
+        ("saddle", Surface::Saddle, 25),
+        ("eggbox", Surface::Eggbox, 21),
+        ("plane", Surface::Plane, 24),
+        ("later", Surface::Saddle, 12),
+    ] {
+        crate::util::write_mesh(
+            &d.join(format!("{name}.ply")),
+            &crate::util::synth_mesh(surface, |c| c.grid = grid).mesh,
+        );
+    }
+    std::fs::write(
+        d.join("broken.ply"),
+        b"ply\nformat ascii 1.0\nelement vertex 2\nend_header\n0 0\n",
+    )
+    .unwrap();
+    let manifest = d.join("fleet.tsv");
+    let lines = "name\tinput\tscheme\tlevels\tcutoffs\tbands\n\
+         saddle\tsaddle.ply\t\t6\t\tr=1-2;w=3-5;f=6+approx\n\
+         eggbox\teggbox.ply\t\t6\t\t\n\
+         broken\tbroken.ply\t\t\t\t\n\
+         plane\tplane.ply\tgaussian\t\t0.5mm,1mm\tr=..0.5mm;w=0.5mm..1mm;f=1mm..\n";
+    std::fs::write(&manifest, lines).unwrap();
+    let root = d.join("root");
+    let (code, _, err) = run(&["batch", p(&manifest), "-o", p(&root)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("3 done, 0 already done, 1 failed"), "{err}");
+    std::fs::write(&manifest, format!("{lines}later\tlater.ply\t\t\t\t\n")).unwrap();
+    let (code, _, err) = run(&["batch", "collect", p(&manifest), "-o", p(&root)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("collect.html (pictures of 3 entries drawn, 0 kept, 0 without)"),
+        "{err}"
+    );
+    // Again: the pictures of unchanged entries are kept.
+    let (code, _, err) = run(&["batch", "collect", p(&manifest), "-o", p(&root)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("(pictures of 0 entries drawn, 3 kept"),
+        "{err}"
+    );
+
+    // The page is looked at where ROOT was copied as a whole.
+    let copy = d.join("elsewhere");
+    crate::util::copy_dir(&root, &copy);
+    let seen = look_at(&exe, d, &copy.join("collect.html"), FLEET_PROBE);
+    seen.keep("fleet", "collect");
+    let page = &seen.page;
+    assert!(seen.errors.is_empty(), "console errors: {:?}", seen.errors);
+    assert!(seen.pdf.starts_with(b"%PDF"), "a PDF");
+    assert_eq!(
+        page["counts"],
+        json!("5: 3 done, 1 failed, 1 pending, 0 running")
+    );
+
+    // Every picture loaded, one per band of a done entry, 160 px wide.
+    let images = page["images"].as_array().unwrap();
+    assert_eq!(images.len(), 3 + 3 + 3, "{images:?}");
+    for i in images {
+        assert!(
+            i["complete"] == json!(true) && i["naturalWidth"] == json!(160),
+            "image not loaded: {i}"
+        );
+        assert!(i["src"].as_str().unwrap().starts_with("thumbs/"), "{i}");
+    }
+
+    // The table holds collect.json's rows and numbers, to the digits it
+    // prints.
+    let json: Value =
+        serde_json::from_slice(&std::fs::read(root.join("collect.json")).unwrap()).unwrap();
+    let json = json.as_array().unwrap();
+    let entries = page["entries"].as_array().unwrap();
+    let names: Vec<&str> = entries
+        .iter()
+        .map(|e| e["entry"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["saddle", "eggbox", "broken", "plane", "later"]);
+    let mut compared = 0;
+    for e in entries {
+        let name = e["entry"].as_str().unwrap();
+        let rows: Vec<&Value> = json.iter().filter(|r| r["entry"] == json!(name)).collect();
+        assert_eq!(e["state"], rows[0]["status"], "{name}");
+        if e["state"] != json!("done") {
+            assert!(e["bands"].as_array().unwrap().is_empty(), "{name}: {e}");
+            assert!(
+                e["head"]
+                    .as_str()
+                    .unwrap()
+                    .contains(rows[0]["status"].as_str().unwrap())
+            );
+            continue;
+        }
+        let bands = e["bands"].as_array().unwrap();
+        assert_eq!(bands.len(), rows.len(), "{name}");
+        for (b, r) in bands.iter().zip(&rows) {
+            assert_eq!(b["band"], r["band"], "{name}");
+            assert_eq!(b["images"], json!(1), "{name} {}", b["band"]);
+            let cells = &b["cells"];
+            for key in ["Sa", "Sq", "Sp", "Sv", "Sz", "Ssk", "Sku"] {
+                let Some(value) = r[key].as_f64() else {
+                    assert!(cells.get(key).is_none(), "{name} {key}: {cells}");
+                    continue;
+                };
+                let shown = cells[key].as_str().unwrap();
+                assert!(
+                    shows_to_its_digits(shown, value),
+                    "{name} {} {key}: the page shows {shown}, collect.json has {value}",
+                    b["band"]
+                );
+                compared += usize::from(key == "Sa" || key == "Sq");
+            }
+            assert!(shows_to_its_digits(
+                cells["edge_distance"].as_str().unwrap(),
+                r["edge_distance"].as_f64().unwrap()
+            ));
+            assert_eq!(
+                cells["edge_excluded_vertices"].as_str().unwrap(),
+                r["edge_excluded_vertices"].to_string()
+            );
+        }
+        let head = e["head"].as_str().unwrap();
+        assert!(head.contains(rows[0]["store"].as_str().unwrap()), "{e}");
+        let unit = format!("unit {}", rows[0]["units"].as_str().unwrap());
+        assert!(head.contains(&unit), "{e}");
+    }
+    // Sa and Sq of every band with parameters.
+    let with_parameters = json.iter().filter(|r| r["Sa"].is_f64()).count();
+    assert!(with_parameters >= 6, "{json:?}");
+    assert_eq!(compared, 2 * with_parameters);
+    // The failed entry shows its message, the pending one its state.
+    let broken = entries.iter().find(|e| e["entry"] == "broken").unwrap();
+    let message = json.iter().find(|r| r["entry"] == "broken").unwrap()["error"]
+        .as_str()
+        .unwrap();
+    assert!(message.contains("broken.ply"), "{message}");
+    assert_eq!(broken["error"], json!(message));
+    let later = entries.iter().find(|e| e["entry"] == "later").unwrap();
+    assert_eq!(later["state"], "pending");
 }

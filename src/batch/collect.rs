@@ -1,12 +1,15 @@
 //! `batch collect`: one table of every entry's bands and their areal
 //! parameters (CSV for spreadsheets, JSON for scripts), read from each
 //! entry's `summary.json`; entries not done get one row with their state.
+//! The same rows make the page, `collect.html` (`page.rs`).
 
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::{Batch, BatchError, State};
+use super::record::Record;
+use super::{Batch, BatchError, Entry, State};
+use crate::progress::Progress;
 
 /// One row: a band of an entry, or an entry without bands.
 #[derive(Debug, Clone, Serialize)]
@@ -73,77 +76,109 @@ const COLUMNS: [&str; 23] = [
     "line",
 ];
 
+/// One entry as `collect` finds it: its state, its record, and its rows
+/// (one per band if it is done, else one with its state).
+#[derive(Debug, Clone)]
+pub struct EntryRows<'a> {
+    pub entry: &'a Entry,
+    pub state: State,
+    pub record: Option<Record>,
+    pub rows: Vec<Row>,
+}
+
 /// Every entry's rows, in manifest order, and each entry's line.
 pub fn rows(batch: &Batch) -> Vec<(usize, Row)> {
+    flat(&entries(batch))
+}
+
+fn flat(entries: &[EntryRows]) -> Vec<(usize, Row)> {
+    entries
+        .iter()
+        .flat_map(|e| e.rows.iter().map(|r| (e.entry.line, r.clone())))
+        .collect()
+}
+
+/// Every entry with its rows, in manifest order.
+pub fn entries(batch: &Batch) -> Vec<EntryRows<'_>> {
+    super::status(batch)
+        .into_iter()
+        .map(|(e, state)| {
+            let record = super::record::read(&batch.dir(e));
+            let rows = entry_rows(batch, e, &state, record.as_ref());
+            EntryRows {
+                entry: e,
+                state,
+                record,
+                rows,
+            }
+        })
+        .collect()
+}
+
+fn entry_rows(batch: &Batch, e: &Entry, state: &State, rec: Option<&Record>) -> Vec<Row> {
+    let dir = batch.dir(e);
+    let version = rec.map_or(String::new(), |r| r.tool_version.clone());
+    let blank = |status: &str, error: String| Row {
+        entry: e.name.clone(),
+        status: status.into(),
+        band: String::new(),
+        levels: String::new(),
+        units: String::new(),
+        sa: None,
+        sq: None,
+        sp: None,
+        sv: None,
+        sz: None,
+        ssk: None,
+        sku: None,
+        wavelength_min_mm: None,
+        wavelength_max_mm: None,
+        edge_distance: None,
+        edge_excluded_vertices: None,
+        edge_excluded_area: None,
+        end_effects: String::new(),
+        store: String::new(),
+        input: e.input.display().to_string(),
+        tool_version: version.clone(),
+        error,
+    };
+    let summary = match state {
+        State::Done => std::fs::read(dir.join("summary.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok()),
+        _ => None,
+    };
+    let Some(s) = summary else {
+        let (status, error) = match state {
+            State::Done => ("done", "summary.json cannot be read".to_string()),
+            State::Failed(m) => ("failed", m.clone()),
+            State::Pending => ("pending", String::new()),
+            State::Running => ("running", String::new()),
+        };
+        return vec![blank(status, error)];
+    };
     let mut out = Vec::new();
-    for (e, state) in super::status(batch) {
-        let dir = batch.dir(e);
-        let rec = super::record::read(&dir);
-        let version = rec
-            .as_ref()
-            .map_or(String::new(), |r| r.tool_version.clone());
-        let blank = |status: &str, error: String| Row {
-            entry: e.name.clone(),
-            status: status.into(),
-            band: String::new(),
-            levels: String::new(),
-            units: String::new(),
-            sa: None,
-            sq: None,
-            sp: None,
-            sv: None,
-            sz: None,
-            ssk: None,
-            sku: None,
-            wavelength_min_mm: None,
-            wavelength_max_mm: None,
-            edge_distance: None,
-            edge_excluded_vertices: None,
-            edge_excluded_area: None,
-            end_effects: String::new(),
-            store: String::new(),
-            input: e.input.display().to_string(),
-            tool_version: version.clone(),
-            error,
-        };
-        let summary = match &state {
-            State::Done => std::fs::read(dir.join("summary.json"))
-                .ok()
-                .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok()),
-            _ => None,
-        };
-        let Some(s) = summary else {
-            let (status, error) = match state {
-                State::Done => ("done", "summary.json cannot be read".to_string()),
-                State::Failed(m) => ("failed", m),
-                State::Pending => ("pending", String::new()),
-                State::Running => ("running", String::new()),
-            };
-            out.push((e.line, blank(status, error)));
-            continue;
-        };
-        for b in s["bands"].as_array().into_iter().flatten() {
-            let p = &b["parameters"];
-            let f = |k: &str| p[k].as_f64();
-            let units = s["units"].as_str().unwrap_or_default();
-            let mm_per_unit = meshbands_unit_mm(units);
-            let wl = &b["wavelengths"];
-            let edge = &b["end_effects"];
-            let mut row = blank("done", String::new());
-            row.band = b["name"].as_str().unwrap_or_default().into();
-            row.levels = b["spec"].as_str().unwrap_or_default().into();
-            (row.sa, row.sq, row.sp, row.sv) = (f("Sa"), f("Sq"), f("Sp"), f("Sv"));
-            (row.sz, row.ssk, row.sku) = (f("Sz"), f("Ssk"), f("Sku"));
-            row.units = units.to_string();
-            row.wavelength_min_mm = wl["from"].as_f64().map(|v| v * mm_per_unit);
-            row.wavelength_max_mm = wl["to"].as_f64().map(|v| v * mm_per_unit);
-            row.edge_distance = edge["distance"].as_f64();
-            row.edge_excluded_vertices = edge["excluded_vertices"].as_u64();
-            row.edge_excluded_area = edge["excluded_area"].as_f64();
-            row.end_effects = s["end_effects"].as_str().unwrap_or_default().into();
-            row.store = s["store"].as_str().unwrap_or_default().into();
-            out.push((e.line, row));
-        }
+    for b in s["bands"].as_array().into_iter().flatten() {
+        let p = &b["parameters"];
+        let f = |k: &str| p[k].as_f64();
+        let units = s["units"].as_str().unwrap_or_default();
+        let mm_per_unit = meshbands_unit_mm(units);
+        let wl = &b["wavelengths"];
+        let edge = &b["end_effects"];
+        let mut row = blank("done", String::new());
+        row.band = b["name"].as_str().unwrap_or_default().into();
+        row.levels = b["spec"].as_str().unwrap_or_default().into();
+        (row.sa, row.sq, row.sp, row.sv) = (f("Sa"), f("Sq"), f("Sp"), f("Sv"));
+        (row.sz, row.ssk, row.sku) = (f("Sz"), f("Ssk"), f("Sku"));
+        row.units = units.to_string();
+        row.wavelength_min_mm = wl["from"].as_f64().map(|v| v * mm_per_unit);
+        row.wavelength_max_mm = wl["to"].as_f64().map(|v| v * mm_per_unit);
+        row.edge_distance = edge["distance"].as_f64();
+        row.edge_excluded_vertices = edge["excluded_vertices"].as_u64();
+        row.edge_excluded_area = edge["excluded_area"].as_f64();
+        row.end_effects = s["end_effects"].as_str().unwrap_or_default().into();
+        row.store = s["store"].as_str().unwrap_or_default().into();
+        out.push(row);
     }
     out
 }
@@ -153,10 +188,56 @@ fn meshbands_unit_mm(units: &str) -> f64 {
     crate::vocab::LengthUnit::parse(units).map_or(1.0, |u| u.millimetres())
 }
 
-/// Writes `ROOT/collect.csv` and `ROOT/collect.json`; returns their paths
-/// and the number of rows.
-pub fn write(batch: &Batch) -> Result<(PathBuf, PathBuf, usize), BatchError> {
-    let rows = rows(batch);
+/// What `batch collect` writes besides the tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Page {
+    /// No `collect.html`.
+    None,
+    /// `collect.html` without thumbnails.
+    Table,
+    /// `collect.html` with a thumbnail of each band, `width` pixels wide.
+    Thumbnails { width: u32 },
+}
+
+/// How `batch collect` runs.
+#[derive(Debug, Clone, Copy)]
+pub struct CollectConfig {
+    pub page: Page,
+    /// Worker threads of the renderer (`None`: every core).
+    pub threads: Option<usize>,
+}
+
+impl Default for CollectConfig {
+    fn default() -> Self {
+        CollectConfig {
+            page: Page::Thumbnails {
+                width: super::page::THUMBNAIL_WIDTH,
+            },
+            threads: None,
+        }
+    }
+}
+
+/// What `batch collect` wrote.
+#[derive(Debug, Clone)]
+pub struct Written {
+    pub csv: PathBuf,
+    pub json: PathBuf,
+    pub rows: usize,
+    /// `collect.html`, unless [`Page::None`].
+    pub page: Option<super::page::PageWritten>,
+}
+
+/// Writes `ROOT/collect.csv` and `ROOT/collect.json`, then (unless
+/// [`Page::None`]) `ROOT/collect.html` and its thumbnails. The tables are
+/// written first: an interrupted page leaves them complete.
+pub fn write(
+    batch: &Batch,
+    cfg: &CollectConfig,
+    progress: &dyn Progress,
+) -> Result<Written, BatchError> {
+    let entries = entries(batch);
+    let rows = flat(&entries);
     let csv = batch.root.join("collect.csv");
     let json = batch.root.join("collect.json");
     let mut text = COLUMNS.join(",") + "\n";
@@ -171,18 +252,11 @@ pub fn write(batch: &Batch) -> Result<(PathBuf, PathBuf, usize), BatchError> {
             .collect();
         text += &(cells.join(",") + "\n");
     }
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |e: crate::store::StoreError| BatchError::Io {
-            path,
-            source: std::io::Error::other(e.to_string()),
-        }
-    };
     std::fs::create_dir_all(&batch.root).map_err(|e| BatchError::Io {
         path: batch.root.clone(),
         source: e,
     })?;
-    crate::store::write_atomic(&csv, text.as_bytes()).map_err(io(&csv))?;
+    write_file(&csv, text.as_bytes())?;
     let all: Vec<serde_json::Value> = rows
         .iter()
         .map(|(line, r)| {
@@ -193,8 +267,31 @@ pub fn write(batch: &Batch) -> Result<(PathBuf, PathBuf, usize), BatchError> {
         .collect();
     let mut j = serde_json::to_vec_pretty(&all).expect("rows serialise");
     j.push(b'\n');
-    crate::store::write_atomic(&json, &j).map_err(io(&json))?;
-    Ok((csv, json, rows.len()))
+    write_file(&json, &j)?;
+    let page = match cfg.page {
+        Page::None => None,
+        page => Some(super::page::write(
+            batch,
+            &entries,
+            page,
+            cfg.threads,
+            progress,
+        )?),
+    };
+    Ok(Written {
+        csv,
+        json,
+        rows: rows.len(),
+        page,
+    })
+}
+
+/// Writes `bytes` to `path` atomically, as a batch error.
+pub(super) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), BatchError> {
+    crate::store::write_atomic(path, bytes).map_err(|e| BatchError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    })
 }
 
 /// A CSV cell: numbers as JSON writes them (every digit), text quoted when

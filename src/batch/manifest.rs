@@ -66,7 +66,14 @@ pub struct Manifest {
 }
 
 /// Names an entry may not take: the batch root's own files.
-pub const RESERVED: [&str; 4] = ["logs", "batch.json", "collect.csv", "collect.json"];
+pub const RESERVED: [&str; 6] = [
+    "logs",
+    "batch.json",
+    "collect.csv",
+    "collect.json",
+    "collect.html",
+    "thumbs",
+];
 
 /// Reads and checks `path`: the header, every line's cells, the inputs
 /// (they must exist), and the names (no two alike, ignoring case).
@@ -328,6 +335,7 @@ mod tests {
         );
         assert_eq!(derived_name(Path::new("/x/part7.store")).unwrap(), "part7");
         assert!(check_name("logs").is_err() && check_name(".hidden").is_err());
+        assert!(check_name("Thumbs").is_err() && check_name("collect.html").is_err());
         assert!(check_name("a/b").is_err() && check_name("scan-1.v2").is_ok());
     }
 }

@@ -3,10 +3,12 @@
 //! all on this machine; idempotent (an entry whose record says its outputs
 //! were made from this input with these settings is skipped), resumable (a
 //! killed entry's store is kept and its decompose goes on), one lock per
-//! entry directory. `status` counts, `collect` tables every band.
+//! entry directory. `status` counts, `collect` tables every band and makes
+//! the fleet's page.
 
 pub mod collect;
 pub mod manifest;
+pub mod page;
 pub mod record;
 pub mod script;
 pub mod settings;
@@ -46,6 +48,10 @@ pub enum BatchError {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// `collect` stopped by a signal while drawing thumbnails; `page` was
+    /// not written.
+    #[error("{}: interrupted before it was written", page.display())]
+    Interrupted { page: PathBuf },
 }
 
 impl Batch {

@@ -643,8 +643,8 @@ pub struct BatchArgs {
 pub enum BatchAction {
     /// Count the entries done, failed, pending and running; print the failures.
     Status(BatchStatusArgs),
-    /// Write ROOT/collect.csv and ROOT/collect.json: every entry's bands and their parameters.
-    Collect(BatchStatusArgs),
+    /// Write ROOT/collect.csv, ROOT/collect.json and ROOT/collect.html: every entry's bands and their parameters, the page with a picture of each band.
+    Collect(BatchCollectArgs),
     /// Write a SLURM array script for the batch, to review and submit.
     Sbatch(Box<BatchSbatchArgs>),
 }
@@ -693,6 +693,27 @@ pub struct BatchRunArgs {
 pub struct BatchStatusArgs {
     #[command(flatten)]
     pub place: BatchWhere,
+}
+
+#[derive(Args, Debug)]
+pub struct BatchCollectArgs {
+    #[command(flatten)]
+    pub place: BatchWhere,
+    /// Write no ROOT/collect.html (nor its pictures): the tables only.
+    #[arg(long)]
+    pub no_html: bool,
+    /// Write ROOT/collect.html without pictures (drawing them reads the
+    /// levels of every done entry's bands; pictures of an unchanged entry
+    /// are kept from the last collect).
+    #[arg(long, conflicts_with = "no_html")]
+    pub no_thumbnails: bool,
+    /// Width of the pictures on the page, pixels.
+    #[arg(long, value_name = "PX", default_value_t = meshbands::batch::page::THUMBNAIL_WIDTH,
+          value_parser = clap::value_parser!(u32).range(64..=1000), conflicts_with_all = ["no_html", "no_thumbnails"])]
+    pub thumbnail_width: u32,
+    /// Worker threads for drawing the pictures (default: every core).
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
+    pub threads: Option<usize>,
 }
 
 #[derive(Args, Debug)]

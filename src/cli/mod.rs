@@ -215,15 +215,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
         Command::Batch(a) => match a.action {
             None => batch_run(a.run, ui)?,
             Some(BatchAction::Status(s)) => batch_status(&s)?,
-            Some(BatchAction::Collect(s)) => {
-                let b = open_batch(&s.place, &None)?;
-                let (csv, json, rows) = batch::collect::write(&b)?;
-                ui.line(&format!(
-                    "wrote {} and {} ({rows} rows)",
-                    csv.display(),
-                    json.display()
-                ));
-            }
+            Some(BatchAction::Collect(s)) => batch_collect(&s, ui)?,
             Some(BatchAction::Sbatch(s)) => batch_sbatch(&s, ui)?,
         },
         Command::Run(a) => {
@@ -651,6 +643,50 @@ fn batch_run(a: BatchRunArgs, ui: &Ui) -> Result<()> {
             failed.join(", ")
         );
     }
+    Ok(())
+}
+
+fn batch_collect(a: &BatchCollectArgs, ui: &Ui) -> Result<()> {
+    use batch::collect::{CollectConfig, Page};
+    let b = open_batch(&a.place, &None)?;
+    let cfg = CollectConfig {
+        page: match (a.no_html, a.no_thumbnails) {
+            (true, _) => Page::None,
+            (false, true) => Page::Table,
+            (false, false) => Page::Thumbnails {
+                width: a.thumbnail_width,
+            },
+        },
+        threads: a.threads,
+    };
+    let w = batch::collect::write(&b, &cfg, ui).map_err(|e| match e {
+        batch::BatchError::Interrupted { page } => anyhow::Error::new(Interrupted {
+            kept: format!(
+                "collect.csv and collect.json are written, {} is not; run collect again",
+                page.display()
+            ),
+        }),
+        e => e.into(),
+    })?;
+    ui.finish();
+    let mut line = format!(
+        "wrote {} and {} ({} rows)",
+        w.csv.display(),
+        w.json.display(),
+        w.rows
+    );
+    if let Some(p) = &w.page {
+        line += &format!(" and {}", p.path.display());
+        if let Page::Thumbnails { .. } = cfg.page {
+            line += &format!(
+                " (pictures of {} entries drawn, {} kept, {} without)",
+                p.drawn,
+                p.kept,
+                p.missing.len()
+            );
+        }
+    }
+    ui.line(&line);
     Ok(())
 }
 

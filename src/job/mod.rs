@@ -636,6 +636,14 @@ pub fn default_boundary(field: bool, reference: bool) -> crate::vocab::BoundaryP
 }
 
 impl JobConfig {
+    /// The store the job bands: a store source's own, else `OUT/store`.
+    pub fn store(&self) -> PathBuf {
+        match &self.source {
+            Source::Store(s) => s.clone(),
+            Source::Mesh(_) | Source::Builtin => self.out.join("store"),
+        }
+    }
+
     /// The settings that decide the job's outputs, in a fixed order (for a
     /// record to compare later runs with): not the source, the output
     /// directory, threads, memory or temporary directory.
