@@ -18,6 +18,7 @@ th, td { padding: 0.2em 0.65em; border-bottom: 1px solid #e2e2e2; text-align: ri
 th { background: #f3f3f3; white-space: normal; }
 th:first-child, td:first-child { text-align: left; }
 table.provenance th, table.provenance td { text-align: left; vertical-align: top; }
+table.provenance td { white-space: normal; overflow-wrap: anywhere; }
 code { font-family: "DejaVu Sans Mono", monospace; font-size: 0.92em; }
 figure { margin: 1em 0 1.6em; break-inside: avoid; page-break-inside: avoid; }
 img { max-width: 100%; height: auto; border: 1px solid #ddd; }
