@@ -83,7 +83,8 @@ pub struct BandsConfig {
     /// A file per band, or one for all bands.
     pub layout: Layout,
     /// Also write each band as `NAME.x3p` on the store's grid (a store
-    /// imported from X3P with a reference).
+    /// imported from X3P with a reference), from its PLY: a layout with a
+    /// PLY per band.
     pub x3p: bool,
 }
 

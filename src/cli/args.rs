@@ -37,7 +37,7 @@ pub enum Command {
     Import(ImportArgs),
     /// Compute (or resume, or extend) the detail levels of a store.
     Decompose(DecomposeArgs),
-    /// Write one PLY (or VTP) per band, or one for all, and summary.json from a decomposed store.
+    /// Write one PLY (or VTP) per band, or one for all, and summary.json from a decomposed store (or several, each into OUT/NAME).
     Bands(BandsArgs),
     /// Write one PNG picture per band of a decomposed store.
     Render(RenderArgs),
