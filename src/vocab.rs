@@ -1,7 +1,7 @@
 //! The domain's vocabulary: what is relaxed per vertex, by which weights,
-//! boundary policy, vertex order and scheme, in which length unit, and what
-//! import found in the mesh. The store records these (store/meta.rs); it
-//! does not define them. Their serde names are lower case (`"cotan"`,
+//! boundary policy, vertex order and scheme, in which length unit (and
+//! lengths as people write them), and what import found in the mesh. The
+//! store records these (store/meta.rs); it does not define them. Their serde names are lower case (`"cotan"`,
 //! `"mm"`) for JSON; the store's bincode encodes variants by index, so
 //! the names do not reach its bytes.
 
@@ -229,6 +229,16 @@ impl LengthUnit {
         format!("{text} {}", unit.symbol())
     }
 
+    /// The power of ten of a metre that this unit is.
+    fn exponent(self) -> i32 {
+        match self {
+            LengthUnit::M => 0,
+            LengthUnit::Mm => -3,
+            LengthUnit::Um => -6,
+            LengthUnit::Nm => -9,
+        }
+    }
+
     pub fn parse(s: &str) -> Option<LengthUnit> {
         match s {
             "m" => Some(LengthUnit::M),
@@ -240,9 +250,108 @@ impl LengthUnit {
     }
 }
 
+/// A length as written on the command line or in a manifest: a bare number
+/// (millimetres, as `--cutoffs` has always read it) or a number with its
+/// unit (`25um`, `0.25mm`, `8e-3m`, `500nm`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Length {
+    /// The number as written, without the unit.
+    number: String,
+    value: f64,
+    unit: Option<LengthUnit>,
+}
+
+impl Length {
+    /// A positive length (a cut-off).
+    pub fn parse(s: &str) -> Result<Length, String> {
+        let l = Length::parse_number(s)?;
+        if !(l.value.is_finite() && l.value > 0.0) {
+            return Err(format!("`{s}`: a length must be positive"));
+        }
+        Ok(l)
+    }
+
+    /// A height: any finite length, zero or negative too (`-0.5um`).
+    pub fn parse_height(s: &str) -> Result<Length, String> {
+        let l = Length::parse_number(s)?;
+        if !l.value.is_finite() {
+            return Err(format!("`{s}`: a height must be finite"));
+        }
+        Ok(l)
+    }
+
+    fn parse_number(s: &str) -> Result<Length, String> {
+        let t = s.trim();
+        let (number, unit) = match ["nm", "um", "µm", "mm", "m"]
+            .iter()
+            .find(|u| t.ends_with(*u))
+        {
+            Some(u) => (
+                t[..t.len() - u.len()].trim(),
+                LengthUnit::parse(u).map(Some).expect("a unit of the list"),
+            ),
+            None => (t, None),
+        };
+        let value: f64 = number.parse().map_err(|_| {
+            format!("`{s}` is not a length (a number, in mm, or with m, mm, um or nm)")
+        })?;
+        Ok(Length {
+            number: number.to_string(),
+            value,
+            unit,
+        })
+    }
+
+    /// In mesh units of `units`. A bare number is millimetres, converted as
+    /// it always was (so a store decomposed with it is the same bytes); a
+    /// number with a unit is its decimal scaled by a power of ten and
+    /// rounded once, so `25um` in a store of um is exactly 25.
+    pub fn in_units(&self, units: LengthUnit) -> f64 {
+        let Some(unit) = self.unit else {
+            return crate::cutoff::from_mm(self.value, units);
+        };
+        let shift = unit.exponent() - units.exponent();
+        let (mantissa, exp) = match self.number.split_once(['e', 'E']) {
+            Some((m, e)) => (m, e.parse::<i32>().expect("parsed as a float before")),
+            None => (self.number.as_str(), 0),
+        };
+        format!("{mantissa}e{}", exp + shift)
+            .parse()
+            .expect("a float with another exponent")
+    }
+
+    /// In millimetres (for the ISO series and messages).
+    pub fn mm(&self) -> f64 {
+        self.in_units(LengthUnit::Mm)
+    }
+}
+
+impl std::fmt::Display for Length {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.unit {
+            Some(u) => write!(f, "{}{}", self.number, u.symbol()),
+            None => write!(f, "{}", self.number),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::LengthUnit;
+    use super::{Length, LengthUnit};
+
+    #[test]
+    fn heights_may_be_zero_or_negative_and_keep_their_unit() {
+        let h = |s: &str| Length::parse_height(s).unwrap();
+        assert_eq!(h("-0.5um").in_units(LengthUnit::Um), -0.5);
+        assert_eq!(h("-2.5e-3mm").in_units(LengthUnit::Nm), -2500.0);
+        assert_eq!(h("0").in_units(LengthUnit::M), 0.0);
+        assert_eq!(h("-1").in_units(LengthUnit::Mm), -1.0);
+        assert_eq!(h("-1um").to_string(), "-1um");
+        for bad in ["", "um", "1ft", "inf", "nan"] {
+            assert!(Length::parse_height(bad).is_err(), "{bad}");
+        }
+        assert!(Length::parse("-1mm").is_err() && Length::parse("0").is_err());
+    }
 
     #[test]
     fn lengths_are_shown_with_a_readable_unit() {

@@ -1,11 +1,13 @@
 //! What a decompose is asked for: the scheme and its level count from the
 //! options, checked before any work; gaussian's default schedule (the ISO
-//! series that fits the mesh, with the wavelength limits the bands name);
-//! and lengths as people write them (`0.8`, `25um`, `2.5mm`).
+//! series that fits the mesh, with the wavelength limits the bands name).
+//! The cut-offs are [`Length`]s as people write them (`0.8`, `25um`), from
+//! `vocab`.
 
 use crate::bands::{self, Schedule, SpecError};
 use crate::cutoff::{self, ISO_SERIES_MM, MIN_CUTOFF_EDGES};
 use crate::store::Manifest;
+pub use crate::vocab::Length;
 use crate::vocab::{LengthUnit, Scheme};
 
 use super::JobError;
@@ -16,86 +18,6 @@ use super::JobError;
 pub enum SchemeKind {
     Relax,
     Gaussian,
-}
-
-/// A length as written on the command line or in a manifest: a bare number
-/// (millimetres, as `--cutoffs` has always read it) or a number with its
-/// unit (`25um`, `0.25mm`, `8e-3m`, `500nm`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Length {
-    /// The number as written, without the unit.
-    number: String,
-    value: f64,
-    unit: Option<LengthUnit>,
-}
-
-impl Length {
-    pub fn parse(s: &str) -> Result<Length, String> {
-        let t = s.trim();
-        let (number, unit) = match ["nm", "um", "µm", "mm", "m"]
-            .iter()
-            .find(|u| t.ends_with(*u))
-        {
-            Some(u) => (
-                t[..t.len() - u.len()].trim(),
-                LengthUnit::parse(u).map(Some).expect("a unit of the list"),
-            ),
-            None => (t, None),
-        };
-        let value: f64 = number.parse().map_err(|_| {
-            format!("`{s}` is not a length (a number, in mm, or with m, mm, um or nm)")
-        })?;
-        if !(value.is_finite() && value > 0.0) {
-            return Err(format!("`{s}`: a length must be positive"));
-        }
-        Ok(Length {
-            number: number.to_string(),
-            value,
-            unit,
-        })
-    }
-
-    /// In mesh units of `units`. A bare number is millimetres, converted as
-    /// it always was (so a store decomposed with it is the same bytes); a
-    /// number with a unit is its decimal scaled by a power of ten and
-    /// rounded once, so `25um` in a store of um is exactly 25.
-    pub fn in_units(&self, units: LengthUnit) -> f64 {
-        let Some(unit) = self.unit else {
-            return cutoff::from_mm(self.value, units);
-        };
-        let shift = exponent(unit) - exponent(units);
-        let (mantissa, exp) = match self.number.split_once(['e', 'E']) {
-            Some((m, e)) => (m, e.parse::<i32>().expect("parsed as a float before")),
-            None => (self.number.as_str(), 0),
-        };
-        format!("{mantissa}e{}", exp + shift)
-            .parse()
-            .expect("a float with another exponent")
-    }
-
-    /// In millimetres (for the ISO series and messages).
-    pub fn mm(&self) -> f64 {
-        self.in_units(LengthUnit::Mm)
-    }
-}
-
-impl std::fmt::Display for Length {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.unit {
-            Some(u) => write!(f, "{}{}", self.number, u.symbol()),
-            None => write!(f, "{}", self.number),
-        }
-    }
-}
-
-/// The power of ten of a metre that `u` is, in decimal exponents.
-fn exponent(u: LengthUnit) -> i32 {
-    match u {
-        LengthUnit::M => 0,
-        LengthUnit::Mm => -3,
-        LengthUnit::Um => -6,
-        LengthUnit::Nm => -9,
-    }
 }
 
 /// The scheme options as given; `None` and empty are "not given".
