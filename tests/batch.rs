@@ -257,6 +257,13 @@ fn a_failing_entry_is_recorded_and_the_others_run_and_a_held_entry_is_left_alone
         serde_json::from_slice(&std::fs::read(root.join("collect.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().unwrap().len(), 5);
     assert!(json[0]["Sa"].as_f64().unwrap() > 0.0, "{json}");
+    // The slopes and the material ratio come after the columns before them.
+    assert!(
+        head.ends_with(",error,line,Sdq,Sdr,Sk,Spk,Svk,Smr1,Smr2,Smr,Smr_c,Smc,Smc_mr,Sxp,Vm,Vv,Vmp,Vmc,Vvc,Vvv"),
+        "{head}"
+    );
+    assert!(json[0]["Sdq"].as_f64().unwrap() > 0.0, "{json}");
+    assert!(json[0]["Vmp"].as_f64().unwrap() > 0.0, "{json}");
 }
 
 #[test]

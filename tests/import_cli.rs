@@ -3,31 +3,13 @@
 
 use std::path::Path;
 
-use meshbands::mesh::{FaceBuf, Mesh};
+use meshbands::mesh::Mesh;
 
 use crate::util::*;
 
 /// A small mesh: a 3×3 grid of quads split into triangles, with a bump.
 fn small_mesh() -> Mesh {
-    let mut positions = Vec::new();
-    for j in 0..4 {
-        for i in 0..4 {
-            positions.push([i as f64 * 0.5, j as f64 * 0.5, 0.1 * ((i * j) as f64).sin()]);
-        }
-    }
-    let mut faces = FaceBuf::new();
-    for j in 0..3u32 {
-        for i in 0..3u32 {
-            let v = |a: u32, b: u32| b * 4 + a;
-            faces.push(&[v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
-            faces.push(&[v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
-        }
-    }
-    Mesh {
-        positions,
-        faces,
-        field: None,
-    }
+    grid_mesh(4, 0.5, |i, j| 0.1 * ((i * j) as f64).sin())
 }
 
 fn tris(m: &Mesh) -> Vec<[u32; 3]> {

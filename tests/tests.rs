@@ -14,6 +14,7 @@ mod import_scale;
 mod integrity;
 mod interrupts;
 mod leftovers;
+mod parameters;
 mod pipeline;
 mod realdata;
 mod reband;

@@ -1,7 +1,10 @@
 //! `bands`: band specs, reconstruction of each band from only the levels it
-//! selects, and the area-weighted areal parameters of its height.
+//! selects, and the areal parameters of its height: area-weighted heights,
+//! slopes over the triangles, and the material ratio curve.
 
 pub mod edge;
+pub mod hybrid;
+pub mod material;
 mod output;
 pub mod params;
 mod residual;
@@ -17,6 +20,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use edge::{EdgeSummary, EndEffects};
+pub use hybrid::{HybridParams, Slopes};
+pub use material::{Histogram, MaterialRatioParams, RatioSettings};
 pub use output::{Layout, ONE_FILE};
 pub use params::{ArealParams, Moments};
 pub use spec::{
@@ -31,7 +36,7 @@ use crate::provenance::Provenance;
 use crate::store::level::LevelFile;
 use crate::store::work::ScratchValues;
 use crate::store::{Store, StoreError, ValuesFile, write_atomic};
-use crate::vocab::{Field, LengthUnit};
+use crate::vocab::{Field, Length, LengthUnit};
 use edge::{EdgeCounts, EdgeRule};
 pub use source::BandSource;
 pub(crate) use source::{geometry, height};
@@ -63,6 +68,9 @@ pub enum BandsError {
         listed: String,
         source: Box<crate::relax::DecomposeError>,
     },
+    /// A parameter setting out of its range (`--smc-mr`).
+    #[error("{0}")]
+    Setting(String),
 }
 
 #[derive(Debug, Clone, Default)]
@@ -85,6 +93,12 @@ pub struct BandsConfig {
     /// Also write each band as `NAME.x3p` on the store's grid (a store
     /// imported from X3P with a reference).
     pub x3p: bool,
+    /// The height c of Smr(c), on the bands' height scale (`None`: 0, the
+    /// reference).
+    pub smr_c: Option<Length>,
+    /// The material ratio of Smc(mr), Vm and Vv, per cent (`None`:
+    /// [`material::DEFAULT_MR_PERCENT`]).
+    pub smc_mr: Option<f64>,
 }
 
 /// The `format` of the `summary.json` this release writes (FORMAT.md).
@@ -135,6 +149,11 @@ pub struct BandSummary {
     /// The whole band's area, units².
     pub total_area: f64,
     pub parameters: Option<ArealParams>,
+    /// Sdq and Sdr over the triangles whose corners are all in the
+    /// parameters; `None` where `parameters` is, or without such a triangle.
+    pub hybrid: Option<HybridParams>,
+    /// The material ratio curve's parameters; `None` where `parameters` is.
+    pub material_ratio: Option<MaterialRatioParams>,
     /// Guaranteed bound on the absolute error of each component of the band
     /// against lossless details: the sum of its levels' quantisation
     /// errors (0 for lossless stores).
@@ -156,7 +175,11 @@ pub struct Passband {
 /// Per-band output of one frame, in store order.
 struct FrameOut {
     rows: Vec<f64>,
+    /// The heights of each band with levels, the frame's rows each.
+    heights: Vec<f64>,
     moments: Vec<Moments>,
+    /// Per band, the heights in its parameters.
+    histograms: Vec<Histogram>,
     /// Per band, the frame's `edge` flags.
     edges: Vec<u8>,
     counts: Vec<EdgeCounts>,
@@ -378,6 +401,10 @@ pub fn bands(
     cfg: &BandsConfig,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
+    // Before a cut-off is added to the store.
+    if let Some(mr) = cfg.smc_mr {
+        material::check_mr_percent(mr).map_err(BandsError::Setting)?;
+    }
     bands_of_store(root, out, cfg, Adding::Allowed, progress)
 }
 
@@ -452,6 +479,15 @@ fn bands_of_store(
         .unwrap_or_else(|| std::env::args().collect());
     let provenance = Provenance::of(&store, &decomp, have, command_line);
     let units = provenance.units;
+    let ratio = RatioSettings {
+        c: cfg
+            .smr_c
+            .as_ref()
+            .map_or(0.0, |c| c.in_units(units.unwrap_or_default())),
+        mr: material::check_mr_percent(cfg.smc_mr.unwrap_or(material::DEFAULT_MR_PERCENT))
+            .map_err(BandsError::Setting)?
+            / 100.0,
+    };
     let asked: Vec<String> = if cfg.bands.is_empty() {
         vec!["default".to_string(); bands.len()]
     } else {
@@ -526,6 +562,21 @@ fn bands_of_store(
     let tables = RowTables::new(&mut outs, &writers, s2i, frame_rows, &paths.order())?;
     let mut totals = vec![Moments::default(); bands.len()];
     let mut edge_totals = vec![EdgeCounts::default(); bands.len()];
+    let mut histograms = vec![Histogram::default(); bands.len()];
+    // The bands with parameters, and the heights the slopes need, which a
+    // triangle takes from any frame: a mapped scratch file in OUT, unlinked
+    // at once, 8 bytes per vertex and band (the band files hold 33 to 65).
+    let sloped: Vec<usize> = (0..bands.len())
+        .filter(|&bi| !bands[bi].levels.is_empty())
+        .collect();
+    let mut heights_map = match sloped.is_empty() {
+        true => None,
+        false => Some(ScratchValues::create(
+            &out.join(format!(".band-heights.tmp-{}", std::process::id())),
+            sloped.len() * n,
+        )?),
+    };
+    let mut slopes = vec![Slopes::default(); sloped.len()];
     for lf in &levels {
         lf.prefetch(0..window);
     }
@@ -533,6 +584,12 @@ fn bands_of_store(
     let (computed, faces_written) = std::thread::scope(|sc| {
         let faces_writer = sc.spawn(|| crate::export::write_pending_faces(&pending, faces));
         let computed = (|| -> Result<(), BandsError> {
+            let mut height_slots = frame_slots(
+                heights_map.as_mut().map(|m| m.values_mut()),
+                n,
+                frame_rows,
+                frames,
+            );
             for w0 in (0..frames).step_by(window) {
                 stop()?;
                 let w1 = (w0 + window).min(frames);
@@ -540,10 +597,12 @@ fn bands_of_store(
                 for lf in &levels {
                     lf.prefetch(w1..w1 + window);
                 }
+                let slots: Vec<Vec<&mut [f64]>> = height_slots.drain(..w1 - w0).collect();
                 let results: Vec<Result<FrameOut, StoreError>> = pool.install(|| {
-                    (w0..w1)
+                    slots
                         .into_par_iter()
-                        .map(|f| {
+                        .zip(w0..w1)
+                        .map(|(mut slots, f)| {
                             let r0 = f * frame_rows;
                             let r1 = (r0 + frame_rows).min(n);
                             let fo = band_frame(
@@ -571,15 +630,19 @@ fn bands_of_store(
                                 );
                                 tables.write(bands.len(), f, &rows, 3, &[]);
                             }
+                            for (slot, h) in slots.iter_mut().zip(fo.heights.chunks(r1 - r0)) {
+                                slot.copy_from_slice(h);
+                            }
                             Ok(FrameOut {
                                 rows: Vec::new(),
+                                heights: Vec::new(),
                                 ..fo
                             })
                         })
                         .collect()
                 });
-                for (f, res) in (w0..w1).zip(results) {
-                    let fo = res?;
+                let done = results.into_iter().collect::<Result<Vec<FrameOut>, _>>()?;
+                for (f, fo) in (w0..w1).zip(&done) {
                     for bi in 0..bands.len() {
                         totals[bi].merge(&fo.moments[bi]);
                         edge_totals[bi].merge(&fo.counts[bi]);
@@ -587,6 +650,29 @@ fn bands_of_store(
                     progress
                         .advance(((f + 1) * frame_rows).min(n) as u64 - (f * frame_rows) as u64);
                 }
+                // Each bucket's areas add frame after frame, whatever the window.
+                for (bi, h) in histograms.iter_mut().enumerate() {
+                    h.merge_in_order(&done.iter().map(|o| &o.histograms[bi]).collect::<Vec<_>>());
+                }
+            }
+            drop(height_slots);
+            let Some(heights) = heights_map.as_ref() else {
+                return Ok(());
+            };
+            stop()?;
+            progress.stage("slopes");
+            let source = hybrid::TriangleSource {
+                faces,
+                input_to_store: store.input_to_store(),
+                surface: geometry::form_surface(&store, approx_v),
+                heights: heights.values().chunks(n.max(1)).collect(),
+                counts: |k: usize, s: usize| !(edge.exclude && edge.is_edge(sloped[k], s)),
+            };
+            let chunks = source.chunks();
+            for c0 in (0..chunks).step_by(SLOPE_CHUNKS_PER_STOP) {
+                stop()?;
+                let c1 = (c0 + SLOPE_CHUNKS_PER_STOP).min(chunks);
+                pool.install(|| source.add_chunks(c0..c1, &mut slopes));
             }
             Ok(())
         })();
@@ -596,6 +682,7 @@ fn bands_of_store(
     faces_written?;
     drop(tables);
     drop(form);
+    drop(heights_map);
     // The last point to stop at: past it every band is renamed into place.
     stop()?;
     for o in outs {
@@ -635,6 +722,13 @@ fn bands_of_store(
             // An empty f64 sum is -0.0; the bound of no levels is plainly 0.
             .fold(0.0, |a, e| a + e);
         let parameters = height_of.as_ref().and_then(|_| m.params());
+        let (hybrid, material_ratio) = match (parameters, sloped.binary_search(&bi)) {
+            (Some(p), Ok(k)) => (
+                slopes[k].params(),
+                histograms[bi].curve(-p.sv, p.sp).map(|c| c.params(ratio)),
+            ),
+            _ => (None, None),
+        };
         let total_area = m.area + edge_totals[bi].excluded_area;
         if parameters.is_some() && m.area < SMALL_REMAINDER * total_area {
             summary.warnings.push(format!(
@@ -660,6 +754,8 @@ fn bands_of_store(
             approx: b.approx,
             file: file_names[bi].clone(),
             parameters,
+            hybrid,
+            material_ratio,
             height_of,
             area: m.area,
             end_effects: EdgeSummary {
@@ -754,7 +850,7 @@ fn remove_leftovers(root: &Path, out: &Path, progress: &dyn Progress) {
             || name.ends_with(".vtp")
             || name.ends_with(".x3p")
             || name.starts_with("rim-")
-            || ["summary.json", "form-geometry"].contains(&name)
+            || ["summary.json", "form-geometry", "band-heights"].contains(&name)
     };
     let mut removed = crate::stale::remove_stale(out, in_out);
     removed.extend(crate::stale::remove_stale(root, |name| name == "rim.mb"));
@@ -806,8 +902,11 @@ fn band_frame(
     let mut moments = vec![Moments::default(); bands.len()];
     let mut edges = Vec::with_capacity(bands.len() * m);
     let mut counts = vec![EdgeCounts::default(); bands.len()];
+    let mut heights = Vec::new();
+    let mut histograms = Vec::with_capacity(bands.len());
     for (bi, b) in bands.iter().enumerate() {
         let a = &acc[bi * m * width..(bi + 1) * m * width];
+        let mut counted: Vec<(f64, f64)> = Vec::new();
         for r in 0..m {
             let i = r0 + r;
             let row_start = rows.len();
@@ -847,20 +946,47 @@ fn band_frame(
             if b.levels.is_empty() {
                 continue;
             }
+            heights.push(height);
             if is_edge && edge.exclude {
                 counts[bi].excluded += 1;
                 counts[bi].excluded_area += area;
             } else {
                 moments[bi].add(height, area);
+                counted.push((height, area));
             }
         }
+        histograms.push(Histogram::of(counted));
     }
     Ok(FrameOut {
         rows,
+        heights,
         moments,
+        histograms,
         edges,
         counts,
     })
+}
+
+/// Chunks of the slopes' pass between two checks for an interruption
+/// (4M faces).
+const SLOPE_CHUNKS_PER_STOP: usize = 64;
+
+/// Each frame's rows of every band's heights in `values` (bands × `n`, store
+/// order), frame by frame, so the frame tasks each write their own; no
+/// slots without `values`.
+fn frame_slots(
+    values: Option<&mut [f64]>,
+    n: usize,
+    frame_rows: usize,
+    frames: usize,
+) -> Vec<Vec<&mut [f64]>> {
+    let mut slots: Vec<Vec<&mut [f64]>> = (0..frames).map(|_| Vec::new()).collect();
+    for band in values.into_iter().flat_map(|v| v.chunks_mut(n.max(1))) {
+        for (f, part) in band.chunks_mut(frame_rows.max(1)).enumerate() {
+            slots[f].push(part);
+        }
+    }
+    slots
 }
 
 /// The form surface's points at store rows `rows`, three values each: the

@@ -43,6 +43,48 @@ pub struct Row {
     pub input: String,
     pub tool_version: String,
     pub error: String,
+    /// The hybrid and material ratio parameters (`summary.json`'s
+    /// `hybrid` and `material_ratio`): Sdq without unit, Sdr and the ratios
+    /// in per cent, heights and volumes (per unit area) in `units`.
+    #[serde(flatten)]
+    pub functional: Functional,
+}
+
+/// A band's `hybrid` and `material_ratio` numbers, by their names there.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Functional(std::collections::BTreeMap<&'static str, Option<f64>>);
+
+/// The columns [`Functional`] adds, after those of earlier releases.
+const FUNCTIONAL: [(&str, &str); 18] = [
+    ("hybrid", "Sdq"),
+    ("hybrid", "Sdr"),
+    ("material_ratio", "Sk"),
+    ("material_ratio", "Spk"),
+    ("material_ratio", "Svk"),
+    ("material_ratio", "Smr1"),
+    ("material_ratio", "Smr2"),
+    ("material_ratio", "Smr"),
+    ("material_ratio", "Smr_c"),
+    ("material_ratio", "Smc"),
+    ("material_ratio", "Smc_mr"),
+    ("material_ratio", "Sxp"),
+    ("material_ratio", "Vm"),
+    ("material_ratio", "Vv"),
+    ("material_ratio", "Vmp"),
+    ("material_ratio", "Vmc"),
+    ("material_ratio", "Vvc"),
+    ("material_ratio", "Vvv"),
+];
+
+impl Functional {
+    fn of(band: &serde_json::Value) -> Functional {
+        Functional(
+            FUNCTIONAL
+                .iter()
+                .map(|&(group, key)| (key, band[group][key].as_f64()))
+                .collect(),
+        )
+    }
 }
 
 /// The columns of the CSV, in the order of [`Row`]'s fields.
@@ -69,7 +111,8 @@ const COLUMNS: [&str; 23] = [
     "input",
     "tool_version",
     "error",
-    // Kept last so that a spreadsheet's columns stay where they were.
+    // Kept after the columns before it so that a spreadsheet's columns
+    // stay where they were; the functional parameters came later.
     "line",
 ];
 
@@ -105,6 +148,7 @@ pub fn rows(batch: &Batch) -> Vec<(usize, Row)> {
             input: e.input.display().to_string(),
             tool_version: version.clone(),
             error,
+            functional: Functional::default(),
         };
         let summary = match &state {
             State::Done => std::fs::read(dir.join("summary.json"))
@@ -142,6 +186,7 @@ pub fn rows(batch: &Batch) -> Vec<(usize, Row)> {
             row.edge_excluded_area = edge["excluded_area"].as_f64();
             row.end_effects = s["end_effects"].as_str().unwrap_or_default().into();
             row.store = s["store"].as_str().unwrap_or_default().into();
+            row.functional = Functional::of(b);
             out.push((e.line, row));
         }
     }
@@ -159,11 +204,11 @@ pub fn write(batch: &Batch) -> Result<(PathBuf, PathBuf, usize), BatchError> {
     let rows = rows(batch);
     let csv = batch.root.join("collect.csv");
     let json = batch.root.join("collect.json");
-    let mut text = COLUMNS.join(",") + "\n";
+    let columns = || COLUMNS.iter().chain(FUNCTIONAL.iter().map(|(_, key)| key));
+    let mut text = columns().copied().collect::<Vec<_>>().join(",") + "\n";
     for (line, r) in &rows {
         let v = serde_json::to_value(r).expect("a row serialises");
-        let cells: Vec<String> = COLUMNS
-            .iter()
+        let cells: Vec<String> = columns()
             .map(|c| match *c {
                 "line" => line.to_string(),
                 c => csv_cell(&v[c]),

@@ -168,6 +168,8 @@ pub struct RunArgs {
     #[command(flatten)]
     pub output: OutputOpts,
     #[command(flatten)]
+    pub parameters: ParameterOpts,
+    #[command(flatten)]
     pub outputs: PictureOutputs,
     #[command(flatten)]
     pub scheme: SchemeOpts,
@@ -338,6 +340,8 @@ pub struct BandsArgs {
     pub x3p: bool,
     #[command(flatten)]
     pub output: OutputOpts,
+    #[command(flatten)]
+    pub parameters: ParameterOpts,
     /// Instead of the bands, the spectrum: each level's RMS and areal
     /// parameters beside its cut-off wavelength, printed and written to
     /// OUT/levels.csv, OUT/levels.json and OUT/spectrum.png (with the
@@ -447,6 +451,49 @@ pub enum FormatArg {
 pub enum PrecisionArg {
     Double,
     Float,
+}
+
+/// Where the material ratio parameters are read, and whether the table
+/// shows them.
+#[derive(Args, Debug)]
+pub struct ParameterOpts {
+    /// The height c of Smr(c), on the band's height scale (0 is the
+    /// surface the band stands on, as for Sp and Sv), with its unit (0.5um,
+    /// -2e-4mm) or in millimetres. Default 0.
+    #[arg(long, value_name = "HEIGHT", allow_hyphen_values = true, value_parser = parse_height)]
+    pub smr_c: Option<Length>,
+    /// The material ratio of Smc(mr), Vm(mr) and Vv(mr), per cent (0 to
+    /// 100). Default 10, as ISO 25178-3.
+    #[arg(long, value_name = "PERCENT", value_parser = parse_percent)]
+    pub smc_mr: Option<f64>,
+    /// Also print the hybrid and material ratio parameters (Sdq, Sdr, the
+    /// Sk family, Smr, Smc, Sxp, the volumes), one row per parameter below
+    /// the band table; summary.json and --json always have them.
+    #[arg(long)]
+    pub all_parameters: bool,
+}
+
+impl ParameterOpts {
+    /// Sets `cfg`'s parameter settings.
+    pub(super) fn apply(&self, cfg: &mut bands::BandsConfig) {
+        cfg.smr_c = self.smr_c.clone();
+        cfg.smc_mr = self.smc_mr;
+    }
+}
+
+fn parse_height(s: &str) -> Result<Length, String> {
+    Length::parse_height(s)
+}
+
+fn parse_percent(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let v: f64 = t
+        .strip_suffix('%')
+        .unwrap_or(t)
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a per cent (a number from 0 to 100)"))?;
+    bands::material::check_mr_percent(v)
 }
 
 impl OutputOpts {

@@ -97,6 +97,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 ..Default::default()
             };
             a.output.apply(&mut cfg);
+            a.parameters.apply(&mut cfg);
             cfg.x3p = a.x3p;
             let (s, _) = job::band(&a.store, &a.out, &cfg, ui)
                 .map_err(|e| job_error(e, "run bands again"))?;
@@ -107,7 +108,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 end_effects: a.end_effects,
             };
             pictures_and_report(&a.store, &a.out, &s, &extras, ui)?;
-            print_out(&summary_text(&s, a.json)?)?;
+            print_out(&summary_text(&s, a.json, a.parameters.all_parameters)?)?;
         }
         Command::Render(a) => {
             let cfg = a.pictures.config(&a.bands, a.threads, a.end_effects);
@@ -244,20 +245,24 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 end_effects: a.end_effects,
             };
             pictures_and_report(&r.store, &cfg.out, &r.summary, &extras, ui)?;
-            print_out(&summary_text(&r.summary, a.json)?)?;
+            print_out(&summary_text(
+                &r.summary,
+                a.json,
+                a.parameters.all_parameters,
+            )?)?;
             ui.line(&format!("bands and summary.json in {}", cfg.out.display()));
         }
     }
     Ok(())
 }
 
-/// What `bands` and `run` print: the table, or (`json`) summary.json's
-/// document.
-fn summary_text(s: &Summary, json: bool) -> Result<String> {
+/// What `bands` and `run` print: the table (`all`: with the hybrid and
+/// material ratio parameters), or (`json`) summary.json's document.
+fn summary_text(s: &Summary, json: bool, all: bool) -> Result<String> {
     Ok(if json {
         serde_json::to_string_pretty(s)? + "\n"
     } else {
-        band_table(s)?
+        band_table(s, all)?
     })
 }
 
@@ -439,6 +444,7 @@ fn run_config(a: &RunArgs) -> job::JobConfig {
                 ..Default::default()
             };
             a.output.apply(&mut files);
+            a.parameters.apply(&mut files);
             files
         },
     }

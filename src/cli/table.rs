@@ -22,8 +22,9 @@ pub(super) fn print_out(text: &str) -> Result<()> {
 }
 
 /// The table of the bands' parameters `bands` and `run` print, with the
-/// unit of every length, and the summary's warnings.
-pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
+/// unit of every length, and the summary's warnings; `all`: with the table
+/// of the hybrid and material ratio parameters.
+pub(super) fn band_table(s: &Summary, all: bool) -> Result<String, std::fmt::Error> {
     use std::fmt::Write;
     let mut t = String::new();
     let show = |v: f64| s.provenance.show(v);
@@ -91,8 +92,78 @@ pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
             }
         )?;
     }
+    if all {
+        t += &parameter_table(s)?;
+    }
     for w in &s.warnings {
         writeln!(t, "warning: {w}")?;
+    }
+    Ok(t)
+}
+
+/// Bands side by side per block of the parameter table, so that a block
+/// stays within 100 columns.
+const BANDS_PER_BLOCK: usize = 6;
+
+/// The hybrid and material ratio parameters, one row per parameter and a
+/// column per band (blocks of [`BANDS_PER_BLOCK`] bands), each row with its
+/// unit.
+fn parameter_table(s: &Summary) -> Result<String, std::fmt::Error> {
+    use std::fmt::Write;
+    type Get = fn(&bands::BandSummary) -> Option<f64>;
+    let unit = s.units.map_or("mesh", |u| u.symbol());
+    let rows: [(&str, &str, Get); 16] = [
+        ("Sdq", "-", |b| b.hybrid.map(|h| h.sdq)),
+        ("Sdr", "%", |b| b.hybrid.map(|h| h.sdr)),
+        ("Sk", unit, |b| b.material_ratio.map(|m| m.sk)),
+        ("Spk", unit, |b| b.material_ratio.map(|m| m.spk)),
+        ("Svk", unit, |b| b.material_ratio.map(|m| m.svk)),
+        ("Smr1", "%", |b| b.material_ratio.map(|m| m.smr1)),
+        ("Smr2", "%", |b| b.material_ratio.map(|m| m.smr2)),
+        ("Smr(c)", "%", |b| b.material_ratio.map(|m| m.smr)),
+        ("Smc(mr)", unit, |b| b.material_ratio.map(|m| m.smc)),
+        ("Sxp", unit, |b| b.material_ratio.map(|m| m.sxp)),
+        ("Vm(mr)", unit, |b| b.material_ratio.map(|m| m.vm)),
+        ("Vv(mr)", unit, |b| b.material_ratio.map(|m| m.vv)),
+        ("Vmp", unit, |b| b.material_ratio.map(|m| m.vmp)),
+        ("Vmc", unit, |b| b.material_ratio.map(|m| m.vmc)),
+        ("Vvc", unit, |b| b.material_ratio.map(|m| m.vvc)),
+        ("Vvv", unit, |b| b.material_ratio.map(|m| m.vvv)),
+    ];
+    let mut t = String::new();
+    for block in s.bands.chunks(BANDS_PER_BLOCK) {
+        let widths: Vec<usize> = block.iter().map(|b| b.name.len().max(12)).collect();
+        write!(t, "\n{:<10} {:<5}", "parameter", "unit")?;
+        for (b, w) in block.iter().zip(&widths) {
+            write!(t, " {:>w$}", b.name)?;
+        }
+        writeln!(t)?;
+        for (name, unit, get) in rows {
+            write!(t, "{name:<10} {unit:<5}")?;
+            for (b, w) in block.iter().zip(&widths) {
+                match get(b) {
+                    // Per cents as people read them, unless too small to.
+                    Some(v) if unit == "%" && (v == 0.0 || v >= 1e-3) => write!(t, " {v:>w$.3}")?,
+                    Some(v) => write!(t, " {v:>w$.4e}")?,
+                    None => write!(t, " {:>w$}", "-")?,
+                }
+            }
+            writeln!(t)?;
+        }
+    }
+    let show = |v: f64| s.provenance.show(v);
+    if let Some(m) = s.bands.iter().find_map(|b| b.material_ratio) {
+        writeln!(
+            t,
+            "Smr(c) at c = {} (0: the band's reference); Smc, Vm, Vv at mr = {}%",
+            show(m.smr_c),
+            m.smc_mr
+        )?;
+        writeln!(
+            t,
+            "volumes per unit area (1 ml/m2 = 1 um); the curve's heights resolved to {:.1e} of their size",
+            m.resolution
+        )?;
     }
     Ok(t)
 }

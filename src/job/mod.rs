@@ -244,6 +244,9 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
 /// The checks of [`plan`] that read nothing (neither the mesh nor the
 /// output directory); returns warnings for options that change nothing.
 pub fn check_options(cfg: &JobConfig) -> Result<Vec<String>, JobError> {
+    if let Some(mr) = cfg.files.smc_mr {
+        bands::material::check_mr_percent(mr).map_err(JobError::Usage)?;
+    }
     if matches!(cfg.source, Source::Store(_)) {
         if let Some(t) = cfg.threads {
             crate::check_threads(t).map_err(JobError::Usage)?;

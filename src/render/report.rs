@@ -124,6 +124,7 @@ fn html(summary: &Summary, images: &[BandImage], spectrum: Option<&Spectrum>) ->
     );
 
     parameters(&mut h, summary);
+    functional(&mut h, summary);
 
     if !images.is_empty() {
         h.push_str("<h2>Pictures</h2>\n");
@@ -224,6 +225,53 @@ fn parameters(h: &mut String, summary: &Summary) {
             crate::bands::EndEffects::Exclude => "left out of",
             crate::bands::EndEffects::Include => "kept in",
         }
+    );
+}
+
+/// The bands' hybrid and material ratio parameters, as in `summary.json`.
+fn functional(h: &mut String, summary: &Summary) {
+    let Some(first) = summary.bands.iter().find_map(|b| b.material_ratio) else {
+        return;
+    };
+    let keys = [
+        "Sdq", "Sdr", "Sk", "Spk", "Svk", "Smr1", "Smr2", "Smr", "Smc", "Sxp", "Vm", "Vv", "Vmp",
+        "Vmc", "Vvc", "Vvv",
+    ];
+    h.push_str("<h2>Slopes and material ratio</h2>\n<table id=\"functional\">\n<tr><th>band</th>");
+    for k in keys {
+        let _ = write!(h, "<th>{k}</th>");
+    }
+    h.push_str("</tr>\n");
+    for b in &summary.bands {
+        let _ = write!(h, "<tr data-band=\"{0}\"><td>{0}</td>", esc(&b.name));
+        let hybrid = b.hybrid.map(|p| [p.sdq, p.sdr]);
+        let material = b.material_ratio.map(|m| {
+            [
+                m.sk, m.spk, m.svk, m.smr1, m.smr2, m.smr, m.smc, m.sxp, m.vm, m.vv, m.vmp, m.vmc,
+                m.vvc, m.vvv,
+            ]
+        });
+        let values: Vec<Option<f64>> = (0..2)
+            .map(|i| hybrid.map(|v| v[i]))
+            .chain((0..14).map(|i| material.map(|v| v[i])))
+            .collect();
+        if values.iter().all(Option::is_none) {
+            let _ = write!(h, "<td colspan=\"{}\">–</td>", keys.len());
+        }
+        for (key, v) in keys.iter().zip(&values) {
+            if let Some(v) = v {
+                let _ = write!(h, "<td data-key=\"{key}\">{}</td>", sci(*v));
+            } else if values.iter().any(Option::is_some) {
+                h.push_str("<td>–</td>");
+            }
+        }
+        h.push_str("</tr>\n");
+    }
+    let _ = writeln!(
+        h,
+        "</table>\n<p class=\"note\">ISO 25178-2 hybrid parameters (Sdq, no unit; Sdr, %) over the triangles whose corners all count in the band's parameters, and the material ratio curve's (Sk family as ISO 13565-2, ratios in %, volumes per unit area) in mesh units; Smr at c = {}, Smc, Vm and Vv at mr = {}%.</p>",
+        esc(&summary.provenance.show(first.smr_c)),
+        first.smc_mr
     );
 }
 

@@ -173,6 +173,31 @@ pub fn read_ply_table(path: &Path) -> PlyTable {
     PlyTable { names, rows, faces }
 }
 
+/// A regular `n` × `n` grid of spacing `d`, each cell split into two
+/// triangles on the same diagonal; point (i, j) is vertex j n + i, at
+/// height `z(i, j)`.
+pub fn grid_mesh(n: usize, d: f64, z: impl Fn(usize, usize) -> f64) -> Mesh {
+    let mut positions = Vec::with_capacity(n * n);
+    for j in 0..n {
+        for i in 0..n {
+            positions.push([i as f64 * d, j as f64 * d, z(i, j)]);
+        }
+    }
+    let mut faces = FaceBuf::new();
+    let v = |i: usize, j: usize| (j * n + i) as u32;
+    for j in 0..n - 1 {
+        for i in 0..n - 1 {
+            faces.push(&[v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+            faces.push(&[v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+        }
+    }
+    Mesh {
+        positions,
+        faces,
+        field: None,
+    }
+}
+
 /// A small irregular open mesh with obtuse triangles, a sliver, a zero-area
 /// triangle, a triangle with a repeated corner and an isolated vertex: the
 /// cases eq. (6) leaves open.
