@@ -208,7 +208,11 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
                 end_effects: a.end_effects,
             };
             pictures_and_report(&r.store, &cfg.out, &r.summary, &extras, ui)?;
-            print_out(&summary_text(&r.summary, a.json)?)?;
+            print_out(&summary_text(
+                &r.summary,
+                a.json,
+                a.parameters.all_parameters,
+            )?)?;
             let what = match cfg.files.layout {
                 bands::Layout::NoFiles => "summary.json",
                 _ => "bands and summary.json",
@@ -258,7 +262,7 @@ fn bands_command(a: &BandsArgs, ui: &Ui) -> Result<()> {
         }
         return Ok(());
     }
-    let cfg = BandsConfig {
+    let mut cfg = BandsConfig {
         bands: a.bands.clone(),
         threads: a.threads,
         end_effects: a.end_effects.policy(),
@@ -267,6 +271,7 @@ fn bands_command(a: &BandsArgs, ui: &Ui) -> Result<()> {
             .config()
             .map_err(|e| job_error(e, "run bands again"))?
     };
+    a.parameters.apply(&mut cfg);
     let extras = Extras {
         outputs: &a.outputs,
         bands: &a.bands,
@@ -288,14 +293,16 @@ fn bands_command(a: &BandsArgs, ui: &Ui) -> Result<()> {
         pictures_and_report(&t.store, &t.out, &s, &extras, ui)?;
         match (a.json, several) {
             (true, _) => {}
-            (false, true) => print_out(&(gap(i) + &heading(t) + &band_table(&s)?))?,
-            (false, false) => print_out(&band_table(&s)?)?,
+            (false, true) => {
+                print_out(&(gap(i) + &heading(t) + &band_table(&s, a.parameters.all_parameters)?))?
+            }
+            (false, false) => print_out(&band_table(&s, a.parameters.all_parameters)?)?,
         }
         summaries.push(s);
     }
     if a.json {
         match &summaries[..] {
-            [one] => print_out(&summary_text(one, true)?)?,
+            [one] => print_out(&summary_text(one, true, false)?)?,
             all => print_out(&(serde_json::to_string_pretty(all)? + "\n"))?,
         }
     }
@@ -307,13 +314,13 @@ fn gap(i: usize) -> String {
     if i == 0 { String::new() } else { "\n".into() }
 }
 
-/// What `bands` and `run` print: the table, or (`json`) summary.json's
-/// document.
-fn summary_text(s: &Summary, json: bool) -> Result<String> {
+/// What `bands` and `run` print: the table (`all`: with the hybrid and
+/// material ratio parameters), or (`json`) summary.json's document.
+fn summary_text(s: &Summary, json: bool, all: bool) -> Result<String> {
     Ok(if json {
         serde_json::to_string_pretty(s)? + "\n"
     } else {
-        band_table(s)?
+        band_table(s, all)?
     })
 }
 
@@ -489,7 +496,11 @@ fn run_config(a: &RunArgs) -> Result<job::JobConfig, JobError> {
         threads: a.threads,
         end_effects: a.end_effects.policy(),
         force: a.force,
-        files: a.output.ask(a.x3p).config()?,
+        files: {
+            let mut files = a.output.ask(a.x3p).config()?;
+            a.parameters.apply(&mut files);
+            files
+        },
     })
 }
 
