@@ -59,6 +59,20 @@ fn chromium() -> Option<PathBuf> {
     })
 }
 
+/// The browser for `test`; without one, says so and gives `None`
+/// (under CI, where .ci/run installs it, a missing one fails the test).
+fn chromium_for(test: &str) -> Option<PathBuf> {
+    let exe = chromium();
+    if exe.is_none() {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "chromium is missing: CI must install it (.ci/run)"
+        );
+        eprintln!("{test}: no chromium on the PATH (apt-get install chromium); not run");
+    }
+    exe
+}
+
 /// Chromium with its DevTools protocol on two named pipes (fd 3 in, fd 4
 /// out, NUL-separated JSON), which bash's redirections hand it.
 struct Browser {
@@ -322,12 +336,7 @@ const PROBE: &str = r#"JSON.stringify({
 
 #[test]
 fn the_report_opens_in_a_browser_with_every_picture_and_number() {
-    let Some(exe) = chromium() else {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "chromium is missing: CI must install it (.ci/run)"
-        );
-        eprintln!("report test: no chromium on the PATH (apt-get install chromium); not run");
+    let Some(exe) = chromium_for("report test") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -599,12 +608,7 @@ fn shows_to_its_digits(shown: &str, value: f64) -> bool {
 
 #[test]
 fn the_fleet_page_shows_every_entry_with_its_numbers_and_pictures() {
-    let Some(exe) = chromium() else {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "chromium is missing: CI must install it (.ci/run)"
-        );
-        eprintln!("fleet page test: no chromium on the PATH (apt-get install chromium); not run");
+    let Some(exe) = chromium_for("fleet page test") else {
         return;
     };
     use meshbands::synth::Surface;
