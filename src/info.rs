@@ -5,6 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::cutoff::{OperatorSpread, RELAX_CUTOFF_PER_SPREAD};
 use crate::store::{Manifest, Store, StoreError, ValuesFile};
 use crate::vocab::{LengthUnit, Scheme};
 
@@ -24,6 +25,11 @@ pub struct Info {
     pub cutoffs: Vec<LevelCutoff>,
     /// Why `cutoffs` is empty on a decomposed store, if it is.
     pub cutoffs_unavailable: Option<String>,
+    /// How far one pass of a `relax` store's operator spreads a value, per
+    /// principal direction, from its own geometry.
+    pub operator_spread: Option<OperatorSpread>,
+    /// Each relax level's 50% cut-off from `operator_spread`, mesh units.
+    pub estimated_cutoffs: Vec<EstimatedCutoff>,
     /// What one mesh unit is: recorded at import (or, for older stores,
     /// by a `gaussian` decompose); `None` if neither recorded it.
     pub units: Option<LengthUnit>,
@@ -56,6 +62,16 @@ pub struct LevelCutoff {
     /// Measured by `transmission` on a regular flat grid of this mesh's mean
     /// edge length, mesh units (with `measure` only: it takes 0.3–1.5 s).
     pub measured: Option<f64>,
+}
+
+/// A relax level's cut-off estimated from the store's operator:
+/// [`RELAX_CUTOFF_PER_SPREAD`] · σ · √(step · level) along each principal
+/// direction of [`OperatorSpread`] (one value where it is isotropic).
+#[derive(Debug, Clone, Serialize)]
+pub struct EstimatedCutoff {
+    pub level: u32,
+    /// Along `operator_spread.directions`, in their order, mesh units.
+    pub along: Vec<f64>,
 }
 
 /// Describes the store at `root`. `measure`: also measure each level's
@@ -132,6 +148,22 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
             }
         }
     }
+    let mut operator_spread = None;
+    let mut estimated_cutoffs = Vec::new();
+    if let Some(Scheme::Relax { step }) = decomp.as_ref().map(|d| &d.scheme)
+        && levels > 0
+    {
+        operator_spread = crate::cutoff::operator_spread(&store)?;
+        if let Some(s) = &operator_spread {
+            estimated_cutoffs = (1..=levels)
+                .map(|level| EstimatedCutoff {
+                    level,
+                    along: s.level_cutoffs(*step, level),
+                })
+                .collect();
+            cutoffs_unavailable = None;
+        }
+    }
     let scheme = decomp.map(|d| match d.tolerance {
         Some(t) => format!("{}, details quantised within {t:e} per band", d.scheme),
         None => format!("{}, lossless details", d.scheme),
@@ -150,6 +182,8 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
         files,
         cutoffs,
         cutoffs_unavailable,
+        operator_spread,
+        estimated_cutoffs,
         units,
         source_sha256: store.manifest.recorded.source_sha256.clone(),
     })
@@ -253,10 +287,13 @@ impl Info {
                 None => "not recorded (imported by an older release); lengths in mesh units".into(),
             }
         );
+        // Full precision, in the store's unit (cut-offs are shown rounded,
+        // as nesting indices are written).
         let len = |v: f64| match self.units {
             Some(u) => format!("{v:.6e} {}", u.symbol()),
             None => format!("{v:.6e}"),
         };
+        let symbol = self.units.map_or("", |u| u.symbol());
         let _ = writeln!(o, "vertices         {}", m.vertex_count);
         let _ = writeln!(
             o,
@@ -290,12 +327,15 @@ impl Info {
                 let _ = writeln!(
                     o,
                     "field            height over the reference {}",
-                    r.surface.describe(m.origin)
+                    r.surface.describe(m.origin, symbol)
                 );
                 let _ = writeln!(
                     o,
-                    "reference fit    orthogonal distances: rms {:.6e}, max {:.6e} (algebraic start rms {:.6e}), {} passes",
-                    f.rms, f.max_abs, f.algebraic_rms, f.iterations
+                    "reference fit    orthogonal distances: rms {}, max {} (algebraic start rms {}), {} passes",
+                    len(f.rms),
+                    len(f.max_abs),
+                    len(f.algebraic_rms),
+                    f.iterations
                 );
             }
             crate::vocab::Field::Xyz => {
@@ -307,13 +347,14 @@ impl Info {
         }
         let _ = writeln!(
             o,
-            "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}] (diagonal {})",
+            "bounding box     [{:.6e}, {:.6e}, {:.6e}] .. [{:.6e}, {:.6e}, {:.6e}]{}{symbol} (diagonal {})",
             s.bbox_min[0],
             s.bbox_min[1],
             s.bbox_min[2],
             s.bbox_max[0],
             s.bbox_max[1],
             s.bbox_max[2],
+            if symbol.is_empty() { "" } else { " " },
             len(s.bbox_diagonal())
         );
         let _ = writeln!(o, "mean edge length {}", len(s.mean_edge_length));
@@ -335,7 +376,9 @@ impl Info {
         if let Some(u) = &self.unfinished {
             u.text(&mut o);
         }
-        if !self.cutoffs.is_empty() {
+        if let Some(spread) = &self.operator_spread {
+            self.estimated_text(spread, &mut o);
+        } else if !self.cutoffs.is_empty() {
             let units = self.units;
             let show = |v: f64| match units {
                 Some(u) => u.show(v),
@@ -362,5 +405,85 @@ impl Info {
             let _ = writeln!(o, "  {name:<22} {size:>14}");
         }
         o
+    }
+
+    /// A length for people, with the store's unit.
+    fn show(&self, v: f64) -> String {
+        match self.units {
+            Some(u) => u.show(v),
+            None => format!("{v:.4e}"),
+        }
+    }
+
+    /// The lines of a relax store's cut-offs: the spread of one pass and
+    /// each level's estimate (per principal direction where they differ),
+    /// beside the measured one on a regular grid (`--measure`).
+    fn estimated_text(&self, spread: &OperatorSpread, o: &mut String) {
+        let dir = |d: &[f64; 3]| format!("({:.3}, {:.3}, {:.3})", d[0], d[1], d[2]);
+        let sigma = match (spread.isotropic(), spread.directions.as_slice()) {
+            (true, []) => format!(
+                "{} in every direction (a curved surface: the mean over directions)",
+                self.show(spread.sigma[0])
+            ),
+            (true, _) => format!(
+                "{} in every direction (within {}%)",
+                self.show(
+                    (spread.sigma.iter().map(|s| s * s).sum::<f64>() / spread.sigma.len() as f64)
+                        .sqrt()
+                ),
+                100.0 * crate::cutoff::ISOTROPIC_WITHIN
+            ),
+            (false, dirs) => dirs
+                .iter()
+                .zip(&spread.sigma)
+                .map(|(d, s)| format!("{} along {}", self.show(*s), dir(d)))
+                .collect::<Vec<_>>()
+                .join(", "),
+        };
+        let _ = writeln!(
+            o,
+            "operator spread  one pass spreads a value by σ = {sigma} ({} interior rows)",
+            spread.rows
+        );
+        let measured = !self.cutoffs.is_empty();
+        let along = self.estimated_cutoffs.first().map_or(1, |c| c.along.len());
+        let mut head = if along == 1 {
+            format!("{:<14}", "estimated")
+        } else {
+            (1..=along)
+                .map(|k| format!("{:<14} ", format!("along {k}")))
+                .collect::<String>()
+                .trim_end()
+                .to_string()
+        };
+        if measured {
+            head = format!("{head:<15}measured on a regular grid of this mesh's mean edge length");
+        }
+        let _ = writeln!(
+            o,
+            "cut-offs         50% amplitude, {RELAX_CUTOFF_PER_SPREAD} σ √(step × level){}",
+            if along > 1 {
+                " along each direction above, in its order"
+            } else {
+                ""
+            }
+        );
+        let _ = writeln!(o, "                 level  {}", head.trim_end());
+        for c in &self.estimated_cutoffs {
+            let mut row: String = c
+                .along
+                .iter()
+                .map(|&v| format!("{:<14} ", self.show(v)))
+                .collect();
+            if let Some(m) = self
+                .cutoffs
+                .iter()
+                .find(|m| m.level == c.level)
+                .and_then(|m| m.measured)
+            {
+                row += &self.show(m);
+            }
+            let _ = writeln!(o, "                 {:>5}  {}", c.level, row.trim_end());
+        }
     }
 }

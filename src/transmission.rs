@@ -22,7 +22,8 @@
 //! a breadth-first search, and grown if not.
 //!
 //! Lengths are in h, the point spacing of the plane (of its dense half for
-//! `graded`): one vertex per h² of area. The mean edge length ē, the unit of
+//! `graded`; along x on a regular grid stretched by [`Config::aspect`]): one
+//! vertex per h² of area on the unstretched planes. The mean edge length ē, the unit of
 //! the rest of the tool, is reported beside it (on the regular grid,
 //! ē = (2 + √2)/3 h: every cell has two axis edges and one diagonal, whose
 //! cotangent weight is zero).
@@ -134,11 +135,15 @@ impl Filter {
 
     /// The longest cut-off the measurement must reach, in h of the densest
     /// sampling (relax's grows with the local spacing: twice on `graded`).
-    fn longest_expected_cutoff(&self, plane: Plane) -> f64 {
+    fn longest_expected_cutoff(&self, plane: Plane, aspect: f64) -> f64 {
         match self {
             Filter::Relax { step, levels } => {
                 // The constant is per mean edge length, ~1.1 h on every plane.
-                let local = if plane == Plane::Graded { 2.0 } else { 1.0 };
+                let local = if plane == Plane::Graded {
+                    2.0
+                } else {
+                    aspect.max(1.0)
+                };
                 local
                     * REGULAR_EDGE_PER_SPACING
                     * RELAX_CUTOFF_PER_SQRT_LEVEL
@@ -162,10 +167,10 @@ impl Sweep {
     /// From the Nyquist wavelength of the axis direction (2h; only longer
     /// ones are fitted), where a filter that is not monotone shows it, to
     /// three times the longest expected cut-off (T ≈ 0.93 for a Gaussian).
-    pub fn default_for(filter: &Filter, plane: Plane) -> Sweep {
+    pub fn default_for(filter: &Filter, plane: Plane, aspect: f64) -> Sweep {
         Sweep {
             min: 2.0,
-            max: 3.0 * filter.longest_expected_cutoff(plane),
+            max: 3.0 * filter.longest_expected_cutoff(plane, aspect),
             per_octave: PER_OCTAVE,
         }
     }
@@ -191,6 +196,10 @@ pub struct Config {
     pub filter: Filter,
     /// Jitter of `irregular` and `graded`.
     pub seed: u64,
+    /// The regular grid's spacing along y over its spacing along x (1: the
+    /// square grid; 2.46 is an areal instrument's 0.128 × 0.315 grid),
+    /// for the transmission of an anisotropic sampling.
+    pub aspect: f64,
     /// Degrees from the x axis.
     pub directions: Vec<f64>,
     /// `None`: [`Sweep::default_for`].
@@ -198,11 +207,22 @@ pub struct Config {
 }
 
 impl Config {
+    /// The plane's name, with the grid's aspect where it is stretched
+    /// (`regular 1x2.46`).
+    pub fn plane_name(&self) -> String {
+        if self.aspect == 1.0 {
+            self.plane.name().to_string()
+        } else {
+            format!("{} 1x{}", self.plane.name(), self.aspect)
+        }
+    }
+
     pub fn new(plane: Plane, filter: Filter) -> Config {
         Config {
             plane,
             filter,
             seed: 1,
+            aspect: 1.0,
             directions: DIRECTIONS_DEG.to_vec(),
             sweep: None,
         }
@@ -333,13 +353,13 @@ pub fn measure(cfg: &Config, progress: &dyn Progress) -> Result<Report, Transmis
     validate(cfg)?;
     let sweep = cfg
         .sweep
-        .unwrap_or_else(|| Sweep::default_for(&cfg.filter, cfg.plane));
+        .unwrap_or_else(|| Sweep::default_for(&cfg.filter, cfg.plane, cfg.aspect));
     let wavelengths = sweep.wavelengths();
     progress.stage("plane");
     let plane = sized_plane(cfg, progress)?;
     progress.note(&format!(
         "{} plane: {} vertices, {} passes, regions of {} vertices",
-        cfg.plane.name(),
+        cfg.plane_name(),
         plane.positions.len(),
         plane.passes,
         plane
@@ -464,6 +484,21 @@ fn validate(cfg: &Config) -> Result<(), TransmissionError> {
             }
         }
     }
+    if !(cfg.aspect.is_finite() && cfg.aspect > 0.0) {
+        return Err(invalid(
+            "--aspect",
+            format!("must be positive, got {}", cfg.aspect),
+        ));
+    }
+    if cfg.aspect != 1.0 && cfg.plane != Plane::Regular {
+        return Err(invalid(
+            "--aspect",
+            format!(
+                "stretches the regular grid only, not the {} plane",
+                cfg.plane.name()
+            ),
+        ));
+    }
     if cfg.directions.is_empty() || !cfg.directions.iter().all(|d| d.is_finite()) {
         return Err(invalid(
             "directions",
@@ -553,7 +588,7 @@ fn sized_plane(cfg: &Config, progress: &dyn Progress) -> Result<TestPlane, Trans
     let mut room_per_hop = 1.0;
     loop {
         let guessed = passes(&cfg.filter, bound_guess);
-        let mut plane = build_plane(cfg.plane, cfg.seed, guessed + 2, room_per_hop)?;
+        let mut plane = build_plane(cfg, guessed + 2, room_per_hop)?;
         let bound = plane.scale().spectral_bound();
         let p = passes(&cfg.filter, bound);
         plane.passes = p;
@@ -573,18 +608,23 @@ fn sized_plane(cfg: &Config, progress: &dyn Progress) -> Result<TestPlane, Trans
     }
 }
 
-/// The plane of `kind` with room for `hops` hops between each region square
+/// The plane of `cfg` with room for `hops` hops between each region square
 /// and the rim (and seam), at `room_per_hop` spacings per hop.
 fn build_plane(
-    kind: Plane,
-    seed: u64,
+    cfg: &Config,
     hops: usize,
     room_per_hop: f64,
 ) -> Result<TestPlane, TransmissionError> {
+    let (kind, seed, aspect) = (cfg.plane, cfg.seed, cfg.aspect);
     let margin = |spacing: f64| hops as f64 * spacing * room_per_hop;
     // Planes are square (graded: two squares side by side); past this side
     // the memory of a batch of fields passes a gigabyte.
-    let side = (REGION_SIDE + 2.0 * margin(if kind == Plane::Graded { 2.0 } else { 1.0 })).ceil();
+    // A stretched grid has as many points across its square in y as in x
+    // (a hop is a point either way), so it is `aspect` times longer in y.
+    let points_per_h = 1.0 / aspect.min(1.0);
+    let side = (REGION_SIDE * points_per_h
+        + 2.0 * margin(if kind == Plane::Graded { 2.0 } else { 1.0 }))
+    .ceil();
     if side > MAX_PLANE_SIDE {
         return Err(invalid(
             "--cutoffs / --levels",
@@ -595,10 +635,16 @@ fn build_plane(
     }
     let (points, triangles, halves, sparse_start) = match kind {
         Plane::Regular | Plane::Irregular => {
-            let half = (REGION_SIDE / 2.0 + margin(1.0)).ceil() as usize + 1;
-            let (points, tris) = synth_plane(2 * half + 1, kind == Plane::Irregular, seed);
+            let half = (REGION_SIDE / 2.0 * points_per_h + margin(1.0)).ceil() as usize + 1;
+            let (mut points, tris) = synth_plane(2 * half + 1, kind == Plane::Irregular, seed);
+            for p in points.iter_mut() {
+                p[1] *= aspect;
+            }
             let n = points.len();
-            (points, tris, vec![(0..n, [0.0, 0.0], 1.0, "centre")], n)
+            // Waves longer than twice the longer spacing are above the
+            // Nyquist wavelength in every direction.
+            let spacing = aspect.max(1.0);
+            (points, tris, vec![(0..n, [0.0, 0.0], spacing, "centre")], n)
         }
         Plane::Graded => {
             // Each half a square of side s: dense [−s, 0], sparse [0, s].
@@ -1034,7 +1080,7 @@ impl Report {
             o,
             "{} on the {} plane: {} vertices, {} triangles, {} operator passes{}",
             c.filter.describe(),
-            c.plane.name(),
+            c.plane_name(),
             self.vertices,
             self.triangles,
             self.passes,
@@ -1137,7 +1183,7 @@ impl Report {
                         let _ = writeln!(
                             o,
                             "{},{scheme},{step},{},{},{},{},{d},{w},{t},{}",
-                            self.config.plane.name(),
+                            self.config.plane_name(),
                             r.name,
                             l.level,
                             opt(l.requested),
@@ -1173,7 +1219,7 @@ impl Report {
             o,
             r#"<text x="{left}" y="24" font-size="14">{} on the {} plane: amplitude transmission</text>"#,
             xml(&self.config.filter.describe()),
-            self.config.plane.name()
+            self.config.plane_name()
         );
         // Axes and grid.
         for t in [0.0, 0.25, 0.5, 0.75, 1.0] {
@@ -1367,7 +1413,7 @@ impl Report {
             title: format!(
                 "{} on the {} plane: amplitude transmission",
                 self.config.filter.describe(),
-                self.config.plane.name()
+                self.config.plane_name()
             ),
             x_label: "wavelength λ / h (log)".into(),
             y_label: "T".into(),

@@ -3,7 +3,8 @@
 //! local spacing; which relax steps are monotone in wavelength; the relax
 //! constant; `measured_level_cutoffs`; the command.
 
-use meshbands::cutoff::RELAX_CUTOFF_PER_SQRT_LEVEL;
+use meshbands::cutoff::{RELAX_CUTOFF_PER_SPREAD, RELAX_CUTOFF_PER_SQRT_LEVEL};
+use meshbands::export::X3pWriter;
 use meshbands::progress::Silent;
 use meshbands::transmission::{
     Config, Filter, Plane, REGULAR_EDGE_PER_SPACING, Report, Sweep, measure, measured_level_cutoffs,
@@ -160,6 +161,92 @@ fn relax_cutoff_constant_is_the_measured_one() {
             );
         }
     }
+}
+
+/// On a grid of 0.128 × 0.315 µm (an areal instrument's, imported from
+/// X3P), `info`'s relax cut-offs, from the spread of the store's own
+/// operator, are what `transmission` measures on that grid in each
+/// direction (within 3%); the mean-edge estimate is more than a third too
+/// long there. On this grid cotangent weights spread alike in every
+/// direction (dx dy / √(dx² + dy²)); the cut-off is checked along each
+/// measured direction through the tensor itself.
+#[test]
+fn relax_cutoffs_from_the_operators_spread_are_the_measured_ones_per_direction() {
+    let dir = tempfile::tempdir().unwrap();
+    let (dx, dy) = (0.128e-6, 0.315e-6);
+    let (nx, ny) = (70, 40);
+    let layout = meshbands::store::GridLayout {
+        size: [nx, ny],
+        increment: [dx, dy],
+        offset: [0.0, 0.0],
+    };
+    let scan = dir.path().join("grid.x3p");
+    let mut w = X3pWriter::create(&scan, &layout).unwrap();
+    let mut next = crate::util::xorshift(7);
+    for _ in 0..nx * ny {
+        w.push(1e-9 * ((next() % 1000) as f64 / 1000.0 - 0.5));
+    }
+    w.finish().unwrap();
+    let out = dir.path().join("out");
+    let (code, _, err) = run(&[
+        "run",
+        p(&scan),
+        "-o",
+        p(&out),
+        "--levels",
+        "32",
+        "--band",
+        "all=1-32+approx",
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, json, err) = run(&["info", "--json", p(&out.join("store"))]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let t: Vec<Vec<f64>> = serde_json::from_value(v["operator_spread"]["tensor"].clone()).unwrap();
+    let estimated: Vec<f64> =
+        serde_json::from_value(v["estimated_cutoffs"][31]["along"].clone()).unwrap();
+    let edge = v["manifest"]["stats"]["mean_edge_length"].as_f64().unwrap();
+
+    let mut cfg = Config::new(
+        Plane::Regular,
+        Filter::Relax {
+            step: 1.0,
+            levels: 32,
+        },
+    );
+    cfg.aspect = dy / dx;
+    let r = measure(&cfg, &Silent).expect("measure");
+    let level = &r.regions[0].levels[31];
+    let by_mean_edge = RELAX_CUTOFF_PER_SQRT_LEVEL * edge * 32f64.sqrt();
+    for (deg, c) in cfg.directions.iter().zip(&level.crossing_by_direction) {
+        let measured = c.value().expect("crossing in the sweep") * dx;
+        let (s, c) = deg.to_radians().sin_cos();
+        let utmu = c * c * t[0][0] + 2.0 * c * s * t[0][1] + s * s * t[1][1];
+        let along = RELAX_CUTOFF_PER_SPREAD * (32.0 * utmu).sqrt();
+        assert!(
+            (along / measured - 1.0).abs() < 0.03,
+            "{deg}°: estimated {along:e}, measured {measured:e}"
+        );
+        assert!(
+            by_mean_edge / measured > 1.3,
+            "{deg}°: mean-edge estimate {by_mean_edge:e}, measured {measured:e}"
+        );
+        for e in &estimated {
+            assert!(
+                (e / measured - 1.0).abs() < 0.03,
+                "{deg}°: {e:e} vs {measured:e}"
+            );
+        }
+    }
+    let (code, text, _) = run(&["info", p(&out.join("store"))]);
+    assert_eq!(code, 0);
+    assert!(
+        text.contains("operator spread  one pass spreads a value by σ = ")
+            && text.contains("in every direction")
+            && text.contains(" um "),
+        "{text}"
+    );
 }
 
 #[test]

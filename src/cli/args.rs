@@ -549,6 +549,11 @@ pub struct TransmissionArgs {
     /// Jitter seed of irregular and graded planes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Stretch the regular grid along y: spacing h along x and A·h along y
+    /// (an areal instrument's grid, such as 0.128 × 0.315 um, is 2.46), to
+    /// measure the transmission per direction on an anisotropic sampling.
+    #[arg(long, value_name = "A", default_value_t = 1.0)]
+    pub aspect: f64,
     /// Directory for transmission.csv, transmission.svg and transmission.png.
     #[arg(short, long, default_value = "meshbands-out")]
     pub out: PathBuf,

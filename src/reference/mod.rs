@@ -216,10 +216,17 @@ impl Surface {
     }
 
     /// One line for people, positions in input coordinates (`origin` added).
-    pub fn describe(&self, origin: [f64; 3]) -> String {
+    /// The surface for people, its points and radius followed by `unit`
+    /// (the store's unit symbol, or empty).
+    pub fn describe(&self, origin: [f64; 3], unit: &str) -> String {
+        let unit = if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {unit}")
+        };
         let at = |p: [f64; 3]| {
             let a = add(p, origin);
-            format!("({:.9e}, {:.9e}, {:.9e})", a[0], a[1], a[2])
+            format!("({:.9e}, {:.9e}, {:.9e}){unit}", a[0], a[1], a[2])
         };
         let dir = |d: [f64; 3]| format!("({:.9}, {:.9}, {:.9})", d[0], d[1], d[2]);
         let side = |o: bool| if o { "outward" } else { "inward" };
@@ -232,7 +239,7 @@ impl Surface {
                 radius,
                 outward,
             } => format!(
-                "sphere centre {} radius {radius:.9e}, normals {}",
+                "sphere centre {} radius {radius:.9e}{unit}, normals {}",
                 at(*centre),
                 side(*outward)
             ),
@@ -242,7 +249,7 @@ impl Surface {
                 radius,
                 outward,
             } => format!(
-                "cylinder through {} axis {} radius {radius:.9e}, normals {}",
+                "cylinder through {} axis {} radius {radius:.9e}{unit}, normals {}",
                 at(*point),
                 dir(*axis),
                 side(*outward)

@@ -246,6 +246,23 @@ impl Store {
             .map_err(|msg| StoreError::corrupt(&self.paths.csr(), msg))
     }
 
+    /// The operator's arrays as mapped (`row_ptr`, columns, weights),
+    /// without [`Store::csr`]'s pass over all of them: for a reader of a
+    /// few rows, which indexes them with bounds checks.
+    pub fn csr_arrays(&self) -> (&[u64], &[u32], &[f64]) {
+        let section = |i: usize, len: usize| (self.offsets[i], len);
+        let (r, c, w) = (
+            section(0, self.csr_rows + 1),
+            section(1, self.csr_nnz),
+            section(2, self.csr_nnz),
+        );
+        (
+            self.csr.section(r.0, r.1).expect("checked on open"),
+            self.csr.section(c.0, c.1).expect("checked on open"),
+            self.csr.section(w.0, w.1).expect("checked on open"),
+        )
+    }
+
     pub fn advise_sequential(&self) {
         self.csr.advise_sequential();
         self.values.advise_sequential();
