@@ -386,7 +386,7 @@ impl Info {
             };
             let _ = writeln!(
                 o,
-                "cut-offs         level  scheduled      measured (50% amplitude, on a regular grid of this mesh's mean edge length)"
+                "cut-offs         level  scheduled      measured (50% amplitude, on a regular grid of this mesh's mean edge length; a scheduled cut-off is the same in every direction)"
             );
             for c in &self.cutoffs {
                 let _ = writeln!(

@@ -2,6 +2,7 @@
 //! selects, and the area-weighted areal parameters of its height.
 
 pub mod edge;
+pub mod iso;
 mod output;
 pub mod params;
 mod residual;
@@ -17,6 +18,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use edge::{EdgeSummary, EndEffects};
+pub use iso::{BandFilter, Chain, Nesting};
 pub use output::{Layout, ONE_FILE};
 pub use params::{ArealParams, Moments};
 pub use spec::{
@@ -85,6 +87,9 @@ pub struct BandsConfig {
     /// Also write each band as `NAME.x3p` on the store's grid (a store
     /// imported from X3P with a reference).
     pub x3p: bool,
+    /// The ISO chain's nesting indices asked for (`--lambda-s`, `-c`,
+    /// `-f`): the bands are then the chain's (none may be given).
+    pub nesting: Nesting,
 }
 
 /// The `format` of the `summary.json` this release writes (FORMAT.md).
@@ -113,6 +118,10 @@ pub struct Summary {
     /// What a reader of the numbers should know (parameters from a small
     /// part of the surface, say); also printed.
     pub warnings: Vec<String>,
+    /// The ISO filter chain the bands are, in a line (`S-filter λs =
+    /// 2.5 um, L-filter λc = 0.8 mm, ...`); `None` for bands given by spec
+    /// or the paper's split.
+    pub filter_chain: Option<String>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -143,6 +152,8 @@ pub struct BandSummary {
     /// cut-off schedule.
     pub wavelengths: Option<Passband>,
     pub end_effects: EdgeSummary,
+    /// What the band is in the ISO chain, for its bands.
+    pub filter: Option<BandFilter>,
 }
 
 /// The wavelengths a band passes: from `from` (0: the shortest) to `to`
@@ -370,46 +381,53 @@ fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
 }
 
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
-/// On a `gaussian` store, wavelength limits that are not cut-offs of it
-/// are added to its schedule first (a re-band: `relax::add_cutoffs`).
+/// On a `gaussian` store the bands are the ISO chain's when none are given
+/// (or its nesting indices are); wavelength limits that are not cut-offs of
+/// it are added to its schedule first (a re-band: `relax::add_cutoffs`).
 pub fn bands(
     root: &Path,
     out: &Path,
     cfg: &BandsConfig,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
-    bands_of_store(root, out, cfg, Adding::Allowed, progress)
+    let (chain, args) = {
+        let (store, approx, decomp, have) = source::open_decomposed(root)?;
+        let chain = iso::of_store(
+            &store,
+            &decomp,
+            have,
+            &cfg.bands,
+            &cfg.nesting,
+            out,
+            progress,
+        )?;
+        let args = chain
+            .as_ref()
+            .map_or_else(|| cfg.bands.clone(), Chain::args);
+        if let Some(s) = Schedule::of(&decomp.scheme, have).as_ref() {
+            let missing = spec::missing_cutoffs(&args, s);
+            if !missing.is_empty() {
+                // Every band must make sense with them before the work.
+                spec::resolve_bands_adding(&args, have, Some(s))?;
+                drop((approx, store));
+                add_cutoffs(root, out, &args, cfg.threads, s, &missing, progress)?;
+            }
+        }
+        (chain, args)
+    };
+    bands_of_store(root, out, cfg, &args, chain.as_ref(), progress)
 }
 
-/// Whether `bands` may still add cut-offs to the store (once, before the
-/// bands are resolved).
-#[derive(Clone, Copy, PartialEq)]
-enum Adding {
-    Allowed,
-    Done,
-}
-
+/// [`bands`] of the band arguments `args` (the chain's, if `chain`), once
+/// the store's schedule has their limits.
 fn bands_of_store(
     root: &Path,
     out: &Path,
     cfg: &BandsConfig,
-    adding: Adding,
+    args: &[String],
+    chain: Option<&Chain>,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
-    {
-        let (store, approx, decomp, have) = source::open_decomposed(root)?;
-        let schedule = Schedule::of(&decomp.scheme, have);
-        if let Some(s) = schedule.as_ref().filter(|_| adding == Adding::Allowed) {
-            let missing = spec::missing_cutoffs(&cfg.bands, s);
-            if !missing.is_empty() {
-                // Every band must make sense with them before the work.
-                spec::resolve_bands_adding(&cfg.bands, have, Some(s))?;
-                drop((approx, store));
-                add_cutoffs(root, out, cfg, s, &missing, progress)?;
-                return bands_of_store(root, out, cfg, Adding::Done, progress);
-            }
-        }
-    }
     let BandSource {
         store,
         approx,
@@ -420,7 +438,7 @@ fn bands_of_store(
         unused,
         needed,
         levels,
-    } = BandSource::open(root, &cfg.bands, out, progress)?;
+    } = BandSource::open(root, args, out, progress)?;
     let paths = &store.paths;
     let n = store.vertex_count();
     let width = store.width();
@@ -452,11 +470,15 @@ fn bands_of_store(
         .unwrap_or_else(|| std::env::args().collect());
     let provenance = Provenance::of(&store, &decomp, have, command_line);
     let units = provenance.units;
-    let asked: Vec<String> = if cfg.bands.is_empty() {
-        vec!["default".to_string(); bands.len()]
-    } else {
-        cfg.bands.clone()
+    let asked: Vec<String> = match chain {
+        Some(c) => vec![c.asked.clone().unwrap_or_else(|| "default".into()); bands.len()],
+        None if args.is_empty() => vec!["default".to_string(); bands.len()],
+        None => args.to_vec(),
     };
+    let filters: Vec<Option<BandFilter>> = bands
+        .iter()
+        .map(|b| chain.and_then(|c| c.filter_of(&b.name, units)))
+        .collect();
     let passbands: Vec<Option<Passband>> = bands
         .iter()
         .map(|b| {
@@ -499,8 +521,18 @@ fn bands_of_store(
     progress.stage("outputs");
     let mut band_comments = Vec::with_capacity(bands.len());
     for (bi, b) in bands.iter().enumerate() {
-        let mut comments = vec![band_comment(b, &asked[bi], passbands[bi], &provenance)];
+        let surface = filters[bi].as_ref().map(|f| f.surface);
+        let mut comments = vec![band_comment(
+            b,
+            &asked[bi],
+            surface,
+            passbands[bi],
+            &provenance,
+        )];
         comments.extend(provenance.comment_lines());
+        if let Some(c) = chain {
+            comments.push(format!("filter {}", c.describe(true)));
+        }
         band_comments.push(comments);
     }
     let output::BandFiles {
@@ -606,7 +638,8 @@ fn bands_of_store(
         format: SUMMARY_FORMAT,
         provenance,
         units,
-        warnings: Vec::new(),
+        warnings: chain.map_or_else(Vec::new, |c| c.warnings.clone()),
+        filter_chain: chain.map(|c| c.describe(false)),
         store: root.to_string_lossy().into_owned(),
         levels: have,
         field: field_name,
@@ -668,6 +701,7 @@ fn bands_of_store(
                 excluded_vertices: edge_totals[bi].excluded,
                 excluded_area: edge_totals[bi].excluded_area,
             },
+            filter: filters[bi].clone(),
         });
     }
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
@@ -679,12 +713,20 @@ fn bands_of_store(
     Ok(summary)
 }
 
-/// The first header comment of a band's file: the band as asked for, its
-/// levels and the wavelengths they pass.
-fn band_comment(b: &Band, asked: &str, passband: Option<Passband>, p: &Provenance) -> String {
-    let mut c = match asked {
-        "default" => format!("band {} (default; levels {}", b.name, b.spec()),
-        asked => format!("band {asked} (levels {}", b.spec()),
+/// The first header comment of a band's file: the band as asked for (and
+/// the surface of the ISO chain it is), its levels and the wavelengths they
+/// pass.
+fn band_comment(
+    b: &Band,
+    asked: &str,
+    surface: Option<&str>,
+    passband: Option<Passband>,
+    p: &Provenance,
+) -> String {
+    let mut c = match (surface, asked) {
+        (Some(s), asked) => format!("band {} ({s}, {asked}; levels {}", b.name, b.spec()),
+        (None, "default") => format!("band {} (default; levels {}", b.name, b.spec()),
+        (None, asked) => format!("band {asked} (levels {}", b.spec()),
     };
     if let Some(w) = passband {
         c += &match (w.from, w.to) {
@@ -696,13 +738,14 @@ fn band_comment(b: &Band, asked: &str, passband: Option<Passband>, p: &Provenanc
     c + ")"
 }
 
-/// Adds the limits `missing` (mm) that the bands of `cfg` name to the
-/// store's schedule `schedule`, saying why first (`out`: the bands' output
-/// directory, which an interruption names).
+/// Adds the limits `missing` (mm) that the band arguments `args` name to
+/// the store's schedule `schedule`, saying why first (`out`: the bands'
+/// output directory, which an interruption names).
 fn add_cutoffs(
     root: &Path,
     out: &Path,
-    cfg: &BandsConfig,
+    args: &[String],
+    threads: Option<usize>,
     schedule: &Schedule,
     missing: &[f64],
     progress: &dyn Progress,
@@ -713,8 +756,7 @@ fn add_cutoffs(
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let naming: Vec<&str> = cfg
-        .bands
+    let naming: Vec<&str> = args
         .iter()
         .filter(|a| !spec::missing_cutoffs(std::slice::from_ref(a), schedule).is_empty())
         .map(String::as_str)
@@ -728,7 +770,7 @@ fn add_cutoffs(
         naming.join(" ")
     ));
     use crate::relax::DecomposeError;
-    match crate::relax::add_cutoffs(root, missing, cfg.threads, progress) {
+    match crate::relax::add_cutoffs(root, missing, threads, progress) {
         Ok(_) => Ok(()),
         Err(DecomposeError::Interrupted { .. } | DecomposeError::RebandInterrupted { .. }) => {
             Err(BandsError::Interrupted {

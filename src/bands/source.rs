@@ -6,11 +6,10 @@
 use std::path::Path;
 
 use super::edge::RimDistance;
-use super::{Band, BandsError, FormGeometry, Schedule, default_bands_by_wavelength, resolve_bands};
+use super::{Band, BandsError, FormGeometry, Nesting, Schedule, SpecError, iso, resolve_bands};
 use crate::progress::Progress;
 use crate::store::level::LevelFile;
 use crate::store::{Decomposition, Store, StoreError, ValuesFile};
-use crate::vocab::Scheme;
 
 /// The store files a bands run reads besides the levels.
 const BANDS_READS: [&str; 6] = [
@@ -39,10 +38,12 @@ pub struct BandSource {
 
 impl BandSource {
     /// Opens the store at `root` and resolves `specs` (`NAME=SPEC`; empty:
-    /// the default split). Everything the bands are computed from is checked
-    /// before it is used (the levels' frames as they are read).
-    /// `out`: where the rim distance's scratch goes, if the default bands
-    /// of a store with a cut-off schedule need it (created if needed).
+    /// the default bands, the paper's split or on a store with a cut-off
+    /// schedule the ISO chain's, which must be in the schedule already).
+    /// Everything the bands are computed from is checked before it is used
+    /// (the levels' frames as they are read). `out`: where the rim
+    /// distance's scratch goes, if the default chain needs it (created if
+    /// needed).
     pub fn open(
         root: &Path,
         specs: &[String],
@@ -52,23 +53,25 @@ impl BandSource {
         let (store, approx, decomp, have) = open_decomposed(root)?;
         store.verify(&BANDS_READS)?;
         let schedule = Schedule::of(&decomp.scheme, have);
-        let (mut bands, mut unused) = resolve_bands(specs, have, schedule.as_ref())?;
-        if specs.is_empty()
-            && let Scheme::Gaussian { cutoffs, .. } = &decomp.scheme
-        {
-            // The default bands by wavelength depend on how far end effects
-            // reach into this surface.
-            std::fs::create_dir_all(out).map_err(|e| StoreError::io(out, e))?;
-            let stats = &store.manifest.stats;
-            let limits: Vec<f64> = (0..=have)
-                .map(|k| crate::cutoff::end_effect_distance(&decomp, stats, k))
-                .collect();
-            let rim = RimDistance::open(&store, out, limits[have as usize], progress)?;
-            let included = super::edge::included_shares(&rim, &limits);
-            bands =
-                default_bands_by_wavelength(&cutoffs[..have as usize], |k| included[k as usize]);
-            unused = Vec::new();
-        }
+        let chain = iso::of_store(
+            &store,
+            &decomp,
+            have,
+            specs,
+            &Nesting::default(),
+            out,
+            progress,
+        )?;
+        let (bands, unused) = match &chain {
+            Some(c) => resolve_bands(&c.args(), have, schedule.as_ref()).map_err(|e| match e {
+                SpecError::NotACutoff { limit, .. } => SpecError::ChainNotInSchedule {
+                    chain: c.describe(false),
+                    limit,
+                },
+                e => e,
+            })?,
+            None => resolve_bands(specs, have, schedule.as_ref())?,
+        };
         let mut needed: Vec<u32> = bands
             .iter()
             .flat_map(|b| b.levels.iter().copied())

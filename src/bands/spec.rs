@@ -80,6 +80,24 @@ pub enum SpecError {
         "band `{arg}`: wavelength limits need a store decomposed with --scheme gaussian (this one has no cut-off schedule); use level numbers"
     )]
     NoSchedule { arg: String },
+    /// `--lambda-s`, `--lambda-c` or `--lambda-f` with `--band`.
+    #[error(
+        "{option} names the ISO bands (s-residue, roughness, waviness, form) itself; give it without --band, or give the bands' wavelengths with --band"
+    )]
+    NestingWithBands { option: String },
+    /// Nesting indices that cannot make a chain (out of order).
+    #[error("{msg}")]
+    Nesting { msg: String },
+    #[error(
+        "{option} needs a store decomposed with --scheme gaussian (this one is relax, whose levels have no cut-off to name)"
+    )]
+    NestingNeedsSchedule { option: String },
+    /// The default ISO bands of a store, read without adding to its
+    /// schedule (pictures, the spectrum), need a cut-off it lacks.
+    #[error(
+        "the default bands ({chain}) need the cut-off {limit} mm, which this store's schedule lacks; `meshbands bands` adds it, or give --band"
+    )]
+    ChainNotInSchedule { chain: String, limit: String },
 }
 
 /// The cut-off wavelength of each decomposed level (level k at index k−1),

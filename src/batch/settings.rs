@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::bands::EndEffects;
+use crate::bands::{EndEffects, Nesting};
 use crate::import::{ImportConfig, Weld};
 use crate::job::{JobConfig, Length, SchemeAsk, SchemeKind, Source};
 use crate::reference::ReferenceKind;
@@ -14,8 +14,9 @@ use crate::vocab::{BoundaryPolicy, LengthUnit, VertexOrder, WeightScheme};
 
 /// The settings a manifest column, a manifest default or a command-line
 /// option may give, by name; each is what the option of `run` of the same
-/// name (`end_effects`: `--end-effects`; `bands`: `--band`, repeated) says.
-pub const KEYS: [&str; 13] = [
+/// name (`end_effects`: `--end-effects`; `bands`: `--band`, repeated;
+/// `lambda_s`: `--lambda-s`) says.
+pub const KEYS: [&str; 16] = [
     "field",
     "reference",
     "boundary",
@@ -29,6 +30,9 @@ pub const KEYS: [&str; 13] = [
     "tolerance",
     "bands",
     "end_effects",
+    "lambda_s",
+    "lambda_c",
+    "lambda_f",
 ];
 
 /// Settings by name, as written; an empty value is "not given".
@@ -144,6 +148,16 @@ impl Settings {
         let bands = self.get("bands").map_or(Vec::new(), |v| {
             split_list(v, &[';']).map(String::from).collect()
         });
+        let nesting_index = |key: &str| -> Result<Option<f64>, String> {
+            self.get(key)
+                .map(|v| Length::parse(v).map(|l| l.mm()).map_err(|e| bad(key, e)))
+                .transpose()
+        };
+        let nesting = Nesting {
+            lambda_s: nesting_index("lambda_s")?,
+            lambda_c: nesting_index("lambda_c")?,
+            lambda_f: nesting_index("lambda_f")?,
+        };
         let end_effects = match choice("end_effects", &["exclude", "include"])? {
             Some(1) => EndEffects::Include,
             _ => EndEffects::Exclude,
@@ -171,6 +185,7 @@ impl Settings {
             },
             tolerance: number("tolerance")?,
             bands,
+            nesting,
             threads: None,
             end_effects,
             force: true,
@@ -207,6 +222,20 @@ mod tests {
         assert_eq!(job.bands, ["r=..25um", "f=25um.."]);
         assert_eq!(job.import.units, Some(LengthUnit::Um));
         assert_eq!(job.import.boundary, BoundaryPolicy::Fixed);
+        assert_eq!(job.nesting, Nesting::default());
+        let mut iso = Settings::default();
+        iso.set("lambda_c", "0.8mm").unwrap();
+        iso.set("lambda_s", "2.5um").unwrap();
+        let job = iso.job(Source::Builtin, PathBuf::new()).unwrap();
+        assert_eq!(
+            (job.nesting.lambda_s, job.nesting.lambda_c),
+            (Some(0.0025), Some(0.8))
+        );
+        assert_eq!(job.settings()["lambda_c"], "0.8mm");
+        assert!(job.settings().get("lambda_f").is_none());
+        iso.set("lambda_f", "long").unwrap();
+        let e = iso.job(Source::Builtin, PathBuf::new()).unwrap_err();
+        assert!(e.starts_with("lambda_f: `long`"), "{e}");
         assert!(Settings::default().set("colour", "red").is_err());
         let mut wrong = Settings::default();
         wrong.set("levels", "many").unwrap();

@@ -130,7 +130,7 @@ pub struct RunArgs {
     pub levels: Option<u32>,
     /// A band to write, NAME=SPEC (repeatable). Default: roughness=1-2,
     /// waviness=3-(n-2), form=(n-1)-n+approx, which sum to the input; on a
-    /// store with a cut-off schedule, by wavelength (see README).
+    /// store with a cut-off schedule, the ISO chain's (see --lambda-s).
     ///
     /// The ISO 25178 split of a surface is roughness (the S-L surface: the
     /// shortest wavelengths), waviness and form (the longest, with the
@@ -144,6 +144,8 @@ pub struct RunArgs {
     /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
+    #[command(flatten)]
+    pub nesting: NestingOpts,
     /// Worker threads (default: one per core; at most 4 per core).
     #[arg(long, value_name = "T", value_parser = parse_threads)]
     pub threads: Option<usize>,
@@ -187,6 +189,43 @@ pub struct ImportArgs {
     pub force: bool,
     #[command(flatten)]
     pub import: ImportOpts,
+}
+
+/// The ISO filter chain by its nesting indices (a gaussian store).
+#[derive(Args, Debug)]
+pub struct NestingOpts {
+    /// The S-filter's nesting index: the bands are then the ISO chain's,
+    /// s-residue (below λs), roughness (λs..λc, the S-L surface), waviness
+    /// (λc..λf) and form (above λf), which sum to the input. A length as
+    /// --cutoffs reads it (2.5um; a bare number is mm). Default: paired
+    /// with λc as ISO 25178-3 pairs them (λc 0.08, 0.25, 0.8 mm: 2.5um; 2.5
+    /// mm: 8um; 8 mm: 25um); shorter than ten mean edge lengths, no
+    /// S-filter beyond the sampling. Preferred values: the series 2.5um,
+    /// 8um, 25um, 80um, 0.25mm ...; another is used as given, with a
+    /// warning. Needs a gaussian scheme; not with --band.
+    #[arg(long, value_name = "L", value_parser = parse_length)]
+    pub lambda_s: Option<Length>,
+    /// The L-filter's nesting index, the top of roughness (0.08mm, 0.25mm,
+    /// 0.8mm, 2.5mm, 8mm are preferred). Default: as the default bands of
+    /// a gaussian store choose it, the longest cut-off at most λf/5. A
+    /// limit not in the store's schedule is added to it. See --lambda-s.
+    #[arg(long, value_name = "L", value_parser = parse_length)]
+    pub lambda_c: Option<Length>,
+    /// The top of waviness, above which is form (with the F-operator, the
+    /// fitted --reference, beneath). Default: the longest cut-off whose
+    /// end effects leave half the vertices. See --lambda-s.
+    #[arg(long, value_name = "L", value_parser = parse_length)]
+    pub lambda_f: Option<Length>,
+}
+
+impl NestingOpts {
+    pub(super) fn nesting(&self) -> bands::Nesting {
+        bands::Nesting {
+            lambda_s: self.lambda_s.as_ref().map(Length::mm),
+            lambda_c: self.lambda_c.as_ref().map(Length::mm),
+            lambda_f: self.lambda_f.as_ref().map(Length::mm),
+        }
+    }
 }
 
 /// The level operator and its schedule.
@@ -303,7 +342,7 @@ pub struct BandsArgs {
     pub store: PathBuf,
     /// A band to write, NAME=SPEC (repeatable). Default: roughness=1-2,
     /// waviness=3-(n-2), form=(n-1)-n+approx, which sum to the input; on a
-    /// store with a cut-off schedule, by wavelength (see README).
+    /// store with a cut-off schedule, the ISO chain's (see --lambda-s).
     ///
     /// The ISO 25178 split of a surface is roughness (the S-L surface: the
     /// shortest wavelengths), waviness and form (the longest, with the
@@ -317,6 +356,8 @@ pub struct BandsArgs {
     /// Example: --band roughness=..0.8mm --band waviness=0.8mm..8mm --band form=8mm..
     #[arg(long = "band", value_name = "NAME=SPEC")]
     pub bands: Vec<String>,
+    #[command(flatten)]
+    pub nesting: NestingOpts,
     /// Output directory for the band files and summary.json (created if needed).
     #[arg(short, long)]
     pub out: PathBuf,
@@ -342,7 +383,7 @@ pub struct BandsArgs {
     /// parameters beside its cut-off wavelength, printed and written to
     /// OUT/levels.csv, OUT/levels.json and OUT/spectrum.png (with the
     /// bands' limits); no PLY is written.
-    #[arg(long, conflicts_with_all = ["png", "report"])]
+    #[arg(long, conflicts_with_all = ["png", "report", "lambda_s", "lambda_c", "lambda_f"])]
     pub per_level: bool,
     #[command(flatten)]
     pub outputs: PictureOutputs,
@@ -772,6 +813,15 @@ pub struct BatchSettingsArgs {
     /// Edge vertices in the parameters: exclude or include (as `run --end-effects`).
     #[arg(long, value_name = "exclude|include")]
     pub end_effects: Option<String>,
+    /// The ISO chain's S-filter nesting index (as `run --lambda-s`).
+    #[arg(long, value_name = "L")]
+    pub lambda_s: Option<String>,
+    /// The ISO chain's L-filter nesting index (as `run --lambda-c`).
+    #[arg(long, value_name = "L")]
+    pub lambda_c: Option<String>,
+    /// The top of the ISO chain's waviness (as `run --lambda-f`).
+    #[arg(long, value_name = "L")]
+    pub lambda_f: Option<String>,
 }
 
 impl BatchSettingsArgs {
@@ -791,6 +841,9 @@ impl BatchSettingsArgs {
             ("levels", "--levels", &self.levels),
             ("tolerance", "--tolerance", &self.tolerance),
             ("end_effects", "--end-effects", &self.end_effects),
+            ("lambda_s", "--lambda-s", &self.lambda_s),
+            ("lambda_c", "--lambda-c", &self.lambda_c),
+            ("lambda_f", "--lambda-f", &self.lambda_f),
         ] {
             if let Some(v) = v {
                 out.push((key, v.clone(), flag));

@@ -92,6 +92,7 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
         Command::Bands(a) => {
             let mut cfg = BandsConfig {
                 bands: a.bands.clone(),
+                nesting: a.nesting.nesting(),
                 threads: a.threads,
                 end_effects: a.end_effects.policy(),
                 ..Default::default()
@@ -431,6 +432,7 @@ fn run_config(a: &RunArgs) -> job::JobConfig {
         scheme: a.scheme.ask(a.levels),
         tolerance: a.tolerance,
         bands: a.bands.clone(),
+        nesting: a.nesting.nesting(),
         threads: a.threads,
         end_effects: a.end_effects.policy(),
         force: a.force,
@@ -494,14 +496,25 @@ fn pictures_and_report(
     if !(png || report) {
         return Ok(());
     }
-    let cfg = pictures.config(x.bands, x.threads, x.end_effects);
+    // The ISO chain's bands, as the levels they resolved to: the pictures
+    // and the spectrum read the store without adding to its schedule.
+    let chain: Vec<String> = summary
+        .bands
+        .iter()
+        .map(|b| format!("{}={}", b.name, b.spec))
+        .collect();
+    let bands = match summary.filter_chain {
+        Some(_) => &chain[..],
+        None => x.bands,
+    };
+    let cfg = pictures.config(bands, x.threads, x.end_effects);
     let images = render::render(store, out, &cfg, ui).map_err(|e| render_error(store, e))?;
     ui.finish();
     if !report {
         ui.line(&format!("band pictures in {}", out.display()));
         return Ok(());
     }
-    let spectrum = per_level(store, out, x.bands, x.threads, x.end_effects, ui)?;
+    let spectrum = per_level(store, out, bands, x.threads, x.end_effects, ui)?;
     report::write(out, summary, &images, Some(&spectrum))?;
     ui.line(&format!(
         "band pictures, the spectrum of levels and {} in {}",
@@ -561,7 +574,9 @@ fn spec_error(store: &Path, e: bands::SpecError) -> anyhow::Error {
     match e {
         SpecError::NotDecomposed { .. }
         | SpecError::NotACutoff { .. }
-        | SpecError::NoSchedule { .. } => anyhow::anyhow!("{}: {e}", store.display()),
+        | SpecError::NoSchedule { .. }
+        | SpecError::NestingNeedsSchedule { .. }
+        | SpecError::ChainNotInSchedule { .. } => anyhow::anyhow!("{}: {e}", store.display()),
         e => anyhow::Error::new(UsageError(e.to_string())),
     }
 }

@@ -79,6 +79,9 @@ pub(super) fn band_table(s: &Summary) -> Result<String, std::fmt::Error> {
         }
     }
     writeln!(t, "Sa, Sq, Sp, Sv in {unit}; Ssk, Sku without unit")?;
+    if let Some(chain) = &s.filter_chain {
+        writeln!(t, "{chain}")?;
+    }
     if s.bands.iter().any(|b| b.end_effects.edge_vertices > 0) {
         writeln!(
             t,

@@ -15,7 +15,9 @@ pub use scheme::{Length, MIN_ASKED_CUTOFF_EDGES, SchemeAsk, SchemeKind};
 
 use scheme::Planned;
 
-use crate::bands::{self, BandsConfig, BandsError, EndEffects, Schedule, SpecError, Summary};
+use crate::bands::{
+    self, BandsConfig, BandsError, EndEffects, Nesting, Schedule, SpecError, Summary,
+};
 use crate::import::{self, ImportConfig, ImportError};
 use crate::progress::Progress;
 use crate::relax::{self, DEFAULT_CHUNK_ROWS, DecomposeConfig, DecomposeError, DecomposeReport};
@@ -62,7 +64,9 @@ impl JobError {
         match e {
             SpecError::NotDecomposed { .. }
             | SpecError::NotACutoff { .. }
-            | SpecError::NoSchedule { .. } => JobError::Unfit {
+            | SpecError::NoSchedule { .. }
+            | SpecError::NestingNeedsSchedule { .. }
+            | SpecError::ChainNotInSchedule { .. } => JobError::Unfit {
                 path: store.to_path_buf(),
                 msg: e.to_string(),
             },
@@ -108,6 +112,9 @@ pub struct JobConfig {
     pub tolerance: Option<f64>,
     /// `NAME=SPEC` arguments; empty means the default split.
     pub bands: Vec<String>,
+    /// The ISO chain's nesting indices (`--lambda-s`, `-c`, `-f`), for
+    /// a `gaussian` scheme; with them the bands are the chain's.
+    pub nesting: Nesting,
     pub threads: Option<usize>,
     pub end_effects: EndEffects,
     /// Replace a store of another source or other settings at `OUT/store`
@@ -178,10 +185,10 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
             &cfg.scheme,
             cfg.tolerance,
             units,
-            &cfg.bands,
+            cfg.band_ask(),
         )?;
         notes.extend(w);
-        check_bands(store, &cfg.bands, &s, n)?;
+        check_bands(store, cfg.band_ask(), &s, n)?;
         return Ok(Plan {
             store: store.clone(),
             import: Step::Keep,
@@ -207,7 +214,7 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
         }
         reuse::Found::Other { why } => return Err(JobError::Occupied { path: store, why }),
         reuse::Found::Same(manifest) => {
-            let (s, n, w) = resolve_on_mesh(&store, &manifest, &planned, &cfg.bands, units)?;
+            let (s, n, w) = resolve_on_mesh(&store, &manifest, &planned, cfg.band_ask(), units)?;
             notes.extend(w);
             match kept_decomposition(&store, &s, n, cfg.tolerance)? {
                 Some(why) if cfg.force => {
@@ -249,9 +256,19 @@ pub fn check_options(cfg: &JobConfig) -> Result<Vec<String>, JobError> {
             crate::check_threads(t).map_err(JobError::Usage)?;
         }
         let units = cfg.import.units.unwrap_or_default();
-        return Ok(scheme::plan(&cfg.scheme, cfg.tolerance, units)?.1);
+        let mut w = scheme::plan(&cfg.scheme, cfg.tolerance, units)?.1;
+        w.extend(check_nesting(cfg)?);
+        return Ok(w);
     }
     Ok(planned(cfg)?.1)
+}
+
+/// The nesting indices' own checks (order, not with `--band`), with
+/// warnings for values off the preferred series.
+fn check_nesting(cfg: &JobConfig) -> Result<Vec<String>, JobError> {
+    cfg.nesting
+        .check(&cfg.bands)
+        .map_err(|e| JobError::Usage(e.to_string()))
 }
 
 /// What the options decide for a job that imports, checked with the bands.
@@ -267,10 +284,17 @@ fn planned(cfg: &JobConfig) -> Result<(Planned, Vec<String>), JobError> {
         ));
     }
     let units = cfg.import.units.unwrap_or_default();
-    let (planned, w) = scheme::plan(&cfg.scheme, cfg.tolerance, units)?;
+    let (planned, mut w) = scheme::plan(&cfg.scheme, cfg.tolerance, units)?;
+    w.extend(check_nesting(cfg)?);
     let store = cfg.out.join("store");
     match &planned {
-        Planned::Known(s, n) => check_bands(&store, &cfg.bands, s, *n)?,
+        Planned::Known(Scheme::Relax { .. }, _) if cfg.nesting.is_asked() => {
+            return Err(JobError::Usage(format!(
+                "{} needs --scheme gaussian (relax levels have no cut-off to name)",
+                cfg.nesting.first_option().expect("asked")
+            )));
+        }
+        Planned::Known(s, n) => check_bands(&store, cfg.band_ask(), s, *n)?,
         Planned::DefaultGaussian => scheme::check_bands_before_mesh(&cfg.bands)?,
     }
     Ok((planned, w))
@@ -315,14 +339,14 @@ fn resolve_on_mesh(
     store: &Path,
     manifest: &Manifest,
     planned: &Planned,
-    bands: &[String],
+    asked: BandAsk,
     units: LengthUnit,
 ) -> Result<(Scheme, u32, Vec<String>), JobError> {
     let mut warnings = Vec::new();
     let (s, n) = match planned {
         Planned::Known(s, n) => (s.clone(), *n),
         Planned::DefaultGaussian => {
-            let (cutoffs, w) = scheme::default_schedule(manifest, units, bands, store)?;
+            let (cutoffs, w) = scheme::default_schedule(manifest, units, asked, store)?;
             warnings.extend(w);
             let n = cutoffs.len() as u32;
             (Scheme::Gaussian { cutoffs, units }, n)
@@ -331,7 +355,7 @@ fn resolve_on_mesh(
     if let Scheme::Relax { step } = s {
         warnings.extend(scheme::relax_levels_warning(manifest, step, n));
     }
-    check_bands(store, bands, &s, n)?;
+    check_bands(store, asked, &s, n)?;
     Ok((s, n, warnings))
 }
 
@@ -345,7 +369,7 @@ fn scheme_on_store(
     ask: &SchemeAsk,
     tolerance: Option<f64>,
     units: LengthUnit,
-    bands: &[String],
+    asked: BandAsk,
 ) -> Result<(Scheme, u32, Vec<String>), JobError> {
     let paths = StorePaths::new(store);
     if ask.unasked() && paths.decomposition().exists() {
@@ -370,22 +394,33 @@ fn scheme_on_store(
         return Ok((recorded, n, w));
     }
     let (planned, mut w) = scheme::plan(ask, tolerance, units)?;
-    let (s, n, w2) = resolve_on_mesh(store, manifest, &planned, bands, units)?;
+    let (s, n, w2) = resolve_on_mesh(store, manifest, &planned, asked, units)?;
     w.extend(w2);
     Ok((s, n, w))
 }
 
+/// What the bands step is asked for: band specs, or the ISO chain's
+/// nesting indices.
+#[derive(Clone, Copy)]
+pub(crate) struct BandAsk<'a> {
+    pub bands: &'a [String],
+    pub nesting: &'a Nesting,
+}
+
 /// Refuses bands that the decomposition `scheme` to `levels`, with the
-/// cut-offs the bands add, cannot give.
-fn check_bands(
-    store: &Path,
-    bands: &[String],
-    scheme: &Scheme,
-    levels: u32,
-) -> Result<(), JobError> {
+/// cut-offs the bands add, cannot give, and nesting indices on a scheme
+/// without a schedule.
+fn check_bands(store: &Path, asked: BandAsk, scheme: &Scheme, levels: u32) -> Result<(), JobError> {
+    if let (Scheme::Relax { .. }, Some(option)) = (scheme, asked.nesting.first_option()) {
+        let option = option.to_string();
+        return Err(JobError::spec(
+            store,
+            SpecError::NestingNeedsSchedule { option },
+        ));
+    }
     // A wavelength limit the schedule lacks is added by the bands step
     // (the heat kernel's semigroup), so it is checked as if added.
-    bands::resolve_bands_adding(bands, levels, Schedule::of(scheme, levels).as_ref())
+    bands::resolve_bands_adding(asked.bands, levels, Schedule::of(scheme, levels).as_ref())
         .map_err(|e| JobError::spec(store, e))?;
     Ok(())
 }
@@ -434,7 +469,7 @@ pub fn execute(
             let manifest = store::read_manifest(&StorePaths::new(&store).manifest())?;
             let units = scheme::store_units(&manifest, cfg.import.units, &store)?;
             let planned = Planned::DefaultGaussian;
-            let (s, n, w) = resolve_on_mesh(&store, &manifest, &planned, &cfg.bands, units)?;
+            let (s, n, w) = resolve_on_mesh(&store, &manifest, &planned, cfg.band_ask(), units)?;
             for n in &w {
                 progress.note(n);
             }
@@ -457,6 +492,7 @@ pub fn execute(
     let decompose = decompose_logged(&store, &dcfg, progress)?;
     let bcfg = BandsConfig {
         bands: cfg.bands.clone(),
+        nesting: cfg.nesting,
         threads: cfg.threads,
         end_effects: cfg.end_effects,
         command_line: None,
@@ -515,7 +551,10 @@ pub fn decompose(
         &ask.scheme,
         ask.tolerance,
         units,
-        &[],
+        BandAsk {
+            bands: &[],
+            nesting: &Nesting::default(),
+        },
     )?;
     for n in &notes {
         progress.note(n);
@@ -636,13 +675,22 @@ pub fn default_boundary(field: bool, reference: bool) -> crate::vocab::BoundaryP
 }
 
 impl JobConfig {
+    fn band_ask(&self) -> BandAsk<'_> {
+        BandAsk {
+            bands: &self.bands,
+            nesting: &self.nesting,
+        }
+    }
+
     /// The settings that decide the job's outputs, in a fixed order (for a
     /// record to compare later runs with): not the source, the output
-    /// directory, threads, memory or temporary directory.
+    /// directory, threads, memory or temporary directory. The nesting
+    /// indices are there only when given, so that the settings of a job
+    /// without them are what they were before they existed.
     pub fn settings(&self) -> serde_json::Value {
         let i = &self.import;
         let s = &self.scheme;
-        serde_json::json!({
+        let mut v = serde_json::json!({
             "source": match self.source {
                 Source::Mesh(_) => "mesh",
                 Source::Builtin => "builtin",
@@ -662,6 +710,18 @@ impl JobConfig {
             "tolerance": self.tolerance,
             "bands": self.bands,
             "end_effects": format!("{:?}", self.end_effects).to_lowercase(),
-        })
+        });
+        let n = &self.nesting;
+        for (key, mm) in [
+            ("lambda_s", n.lambda_s),
+            ("lambda_c", n.lambda_c),
+            ("lambda_f", n.lambda_f),
+        ] {
+            if let Some(mm) = mm {
+                // Every digit: the record tells runs apart by it.
+                v[key] = format!("{mm}mm").into();
+            }
+        }
+        v
     }
 }

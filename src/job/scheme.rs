@@ -8,7 +8,7 @@ use crate::cutoff::{self, ISO_SERIES_MM, MIN_CUTOFF_EDGES};
 use crate::store::Manifest;
 use crate::vocab::{LengthUnit, Scheme};
 
-use super::JobError;
+use super::{BandAsk, JobError};
 
 /// The level operator asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -204,14 +204,16 @@ pub const MIN_ASKED_CUTOFF_EDGES: f64 = 2.0;
 
 /// Gaussian's default schedule on a mesh: the ISO cut-offs from
 /// [`MIN_CUTOFF_EDGES`] edge lengths up to the mesh size, and the ISO
-/// limits the bands name (`bands`), where they are between
-/// [`MIN_ASKED_CUTOFF_EDGES`] edge lengths and what decompose accepts; with
-/// warnings for asked limits that are short enough for the discrete
-/// operator to move their 50% point.
+/// limits the bands name (their specs, or the λc and λf asked of the ISO
+/// chain), where they are between [`MIN_ASKED_CUTOFF_EDGES`] edge lengths
+/// and what decompose accepts; with warnings for asked limits that are
+/// short enough for the discrete operator to move their 50% point. (An
+/// asked λs needs no place: on the series and resolved it is there, and
+/// shorter it is no S-filter.)
 pub(crate) fn default_schedule(
     manifest: &Manifest,
     units: LengthUnit,
-    bands: &[String],
+    asked: BandAsk,
     store: &std::path::Path,
 ) -> Result<(Vec<f64>, Vec<String>), JobError> {
     let stats = &manifest.stats;
@@ -226,7 +228,7 @@ pub(crate) fn default_schedule(
         .collect();
     let mut warnings = Vec::new();
     let most = crate::relax::MAX_CUTOFF_PER_SIZE * size;
-    for (arg, i) in iso_limits(bands).map_err(|e| JobError::spec(store, e))? {
+    for (what, i) in iso_limits(asked.bands, asked.nesting).map_err(|e| JobError::spec(store, e))? {
         if picked.contains(&i) {
             continue;
         }
@@ -236,7 +238,7 @@ pub(crate) fn default_schedule(
             return Err(JobError::Unfit {
                 path: store.to_path_buf(),
                 msg: format!(
-                    "band `{arg}`: {shown} is outside what this mesh can carry ({} = {MIN_ASKED_CUTOFF_EDGES} mean edge lengths, to {} = {} times its size); give --cutoffs",
+                    "{what}: {shown} is outside what this mesh can carry ({} = {MIN_ASKED_CUTOFF_EDGES} mean edge lengths, to {} = {} times its size); give --cutoffs",
                     units.show(MIN_ASKED_CUTOFF_EDGES * edge),
                     units.show(most),
                     crate::relax::MAX_CUTOFF_PER_SIZE
@@ -245,7 +247,7 @@ pub(crate) fn default_schedule(
         }
         if c < MIN_CUTOFF_EDGES * edge {
             warnings.push(format!(
-                "band `{arg}`: the cut-off {shown} is {:.1} mean edge lengths; below {MIN_CUTOFF_EDGES} the discrete operator moves its 50% point by more than 1% (docs/transmission.md)",
+                "{what}: the cut-off {shown} is {:.1} mean edge lengths; below {MIN_CUTOFF_EDGES} the discrete operator moves its 50% point by more than 1% (docs/transmission.md)",
                 c / edge
             ));
         }
@@ -275,12 +277,31 @@ fn iso_schedule() -> Schedule {
     }
 }
 
-/// Every wavelength limit the bands name, as (band argument, index in the
-/// ISO series). A limit that is not in the series is the spec's own error.
-fn iso_limits(bands: &[String]) -> Result<Vec<(String, usize)>, SpecError> {
+/// Every wavelength limit the bands name and the λc and λf of `nesting`,
+/// as (what names it, index in the ISO series); limits off the series are
+/// added by the bands step.
+fn iso_limits(
+    bands: &[String],
+    nesting: &bands::Nesting,
+) -> Result<Vec<(String, usize)>, SpecError> {
     let iso = iso_schedule();
     let n = ISO_SERIES_MM.len() as u32;
     let mut out = Vec::new();
+    for (option, mm) in [
+        ("--lambda-c", nesting.lambda_c),
+        ("--lambda-f", nesting.lambda_f),
+    ] {
+        let Some(mm) = mm else { continue };
+        if let Some(i) = ISO_SERIES_MM
+            .iter()
+            .position(|&c| cutoff::same_cutoff(c, mm))
+        {
+            out.push((
+                format!("{option} {}", LengthUnit::Mm.show(mm).replace(' ', "")),
+                i,
+            ));
+        }
+    }
     for arg in bands {
         let Some((name, spec)) = arg.split_once('=') else {
             continue;
@@ -303,10 +324,10 @@ fn iso_limits(bands: &[String]) -> Result<Vec<(String, usize)>, SpecError> {
                 _ => (n + 1, n),
             };
             if first > 1 {
-                out.push((arg.clone(), first as usize - 2));
+                out.push((format!("band `{arg}`"), first as usize - 2));
             }
             if !b.approx {
-                out.push((arg.clone(), last as usize - 1));
+                out.push((format!("band `{arg}`"), last as usize - 1));
             }
         }
     }
@@ -396,7 +417,8 @@ mod tests {
         let args: Vec<String> = ["r=..25um", "w=25um..0.25mm+9", "f=0.25mm..", "x=1-2"]
             .map(String::from)
             .to_vec();
-        let got: Vec<usize> = iso_limits(&args)
+        let none = bands::Nesting::default();
+        let got: Vec<usize> = iso_limits(&args, &none)
             .unwrap()
             .into_iter()
             .map(|x| x.1)
@@ -404,7 +426,10 @@ mod tests {
         // 0.025 mm is index 4, 0.25 mm index 6.
         assert_eq!(got, vec![4, 4, 6, 6]);
         // A limit off the series is not one of them: the bands step adds it.
-        assert_eq!(iso_limits(&["r=..0.3mm".to_string()]).unwrap(), vec![]);
-        assert!(iso_limits(&["r=..xmm".to_string()]).is_err());
+        assert_eq!(
+            iso_limits(&["r=..0.3mm".to_string()], &none).unwrap(),
+            vec![]
+        );
+        assert!(iso_limits(&["r=..xmm".to_string()], &none).is_err());
     }
 }

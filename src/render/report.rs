@@ -225,6 +225,13 @@ fn parameters(h: &mut String, summary: &Summary) {
             crate::bands::EndEffects::Include => "kept in",
         }
     );
+    if let Some(chain) = &summary.filter_chain {
+        let _ = writeln!(
+            h,
+            "<p class=\"note\" id=\"filter-chain\">The bands are the ISO 25178 filter chain's: {}.</p>",
+            esc(chain)
+        );
+    }
 }
 
 fn spectrum_section(h: &mut String, s: &Spectrum) {
