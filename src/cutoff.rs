@@ -109,8 +109,9 @@ pub const RELAX_CUTOFF_PER_SQRT_LEVEL: f64 = 3.37;
 /// 5.35 (a Gaussian of that variance per pass has π √2 / √ln 2 = 5.34).
 /// Unlike [`RELAX_CUTOFF_PER_SQRT_LEVEL`] it holds on any sampling, as the
 /// spread is measured on the mesh itself: on a grid of spacing dx × dy
-/// (dx ≠ dy) it is dx dy / √(dx² + dy²) in every direction, which the mean
-/// edge length overestimates (by 37% at 0.128 × 0.315).
+/// (dx ≠ dy) it is dx dy / √(dx² + dy²) in every direction, where the
+/// mean edge length puts the cut-off about 40% too long at 0.128 × 0.315
+/// (docs/transmission.md).
 pub const RELAX_CUTOFF_PER_SPREAD: f64 = 5.35;
 
 /// Rows [`operator_spread`] averages over at most (an even stride through
