@@ -14,6 +14,7 @@ mod import_cli;
 mod import_scale;
 mod integrity;
 mod interrupts;
+mod iso;
 mod leftovers;
 mod parameters;
 mod pipeline;

@@ -4,6 +4,7 @@
 
 pub mod edge;
 pub mod hybrid;
+pub mod iso;
 pub mod material;
 mod output;
 pub mod params;
@@ -21,6 +22,7 @@ use serde::Serialize;
 
 pub use edge::{EdgeSummary, EndEffects};
 pub use hybrid::{HybridParams, Slopes};
+pub use iso::{BandFilter, Chain, Nesting};
 pub use material::{Histogram, MaterialRatioParams, RatioSettings};
 pub use output::{Layout, ONE_FILE};
 pub use params::{ArealParams, Moments};
@@ -100,6 +102,9 @@ pub struct BandsConfig {
     /// The material ratio of Smc(mr), Vm and Vv, per cent (`None`:
     /// [`material::DEFAULT_MR_PERCENT`]).
     pub smc_mr: Option<f64>,
+    /// The ISO chain's nesting indices asked for (`--lambda-s`, `-c`,
+    /// `-f`): the bands are then the chain's (none may be given).
+    pub nesting: Nesting,
 }
 
 /// The `format` of the `summary.json` this release writes (FORMAT.md).
@@ -128,6 +133,10 @@ pub struct Summary {
     /// What a reader of the numbers should know (parameters from a small
     /// part of the surface, say); also printed.
     pub warnings: Vec<String>,
+    /// The ISO filter chain the bands are, in a line (`S-filter λs =
+    /// 2.5 um, L-filter λc = 0.8 mm, ...`); `None` for bands given by spec
+    /// or the paper's split.
+    pub filter_chain: Option<String>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -165,6 +174,8 @@ pub struct BandSummary {
     /// cut-off schedule.
     pub wavelengths: Option<Passband>,
     pub end_effects: EdgeSummary,
+    /// What the band is in the ISO chain, for its bands.
+    pub filter: Option<BandFilter>,
 }
 
 /// The wavelengths a band passes: from `from` (0: the shortest) to `to`
@@ -396,8 +407,9 @@ fn check_permutation(s2i: &[u32], path: &Path) -> Result<(), StoreError> {
 }
 
 /// Reconstructs every band and writes `OUT/NAME.ply` and `OUT/summary.json`.
-/// On a `gaussian` store, wavelength limits that are not cut-offs of it
-/// are added to its schedule first (a re-band: `relax::add_cutoffs`).
+/// On a `gaussian` store the bands are the ISO chain's when none are given
+/// (or its nesting indices are); wavelength limits that are not cut-offs of
+/// it are added to its schedule first (a re-band: `relax::add_cutoffs`).
 pub fn bands(
     root: &Path,
     out: &Path,
@@ -408,38 +420,44 @@ pub fn bands(
     if let Some(mr) = cfg.smc_mr {
         material::check_mr_percent(mr).map_err(BandsError::Setting)?;
     }
-    bands_of_store(root, out, cfg, Adding::Allowed, progress)
+    let (chain, args) = {
+        let (store, approx, decomp, have) = source::open_decomposed(root)?;
+        let chain = iso::of_store(
+            &store,
+            &decomp,
+            have,
+            &cfg.bands,
+            &cfg.nesting,
+            out,
+            progress,
+        )?;
+        let args = chain
+            .as_ref()
+            .map_or_else(|| cfg.bands.clone(), Chain::args);
+        if let Some(s) = Schedule::of(&decomp.scheme, have).as_ref() {
+            let missing = spec::missing_cutoffs(&args, s);
+            if !missing.is_empty() {
+                // Every band must make sense with them before the work.
+                spec::resolve_bands_adding(&args, have, Some(s))?;
+                drop((approx, store));
+                add_cutoffs(root, out, &args, cfg.threads, s, &missing, progress)?;
+            }
+        }
+        (chain, args)
+    };
+    bands_of_store(root, out, cfg, &args, chain.as_ref(), progress)
 }
 
-/// Whether `bands` may still add cut-offs to the store (once, before the
-/// bands are resolved).
-#[derive(Clone, Copy, PartialEq)]
-enum Adding {
-    Allowed,
-    Done,
-}
-
+/// [`bands`] of the band arguments `args` (the chain's, if `chain`), once
+/// the store's schedule has their limits.
 fn bands_of_store(
     root: &Path,
     out: &Path,
     cfg: &BandsConfig,
-    adding: Adding,
+    args: &[String],
+    chain: Option<&Chain>,
     progress: &dyn Progress,
 ) -> Result<Summary, BandsError> {
-    {
-        let (store, approx, decomp, have) = source::open_decomposed(root)?;
-        let schedule = Schedule::of(&decomp.scheme, have);
-        if let Some(s) = schedule.as_ref().filter(|_| adding == Adding::Allowed) {
-            let missing = spec::missing_cutoffs(&cfg.bands, s);
-            if !missing.is_empty() {
-                // Every band must make sense with them before the work.
-                spec::resolve_bands_adding(&cfg.bands, have, Some(s))?;
-                drop((approx, store));
-                add_cutoffs(root, out, cfg, s, &missing, progress)?;
-                return bands_of_store(root, out, cfg, Adding::Done, progress);
-            }
-        }
-    }
     let BandSource {
         store,
         approx,
@@ -450,7 +468,7 @@ fn bands_of_store(
         unused,
         needed,
         levels,
-    } = BandSource::open(root, &cfg.bands, out, progress)?;
+    } = BandSource::open(root, args, out, progress)?;
     let paths = &store.paths;
     let n = store.vertex_count();
     let width = store.width();
@@ -491,11 +509,15 @@ fn bands_of_store(
             .map_err(BandsError::Setting)?
             / 100.0,
     };
-    let asked: Vec<String> = if cfg.bands.is_empty() {
-        vec!["default".to_string(); bands.len()]
-    } else {
-        cfg.bands.clone()
+    let asked: Vec<String> = match chain {
+        Some(c) => vec![c.asked.clone().unwrap_or_else(|| "default".into()); bands.len()],
+        None if args.is_empty() => vec!["default".to_string(); bands.len()],
+        None => args.to_vec(),
     };
+    let filters: Vec<Option<BandFilter>> = bands
+        .iter()
+        .map(|b| chain.and_then(|c| c.filter_of(&b.name, units)))
+        .collect();
     let passbands: Vec<Option<Passband>> = bands
         .iter()
         .map(|b| {
@@ -538,8 +560,18 @@ fn bands_of_store(
     progress.stage("outputs");
     let mut band_comments = Vec::with_capacity(bands.len());
     for (bi, b) in bands.iter().enumerate() {
-        let mut comments = vec![band_comment(b, &asked[bi], passbands[bi], &provenance)];
+        let surface = filters[bi].as_ref().map(|f| f.surface);
+        let mut comments = vec![band_comment(
+            b,
+            &asked[bi],
+            surface,
+            passbands[bi],
+            &provenance,
+        )];
         comments.extend(provenance.comment_lines());
+        if let Some(c) = chain {
+            comments.push(format!("filter {}", c.describe(true)));
+        }
         band_comments.push(comments);
     }
     let output::BandFiles {
@@ -708,7 +740,8 @@ fn bands_of_store(
         format: SUMMARY_FORMAT,
         provenance,
         units,
-        warnings: Vec::new(),
+        warnings: chain.map_or_else(Vec::new, |c| c.warnings.clone()),
+        filter_chain: chain.map(|c| c.describe(false)),
         store: root.to_string_lossy().into_owned(),
         levels: have,
         field: field_name,
@@ -779,6 +812,7 @@ fn bands_of_store(
                 excluded_vertices: edge_totals[bi].excluded,
                 excluded_area: edge_totals[bi].excluded_area,
             },
+            filter: filters[bi].clone(),
         });
     }
     let json = serde_json::to_vec_pretty(&summary).expect("summary serialises");
@@ -790,12 +824,20 @@ fn bands_of_store(
     Ok(summary)
 }
 
-/// The first header comment of a band's file: the band as asked for, its
-/// levels and the wavelengths they pass.
-fn band_comment(b: &Band, asked: &str, passband: Option<Passband>, p: &Provenance) -> String {
-    let mut c = match asked {
-        "default" => format!("band {} (default; levels {}", b.name, b.spec()),
-        asked => format!("band {asked} (levels {}", b.spec()),
+/// The first header comment of a band's file: the band as asked for (and
+/// the surface of the ISO chain it is), its levels and the wavelengths they
+/// pass.
+fn band_comment(
+    b: &Band,
+    asked: &str,
+    surface: Option<&str>,
+    passband: Option<Passband>,
+    p: &Provenance,
+) -> String {
+    let mut c = match (surface, asked) {
+        (Some(s), asked) => format!("band {} ({s}, {asked}; levels {}", b.name, b.spec()),
+        (None, "default") => format!("band {} (default; levels {}", b.name, b.spec()),
+        (None, asked) => format!("band {asked} (levels {}", b.spec()),
     };
     if let Some(w) = passband {
         c += &match (w.from, w.to) {
@@ -807,19 +849,20 @@ fn band_comment(b: &Band, asked: &str, passband: Option<Passband>, p: &Provenanc
     c + ")"
 }
 
-/// Adds the limits `missing` (mm) that the bands of `cfg` name to the
-/// store's schedule `schedule`, saying why first (`out`: the bands' output
-/// directory, which an interruption names).
+/// Adds the limits `missing` (mm) that the band arguments `args` name to
+/// the store's schedule `schedule`, saying why first (`out`: the bands'
+/// output directory, which an interruption names).
 fn add_cutoffs(
     root: &Path,
     out: &Path,
-    cfg: &BandsConfig,
+    args: &[String],
+    threads: Option<usize>,
     schedule: &Schedule,
     missing: &[f64],
     progress: &dyn Progress,
 ) -> Result<(), BandsError> {
     let (limits, listed) = (mm_list(missing), mm_list(&schedule.cutoffs_mm));
-    let naming = adding_bands(&cfg.bands, schedule);
+    let naming = adding_bands(args, schedule);
     progress.note(&format!(
         "{}: adding cut-off{} {limits} mm to the schedule ({listed} mm), for band{} {}",
         root.display(),
@@ -828,14 +871,14 @@ fn add_cutoffs(
         naming.join(" ")
     ));
     use crate::relax::DecomposeError;
-    match crate::relax::add_cutoffs(root, missing, cfg.threads, progress) {
+    match crate::relax::add_cutoffs(root, missing, threads, progress) {
         Ok(_) => Ok(()),
         Err(DecomposeError::Interrupted { .. } | DecomposeError::RebandInterrupted { .. }) => {
             Err(BandsError::Interrupted {
                 out: out.to_path_buf(),
             })
         }
-        Err(source) => Err(cannot_add(&cfg.bands, schedule, missing, source)),
+        Err(source) => Err(cannot_add(args, schedule, missing, source)),
     }
 }
 
@@ -886,22 +929,43 @@ pub enum Reading {
 /// the store at `root` before its work, without doing the work: the store
 /// opens decomposed; the bands `specs` resolve against its levels and
 /// schedule, and a cut-off they add is one the store accepts; with an
-/// X3P, the store has its grid. Writes nothing.
-pub fn check(root: &Path, specs: &[String], reading: Reading) -> Result<(), BandsError> {
+/// X3P, the store has its grid. With no `specs` on a gaussian store, the
+/// bands are the ISO chain's of `nesting`, found as [`bands`] finds them
+/// (the rim distance that the default λf needs is cached in the store, as
+/// [`bands`] would cache it). Writes nothing else.
+pub fn check(
+    root: &Path,
+    specs: &[String],
+    nesting: &Nesting,
+    reading: Reading,
+) -> Result<(), BandsError> {
     let (store, _, decomp, have) = source::open_decomposed(root)?;
     let schedule = Schedule::of(&decomp.scheme, have);
+    let chain = match reading {
+        Reading::Bands { .. } => iso::of_store(
+            &store,
+            &decomp,
+            have,
+            specs,
+            nesting,
+            root,
+            &crate::progress::Silent,
+        )?,
+        Reading::Spectrum => None,
+    };
+    let args = chain.as_ref().map_or_else(|| specs.to_vec(), Chain::args);
     match (&schedule, reading) {
-        (Some(s), Reading::Bands { .. }) if !spec::missing_cutoffs(specs, s).is_empty() => {
-            let missing = spec::missing_cutoffs(specs, s);
-            spec::resolve_bands_adding(specs, have, Some(s))?;
+        (Some(s), Reading::Bands { .. }) if !spec::missing_cutoffs(&args, s).is_empty() => {
+            let missing = spec::missing_cutoffs(&args, s);
+            spec::resolve_bands_adding(&args, have, Some(s))?;
             crate::relax::check_add_cutoffs(root, &missing)
-                .map_err(|e| cannot_add(specs, s, &missing, e))?;
+                .map_err(|e| cannot_add(&args, s, &missing, e))?;
         }
         _ => {
-            resolve_bands(specs, have, schedule.as_ref())?;
+            resolve_bands(&args, have, schedule.as_ref())?;
         }
     }
-    if reading == (Reading::Bands { x3p: true }) {
+    if let Reading::Bands { x3p: true } = reading {
         crate::export::x3p::band_grid(&store)?;
     }
     Ok(())

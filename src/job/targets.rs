@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::bands::{self, BandsError, Reading};
+use crate::bands::{self, BandsError, Nesting, Reading};
 use crate::store;
 
 use super::JobError;
@@ -17,7 +17,7 @@ pub struct BandTarget {
 }
 
 /// Where the outputs of `stores` go, banded into `out` with the bands
-/// `specs` for `reading`. One store: `out`, as ever (its checks are the
+/// `specs` (or the ISO chain of `nesting`) for `reading`. One store: `out`, as ever (its checks are the
 /// bands step's own). Several: `out/NAME`, NAME each store directory's
 /// name; before any work, two stores of one name are refused (naming
 /// both), as is a store whose outputs would go into itself, and every store
@@ -27,6 +27,7 @@ pub fn band_targets(
     stores: &[PathBuf],
     out: &Path,
     specs: &[String],
+    nesting: &Nesting,
     reading: Reading,
 ) -> Result<Vec<BandTarget>, JobError> {
     if let [store] = stores {
@@ -60,7 +61,7 @@ pub fn band_targets(
         targets.push((name, target));
     }
     for (_, t) in &targets {
-        check_store(&t.store, specs, reading)?;
+        check_store(&t.store, specs, nesting, reading)?;
     }
     Ok(targets.into_iter().map(|(_, t)| t).collect())
 }
@@ -89,14 +90,19 @@ fn same_directory(a: &Path, b: &Path) -> bool {
 }
 
 /// [`bands::check`] of one store, its errors about the store.
-fn check_store(store: &Path, specs: &[String], reading: Reading) -> Result<(), JobError> {
+fn check_store(
+    store: &Path,
+    specs: &[String],
+    nesting: &Nesting,
+    reading: Reading,
+) -> Result<(), JobError> {
     if let Some(why) = store::not_a_store(store)? {
         return Err(JobError::Unfit {
             path: store.to_path_buf(),
             msg: format!("not a meshbands store ({why})"),
         });
     }
-    bands::check(store, specs, reading).map_err(|e| match e {
+    bands::check(store, specs, nesting, reading).map_err(|e| match e {
         BandsError::Spec(s) => JobError::spec(store, s),
         other => JobError::Bands(other),
     })
