@@ -3,15 +3,49 @@
 
 use rayon::prelude::*;
 
+use crate::import::weights::triangle_shape;
 use crate::mesh::FaceView;
 pub use crate::store::form::FORM_WIDTH;
 use crate::store::form::FormWriter;
 use crate::store::{Store, StoreError, ValuesFile};
+use crate::vocab::VertexAreas;
+
+/// The shares of a triangle's area at its corners a, b, c: `cots` are the
+/// cotangents of its angles there, `sq_edges` the squared lengths of the
+/// edges opposite them, `area` its (nonzero) area. Import's vertex areas
+/// (`geom.mb`) and the form's (`levels/form.mb`) are both sums of these.
+///
+/// Mixed areas (Meyer, Desbrun, Schröder, Barr 2003, section 3.3): the
+/// Voronoi region of a corner of a non-obtuse triangle is
+/// `(|e₁|² cot θ₁ + |e₂|² cot θ₂) / 8` over its two edges and their
+/// opposite angles; an obtuse triangle's circumcentre lies outside it, so
+/// it gives half its area to the obtuse corner and a quarter to each other.
+/// A right angle (cotangent 0) is on both branches' common boundary: its
+/// Voronoi share is half the area, the others a quarter each.
+#[inline]
+pub fn corner_areas(kind: VertexAreas, area: f64, cots: [f64; 3], sq_edges: [f64; 3]) -> [f64; 3] {
+    match kind {
+        VertexAreas::Barycentric => [area / 3.0; 3],
+        VertexAreas::Mixed => match (0..3).find(|&k| cots[k] < 0.0) {
+            Some(obtuse) => {
+                let mut share = [area / 4.0; 3];
+                share[obtuse] = area / 2.0;
+                share
+            }
+            None => {
+                let [a, b, c] = [0, 1, 2].map(|k| sq_edges[k] * cots[k]);
+                [(b + c) / 8.0, (a + c) / 8.0, (a + b) / 8.0]
+            }
+        },
+    }
+}
 
 /// Fills `out` (n × 4, store order) with the unit area-weighted vertex
-/// normal and the vertex area (a third of the incident triangle areas) of
-/// the surface `positions` (n × 3, store order). Faces are in input
-/// numbering; a vertex in no non-degenerate triangle gets a zero normal.
+/// normal and the vertex area (the store's kind, [`corner_areas`]) of the
+/// surface `positions` (n × 3, store order). Faces are in input numbering;
+/// a vertex in no non-degenerate triangle gets a zero normal. Barycentric
+/// areas count every triangle; mixed ones leave out those import calls
+/// degenerate, as import does.
 ///
 /// `out` must be all zero (a new file's pages: clearing 32 bytes per vertex
 /// again cost a 4M decompose 2% of its CPU).
@@ -33,6 +67,7 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
     let faces = store.faces();
     let p =
         |s: usize| -> [f64; 3] { [positions[3 * s], positions[3 * s + 1], positions[3 * s + 2]] };
+    let kind = store.manifest.vertex_areas();
     let n = out.len() / FORM_WIDTH;
     let span = n.div_ceil(rayon::current_num_threads().max(1)).max(1);
     let crcs: Vec<crc32fast::Hasher> = out
@@ -59,14 +94,21 @@ pub fn vertex_normals_and_areas(store: &Store, positions: &[f64], out: &mut [f64
                     u[2] * w[0] - u[0] * w[2],
                     u[0] * w[1] - u[1] * w[0],
                 ];
-                let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
-                for s in v {
+                let share = match kind {
+                    VertexAreas::Barycentric => {
+                        let area = 0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt();
+                        [area / 3.0; 3]
+                    }
+                    VertexAreas::Mixed => triangle_shape(pa, pb, pc)
+                        .map_or([0.0; 3], |t| corner_areas(kind, t.area, t.cots, t.sq_edges)),
+                };
+                for (s, share) in v.into_iter().zip(share) {
                     if mine(s) {
                         let o = &mut rows[FORM_WIDTH * (s - lo) as usize..][..FORM_WIDTH];
                         for k in 0..3 {
                             o[k] += cr[k];
                         }
-                        o[3] += area / 3.0;
+                        o[3] += share;
                     }
                 }
             };

@@ -6,7 +6,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::store::{Manifest, Store, StoreError, ValuesFile};
-use crate::vocab::{LengthUnit, Scheme};
+use crate::vocab::{LengthUnit, Scheme, VertexAreas};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Info {
@@ -29,6 +29,12 @@ pub struct Info {
     pub units: Option<LengthUnit>,
     /// SHA-256 of the source file, as import read it.
     pub source_sha256: Option<String>,
+    /// How the vertex areas (the heat kernel's mass, the parameters'
+    /// weights) were made: recorded at import, else barycentric.
+    pub areas: VertexAreas,
+    /// Whether the manifest records `areas` (stores imported before the
+    /// choice existed do not, and are barycentric).
+    pub areas_recorded: bool,
     /// What a decompose that did not finish left in `levels/`, if anything.
     pub unfinished: Option<Unfinished>,
 }
@@ -103,6 +109,7 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
                 &d.scheme,
                 store.manifest.stats.mean_edge_length,
                 levels,
+                store.manifest.vertex_areas(),
             ) {
                 Ok(m) => {
                     cutoffs = m
@@ -152,6 +159,8 @@ pub fn info(root: &Path, measure: bool) -> Result<Info, StoreError> {
         cutoffs_unavailable,
         units,
         source_sha256: store.manifest.recorded.source_sha256.clone(),
+        areas: store.manifest.vertex_areas(),
+        areas_recorded: store.manifest.areas.is_some(),
     })
 }
 
@@ -283,6 +292,16 @@ impl Info {
             s.clamped_weights,
             s.fallback_rows,
             s.nonzeros
+        );
+        let _ = writeln!(
+            o,
+            "vertex areas     {}{}",
+            self.areas.name(),
+            if self.areas_recorded {
+                ""
+            } else {
+                " (not recorded: imported by an older release)"
+            }
         );
         match &m.field {
             crate::vocab::Field::Residual(r) => {

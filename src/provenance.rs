@@ -61,6 +61,9 @@ pub struct SchemeRecord {
     pub cutoffs: Option<Vec<f64>>,
     /// `cotan` or `uniform`.
     pub weights: &'static str,
+    /// `mixed` or `barycentric`: the vertex areas that weight the areal
+    /// parameters (and are the gaussian's mass).
+    pub areas: &'static str,
     /// `fixed`, `free` or `rim`.
     pub boundary: &'static str,
     /// The fitted nominal form the heights are measured over (the
@@ -120,6 +123,7 @@ impl Provenance {
                 step,
                 cutoffs,
                 weights: m.weights.name(),
+                areas: m.vertex_areas().name(),
                 boundary: m.boundary.name(),
                 reference,
                 field,
@@ -149,8 +153,8 @@ impl Provenance {
             (None, None) => s.name.to_string(),
         };
         scheme += &format!(
-            "; weights {}; boundary {}; field {}",
-            s.weights, s.boundary, s.field
+            "; weights {}; areas {}; boundary {}; field {}",
+            s.weights, s.areas, s.boundary, s.field
         );
         if let Some(r) = s.reference {
             scheme += &format!("; reference {r}");

@@ -40,7 +40,7 @@ use crate::relax::gauss::{self, RowScale};
 use crate::relax::pass::relax_rows;
 use crate::store::{self, CsrParts, StoreError};
 use crate::synth::{self, Surface, SynthConfig};
-use crate::vocab::{BoundaryPolicy, MeshStats, Scheme, WeightScheme};
+use crate::vocab::{BoundaryPolicy, MeshStats, Scheme, VertexAreas, WeightScheme};
 
 /// Side of the square, centred in each half, over which transmissions are
 /// fitted (h). 24 h holds 625 vertices at spacing h, 169 at 2h.
@@ -195,6 +195,9 @@ pub struct Config {
     pub directions: Vec<f64>,
     /// `None`: [`Sweep::default_for`].
     pub sweep: Option<Sweep>,
+    /// The operator's vertex areas (import's default: mixed); only the
+    /// gaussian's mass uses them.
+    pub areas: VertexAreas,
 }
 
 impl Config {
@@ -205,6 +208,19 @@ impl Config {
             seed: 1,
             directions: DIRECTIONS_DEG.to_vec(),
             sweep: None,
+            areas: VertexAreas::default(),
+        }
+    }
+
+    /// The filter, and for the gaussian the vertex areas of its mass.
+    fn describe(&self) -> String {
+        match self.filter {
+            Filter::Relax { .. } => self.filter.describe(),
+            Filter::Gaussian { .. } => format!(
+                "{}, {} vertex areas",
+                self.filter.describe(),
+                self.areas.name()
+            ),
         }
     }
 }
@@ -553,7 +569,7 @@ fn sized_plane(cfg: &Config, progress: &dyn Progress) -> Result<TestPlane, Trans
     let mut room_per_hop = 1.0;
     loop {
         let guessed = passes(&cfg.filter, bound_guess);
-        let mut plane = build_plane(cfg.plane, cfg.seed, guessed + 2, room_per_hop)?;
+        let mut plane = build_plane(cfg, guessed + 2, room_per_hop)?;
         let bound = plane.scale().spectral_bound();
         let p = passes(&cfg.filter, bound);
         plane.passes = p;
@@ -573,14 +589,14 @@ fn sized_plane(cfg: &Config, progress: &dyn Progress) -> Result<TestPlane, Trans
     }
 }
 
-/// The plane of `kind` with room for `hops` hops between each region square
+/// The plane of `cfg` with room for `hops` hops between each region square
 /// and the rim (and seam), at `room_per_hop` spacings per hop.
 fn build_plane(
-    kind: Plane,
-    seed: u64,
+    cfg: &Config,
     hops: usize,
     room_per_hop: f64,
 ) -> Result<TestPlane, TransmissionError> {
+    let (kind, seed) = (cfg.plane, cfg.seed);
     let margin = |spacing: f64| hops as f64 * spacing * room_per_hop;
     // Planes are square (graded: two squares side by side); past this side
     // the memory of a batch of fields passes a gigabyte.
@@ -631,7 +647,7 @@ fn build_plane(
             (points, tris, halves, dense)
         }
     };
-    let (op, mean_edge) = operator(&points, &triangles);
+    let (op, mean_edge) = operator(&points, &triangles, cfg.areas);
     let regions = halves
         .into_iter()
         .map(|(range, centre, spacing, name)| {
@@ -691,10 +707,10 @@ fn synth_plane(n: usize, irregular: bool, seed: u64) -> (Vec<[f64; 3]>, Vec<[u32
 }
 
 /// The operator import writes for these triangles: cotangent weights,
-/// free boundary, barycentric vertex areas.
-fn operator(positions: &[[f64; 3]], triangles: &[[u32; 3]]) -> (Operator, f64) {
+/// free boundary, `areas` vertex areas.
+fn operator(positions: &[[f64; 3]], triangles: &[[u32; 3]], areas: VertexAreas) -> (Operator, f64) {
     let mut area = vec![0.0; positions.len()];
-    let (mut records, _) = weights::half_edges(positions, triangles, &mut area);
+    let (mut records, _) = weights::half_edges(positions, triangles, areas, &mut area);
     weights::sort_half_edges(&mut records);
     let mut stats = MeshStats::default();
     let op = weights::build_operator(
@@ -1033,7 +1049,7 @@ impl Report {
         let _ = writeln!(
             o,
             "{} on the {} plane: {} vertices, {} triangles, {} operator passes{}",
-            c.filter.describe(),
+            c.describe(),
             c.plane.name(),
             self.vertices,
             self.triangles,
@@ -1172,7 +1188,7 @@ impl Report {
         let _ = writeln!(
             o,
             r#"<text x="{left}" y="24" font-size="14">{} on the {} plane: amplitude transmission</text>"#,
-            xml(&self.config.filter.describe()),
+            xml(&self.config.describe()),
             self.config.plane.name()
         );
         // Axes and grid.
@@ -1366,7 +1382,7 @@ impl Report {
         Plot {
             title: format!(
                 "{} on the {} plane: amplitude transmission",
-                self.config.filter.describe(),
+                self.config.describe(),
                 self.config.plane.name()
             ),
             x_label: "wavelength λ / h (log)".into(),
@@ -1434,6 +1450,7 @@ pub fn measured_level_cutoffs(
     scheme: &Scheme,
     mean_edge_length: f64,
     levels: u32,
+    areas: VertexAreas,
 ) -> Result<Vec<f64>, TransmissionError> {
     if !(mean_edge_length.is_finite() && mean_edge_length > 0.0) {
         return Err(invalid(
@@ -1492,6 +1509,7 @@ pub fn measured_level_cutoffs(
                                 cutoffs: vec![asked],
                             },
                         );
+                        cfg.areas = areas;
                         // T from 0.21 to 0.74 brackets the crossing.
                         cfg.sweep = Some(Sweep {
                             min: (asked / 1.5).max(2.0),

@@ -1,6 +1,6 @@
 //! The domain's vocabulary: what is relaxed per vertex, by which weights,
-//! boundary policy, vertex order and scheme, in which length unit, and what
-//! import found in the mesh. The store records these (store/meta.rs); it
+//! vertex areas, boundary policy, vertex order and scheme, in which length
+//! unit, and what import found in the mesh. The store records these (store/meta.rs); it
 //! does not define them. Their serde names are lower case (`"cotan"`,
 //! `"mm"`) for JSON; the store's bincode encodes variants by index, so
 //! the names do not reach its bytes.
@@ -45,6 +45,44 @@ impl WeightScheme {
         match self {
             WeightScheme::Cotan => "cotan",
             WeightScheme::Uniform => "uniform",
+        }
+    }
+}
+
+/// How a triangle's area is shared among its corners: each vertex's area,
+/// which is the mass of the Laplace–Beltrami operator (the `gaussian`
+/// scheme) and the weight of a vertex in the areal parameters. Variants
+/// keep their order: the store encodes them by index (FORMAT.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum VertexAreas {
+    /// A third of each incident triangle's area: what every store imported
+    /// before the choice was recorded has.
+    Barycentric,
+    /// Meyer, Desbrun, Schröder and Barr's mixed Voronoi areas ("Discrete
+    /// differential-geometry operators for triangulated 2-manifolds",
+    /// 2003): a non-obtuse triangle gives each corner its Voronoi region,
+    /// an obtuse one half its area to the obtuse corner and a quarter to
+    /// each other. The region of the surface nearest to the vertex, so the
+    /// mass follows the surface's metric whatever the valences: a grid's
+    /// vertices all get one cell, whichever diagonals split it.
+    #[default]
+    Mixed,
+}
+
+impl VertexAreas {
+    pub fn name(self) -> &'static str {
+        match self {
+            VertexAreas::Barycentric => "barycentric",
+            VertexAreas::Mixed => "mixed",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<VertexAreas> {
+        match s {
+            "barycentric" => Some(VertexAreas::Barycentric),
+            "mixed" => Some(VertexAreas::Mixed),
+            _ => None,
         }
     }
 }

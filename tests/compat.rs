@@ -20,7 +20,8 @@ use crate::util::*;
 /// v1 and v2 differ only in `rim.mb`'s version; v3 seals the arrays, binds
 /// every file to its store and writes level files of version 2; v4 adds a
 /// re-banded store, whose `decomp.mb` is version 2, and writes the others
-/// as v3 did).
+/// as v3 did; v5 makes mixed vertex areas (manifest version 2) and adds a
+/// barycentric store, whose manifest records them at version 1).
 const CASES: &[&str] = &[
     "gaussian",
     "relax-lossless",
@@ -36,11 +37,21 @@ const CASES_V4: &[&str] = &[
     "residual-plane",
     "scalar-field",
 ];
-const SETS: [(&str, &[&str]); 4] = [
+const CASES_V5: &[&str] = &[
+    "gaussian",
+    "gaussian-barycentric",
+    "gaussian-rebanded",
+    "relax-lossless",
+    "relax-tolerance",
+    "residual-plane",
+    "scalar-field",
+];
+const SETS: [(&str, &[&str]); 5] = [
     ("v1", CASES),
     ("v2", CASES),
     ("v3", CASES),
     ("v4", CASES_V4),
+    ("v5", CASES_V5),
 ];
 
 fn root() -> PathBuf {

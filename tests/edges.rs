@@ -88,12 +88,17 @@ fn flat_faces() -> FaceBuf {
     faces
 }
 
-/// Vertex areas of the flat patch: a third of each incident triangle (½).
+/// Vertex areas of the flat patch (mixed, the default): each right
+/// triangle of area ½ gives its right-angled corner its Voronoi region, a
+/// quarter, and each other corner an eighth.
 fn flat_areas() -> Vec<f64> {
     let mut a = vec![0.0; G * G];
+    let at = |v: u32| [(v as usize % G) as f64, (v as usize / G) as f64];
     flat_faces().view().for_each_triangle(|_, t| {
-        for v in t {
-            a[v as usize] += 0.5 / 3.0;
+        for k in 0..3 {
+            let (o, p, q) = (at(t[k]), at(t[(k + 1) % 3]), at(t[(k + 2) % 3]));
+            let right = (p[0] - o[0]) * (q[0] - o[0]) + (p[1] - o[1]) * (q[1] - o[1]) == 0.0;
+            a[t[k] as usize] += if right { 0.25 } else { 0.125 };
         }
     });
     a

@@ -391,6 +391,7 @@ fn info_reports_what_import_found() {
         "fallback",
         "mean edge length",
         "levels           0",
+        "vertex areas     mixed\n",
     ] {
         assert!(text.contains(want), "info lacks `{want}`:\n{text}");
     }
@@ -399,6 +400,18 @@ fn info_reports_what_import_found() {
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["levels"], 3);
     assert!(v["detail_bytes_per_vertex_level"].as_f64().unwrap() > 0.0);
+    assert_eq!(
+        (&v["areas"], &v["areas_recorded"]),
+        (&"mixed".into(), &true.into())
+    );
+    // A store of an earlier format records no areas: barycentric, said so.
+    let old = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/compat/v4/gaussian/store");
+    let (code, text, err) = run(&["info", p(&old)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        text.contains("vertex areas     barycentric (not recorded: imported by an older release)"),
+        "{text}"
+    );
 }
 
 /// Names beside `store` that an import leaves while it runs (`.NAME.tmp-PID`,

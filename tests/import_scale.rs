@@ -336,8 +336,15 @@ fn a_shuffled_input_gives_the_same_bands_in_its_own_order() {
                 ) else {
                     continue;
                 };
+                // Ssk and Sku are ratios of moments whose rounding is
+                // relative to E|h|³/σ³ and E h⁴/σ⁴ (near 1 and 3), not to
+                // the skewness, which may be near 0.
+                let scale = match key {
+                    "Ssk" | "Sku" => w.abs().max(1.0),
+                    _ => w.abs().max(1e-300),
+                };
                 assert!(
-                    (w - g).abs() <= 1e-12 * w.abs().max(1e-300),
+                    (w - g).abs() <= 1e-12 * scale,
                     "{name} band {b} {key}: {g} vs {w}"
                 );
                 compared += 1;

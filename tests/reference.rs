@@ -1,27 +1,83 @@
 //! The store's operator and levels against an independent dense reference
-//! computed here from angles (acos), not from the library's formulas.
+//! computed here from angles (acos), not from the library's formulas; the
+//! mixed vertex areas from circumcentres, not from cotangents.
 
 #![allow(clippy::needless_range_loop)] // dense matrices read clearest indexed
 
 use meshbands::mesh::Mesh;
 use meshbands::store::Store;
 use meshbands::store::level::LevelFile;
-use meshbands::vocab::BoundaryPolicy;
+use meshbands::vocab::{BoundaryPolicy, VertexAreas};
 
 use crate::util::*;
 
 /// Dense row-normalised weight matrix per the contract, from angles.
 fn dense_reference(mesh: &Mesh, origin: [f64; 3], policy: BoundaryPolicy) -> Vec<Vec<f64>> {
-    dense_geometry(mesh, origin, policy).0
+    dense_geometry(mesh, origin, policy, VertexAreas::Barycentric).0
+}
+
+type V3 = [f64; 3];
+
+fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn len(a: V3) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+fn cross(u: V3, v: V3) -> V3 {
+    [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ]
+}
+
+/// The angle at `o` of the triangle (o, a, b).
+fn angle(o: V3, a: V3, b: V3) -> f64 {
+    let (e1, e2) = (sub(a, o), sub(b, o));
+    let c = (e1[0] * e2[0] + e1[1] * e2[1] + e1[2] * e2[2]) / (len(e1) * len(e2));
+    c.clamp(-1.0, 1.0).acos()
+}
+
+/// The mixed (Meyer et al. 2003) area of triangle `p`'s corners: for a
+/// triangle without an obtuse angle, each corner's Voronoi region, the
+/// quadrilateral of the corner, the midpoints of its two edges and the
+/// circumcentre; else half the area at the obtuse corner, a quarter at the
+/// others.
+fn mixed_corners(p: [V3; 3]) -> [f64; 3] {
+    let area = 0.5 * len(cross(sub(p[1], p[0]), sub(p[2], p[0])));
+    let angles = [0, 1, 2].map(|k| angle(p[k], p[(k + 1) % 3], p[(k + 2) % 3]));
+    if let Some(k) = (0..3).find(|&k| angles[k] > std::f64::consts::FRAC_PI_2) {
+        let mut out = [area / 4.0; 3];
+        out[k] = area / 2.0;
+        return out;
+    }
+    // The circumcentre, in the triangle's plane: a + (|v|² (u × v) × u +
+    // |u|² v × (u × v)) / (2 |u × v|²) with u = b − a, v = c − a.
+    let (u, v) = (sub(p[1], p[0]), sub(p[2], p[0]));
+    let w = cross(u, v);
+    let (uu, vv, ww) = (len(u).powi(2), len(v).powi(2), len(w).powi(2));
+    let (t1, t2) = (cross(w, u), cross(v, w));
+    let centre: V3 = std::array::from_fn(|k| p[0][k] + (vv * t1[k] + uu * t2[k]) / (2.0 * ww));
+    [0, 1, 2].map(|k| {
+        let (o, a, b) = (p[k], p[(k + 1) % 3], p[(k + 2) % 3]);
+        let (ma, mb): (V3, V3) = (
+            std::array::from_fn(|i| (o[i] + a[i]) / 2.0),
+            std::array::from_fn(|i| (o[i] + b[i]) / 2.0),
+        );
+        // Two triangles of the quadrilateral o, ma, centre, mb.
+        0.5 * len(cross(sub(ma, o), sub(centre, o))) + 0.5 * len(cross(sub(centre, o), sub(mb, o)))
+    })
 }
 
 /// The weight matrix, the cotangent sums (cot α + cot β per edge, before
-/// clamping) and the barycentric vertex areas, from angles.
+/// clamping) and the vertex areas (`areas`), from angles.
 #[allow(clippy::type_complexity)]
 fn dense_geometry(
     mesh: &Mesh,
     origin: [f64; 3],
     policy: BoundaryPolicy,
+    areas: VertexAreas,
 ) -> (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<f64>) {
     let n = mesh.positions.len();
     let mut area = vec![0.0f64; n];
@@ -40,18 +96,16 @@ fn dense_geometry(
             if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
                 continue;
             }
-            let len = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-            let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
             let (u, v) = (sub(pos[t[1]], pos[t[0]]), sub(pos[t[2]], pos[t[0]]));
-            let cr = [
-                u[1] * v[2] - u[2] * v[1],
-                u[2] * v[0] - u[0] * v[2],
-                u[0] * v[1] - u[1] * v[0],
-            ];
+            let cr = cross(u, v);
             let degenerate = len(cr) <= 1e-14 * len(u) * len(v);
             if !degenerate {
-                for &v in &t {
-                    area[v] += len(cr) / 6.0;
+                let shares = match areas {
+                    VertexAreas::Barycentric => [len(cr) / 6.0; 3],
+                    VertexAreas::Mixed => mixed_corners(t.map(|k| pos[k])),
+                };
+                for (&v, share) in t.iter().zip(shares) {
+                    area[v] += share;
                 }
             }
             for corner in 0..3 {
@@ -61,10 +115,7 @@ fn dense_geometry(
                 if degenerate {
                     continue;
                 }
-                let (e1, e2) = (sub(pos[a], pos[o]), sub(pos[b], pos[o]));
-                let cosang = (e1[0] * e2[0] + e1[1] * e2[1] + e1[2] * e2[2]) / (len(e1) * len(e2));
-                let angle = cosang.clamp(-1.0, 1.0).acos();
-                let c = 1.0 / angle.tan();
+                let c = 1.0 / angle(pos[o], pos[a], pos[b]).tan();
                 cot[a][b] += c;
                 cot[b][a] += c;
             }
@@ -165,6 +216,74 @@ fn weights_equal_the_dense_reference_for_each_boundary_policy() {
     }
 }
 
+/// `geom.mb`'s vertex areas (the gaussian's mass) and the form's (the
+/// parameters' weights, here of the input surface) equal the reference's,
+/// for both kinds; each kind shares out exactly the non-degenerate
+/// triangles' area.
+#[test]
+fn vertex_areas_equal_the_dense_reference_for_each_kind() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = awkward_mesh();
+    // A third of each triangle to each corner: the sum is the mesh's area.
+    let surface: f64 = dense_geometry(
+        &mesh,
+        [0.0; 3],
+        BoundaryPolicy::Free,
+        VertexAreas::Barycentric,
+    )
+    .2
+    .iter()
+    .sum();
+    for areas in [VertexAreas::Mixed, VertexAreas::Barycentric] {
+        let name = format!("areas-{}", areas.name());
+        let store_path = import_with_areas(dir.path(), &name, &mesh, BoundaryPolicy::Free, areas);
+        let store = Store::open(&store_path).unwrap();
+        assert_eq!(store.manifest.vertex_areas(), areas);
+        let want = dense_geometry(&mesh, store.manifest.origin, BoundaryPolicy::Free, areas).2;
+        let got = store.vertex_area();
+        let total: f64 = want.iter().sum();
+        let scale = total / want.len() as f64;
+        let mut form = vec![0.0; 4 * got.len()];
+        meshbands::geometry::vertex_normals_and_areas(&store, store.values.values(), &mut form);
+        for (v, (&g, &w)) in got.iter().zip(&want).enumerate() {
+            assert!(
+                (g - w).abs() < 1e-12 * scale,
+                "{name}: vertex {v}: {g} for {w}"
+            );
+            let f = form[4 * v + 3];
+            assert!(
+                (f - w).abs() < 1e-12 * scale,
+                "{name}: form area of {v}: {f} for {w}"
+            );
+        }
+        let sum: f64 = got.iter().sum();
+        assert!(
+            (sum / surface - 1.0).abs() < 1e-12,
+            "{name}: {sum} for {surface}"
+        );
+    }
+    // The mesh's obtuse triangles make the kinds differ.
+    let (bary, mixed) = (
+        dense_geometry(
+            &mesh,
+            [0.0; 3],
+            BoundaryPolicy::Free,
+            VertexAreas::Barycentric,
+        )
+        .2,
+        dense_geometry(&mesh, [0.0; 3], BoundaryPolicy::Free, VertexAreas::Mixed).2,
+    );
+    let most = bary
+        .iter()
+        .zip(&mixed)
+        .map(|(b, m)| (b - m).abs() / b.max(1e-300))
+        .fold(0.0, f64::max);
+    assert!(
+        most > 0.1,
+        "barycentric and mixed areas differ by {most} at most"
+    );
+}
+
 /// M_k from the store: M_0 minus the stored details up to k.
 fn store_levels(store: &Store, levels: u32) -> Vec<Vec<f64>> {
     let mut cur = store.values.values().to_vec();
@@ -237,16 +356,18 @@ fn every_level_equals_dense_iteration_of_the_reference_matrix() {
 }
 
 /// The Laplace–Beltrami matrix of the `gaussian` scheme, densely:
-/// `L = D (I − W)` with `D_i = min(Σ_j max(cot_ij, 0) / (2 A_i), cap)`, and rows
+/// `L = D (I − W)` with `D_i = min(Σ_j max(cot_ij, 0) / (2 A_i), cap)` (A_i
+/// the vertex's `areas`), and rows
 /// without a usable cotangent sum (fallback, rim, zero area) scaled by the
 /// mean `D` of their neighbours that have one.
 fn dense_laplacian(
     mesh: &Mesh,
     origin: [f64; 3],
     policy: BoundaryPolicy,
+    areas: VertexAreas,
     cap: f64,
 ) -> Vec<Vec<f64>> {
-    let (w, cot, area) = dense_geometry(mesh, origin, policy);
+    let (w, cot, area) = dense_geometry(mesh, origin, policy, areas);
     let n = w.len();
     let own: Vec<Option<f64>> = (0..n)
         .map(|i| {
@@ -343,12 +464,17 @@ fn gaussian_levels_equal_the_dense_heat_kernel() {
         c.irregular = true;
     })
     .mesh;
-    for (name, mesh, policy) in [
+    let cases = [
         ("awkfree", awkward_mesh(), BoundaryPolicy::Free),
         ("awkfixed", awkward_mesh(), BoundaryPolicy::Fixed),
         ("saddle", irregular, BoundaryPolicy::Free),
-    ] {
-        let store_path = import_into(dir.path(), &format!("g{name}"), &mesh, policy);
+    ];
+    for ((name, mesh, policy), areas) in cases
+        .iter()
+        .flat_map(|c| [VertexAreas::Mixed, VertexAreas::Barycentric].map(|a| (c, a)))
+    {
+        let (name, policy) = (format!("{name}-{}", areas.name()), *policy);
+        let store_path = import_with_areas(dir.path(), &format!("g{name}"), mesh, policy, areas);
         let h = Store::open(&store_path)
             .unwrap()
             .manifest
@@ -375,7 +501,8 @@ fn gaussian_levels_equal_the_dense_heat_kernel() {
         );
         // The scale cap of a row: SCALE_CAP over the squared mean edge.
         let cap = meshbands::relax::gauss::SCALE_CAP / (h * h);
-        let l = dense_laplacian(&mesh, store.manifest.origin, policy, cap);
+        assert_eq!(store.manifest.vertex_areas(), areas);
+        let l = dense_laplacian(mesh, store.manifest.origin, policy, areas, cap);
         let n = store.vertex_count();
         let got = store_levels(&store, cutoffs.len() as u32);
         let scale = store.manifest.stats.bbox_diagonal();

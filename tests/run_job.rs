@@ -317,6 +317,10 @@ fn run_replaces_a_store_only_with_force_and_removes_only_its_own_stale_bands() {
             "its unit is mm, not um",
         ),
         (
+            vec![p(&a), "--levels", "4", "--areas", "barycentric"],
+            "its vertex areas are mixed, not barycentric",
+        ),
+        (
             vec![p(&a), "--levels", "3"],
             "it has 4 levels, more than the 3 asked for",
         ),

@@ -8,7 +8,7 @@ use meshbands::progress::Silent;
 use meshbands::transmission::{
     Config, Filter, Plane, REGULAR_EDGE_PER_SPACING, Report, Sweep, measure, measured_level_cutoffs,
 };
-use meshbands::vocab::{LengthUnit, Scheme};
+use meshbands::vocab::{LengthUnit, Scheme, VertexAreas};
 
 use crate::util::{p, run};
 
@@ -165,7 +165,8 @@ fn relax_cutoff_constant_is_the_measured_one() {
 #[test]
 fn measured_level_cutoffs_scale_with_the_edge_length() {
     let edge = 0.004;
-    let relax = measured_level_cutoffs(&Scheme::Relax { step: 1.0 }, edge, 80).unwrap();
+    let relax =
+        measured_level_cutoffs(&Scheme::Relax { step: 1.0 }, edge, 80, VertexAreas::Mixed).unwrap();
     assert_eq!(relax.len(), 80);
     assert!(relax.windows(2).all(|w| w[1] > w[0]), "{relax:?}");
     // Level 32 on the grid: 21.40 spacings (the 4-neighbour mean, exactly).
@@ -187,13 +188,16 @@ fn measured_level_cutoffs_scale_with_the_edge_length() {
         },
         edge,
         2,
+        VertexAreas::Mixed,
     )
     .unwrap();
     for (got, want) in g.iter().zip(&asked) {
         assert!((got / want - 1.0).abs() < 0.02, "{got} for {want}");
     }
     assert!(g[0] / asked[0] < g[1] / asked[1], "errors shrink: {g:?}");
-    assert!(measured_level_cutoffs(&Scheme::Relax { step: 1.0 }, -1.0, 3).is_err());
+    assert!(
+        measured_level_cutoffs(&Scheme::Relax { step: 1.0 }, -1.0, 3, VertexAreas::Mixed).is_err()
+    );
 }
 
 #[test]

@@ -244,6 +244,7 @@ fn level_cutoffs(src: &BandSource) -> (Vec<f64>, CutoffSource) {
                 scheme,
                 stats.mean_edge_length,
                 src.have,
+                src.store.manifest.vertex_areas(),
             ) {
                 Ok(c) => (c, CutoffSource::Measured),
                 Err(_) => (

@@ -10,16 +10,17 @@ use crate::bands::EndEffects;
 use crate::import::{ImportConfig, Weld};
 use crate::job::{JobConfig, Length, SchemeAsk, SchemeKind, Source};
 use crate::reference::ReferenceKind;
-use crate::vocab::{BoundaryPolicy, LengthUnit, VertexOrder, WeightScheme};
+use crate::vocab::{BoundaryPolicy, LengthUnit, VertexAreas, VertexOrder, WeightScheme};
 
 /// The settings a manifest column, a manifest default or a command-line
 /// option may give, by name; each is what the option of `run` of the same
 /// name (`end_effects`: `--end-effects`; `bands`: `--band`, repeated) says.
-pub const KEYS: [&str; 13] = [
+pub const KEYS: [&str; 14] = [
     "field",
     "reference",
     "boundary",
     "weights",
+    "areas",
     "order",
     "units",
     "scheme",
@@ -105,6 +106,10 @@ impl Settings {
             Some(1) => WeightScheme::Uniform,
             _ => WeightScheme::Cotan,
         };
+        let areas = match choice("areas", &["mixed", "barycentric"])? {
+            Some(1) => VertexAreas::Barycentric,
+            _ => VertexAreas::Mixed,
+        };
         let order = match choice("order", &["hilbert", "input"])? {
             Some(1) => VertexOrder::Input,
             _ => VertexOrder::Hilbert,
@@ -155,6 +160,7 @@ impl Settings {
                 field,
                 reference,
                 weights,
+                areas,
                 boundary,
                 weld: Weld::Auto,
                 force: false,
@@ -207,6 +213,14 @@ mod tests {
         assert_eq!(job.bands, ["r=..25um", "f=25um.."]);
         assert_eq!(job.import.units, Some(LengthUnit::Um));
         assert_eq!(job.import.boundary, BoundaryPolicy::Fixed);
+        assert_eq!(job.import.areas, VertexAreas::Mixed);
+        entry.set("areas", "barycentric").unwrap();
+        let job = entry.job(Source::Builtin, PathBuf::from("out")).unwrap();
+        assert_eq!(job.import.areas, VertexAreas::Barycentric);
+        assert_eq!(job.settings()["areas"], "barycentric");
+        entry.set("areas", "voronoi").unwrap();
+        let e = entry.job(Source::Builtin, PathBuf::new()).unwrap_err();
+        assert!(e.starts_with("areas: `voronoi`"), "{e}");
         assert!(Settings::default().set("colour", "red").is_err());
         let mut wrong = Settings::default();
         wrong.set("levels", "many").unwrap();

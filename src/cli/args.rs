@@ -12,7 +12,7 @@ use meshbands::job::{Length, SchemeAsk, SchemeKind};
 use meshbands::reference::ReferenceKind;
 use meshbands::relax::DEFAULT_CHUNK_ROWS;
 use meshbands::render::{self, ColourRange, View};
-use meshbands::vocab::{BoundaryPolicy, LengthUnit, WeightScheme};
+use meshbands::vocab::{BoundaryPolicy, LengthUnit, VertexAreas, WeightScheme};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -99,6 +99,14 @@ pub struct ImportOpts {
     /// metric) or uniform (every neighbour alike: the scale is in hops).
     #[arg(long, value_enum, default_value_t = WeightsArg::Cotan)]
     pub weights: WeightsArg,
+    /// Vertex areas, the mass of the gaussian scheme's Laplace–Beltrami
+    /// operator and the weights of the areal parameters: mixed (each
+    /// vertex's Voronoi region of its triangles, half or a quarter of an
+    /// obtuse one: the surface's own metric whatever the triangulation) or
+    /// barycentric (a third of each triangle, as stores imported before the
+    /// choice existed have; earlier releases can read such stores).
+    #[arg(long, value_enum, default_value_t = AreasArg::Mixed)]
+    pub areas: AreasArg,
     /// Weld exactly coincident vertices (always done for STL).
     #[arg(long)]
     pub weld: bool,
@@ -549,6 +557,10 @@ pub struct TransmissionArgs {
     /// Jitter seed of irregular and graded planes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// gaussian: the vertex areas of its mass, mixed or barycentric (as
+    /// `import --areas`).
+    #[arg(long, value_enum, default_value_t = AreasArg::Mixed)]
+    pub areas: AreasArg,
     /// Directory for transmission.csv, transmission.svg and transmission.png.
     #[arg(short, long, default_value = "meshbands-out")]
     pub out: PathBuf,
@@ -590,6 +602,21 @@ pub enum WeightsArg {
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum AreasArg {
+    Mixed,
+    Barycentric,
+}
+
+impl AreasArg {
+    pub(super) fn areas(self) -> VertexAreas {
+        match self {
+            AreasArg::Mixed => VertexAreas::Mixed,
+            AreasArg::Barycentric => VertexAreas::Barycentric,
+        }
+    }
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
 pub enum SurfaceArg {
     Saddle,
     Sphere,
@@ -612,6 +639,7 @@ impl ImportOpts {
                 WeightsArg::Cotan => WeightScheme::Cotan,
                 WeightsArg::Uniform => WeightScheme::Uniform,
             },
+            areas: self.areas.areas(),
             boundary: match self.boundary {
                 Some(BoundaryArg::Free) => BoundaryPolicy::Free,
                 Some(BoundaryArg::Fixed) => BoundaryPolicy::Fixed,
@@ -740,6 +768,9 @@ pub struct BatchSettingsArgs {
     /// Edge weights: cotan or uniform (as `run --weights`).
     #[arg(long, value_name = "cotan|uniform")]
     pub weights: Option<String>,
+    /// Vertex areas: mixed or barycentric (as `run --areas`).
+    #[arg(long, value_name = "mixed|barycentric")]
+    pub areas: Option<String>,
     /// Vertex order in the store: hilbert or input (as `run --order`).
     #[arg(long, value_name = "hilbert|input")]
     pub order: Option<String>,
@@ -778,6 +809,7 @@ impl BatchSettingsArgs {
             ("reference", "--reference", &self.reference),
             ("boundary", "--boundary", &self.boundary),
             ("weights", "--weights", &self.weights),
+            ("areas", "--areas", &self.areas),
             ("order", "--order", &self.order),
             ("units", "--units", &self.units),
             ("scheme", "--scheme", &self.scheme),

@@ -292,6 +292,7 @@ fn transmission(a: &TransmissionArgs, ui: &Ui) -> Result<()> {
     };
     let mut cfg = tr::Config::new(plane, filter);
     cfg.seed = a.seed;
+    cfg.areas = a.areas.areas();
     remove_leftovers_of(
         &[
             &a.out.join("transmission.csv"),

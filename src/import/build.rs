@@ -36,7 +36,9 @@ use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::reference::ReferenceKind;
 use crate::store::{self, FacesFile, FacesWriter, Manifest, Recorded, StorePaths};
-use crate::vocab::{BoundaryPolicy, Field, LengthUnit, MeshStats, VertexOrder, WeightScheme};
+use crate::vocab::{
+    BoundaryPolicy, Field, LengthUnit, MeshStats, VertexAreas, VertexOrder, WeightScheme,
+};
 
 #[derive(Debug, Clone, Default)]
 pub struct ImportConfig {
@@ -46,6 +48,10 @@ pub struct ImportConfig {
     /// (`import --reference`); not with `field`.
     pub reference: Option<ReferenceKind>,
     pub weights: WeightScheme,
+    /// How each triangle's area is shared among its corners: the heat
+    /// kernel's mass (`geom.mb`) and the areal parameters' weights. Default
+    /// mixed (Voronoi) areas.
+    pub areas: VertexAreas,
     /// Default `Fixed`, measured best for positions (docs/boundaries.md);
     /// for heights (`reference`, `field`) `Free` is better and is what the
     /// CLI picks when `--boundary` is not given.
@@ -490,6 +496,7 @@ impl Building {
                         positions: residual.as_ref().map_or(rel, |r| r.foot()),
                         weights: cfg.weights,
                         boundary: cfg.boundary,
+                        areas: cfg.areas,
                     },
                     &self.paths,
                     &self.scratch,
@@ -537,6 +544,7 @@ impl Building {
             boundary: cfg.boundary,
             order: cfg.order,
             stats,
+            areas: Some(cfg.areas),
             recorded: Recorded {
                 units: Some(cfg.units.unwrap_or_default()),
                 source_sha256: source.sha256.clone(),

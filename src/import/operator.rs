@@ -30,7 +30,7 @@ use super::{ImportError, Place};
 use crate::mesh::FaceView;
 use crate::progress::Progress;
 use crate::store::{self, CsrWriter, StorePaths};
-use crate::vocab::{BoundaryPolicy, MeshStats, WeightScheme};
+use crate::vocab::{BoundaryPolicy, MeshStats, VertexAreas, WeightScheme};
 
 /// Bucket files written at once.
 pub(super) const OPEN_BUCKETS: usize = 256;
@@ -51,6 +51,8 @@ pub(super) struct Input<'a> {
     pub(super) positions: &'a [[f64; 3]],
     pub(super) weights: WeightScheme,
     pub(super) boundary: BoundaryPolicy,
+    /// How each triangle's area is shared among its corners (`geom.mb`).
+    pub(super) areas: VertexAreas,
 }
 
 /// How the records were bucketed.
@@ -277,7 +279,7 @@ pub(super) fn build(
         for_each_batch(inp, |tris| {
             if in_memory || first {
                 tris.par_iter()
-                    .map(|&t| triangle_edges(inp.positions, t))
+                    .map(|&t| triangle_edges(inp.positions, t, inp.areas))
                     .collect_into_vec(&mut edges);
             }
             for (k, &t) in tris.iter().enumerate() {
@@ -293,8 +295,8 @@ pub(super) fn build(
                             degenerate += 1;
                             records
                         }
-                        TriangleEdges::Proper(records, area) => {
-                            add_area(vertex_area, t, area);
+                        TriangleEdges::Proper(records, shares) => {
+                            add_area(vertex_area, t, shares);
                             records
                         }
                     };
@@ -346,7 +348,7 @@ pub(super) fn build(
             Filled::Slots(v) => v,
             Filled::File(f) => {
                 let mut v = zeroed_records(buckets.sizes[b]);
-                load(&f, inp.positions, rows.clone(), as_records(&mut v), slot)?;
+                load(&f, inp, rows.clone(), as_records(&mut v), slot)?;
                 f.remove();
                 v
             }
@@ -372,7 +374,7 @@ pub(super) fn build(
 /// slots (the records computed as in pass 2, so with the same bits).
 fn load(
     f: &Spilled<[u32; 3]>,
-    positions: &[[f64; 3]],
+    inp: &Input,
     rows: std::ops::Range<usize>,
     slots: &mut [HalfEdge],
     slot: &mut [u32],
@@ -388,7 +390,7 @@ fn load(
             .map_err(|e| ImportError::io(f.path(), e))?;
         tris[..k]
             .par_iter()
-            .map(|&t| triangle_edges(positions, t))
+            .map(|&t| triangle_edges(inp.positions, t, inp.areas))
             .collect_into_vec(&mut edges);
         for e in &edges {
             let (TriangleEdges::Degenerate(records) | TriangleEdges::Proper(records, _)) = *e

@@ -11,7 +11,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::vocab::{BoundaryPolicy, MeshStats, WeightScheme};
+use crate::vocab::{BoundaryPolicy, MeshStats, VertexAreas, WeightScheme};
 
 /// One directed edge (i → j) seen in one triangle, carrying the cotangent of
 /// the triangle's angle opposite the edge (0 for a degenerate triangle).
@@ -44,7 +44,8 @@ pub struct Operator {
     pub row_ptr: Vec<u64>,
     pub cols: Vec<u32>,
     pub weights: Vec<f64>,
-    /// A third of the incident non-degenerate triangle areas.
+    /// The shares of the incident non-degenerate triangles' areas
+    /// ([`crate::geometry::corner_areas`]).
     pub vertex_area: Vec<f64>,
     /// Σ of the clamped cotangent edge weights of the row (before
     /// normalisation); 0 where the row fell back or has no edges.
@@ -74,12 +75,23 @@ fn norm(a: [f64; 3]) -> f64 {
     dot(a, a).sqrt()
 }
 
-/// Cotangents of the angles at a, b, c, and the triangle's area; `None` when
-/// the triangle is degenerate (zero area or repeated corner).
-pub fn triangle_cotangents(pa: [f64; 3], pb: [f64; 3], pc: [f64; 3]) -> Option<([f64; 3], f64)> {
+/// What the operator and the vertex areas need of a triangle (a, b, c).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangleShape {
+    /// Cotangents of the angles at a, b and c.
+    pub cots: [f64; 3],
+    pub area: f64,
+    /// Squared lengths of the edges opposite a, b and c.
+    pub sq_edges: [f64; 3],
+}
+
+/// The triangle's cotangents, area and edges; `None` when it is degenerate
+/// (zero area or repeated corner).
+pub fn triangle_shape(pa: [f64; 3], pb: [f64; 3], pc: [f64; 3]) -> Option<TriangleShape> {
     let (ab, ac, bc) = (sub(pb, pa), sub(pc, pa), sub(pc, pb));
     let twice_area = norm(cross(ab, ac));
-    let scale = norm(ab) * norm(ac);
+    let (ab2, ac2) = (dot(ab, ab), dot(ac, ac));
+    let scale = ab2.sqrt() * ac2.sqrt();
     // Written to be true for NaN too.
     if twice_area.is_nan() || twice_area <= DEGENERATE_REL * scale {
         return None;
@@ -89,7 +101,11 @@ pub fn triangle_cotangents(pa: [f64; 3], pb: [f64; 3], pc: [f64; 3]) -> Option<(
     let cot_a = dot(ab, ac) / twice_area;
     let cot_b = dot(sub(pa, pb), bc) / twice_area;
     let cot_c = dot(sub(pa, pc), sub(pb, pc)) / twice_area;
-    Some(([cot_a, cot_b, cot_c], 0.5 * twice_area))
+    Some(TriangleShape {
+        cots: [cot_a, cot_b, cot_c],
+        area: 0.5 * twice_area,
+        sq_edges: [dot(bc, bc), ac2, ab2],
+    })
 }
 
 /// What one triangle contributes to the operator.
@@ -100,13 +116,17 @@ pub enum TriangleEdges {
     /// Zero area: its edges (adjacency) with zero cotangents, no area
     /// (counted as degenerate).
     Degenerate([HalfEdge; 6]),
-    /// Its six half-edges and its area.
-    Proper([HalfEdge; 6], f64),
+    /// Its six half-edges and its area's shares at its corners.
+    Proper([HalfEdge; 6], [f64; 3]),
 }
 
 /// The half-edges of triangle `[a, b, c]` (two per edge, one each way; rows
-/// a, b and c get two each) and its area.
-pub fn triangle_edges(positions: &[[f64; 3]], [a, b, c]: [u32; 3]) -> TriangleEdges {
+/// a, b and c get two each) and its area's shares at a, b and c.
+pub fn triangle_edges(
+    positions: &[[f64; 3]],
+    [a, b, c]: [u32; 3],
+    areas: VertexAreas,
+) -> TriangleEdges {
     if a == b || b == c || a == c {
         return TriangleEdges::Repeated;
     }
@@ -115,10 +135,8 @@ pub fn triangle_edges(positions: &[[f64; 3]], [a, b, c]: [u32; 3]) -> TriangleEd
         positions[b as usize],
         positions[c as usize],
     );
-    let (cots, area) = match triangle_cotangents(pa, pb, pc) {
-        Some((cots, area)) => (cots, Some(area)),
-        None => ([0.0; 3], None),
-    };
+    let shape = triangle_shape(pa, pb, pc);
+    let cots = shape.map_or([0.0; 3], |t| t.cots);
     // The angle at a is opposite edge (b, c), and so on.
     let e = [(b, c, cots[0]), (c, a, cots[1]), (a, b, cots[2])];
     let out = [
@@ -129,17 +147,20 @@ pub fn triangle_edges(positions: &[[f64; 3]], [a, b, c]: [u32; 3]) -> TriangleEd
         HalfEdge::new(e[2].0, e[2].1, e[2].2),
         HalfEdge::new(e[2].1, e[2].0, e[2].2),
     ];
-    match area {
-        Some(area) => TriangleEdges::Proper(out, area),
+    match shape {
+        Some(t) => TriangleEdges::Proper(
+            out,
+            crate::geometry::corner_areas(areas, t.area, t.cots, t.sq_edges),
+        ),
         None => TriangleEdges::Degenerate(out),
     }
 }
 
-/// Adds a triangle's area to its corners' vertex areas (a third each).
+/// Adds a triangle's area shares to its corners' vertex areas.
 #[inline]
-pub fn add_area(vertex_area: &mut [f64], [a, b, c]: [u32; 3], area: f64) {
-    for v in [a, b, c] {
-        vertex_area[v as usize] += area / 3.0;
+pub fn add_area(vertex_area: &mut [f64], corners: [u32; 3], shares: [f64; 3]) {
+    for (v, share) in corners.into_iter().zip(shares) {
+        vertex_area[v as usize] += share;
     }
 }
 
@@ -149,19 +170,20 @@ pub fn add_area(vertex_area: &mut [f64], [a, b, c]: [u32; 3], area: f64) {
 pub fn half_edges(
     positions: &[[f64; 3]],
     triangles: &[[u32; 3]],
+    areas: VertexAreas,
     vertex_area: &mut [f64],
 ) -> (Vec<HalfEdge>, u64) {
     let mut out = Vec::with_capacity(triangles.len() * 6);
     let mut degenerate = 0u64;
     for &t in triangles {
-        match triangle_edges(positions, t) {
+        match triangle_edges(positions, t, areas) {
             TriangleEdges::Repeated => degenerate += 1,
             TriangleEdges::Degenerate(e) => {
                 degenerate += 1;
                 out.extend_from_slice(&e);
             }
-            TriangleEdges::Proper(e, area) => {
-                add_area(vertex_area, t, area);
+            TriangleEdges::Proper(e, shares) => {
+                add_area(vertex_area, t, shares);
                 out.extend_from_slice(&e);
             }
         }
@@ -580,7 +602,7 @@ mod tests {
         triangles.push([0, n0 + 1, n0]);
         let n = positions.len();
         let mut area = vec![0.0; n];
-        let (mut records, _) = half_edges(&positions, &triangles, &mut area);
+        let (mut records, _) = half_edges(&positions, &triangles, VertexAreas::Mixed, &mut area);
         sort_half_edges(&mut records);
         let mut whole = MeshStats::default();
         let op = build_operator(

@@ -651,6 +651,7 @@ impl JobConfig {
             "field": i.field,
             "reference": i.reference.map(|r| r.name()),
             "weights": i.weights.name(),
+            "areas": i.areas.name(),
             "boundary": i.boundary.name(),
             "weld": format!("{:?}", i.weld).to_lowercase(),
             "order": format!("{:?}", i.order).to_lowercase(),

@@ -99,7 +99,8 @@ fn other_source(m: &Manifest, source: &Source) -> Result<Option<String>, JobErro
 }
 
 /// Why the store `m` was not imported with `cfg`, if it was not (the
-/// settings that change its bytes and that its manifest records).
+/// settings that change its bytes and that its manifest records; a store
+/// that records no vertex areas has barycentric ones).
 fn other_settings(m: &Manifest, cfg: &ImportConfig) -> Option<String> {
     let field_now = match (&cfg.field, cfg.reference) {
         (_, Some(k)) => format!("heights over a {}", k.name()),
@@ -126,6 +127,18 @@ fn other_settings(m: &Manifest, cfg: &ImportConfig) -> Option<String> {
                 "its boundary is {}, not {}",
                 m.boundary.name(),
                 cfg.boundary.name()
+            )
+        }),
+        (m.vertex_areas() != cfg.areas).then(|| {
+            format!(
+                "its vertex areas are {}{}, not {}",
+                m.vertex_areas().name(),
+                if m.areas.is_none() {
+                    " (not recorded: an older release imported it)"
+                } else {
+                    ""
+                },
+                cfg.areas.name()
             )
         }),
         (m.order != cfg.order).then(|| {

@@ -1,8 +1,10 @@
 //! The `gaussian` scheme: heat-kernel filters of the Laplace–Beltrami
 //! operator, applied as Chebyshev polynomials in the streamed operator.
 //!
-//! The operator is the cotangent Laplacian over barycentric vertex areas,
-//! written with the store's row-normalised weights `w_ij` and row sums
+//! The operator is the cotangent Laplacian over the store's vertex areas
+//! `A_i` (`geom.mb`: mixed Voronoi areas, or barycentric in stores that ask
+//! for them or predate the choice), written with the store's
+//! row-normalised weights `w_ij` and row sums
 //! `S_i = Σ_j (cot α_ij + cot β_ij)`:
 //!
 //! ```text

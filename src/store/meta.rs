@@ -12,7 +12,7 @@ use super::StoreError;
 use super::header::{HEADER_LEN, Header, MAGIC_META, OLDEST_SUPPORTED_VERSION, write_atomic};
 use super::layout::LevelLayout;
 use crate::vocab::{
-    BoundaryPolicy, Field, LengthUnit, MeshStats, Scheme, VertexOrder, WeightScheme,
+    BoundaryPolicy, Field, LengthUnit, MeshStats, Scheme, VertexAreas, VertexOrder, WeightScheme,
 };
 
 /// The store's description, written once by import.
@@ -38,6 +38,31 @@ pub struct Manifest {
     /// (FORMAT.md): a manifest without it reads as `Recorded::default()`.
     #[serde(skip)]
     pub recorded: Recorded,
+    /// How import shared each triangle's area among its corners
+    /// (`import --areas`), encoded after `recorded`; `None` in a manifest
+    /// that ends before it, of a store imported before the choice existed,
+    /// whose areas are barycentric.
+    #[serde(skip)]
+    pub areas: Option<VertexAreas>,
+}
+
+impl Manifest {
+    /// The store's vertex areas (`geom.mb`, and those of the form that
+    /// weight the bands' parameters): barycentric where none is recorded.
+    pub fn vertex_areas(&self) -> VertexAreas {
+        self.areas.unwrap_or(VertexAreas::Barycentric)
+    }
+
+    /// The manifest's format version: 2 for mixed areas, which a reader of
+    /// version 1 would take for barycentric ones (it stops before the
+    /// field), 1 otherwise, the bytes earlier releases read.
+    fn version(&self) -> u32 {
+        if self.vertex_areas() == VertexAreas::Mixed {
+            MANIFEST_VERSION
+        } else {
+            1
+        }
+    }
 }
 
 /// What import learned of the source beyond the mesh, appended to the
@@ -91,7 +116,9 @@ const META_DECOMPOSITION: u32 = 2;
 
 /// The format version each metadata kind is written in and the newest it
 /// reads; the header admits the newest of any kind (`header::versions`).
-const MANIFEST_VERSION: u32 = 1;
+/// `manifest.mb` version 2 records mixed vertex areas (see
+/// [`Manifest::version`]).
+const MANIFEST_VERSION: u32 = 2;
 /// `decomp.mb` version 2 adds the level map of re-banded stores. A reader
 /// of version 1 would ignore it and open the wrong files, so a
 /// decomposition whose map is the identity is written as version 1, the
@@ -187,11 +214,17 @@ fn decode_at<T: for<'de> Deserialize<'de>>(
 
 /// Writes `manifest.mb` of store `store` (its identity; 0 for none).
 pub fn write_manifest(path: &Path, m: &Manifest, store: u32) -> Result<(), StoreError> {
-    let mut payload = bincode::serde::encode_to_vec(m, BINCODE).expect("in-memory encode");
-    payload.extend(bincode::serde::encode_to_vec(&m.recorded, BINCODE).expect("in-memory encode"));
+    fn encode<T: Serialize>(v: &T) -> Vec<u8> {
+        bincode::serde::encode_to_vec(v, BINCODE).expect("in-memory encode")
+    }
+    let mut payload = encode(m);
+    payload.extend(encode(&m.recorded));
+    if let Some(areas) = &m.areas {
+        payload.extend(encode(areas));
+    }
     write_atomic(
         path,
-        &encode_payload(META_MANIFEST, MANIFEST_VERSION, payload, store),
+        &encode_payload(META_MANIFEST, m.version(), payload, store),
     )
 }
 
@@ -202,9 +235,24 @@ pub fn read_manifest(path: &Path) -> Result<Manifest, StoreError> {
 /// The manifest and the store identity its header carries.
 pub fn read_manifest_and_id(path: &Path) -> Result<(Manifest, u32), StoreError> {
     let (payload, h) = meta_payload(path, META_MANIFEST, MANIFEST_VERSION)?;
-    let (mut m, used): (Manifest, usize) = decode_at(path, &payload, HEADER_LEN)?;
+    let (mut m, mut used): (Manifest, usize) = decode_at(path, &payload, HEADER_LEN)?;
     if used < payload.len() {
-        m.recorded = decode_at(path, &payload[used..], HEADER_LEN + used)?.0;
+        let (recorded, n) = decode_at(path, &payload[used..], HEADER_LEN + used)?;
+        (m.recorded, used) = (recorded, used + n);
+    }
+    if used < payload.len() {
+        m.areas = Some(decode_at(path, &payload[used..], HEADER_LEN + used)?.0);
+    }
+    if h.version != m.version() {
+        return Err(StoreError::corrupt(
+            path,
+            format!(
+                "byte 8: version {} for {} vertex areas, which are version {}",
+                h.version,
+                m.vertex_areas().name(),
+                m.version()
+            ),
+        ));
     }
     Ok((m, h.store))
 }
@@ -376,30 +424,81 @@ mod tests {
         assert!(e.contains("decomp.mb") && e.contains("level map"), "{e}");
     }
 
-    /// The manifest is still version 1: a manifest of version 2 is newer
-    /// than this release, though the metadata header admits 2.
+    /// A manifest of mixed areas is version 2, which readers of version 1
+    /// (earlier releases) refuse rather than read as barycentric; one of
+    /// barycentric areas, recorded or not, is version 1; a version that
+    /// disagrees with the areas is damage; version 3 is newer than this
+    /// release, though the metadata header admits it when a kind reaches it.
     #[test]
-    fn a_manifest_newer_than_its_kind_is_refused() {
+    fn mixed_areas_make_the_manifest_version_2_and_barycentric_ones_stay_version_1() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("manifest.mb");
-        let d = gaussian(LevelLayout::default());
-        let v1 = DecompositionV1 {
-            scheme: d.scheme,
-            frame_rows: d.frame_rows,
-            tolerance: d.tolerance,
+        let mut m = Manifest {
+            tool_version: "x".into(),
+            source_path: "mesh.ply".into(),
+            source_format: "ply".into(),
+            source_bytes: 10,
+            vertex_count: 3,
+            face_count: 1,
+            triangle_count: 1,
+            field: Field::Xyz,
+            origin: [0.0; 3],
+            weights: WeightScheme::Cotan,
+            boundary: BoundaryPolicy::Fixed,
+            order: VertexOrder::Input,
+            stats: MeshStats::default(),
+            recorded: Recorded {
+                units: Some(LengthUnit::Mm),
+                source_sha256: None,
+                source_mtime: Some(5),
+            },
+            areas: None,
         };
-        std::fs::write(&path, encode_meta(META_MANIFEST, 2, &v1, 0)).unwrap();
-        let e = read_manifest(&path).unwrap_err();
+        let version = |path: &Path| {
+            let bytes = std::fs::read(path).unwrap();
+            u32::from_le_bytes(bytes[8..12].try_into().unwrap())
+        };
+        for (areas, want) in [
+            (None, 1),
+            (Some(VertexAreas::Barycentric), 1),
+            (Some(VertexAreas::Mixed), 2),
+        ] {
+            m.areas = areas;
+            write_manifest(&path, &m, 7).unwrap();
+            assert_eq!(version(&path), want, "{areas:?}");
+            assert_eq!(read_manifest_and_id(&path).unwrap(), (m.clone(), 7));
+            let older = meta_payload(&path, META_MANIFEST, 1);
+            assert_eq!(older.is_ok(), want == 1, "{areas:?}: {older:?}");
+        }
+        // Without the field, the payload is the one earlier releases wrote,
+        // and the manifest reads as barycentric.
+        m.areas = None;
+        write_manifest(&path, &m, 7).unwrap();
+        assert_eq!(
+            read_manifest(&path).unwrap().vertex_areas(),
+            VertexAreas::Barycentric
+        );
+
+        m.areas = Some(VertexAreas::Mixed);
+        let mut payload = bincode::serde::encode_to_vec(&m, BINCODE).unwrap();
+        payload.extend(bincode::serde::encode_to_vec(&m.recorded, BINCODE).unwrap());
+        payload.extend(bincode::serde::encode_to_vec(VertexAreas::Mixed, BINCODE).unwrap());
+        std::fs::write(&path, encode_payload(META_MANIFEST, 1, payload.clone(), 0)).unwrap();
+        let e = read_manifest(&path).unwrap_err().to_string();
         assert!(
-            matches!(
-                e,
-                StoreError::Version {
-                    found: 2,
-                    current: 1,
-                    ..
-                }
-            ),
+            e.contains("manifest.mb") && e.contains("version 1 for mixed"),
             "{e}"
         );
+
+        // A version past both kinds' is refused by the header.
+        let mut bytes = encode_payload(META_MANIFEST, 2, payload, 0);
+        bytes[8] = 3;
+        let crc = crc32fast::hash(&bytes[..60]);
+        bytes[60..64].copy_from_slice(&crc.to_le_bytes());
+        std::fs::write(&path, bytes).unwrap();
+        match read_manifest(&path) {
+            Err(StoreError::Version { found: 3, .. }) => {}
+            other => panic!("version 3: {other:?}"),
+        }
     }
 }

@@ -14,7 +14,7 @@ use meshbands::mesh::{FaceBuf, Mesh};
 use meshbands::progress::Silent;
 use meshbands::relax::{DecomposeConfig, decompose};
 use meshbands::synth::{self, Surface, SynthConfig};
-use meshbands::vocab::BoundaryPolicy;
+use meshbands::vocab::{BoundaryPolicy, VertexAreas};
 
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_meshbands"))
@@ -46,11 +46,23 @@ pub fn synth_mesh(surface: Surface, f: impl FnOnce(&mut SynthConfig)) -> synth::
 
 /// Writes `mesh` to DIR/NAME.ply and imports it into DIR/NAME.store.
 pub fn import_into(dir: &Path, name: &str, mesh: &Mesh, boundary: BoundaryPolicy) -> PathBuf {
+    import_with_areas(dir, name, mesh, boundary, VertexAreas::default())
+}
+
+/// [`import_into`] with the given vertex areas.
+pub fn import_with_areas(
+    dir: &Path,
+    name: &str,
+    mesh: &Mesh,
+    boundary: BoundaryPolicy,
+    areas: VertexAreas,
+) -> PathBuf {
     let ply = dir.join(format!("{name}.ply"));
     write_mesh(&ply, mesh);
     let store = dir.join(format!("{name}.store"));
     let cfg = ImportConfig {
         boundary,
+        areas,
         ..Default::default()
     };
     import(&ply, &store, &cfg, &Silent).expect("import");
