@@ -13,6 +13,7 @@ mod import_cli;
 mod import_scale;
 mod integrity;
 mod interrupts;
+mod iso_gaussian;
 mod leftovers;
 mod pipeline;
 mod realdata;

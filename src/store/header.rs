@@ -24,8 +24,8 @@ const RIM_VERSION: u32 = 2;
 /// the same.
 const LEVEL_VERSION: u32 = 2;
 /// The newest version of any metadata kind: `decomp.mb` version 2 holds
-/// the level map of a re-banded store (`manifest.mb` is at version 1);
-/// `meta.rs` checks each kind against its own.
+/// the level map of a re-banded store, `manifest.mb` version 2 records
+/// mixed vertex areas; `meta.rs` checks each kind against its own.
 const META_VERSION: u32 = 2;
 
 /// Bytes in a header; data sections start here and every section starts on a
