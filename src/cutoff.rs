@@ -417,7 +417,8 @@ mod tests {
             })
             .collect();
         let mut area = vec![0.0; pos.len()];
-        let (mut records, _) = weights::half_edges(&pos, &tris, &mut area);
+        let (mut records, _) =
+            weights::half_edges(&pos, &tris, crate::vocab::VertexAreas::Mixed, &mut area);
         weights::sort_half_edges(&mut records);
         let mut stats = MeshStats::default();
         let op = weights::build_operator(

@@ -41,7 +41,7 @@ use crate::relax::gauss::{self, RowScale};
 use crate::relax::pass::relax_rows;
 use crate::store::{self, CsrParts, StoreError};
 use crate::synth::{self, Surface, SynthConfig};
-use crate::vocab::{BoundaryPolicy, MeshStats, Scheme, WeightScheme};
+use crate::vocab::{BoundaryPolicy, MeshStats, Scheme, VertexAreas, WeightScheme};
 
 /// Side of the square, centred in each half, over which transmissions are
 /// fitted (h). 24 h holds 625 vertices at spacing h, 169 at 2h.
@@ -204,6 +204,9 @@ pub struct Config {
     pub directions: Vec<f64>,
     /// `None`: [`Sweep::default_for`].
     pub sweep: Option<Sweep>,
+    /// The operator's vertex areas (import's default: mixed); only the
+    /// gaussian's mass uses them.
+    pub areas: VertexAreas,
 }
 
 impl Config {
@@ -225,6 +228,19 @@ impl Config {
             aspect: 1.0,
             directions: DIRECTIONS_DEG.to_vec(),
             sweep: None,
+            areas: VertexAreas::default(),
+        }
+    }
+
+    /// The filter, and for the gaussian the vertex areas of its mass.
+    fn describe(&self) -> String {
+        match self.filter {
+            Filter::Relax { .. } => self.filter.describe(),
+            Filter::Gaussian { .. } => format!(
+                "{}, {} vertex areas",
+                self.filter.describe(),
+                self.areas.name()
+            ),
         }
     }
 }
@@ -677,7 +693,7 @@ fn build_plane(
             (points, tris, halves, dense)
         }
     };
-    let (op, mean_edge) = operator(&points, &triangles);
+    let (op, mean_edge) = operator(&points, &triangles, cfg.areas);
     let regions = halves
         .into_iter()
         .map(|(range, centre, spacing, name)| {
@@ -737,10 +753,10 @@ fn synth_plane(n: usize, irregular: bool, seed: u64) -> (Vec<[f64; 3]>, Vec<[u32
 }
 
 /// The operator import writes for these triangles: cotangent weights,
-/// free boundary, barycentric vertex areas.
-fn operator(positions: &[[f64; 3]], triangles: &[[u32; 3]]) -> (Operator, f64) {
+/// free boundary, `areas` vertex areas.
+fn operator(positions: &[[f64; 3]], triangles: &[[u32; 3]], areas: VertexAreas) -> (Operator, f64) {
     let mut area = vec![0.0; positions.len()];
-    let (mut records, _) = weights::half_edges(positions, triangles, &mut area);
+    let (mut records, _) = weights::half_edges(positions, triangles, areas, &mut area);
     weights::sort_half_edges(&mut records);
     let mut stats = MeshStats::default();
     let op = weights::build_operator(
@@ -1079,7 +1095,7 @@ impl Report {
         let _ = writeln!(
             o,
             "{} on the {} plane: {} vertices, {} triangles, {} operator passes{}",
-            c.filter.describe(),
+            c.describe(),
             c.plane_name(),
             self.vertices,
             self.triangles,
@@ -1218,7 +1234,7 @@ impl Report {
         let _ = writeln!(
             o,
             r#"<text x="{left}" y="24" font-size="14">{} on the {} plane: amplitude transmission</text>"#,
-            xml(&self.config.filter.describe()),
+            xml(&self.config.describe()),
             self.config.plane_name()
         );
         // Axes and grid.
@@ -1412,7 +1428,7 @@ impl Report {
         Plot {
             title: format!(
                 "{} on the {} plane: amplitude transmission",
-                self.config.filter.describe(),
+                self.config.describe(),
                 self.config.plane_name()
             ),
             x_label: "wavelength λ / h (log)".into(),
@@ -1480,6 +1496,7 @@ pub fn measured_level_cutoffs(
     scheme: &Scheme,
     mean_edge_length: f64,
     levels: u32,
+    areas: VertexAreas,
 ) -> Result<Vec<f64>, TransmissionError> {
     if !(mean_edge_length.is_finite() && mean_edge_length > 0.0) {
         return Err(invalid(
@@ -1538,6 +1555,7 @@ pub fn measured_level_cutoffs(
                                 cutoffs: vec![asked],
                             },
                         );
+                        cfg.areas = areas;
                         // T from 0.21 to 0.74 brackets the crossing.
                         cfg.sweep = Some(Sweep {
                             min: (asked / 1.5).max(2.0),

@@ -53,12 +53,40 @@ impl BandOnSurface {
     }
 
     /// A third of the incident triangles' areas, per vertex.
+    /// Mixed Voronoi areas (Meyer et al. 2003), a new store's kind, from
+    /// each triangle laid out in its own plane: the corners' Voronoi
+    /// regions, or half to an obtuse corner and a quarter to each other.
     fn vertex_areas(&self) -> Vec<f64> {
         let mut areas = vec![0.0; self.surface.len()];
         for f in &self.faces {
-            let a = in_plane(self.corners(f)).map_or(0.0, |t| t.0);
-            for &v in f {
-                areas[v] += a / 3.0;
+            let Some((a, (e1, q2))) = in_plane(self.corners(f)) else {
+                continue;
+            };
+            let q = [[0.0, 0.0], [e1, 0.0], q2];
+            let sub = |i: usize, j: usize| [q[j][0] - q[i][0], q[j][1] - q[i][1]];
+            let dot = |u: [f64; 2], v: [f64; 2]| u[0] * v[0] + u[1] * v[1];
+            // The angle at corner k, between its two edges.
+            let angle = |k: usize| {
+                let (u, v) = (sub(k, (k + 1) % 3), sub(k, (k + 2) % 3));
+                (dot(u, v) / (dot(u, u) * dot(v, v)).sqrt())
+                    .clamp(-1.0, 1.0)
+                    .acos()
+            };
+            let theta = [0, 1, 2].map(angle);
+            let shares = match (0..3).find(|&k| theta[k] > std::f64::consts::FRAC_PI_2) {
+                Some(obtuse) => {
+                    let mut s = [a / 4.0; 3];
+                    s[obtuse] = a / 2.0;
+                    s
+                }
+                None => [0, 1, 2].map(|k| {
+                    let (j, l) = ((k + 1) % 3, (k + 2) % 3);
+                    let (kj, kl) = (sub(k, j), sub(k, l));
+                    (dot(kj, kj) / theta[l].tan() + dot(kl, kl) / theta[j].tan()) / 8.0
+                }),
+            };
+            for (c, &v) in f.iter().enumerate() {
+                areas[v] += shares[c];
             }
         }
         areas

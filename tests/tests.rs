@@ -15,6 +15,7 @@ mod import_scale;
 mod integrity;
 mod interrupts;
 mod iso;
+mod iso_gaussian;
 mod leftovers;
 mod parameters;
 mod pipeline;

@@ -351,3 +351,30 @@ fn csv_cell(v: &serde_json::Value) -> String {
         other => other.to_string(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// summary.json's numbers read back as the very f64s written: collect's
+    /// columns and the fleet page's check of its pictures (Sq bit for bit)
+    /// rely on it, and serde_json's default float parser is not correctly
+    /// rounded for every 17-digit input.
+    #[test]
+    fn summary_numbers_read_back_bit_for_bit() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut bad = 0;
+        for _ in 0..200_000 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            // Heights and areas: mantissas in full, exponents of 1e-9 to 1e3.
+            let x = f64::from_bits((state >> 12) | ((1023 - 30 + (state % 40)) << 52));
+            let doc = serde_json::json!({ "Sq": x });
+            let back: serde_json::Value =
+                serde_json::from_slice(&serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
+            if back["Sq"].as_f64().map(f64::to_bits) != Some(x.to_bits()) {
+                bad += 1;
+            }
+        }
+        assert_eq!(bad, 0, "of 200000 values, {bad} read back otherwise");
+    }
+}
