@@ -42,6 +42,20 @@ impl FilesAsk {
                 )));
             }
         }
+        // The X3Ps are made from the per-band PLYs' `height` columns.
+        let without_plys: Vec<&str> = [
+            (self.one_file, "--one-file"),
+            (self.format == Some(Format::Vtp), "--format vtp"),
+        ]
+        .into_iter()
+        .filter_map(|(given, name)| given.then_some(name))
+        .collect();
+        if self.x3p && !without_plys.is_empty() {
+            return Err(JobError::Usage(format!(
+                "--x3p writes each band's X3P from its NAME.ply, which {} does not write; band the store again for the X3Ps (bands STORE -o OUT --x3p), or leave out --x3p",
+                without_plys.join(" with ")
+            )));
+        }
         Ok(BandsConfig {
             format: self.format.unwrap_or_default(),
             precision: self.precision.unwrap_or_default(),
@@ -103,6 +117,39 @@ mod tests {
         };
         let e = both.config().unwrap_err().to_string();
         assert!(e.contains("--one-file, --x3p would change nothing"), "{e}");
+    }
+
+    #[test]
+    fn x3p_is_refused_where_no_band_ply_is_written() {
+        for (ask, name) in [
+            (
+                FilesAsk {
+                    one_file: true,
+                    x3p: true,
+                    ..FilesAsk::default()
+                },
+                "which --one-file does not write",
+            ),
+            (
+                FilesAsk {
+                    format: Some(Format::Vtp),
+                    x3p: true,
+                    ..FilesAsk::default()
+                },
+                "which --format vtp does not write",
+            ),
+        ] {
+            let e = ask.config().unwrap_err();
+            assert!(e.is_usage(), "{e}");
+            assert!(e.to_string().contains(name), "{e}");
+        }
+        let ply = FilesAsk {
+            format: Some(Format::Ply),
+            precision: Some(Precision::Float),
+            x3p: true,
+            ..FilesAsk::default()
+        };
+        assert!(ply.config().unwrap().x3p);
     }
 
     #[test]
