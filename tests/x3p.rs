@@ -552,6 +552,54 @@ fn bands_of_an_x3p_store_are_x3p_files_on_its_grid() {
     );
 }
 
+/// `run scan.x3p --cutoffs` reads bare numbers as millimetres, as for any
+/// mesh, though the store is in metres (the format fixes them): the
+/// schedule is 20 and 40 um, not 0.02 and 0.04 m (which were refused as
+/// longer than ten times the mesh).
+#[test]
+fn cutoffs_on_an_x3p_run_are_millimetres_in_a_metre_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = Spec::new(41, 33);
+    let z = surface(&spec);
+    let input = write(
+        dir.path(),
+        "scan.x3p",
+        &binary(&spec, &f64_bytes(&z), None, &md5_hex(&f64_bytes(&z))),
+    );
+    for (name, cutoffs) in [("bare", "0.02,0.04"), ("units", "20um,40um")] {
+        let out = dir.path().join(name);
+        let (code, _, err) = run(&[
+            "run",
+            p(&input),
+            "-o",
+            p(&out),
+            "--scheme",
+            "gaussian",
+            "--cutoffs",
+            cutoffs,
+            "--band",
+            "r=..20um",
+            "--band",
+            "f=20um..",
+            "--quiet",
+        ]);
+        assert_eq!(code, 0, "{cutoffs}: {err}");
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["units"], "m");
+        let got: Vec<f64> = summary["provenance"]["scheme"]["cutoffs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_f64().unwrap())
+            .collect();
+        assert_eq!(got.len(), 2, "{cutoffs}");
+        for (g, want) in got.iter().zip([2e-5, 4e-5]) {
+            assert!((g / want - 1.0).abs() < 1e-12, "{cutoffs}: {got:?} m");
+        }
+    }
+}
+
 /// The fixed diagonal gives every inner vertex the area Δx·Δy, so the
 /// heat kernel's mass is uniform; grid.mb is sealed and verified.
 #[test]

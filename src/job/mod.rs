@@ -201,7 +201,7 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
         });
     }
     let store = cfg.out.join("store");
-    let units = cfg.import.units.unwrap_or_default();
+    let units = input_units(cfg);
     let (planned, w) = planned(cfg)?;
     notes.extend(w);
     if let Source::Mesh(mesh) = &cfg.source {
@@ -278,6 +278,18 @@ fn check_nesting(cfg: &JobConfig) -> Result<Vec<String>, JobError> {
         .map_err(|e| JobError::Usage(e.to_string()))
 }
 
+/// The unit the store of a job that imports will have: `--units`, else
+/// metres for an X3P file (its format fixes them), else millimetres. The
+/// schedule is planned in it before the import, so that `--cutoffs 0.025`
+/// on an X3P file is 25 um, as on any mesh, and not 0.025 m.
+fn input_units(cfg: &JobConfig) -> LengthUnit {
+    match (&cfg.import.units, &cfg.source) {
+        (Some(u), _) => *u,
+        (None, Source::Mesh(m)) if import::is_x3p(m) => LengthUnit::M,
+        (None, _) => LengthUnit::default(),
+    }
+}
+
 /// What the options decide for a job that imports, checked with the bands.
 fn planned(cfg: &JobConfig) -> Result<(Planned, Vec<String>), JobError> {
     if let Some(t) = cfg.threads {
@@ -290,7 +302,7 @@ fn planned(cfg: &JobConfig) -> Result<(Planned, Vec<String>), JobError> {
             "--scheme gaussian has no length scale for --boundary rim rows; use --boundary fixed or free".into(),
         ));
     }
-    let units = cfg.import.units.unwrap_or_default();
+    let units = input_units(cfg);
     let (planned, mut w) = scheme::plan(&cfg.scheme, cfg.tolerance, units)?;
     w.extend(check_nesting(cfg)?);
     let store = cfg.out.join("store");
