@@ -1,7 +1,8 @@
 //! The gaussian scheme against an independent ISO 16610-61 areal Gaussian
 //! filter, for both kinds of vertex areas: on a real measurement (the
 //! bullet-land scan, as the X3P file meshbands writes of it and as the mesh
-//! it is distributed as, whose diagonals differ), and on the textured
+//! it is distributed as, whose diagonals differ, and where it is beside
+//! them the instrument's own X3P file), and on the textured
 //! saddle and plane, where the reference follows the known form.
 //!
 //! The reference is the standard's weighting function
@@ -323,16 +324,22 @@ fn up(store: &Path) -> f64 {
     }
 }
 
-/// The measurement as the mesh it is distributed as, or the X3P file it
-/// came from when that is beside it: its positions (on the grid) and faces.
-fn land_scan() -> Option<(Mesh, &'static str)> {
+/// The measurement as the mesh it is distributed as (else the X3P file it
+/// came from): its positions (on the grid) and faces, what it was read
+/// from, and the X3P file when that is beside it.
+fn land_scan() -> Option<(Mesh, &'static str, Option<PathBuf>)> {
     let data = std::env::var_os("MESHBANDS_REALDATA")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/realdata"));
-    for (file, what) in [("sample-land.x3p", "x3p"), ("sample-land_mesh.ply", "mesh")] {
+    let x3p = Some(data.join("sample-land.x3p")).filter(|p| p.exists());
+    for (file, what) in [("sample-land_mesh.ply", "mesh"), ("sample-land.x3p", "x3p")] {
         let path = data.join(file);
         if path.exists() {
-            return Some((read_mesh(&path, &ReadOptions::default()).unwrap(), what));
+            return Some((
+                read_mesh(&path, &ReadOptions::default()).unwrap(),
+                what,
+                x3p,
+            ));
         }
     }
     eprintln!(
@@ -446,11 +453,18 @@ const LAND_BOUNDS: &[(&str, &str, f64, f64, f64)] = &[
     ("mesh", "barycentric", 15.0, 1.1e-2, 2.4e-1),
     ("mesh", "barycentric", 30.0, 3.3e-3, 2.3e-2),
     ("mesh", "barycentric", 60.0, 1.2e-3, 4.2e-3),
+    // The instrument's file as it is, over the store's own plane.
+    ("file", "mixed", 15.0, 1.05e-2, 4.4e-1),
+    ("file", "mixed", 30.0, 3.8e-3, 3.2e-2),
+    ("file", "mixed", 60.0, 2.6e-3, 1.5e-2),
+    ("file", "barycentric", 15.0, 1.05e-2, 4.4e-1),
+    ("file", "barycentric", 30.0, 3.8e-3, 3.2e-2),
+    ("file", "barycentric", 60.0, 2.6e-3, 1.5e-2),
 ];
 
 #[test]
 fn the_gaussian_mean_surface_agrees_with_the_iso_16610_61_filter_on_a_real_measurement() {
-    let Some((scan, what)) = land_scan() else {
+    let Some((scan, what, instrument)) = land_scan() else {
         return;
     };
     // The grid the samples sit on (one vertex per measured sample), from
@@ -526,10 +540,26 @@ fn the_gaussian_mean_surface_agrees_with_the_iso_16610_61_filter_on_a_real_measu
         &lcs,
         &plane,
     ));
+    // The instrument's own file, imported as a user would: over its own
+    // plane, whose foot points a 3% tilt moves sideways by up to 1.7 um
+    // (see above), which this comparison counts as the filter's.
+    if let Some(file) = &instrument {
+        let file_mesh = read_mesh(file, &ReadOptions::default()).unwrap();
+        rows.extend(land_case(
+            dir.path(),
+            "file",
+            (file, &file_mesh),
+            on,
+            &lcs,
+            &[],
+        ));
+    }
     // A little above the figures measured. The X3P's one diagonal gives
     // every inner vertex six triangles, whose two kinds of areas are the
-    // same; the mesh's diagonals alternate, like the saddle's below.
-    check(&rows, LAND_BOUNDS, &["mesh"]);
+    // same; the mesh's diagonals alternate, like the saddle's below (read
+    // from the X3P file, the "mesh" has its one diagonal too).
+    let better: &[&str] = if what == "mesh" { &["mesh"] } else { &[] };
+    check(&rows, LAND_BOUNDS, better);
 }
 
 /// (surface, areas, λc in spacings, RMS and largest difference over Sq);
