@@ -12,7 +12,8 @@ use super::{Batch, Entry};
 ///
 /// Measured with `/usr/bin/time -v` (maximum resident set size) on the
 /// release build of `meshbands import`, `decompose` (32 relax levels) and
-/// `bands` (the default three bands), two threads, on a 36k-vertex scan
+/// `bands` (the default three bands, with the material ratio's histograms
+/// and the slopes' height scratch), two threads, on a 36k-vertex scan
 /// (bun_zipper.ply) and a 1M-vertex synthetic saddle (`synth saddle --grid
 /// 1000 --positions-only`): the slope between the two is the per-vertex
 /// figure, the rest the fixed part. The mapped store files count in the
@@ -20,7 +21,7 @@ use super::{Batch, Entry};
 pub const MEMORY_MODEL: [(&str, u64, f64); 3] = [
     ("import", 12 << 20, 386.0),
     ("decompose", 28 << 20, 262.0),
-    ("bands", 14 << 20, 732.0),
+    ("bands", 17 << 20, 846.0),
 ];
 
 /// The margin over the model a task asks for: the model is fitted on two

@@ -15,8 +15,8 @@ use crate::vocab::{BoundaryPolicy, LengthUnit, VertexAreas, VertexOrder, WeightS
 /// The settings a manifest column, a manifest default or a command-line
 /// option may give, by name; each is what the option of `run` of the same
 /// name (`end_effects`: `--end-effects`; `bands`: `--band`, repeated;
-/// `lambda_s`: `--lambda-s`) says.
-pub const KEYS: [&str; 17] = [
+/// `lambda_s`: `--lambda-s`; `smr_c`: `--smr-c`) says.
+pub const KEYS: [&str; 19] = [
     "field",
     "reference",
     "boundary",
@@ -34,6 +34,8 @@ pub const KEYS: [&str; 17] = [
     "lambda_s",
     "lambda_c",
     "lambda_f",
+    "smr_c",
+    "smc_mr",
 ];
 
 /// Settings by name, as written; an empty value is "not given".
@@ -163,6 +165,13 @@ impl Settings {
             lambda_c: nesting_index("lambda_c")?,
             lambda_f: nesting_index("lambda_f")?,
         };
+        let smr_c = self
+            .get("smr_c")
+            .map(|v| Length::parse_height(v).map_err(|e| bad("smr_c", e)))
+            .transpose()?;
+        let smc_mr = number("smc_mr")?
+            .map(|mr| crate::bands::material::check_mr_percent(mr).map_err(|e| bad("smc_mr", e)))
+            .transpose()?;
         let end_effects = match choice("end_effects", &["exclude", "include"])? {
             Some(1) => EndEffects::Include,
             _ => EndEffects::Exclude,
@@ -195,7 +204,11 @@ impl Settings {
             threads: None,
             end_effects,
             force: true,
-            files: Default::default(),
+            files: crate::bands::BandsConfig {
+                smr_c,
+                smc_mr,
+                ..Default::default()
+            },
         })
     }
 }
@@ -250,6 +263,28 @@ mod tests {
         iso.set("lambda_f", "long").unwrap();
         let e = iso.job(Source::Builtin, PathBuf::new()).unwrap_err();
         assert!(e.starts_with("lambda_f: `long`"), "{e}");
+        let mut ratio = Settings::default();
+        ratio.set("smr_c", "-0.5um").unwrap();
+        ratio.set("smc_mr", "20").unwrap();
+        let job = ratio.job(Source::Builtin, PathBuf::new()).unwrap();
+        assert_eq!(
+            job.files.smr_c.as_ref().map(Length::to_string).as_deref(),
+            Some("-0.5um")
+        );
+        assert_eq!(job.files.smc_mr, Some(20.0));
+        assert_eq!(job.settings()["smr_c"], "-0.5um");
+        assert_eq!(job.settings()["smc_mr"], 20.0);
+        assert!(
+            Settings::default()
+                .job(Source::Builtin, PathBuf::new())
+                .unwrap()
+                .settings()
+                .get("smr_c")
+                .is_none()
+        );
+        ratio.set("smc_mr", "120").unwrap();
+        let e = ratio.job(Source::Builtin, PathBuf::new()).unwrap_err();
+        assert!(e.starts_with("smc_mr: "), "{e}");
         assert!(Settings::default().set("colour", "red").is_err());
         let mut wrong = Settings::default();
         wrong.set("levels", "many").unwrap();

@@ -932,6 +932,12 @@ pub struct BatchSettingsArgs {
     /// The top of the ISO chain's waviness (as `run --lambda-f`).
     #[arg(long, value_name = "L")]
     pub lambda_f: Option<String>,
+    /// The height c of Smr(c) (as `run --smr-c`).
+    #[arg(long, value_name = "HEIGHT", allow_hyphen_values = true)]
+    pub smr_c: Option<String>,
+    /// The material ratio of Smc(mr), Vm and Vv, per cent (as `run --smc-mr`).
+    #[arg(long, value_name = "PERCENT")]
+    pub smc_mr: Option<String>,
 }
 
 impl BatchSettingsArgs {
@@ -955,6 +961,8 @@ impl BatchSettingsArgs {
             ("lambda_s", "--lambda-s", &self.lambda_s),
             ("lambda_c", "--lambda-c", &self.lambda_c),
             ("lambda_f", "--lambda-f", &self.lambda_f),
+            ("smr_c", "--smr-c", &self.smr_c),
+            ("smc_mr", "--smc-mr", &self.smc_mr),
         ] {
             if let Some(v) = v {
                 out.push((key, v.clone(), flag));

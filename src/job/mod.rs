@@ -750,6 +750,13 @@ impl JobConfig {
                 v[key] = format!("{mm}mm").into();
             }
         }
+        // Likewise only when given: they change summary.json, not a band file.
+        if let Some(c) = &self.files.smr_c {
+            v["smr_c"] = c.to_string().into();
+        }
+        if let Some(mr) = self.files.smc_mr {
+            v["smc_mr"] = mr.into();
+        }
         v
     }
 }
