@@ -555,7 +555,7 @@ fn bands_of_an_x3p_store_are_x3p_files_on_its_grid() {
 /// `run scan.x3p --cutoffs` reads bare numbers as millimetres, as for any
 /// mesh, though the store is in metres (the format fixes them): the
 /// schedule is 20 and 40 um, not 0.02 and 0.04 m (which were refused as
-/// longer than ten times the mesh).
+/// longer than ten times the mesh); and a second run keeps its store.
 #[test]
 fn cutoffs_on_an_x3p_run_are_millimetres_in_a_metre_store() {
     let dir = tempfile::tempdir().unwrap();
@@ -598,6 +598,29 @@ fn cutoffs_on_an_x3p_run_are_millimetres_in_a_metre_store() {
             assert!((g / want - 1.0).abs() < 1e-12, "{cutoffs}: {got:?} m");
         }
     }
+    // Run again into the same OUT: the store (in metres, as the format
+    // fixes) is the one this run would make, so it is kept, not refused as
+    // of another unit.
+    let out = dir.path().join("bare");
+    let csr = out.join("store").join("csr.mb");
+    let before = std::fs::metadata(&csr).unwrap().modified().unwrap();
+    let (code, _, err) = run(&[
+        "run",
+        p(&input),
+        "-o",
+        p(&out),
+        "--scheme",
+        "gaussian",
+        "--cutoffs",
+        "0.02,0.04",
+        "--band",
+        "r=..20um",
+        "--band",
+        "f=20um..",
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(std::fs::metadata(&csr).unwrap().modified().unwrap(), before);
 }
 
 /// The fixed diagonal gives every inner vertex the area Δx·Δy, so the

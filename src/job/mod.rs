@@ -283,8 +283,13 @@ fn check_nesting(cfg: &JobConfig) -> Result<Vec<String>, JobError> {
 /// schedule is planned in it before the import, so that `--cutoffs 0.025`
 /// on an X3P file is 25 um, as on any mesh, and not 0.025 m.
 fn input_units(cfg: &JobConfig) -> LengthUnit {
-    match (&cfg.import.units, &cfg.source) {
-        (Some(u), _) => *u,
+    source_units(cfg.import.units, &cfg.source)
+}
+
+/// [`input_units`] of an import's `--units` and its source.
+pub(crate) fn source_units(units: Option<LengthUnit>, source: &Source) -> LengthUnit {
+    match (units, source) {
+        (Some(u), _) => u,
         (None, Source::Mesh(m)) if import::is_x3p(m) => LengthUnit::M,
         (None, _) => LengthUnit::default(),
     }

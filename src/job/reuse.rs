@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use crate::import::{ImportConfig, ImportError};
 use crate::store::{self, Manifest};
-use crate::vocab::Field;
 use crate::vocab::Scheme;
+use crate::vocab::{Field, LengthUnit};
 
 use super::{JobError, Source};
 
@@ -50,7 +50,8 @@ pub(crate) fn look(store: &Path, source: &Source, cfg: &ImportConfig) -> Result<
             });
         }
     };
-    if let Some(why) = other_source(&m, source)?.or_else(|| other_settings(&m, cfg)) {
+    let units = super::source_units(cfg.units, source);
+    if let Some(why) = other_source(&m, source)?.or_else(|| other_settings(&m, cfg, units)) {
         return Ok(Found::Other { why });
     }
     Ok(Found::Same(Box::new(m)))
@@ -100,8 +101,9 @@ fn other_source(m: &Manifest, source: &Source) -> Result<Option<String>, JobErro
 
 /// Why the store `m` was not imported with `cfg`, if it was not (the
 /// settings that change its bytes and that its manifest records; a store
-/// that records no vertex areas has barycentric ones).
-fn other_settings(m: &Manifest, cfg: &ImportConfig) -> Option<String> {
+/// that records no vertex areas has barycentric ones); `units`: the unit
+/// the import would give it.
+fn other_settings(m: &Manifest, cfg: &ImportConfig, units: LengthUnit) -> Option<String> {
     let field_now = match (&cfg.field, cfg.reference) {
         (_, Some(k)) => format!("heights over a {}", k.name()),
         (Some(f), None) => format!("the field `{f}`"),
@@ -112,7 +114,6 @@ fn other_settings(m: &Manifest, cfg: &ImportConfig) -> Option<String> {
         Field::Scalar(f) => format!("the field `{f}`"),
         Field::Residual(r) => format!("heights over a {}", r.kind.name()),
     };
-    let units = cfg.units.unwrap_or_default();
     let differs = [
         (field_then != field_now).then(|| format!("it relaxes {field_then}, not {field_now}")),
         (m.weights != cfg.weights).then(|| {
