@@ -300,3 +300,33 @@ fn several_stores_are_checked_for_the_chain_before_any_output() {
         }
     }
 }
+
+/// A run whose chain added λs to its store's schedule, run again: the
+/// store is kept as it is (the asked schedule lacks the added cut-off, which
+/// only splits a band's levels), and the bands are the same.
+#[test]
+fn a_run_whose_chain_added_a_cutoff_runs_again_on_its_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let args = [
+        "run",
+        "-o",
+        p(&out),
+        "--scheme",
+        "gaussian",
+        "--lambda-s",
+        "0.3mm",
+        "--lambda-c",
+        "0.8mm",
+        "--threads",
+        "2",
+    ];
+    let (code, first, err) = run(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("adding cut-off 0.3 mm"), "{err}");
+    let (code, again, err) = run(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("kept (imported from the same mesh"), "{err}");
+    assert!(!err.contains("adding cut-off"), "{err}");
+    assert_eq!(first, again);
+}

@@ -221,15 +221,15 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
             let (s, n, w) = resolve_on_mesh(&store, &manifest, &planned, cfg.band_ask(), units)?;
             notes.extend(w);
             match kept_decomposition(&store, &s, n, cfg.tolerance)? {
-                Some(why) if cfg.force => {
+                Err(why) if cfg.force => {
                     notes.push(format!(
                         "{}: importing again, replacing the store once the new one is complete ({why})",
                         store.display()
                     ));
                     (Step::Replace, None)
                 }
-                Some(why) => return Err(JobError::Occupied { path: store, why }),
-                None => {
+                Err(why) => return Err(JobError::Occupied { path: store, why }),
+                Ok((s, n)) => {
                     notes.push(format!(
                         "{}: kept (imported from the same mesh with the same settings); decompose goes on from what it holds",
                         store.display()
@@ -336,22 +336,23 @@ fn check_mesh_path(mesh: &Path) -> Result<(), JobError> {
     Ok(())
 }
 
-/// Why the kept store's levels cannot go on as `scheme` to `levels`, if
-/// they cannot.
+/// How the kept store's levels go on when asked for as `scheme` to
+/// `levels` ([`reuse::continued_decomposition`]), or why they cannot.
 fn kept_decomposition(
     store: &Path,
     scheme: &Scheme,
     levels: u32,
     tolerance: Option<f64>,
-) -> Result<Option<String>, JobError> {
+) -> Result<Result<(Scheme, u32), String>, JobError> {
     let paths = StorePaths::new(store);
     if !paths.decomposition().exists() {
-        return Ok(None);
+        return Ok(Ok((scheme.clone(), levels)));
     }
     let s = store::Store::open(store)?;
     let have = s.decomposition()?;
-    let done = s.approx()?.map_or(0, |a| a.level);
-    Ok(reuse::other_decomposition(
+    // A re-banded store labels its levels apart from their numbers.
+    let done = s.approx()?.map_or(0, |a| have.level_of_label(a.level));
+    Ok(reuse::continued_decomposition(
         &have, done, scheme, levels, tolerance,
     ))
 }

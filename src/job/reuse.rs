@@ -157,6 +157,67 @@ fn other_settings(m: &Manifest, cfg: &ImportConfig, units: LengthUnit) -> Option
     (!why.is_empty()).then(|| why.join("; "))
 }
 
+/// The decomposition to go on with from one recorded as `have` (with
+/// `levels` decomposed), asked for as `want` to `want_levels` with
+/// `tolerance`, or why it cannot be: the same scheme and tolerance, and as
+/// many levels or more (a gaussian schedule may be extended by longer
+/// cut-offs). A lossless gaussian store whose schedule holds every asked
+/// cut-off up to its longest, and others besides (cut-offs a re-band
+/// added, such as the ISO chain's λs), is gone on with as it is, extended
+/// by the asked cut-offs beyond its longest: the bands are by wavelength,
+/// and the added levels only split theirs.
+pub(crate) fn continued_decomposition(
+    have: &store::Decomposition,
+    levels: u32,
+    want: &Scheme,
+    want_levels: u32,
+    tolerance: Option<f64>,
+) -> Result<(Scheme, u32), String> {
+    if let (
+        Scheme::Gaussian {
+            cutoffs: h,
+            units: hu,
+        },
+        Scheme::Gaussian {
+            cutoffs: w,
+            units: wu,
+        },
+    ) = (&have.scheme, want)
+        && hu == wu
+        && !w.starts_with(h)
+        && have.tolerance.is_none()
+        && tolerance.is_none()
+        && levels as usize == h.len()
+        && let Some(&longest) = h.last()
+    {
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+        let held = w
+            .iter()
+            .filter(|&&c| c <= longest || same(c, longest))
+            .all(|&c| h.iter().any(|&k| same(k, c)));
+        if held {
+            let mut cutoffs = h.clone();
+            cutoffs.extend(
+                w.iter()
+                    .copied()
+                    .filter(|&c| c > longest && !same(c, longest)),
+            );
+            let n = cutoffs.len() as u32;
+            return Ok((
+                Scheme::Gaussian {
+                    cutoffs,
+                    units: *hu,
+                },
+                n,
+            ));
+        }
+    }
+    match other_decomposition(have, levels, want, want_levels, tolerance) {
+        Some(why) => Err(why),
+        None => Ok((want.clone(), want_levels)),
+    }
+}
+
 /// Why a decomposition recorded as `have` (with `levels` decomposed) cannot
 /// be continued as `want` to `want_levels` with `tolerance`, if it cannot:
 /// the same scheme and tolerance, and as many levels or more (a gaussian
@@ -300,4 +361,57 @@ pub(crate) fn remove_stale_bands(
         }
     }
     Ok(removed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vocab::LengthUnit;
+
+    fn gaussian(cutoffs: &[f64]) -> Scheme {
+        Scheme::Gaussian {
+            cutoffs: cutoffs.to_vec(),
+            units: LengthUnit::Mm,
+        }
+    }
+
+    fn store(cutoffs: &[f64], tolerance: Option<f64>) -> store::Decomposition {
+        store::Decomposition {
+            scheme: gaussian(cutoffs),
+            frame_rows: 4096,
+            tolerance,
+            layout: Default::default(),
+        }
+    }
+
+    #[test]
+    fn a_store_with_cutoffs_a_reband_added_goes_on_as_it_is() {
+        let banded = store(&[0.03, 0.08, 0.25, 0.8], None);
+        // The same run again: kept with its own schedule.
+        let want = gaussian(&[0.08, 0.25, 0.8]);
+        assert_eq!(
+            continued_decomposition(&banded, 4, &want, 3, None),
+            Ok((gaussian(&[0.03, 0.08, 0.25, 0.8]), 4))
+        );
+        // Asked for a longer one too: extended by it.
+        let want = gaussian(&[0.08, 0.25, 0.8, 2.5]);
+        assert_eq!(
+            continued_decomposition(&banded, 4, &want, 4, None),
+            Ok((gaussian(&[0.03, 0.08, 0.25, 0.8, 2.5]), 5))
+        );
+        // A cut-off within the schedule that it lacks, a quantised store, or
+        // one not decomposed to its end: refused as before.
+        let want = gaussian(&[0.08, 0.1, 0.25, 0.8]);
+        assert!(continued_decomposition(&banded, 4, &want, 4, None).is_err());
+        let quantised = store(&[0.03, 0.08, 0.25, 0.8], Some(1e-6));
+        let want = gaussian(&[0.08, 0.25, 0.8]);
+        assert!(continued_decomposition(&quantised, 4, &want, 3, Some(1e-6)).is_err());
+        assert!(continued_decomposition(&banded, 3, &want, 3, None).is_err());
+        // A prefix goes on to the asked schedule, as ever.
+        let part = store(&[0.08, 0.25], None);
+        assert_eq!(
+            continued_decomposition(&part, 2, &want, 3, None),
+            Ok((want.clone(), 3))
+        );
+    }
 }
