@@ -123,6 +123,48 @@ fn every_format_gives_the_same_store() {
     }
 }
 
+/// `import --threads` bounds the workers; the store is the same bytes for
+/// one thread or three (and a count past four per core is refused).
+#[test]
+fn import_threads_give_the_same_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("m.ply");
+    write_mesh(
+        &mesh,
+        &synth_mesh(meshbands::synth::Surface::Saddle, |c| c.grid = 150).mesh,
+    );
+    let mut stores = Vec::new();
+    for t in ["1", "3"] {
+        let store = dir.path().join(format!("t{t}"));
+        let (code, _, err) = run(&[
+            "--quiet",
+            "import",
+            p(&mesh),
+            "-o",
+            p(&store),
+            "--threads",
+            t,
+        ]);
+        assert_eq!(code, 0, "--threads {t}: {err}");
+        let mut bytes = store_bytes(&store);
+        bytes.push(std::fs::read(store.join("manifest.mb")).unwrap());
+        stores.push(bytes);
+    }
+    assert!(
+        stores[0] == stores[1],
+        "--threads 1 and 3 give other stores"
+    );
+    let (code, _, err) = run(&[
+        "import",
+        p(&mesh),
+        "-o",
+        p(&dir.path().join("x")),
+        "--threads",
+        "100000",
+    ]);
+    assert_eq!(code, 2, "{err}");
+}
+
 #[test]
 fn stl_facets_are_welded_into_the_same_store() {
     let dir = tempfile::tempdir().unwrap();

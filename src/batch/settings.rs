@@ -191,6 +191,7 @@ impl Settings {
                 order,
                 tmp: None,
                 units,
+                threads: None,
             },
             scheme: SchemeAsk {
                 scheme,

@@ -197,6 +197,10 @@ pub struct ImportArgs {
     /// Replace an existing store: only a store (a directory with a valid manifest.mb) that no decompose holds, and only once the new one is complete.
     #[arg(long)]
     pub force: bool,
+    /// Worker threads (default: one per core; at most 4 per core). The
+    /// store is the same for any count.
+    #[arg(long, value_name = "T", value_parser = parse_threads)]
+    pub threads: Option<usize>,
     #[command(flatten)]
     pub import: ImportOpts,
 }
@@ -756,6 +760,7 @@ impl ImportOpts {
             order: self.order,
             tmp: self.tmp.clone(),
             units: self.units,
+            threads: None,
         }
     }
 }

@@ -56,7 +56,10 @@ fn dispatch(command: Command, ui: &Ui) -> Result<()> {
             let m = import::import(
                 &a.mesh,
                 &a.out,
-                &a.import.config(Some(&a.mesh), a.force),
+                &import::ImportConfig {
+                    threads: a.threads,
+                    ..a.import.config(Some(&a.mesh), a.force)
+                },
                 ui,
             )
             .map_err(interrupted_import)?;

@@ -71,10 +71,34 @@ pub struct ImportConfig {
     /// What one mesh unit is; `None`: the source's own (a format that
     /// records it), else millimetres.
     pub units: Option<LengthUnit>,
+    /// Worker threads (`None`: one per core); the store's bytes are the
+    /// same for any count.
+    pub threads: Option<usize>,
 }
 
 /// Reads `mesh_path` and writes a store at `store_path`.
 pub fn import(
+    mesh_path: &Path,
+    store_path: &Path,
+    cfg: &ImportConfig,
+    progress: &dyn Progress,
+) -> Result<Manifest, ImportError> {
+    let pool = pool_of(mesh_path, cfg)?;
+    pool.install(|| import_in_pool(mesh_path, store_path, cfg, progress))
+}
+
+/// The worker threads `cfg` asks for (an error names the source).
+fn pool_of(source: &Path, cfg: &ImportConfig) -> Result<rayon::ThreadPool, ImportError> {
+    crate::thread_pool(cfg.threads)
+        .map(|(_, pool)| pool)
+        .map_err(|msg| ImportError::Options {
+            path: source.to_path_buf(),
+            msg,
+        })
+}
+
+/// [`import`], on the pool of its threads.
+fn import_in_pool(
     mesh_path: &Path,
     store_path: &Path,
     cfg: &ImportConfig,
@@ -135,6 +159,30 @@ pub fn import(
 
 /// Writes a store for an already-read mesh (as it is: no welding).
 pub fn import_mesh(
+    mesh: &Mesh,
+    source: &Path,
+    source_format: &str,
+    source_bytes: u64,
+    store_path: &Path,
+    cfg: &ImportConfig,
+    progress: &dyn Progress,
+) -> Result<Manifest, ImportError> {
+    let pool = pool_of(source, cfg)?;
+    pool.install(|| {
+        import_mesh_in_pool(
+            mesh,
+            source,
+            source_format,
+            source_bytes,
+            store_path,
+            cfg,
+            progress,
+        )
+    })
+}
+
+/// [`import_mesh`], on the pool of its threads.
+fn import_mesh_in_pool(
     mesh: &Mesh,
     source: &Path,
     source_format: &str,

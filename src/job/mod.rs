@@ -465,6 +465,7 @@ pub fn execute(
     if imported {
         let icfg = ImportConfig {
             force: plan.import == Step::Replace,
+            threads: cfg.threads,
             ..cfg.import.clone()
         };
         match &cfg.source {
