@@ -262,7 +262,6 @@ pub(crate) fn choose(ask: &Nesting, choice: &Choice) -> Result<Chain, SpecError>
             .and_then(|b| b.levels.last().copied())
     };
     let at = |k: u32| cutoffs[k as usize - 1];
-    let default_f = last_level("waviness").map(at);
     let lambda_c = match (ask.lambda_c, ask.lambda_f) {
         (Some(c), _) => c,
         (None, Some(f)) => cutoffs
@@ -291,7 +290,7 @@ pub(crate) fn choose(ask: &Nesting, choice: &Choice) -> Result<Chain, SpecError>
                     && !same_cutoff(at(k), lambda_c)
             })
             .map(at),
-        None => default_f,
+        None => last_level("waviness").map(at),
     };
     let lambda_f = match ask.lambda_f {
         Some(f) => Some(f),

@@ -83,18 +83,23 @@ pub fn import(
     cfg: &ImportConfig,
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
-    let pool = pool_of(mesh_path, cfg)?;
-    pool.install(|| import_in_pool(mesh_path, store_path, cfg, progress))
+    on_threads(mesh_path, cfg, || {
+        import_in_pool(mesh_path, store_path, cfg, progress)
+    })
 }
 
-/// The worker threads `cfg` asks for (an error names the source).
-fn pool_of(source: &Path, cfg: &ImportConfig) -> Result<rayon::ThreadPool, ImportError> {
-    crate::thread_pool(cfg.threads)
-        .map(|(_, pool)| pool)
-        .map_err(|msg| ImportError::Options {
-            path: source.to_path_buf(),
-            msg,
-        })
+/// Runs `work` on the worker threads `cfg` asks for (an error starting
+/// them names the source).
+fn on_threads<T: Send>(
+    source: &Path,
+    cfg: &ImportConfig,
+    work: impl FnOnce() -> Result<T, ImportError> + Send,
+) -> Result<T, ImportError> {
+    let (_, pool) = crate::thread_pool(cfg.threads).map_err(|msg| ImportError::Options {
+        path: source.to_path_buf(),
+        msg,
+    })?;
+    pool.install(work)
 }
 
 /// [`import`], on the pool of its threads.
@@ -167,8 +172,7 @@ pub fn import_mesh(
     cfg: &ImportConfig,
     progress: &dyn Progress,
 ) -> Result<Manifest, ImportError> {
-    let pool = pool_of(source, cfg)?;
-    pool.install(|| {
+    on_threads(source, cfg, || {
         import_mesh_in_pool(
             mesh,
             source,

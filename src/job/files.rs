@@ -25,15 +25,12 @@ impl FilesAsk {
     /// refused, naming them: they would be silently ignored.
     pub fn config(&self) -> Result<BandsConfig, JobError> {
         if self.no_mesh {
-            let inert: Vec<&str> = [
+            let inert = given(&[
                 (self.one_file, "--one-file"),
                 (self.format.is_some(), "--format"),
                 (self.precision.is_some(), "--precision"),
                 (self.x3p, "--x3p"),
-            ]
-            .into_iter()
-            .filter_map(|(given, name)| given.then_some(name))
-            .collect();
+            ]);
             if !inert.is_empty() {
                 return Err(JobError::Usage(format!(
                     "--no-mesh writes no band file, so {} would change nothing; leave out {} or --no-mesh",
@@ -43,13 +40,10 @@ impl FilesAsk {
             }
         }
         // The X3Ps are made from the per-band PLYs' `height` columns.
-        let without_plys: Vec<&str> = [
+        let without_plys = given(&[
             (self.one_file, "--one-file"),
             (self.format == Some(Format::Vtp), "--format vtp"),
-        ]
-        .into_iter()
-        .filter_map(|(given, name)| given.then_some(name))
-        .collect();
+        ]);
         if self.x3p && !without_plys.is_empty() {
             return Err(JobError::Usage(format!(
                 "--x3p writes each band's X3P from its NAME.ply, which {} does not write; band the store again for the X3Ps (bands STORE -o OUT --x3p), or leave out --x3p",
@@ -68,6 +62,14 @@ impl FilesAsk {
             ..BandsConfig::default()
         })
     }
+}
+
+/// The names of the options given, of (given, name) pairs.
+fn given<'a>(options: &[(bool, &'a str)]) -> Vec<&'a str> {
+    options
+        .iter()
+        .filter_map(|&(given, name)| given.then_some(name))
+        .collect()
 }
 
 #[cfg(test)]

@@ -201,7 +201,7 @@ pub fn plan(cfg: &JobConfig) -> Result<Plan, JobError> {
         });
     }
     let store = cfg.out.join("store");
-    let units = input_units(cfg);
+    let units = planned_units(cfg.import.units, &cfg.source);
     let (planned, w) = planned(cfg)?;
     notes.extend(w);
     if let Source::Mesh(mesh) = &cfg.source {
@@ -278,16 +278,12 @@ fn check_nesting(cfg: &JobConfig) -> Result<Vec<String>, JobError> {
         .map_err(|e| JobError::Usage(e.to_string()))
 }
 
-/// The unit the store of a job that imports will have: `--units`, else
-/// metres for an X3P file (its format fixes them), else millimetres. The
-/// schedule is planned in it before the import, so that `--cutoffs 0.025`
-/// on an X3P file is 25 um, as on any mesh, and not 0.025 m.
-fn input_units(cfg: &JobConfig) -> LengthUnit {
-    source_units(cfg.import.units, &cfg.source)
-}
-
-/// [`input_units`] of an import's `--units` and its source.
-pub(crate) fn source_units(units: Option<LengthUnit>, source: &Source) -> LengthUnit {
+/// The unit the store of a job importing `source` will have: `--units`
+/// (`units`), else metres for an X3P file (its format fixes them), else
+/// millimetres. The schedule is planned in it before the import, so that
+/// `--cutoffs 0.025` on an X3P file is 25 um, as on any mesh, and not
+/// 0.025 m; import itself checks the unit against the file.
+pub(crate) fn planned_units(units: Option<LengthUnit>, source: &Source) -> LengthUnit {
     match (units, source) {
         (Some(u), _) => u,
         (None, Source::Mesh(m)) if import::is_x3p(m) => LengthUnit::M,
@@ -307,7 +303,7 @@ fn planned(cfg: &JobConfig) -> Result<(Planned, Vec<String>), JobError> {
             "--scheme gaussian has no length scale for --boundary rim rows; use --boundary fixed or free".into(),
         ));
     }
-    let units = input_units(cfg);
+    let units = planned_units(cfg.import.units, &cfg.source);
     let (planned, mut w) = scheme::plan(&cfg.scheme, cfg.tolerance, units)?;
     w.extend(check_nesting(cfg)?);
     let store = cfg.out.join("store");

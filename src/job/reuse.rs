@@ -50,7 +50,7 @@ pub(crate) fn look(store: &Path, source: &Source, cfg: &ImportConfig) -> Result<
             });
         }
     };
-    let units = super::source_units(cfg.units, source);
+    let units = super::planned_units(cfg.units, source);
     if let Some(why) = other_source(&m, source)?.or_else(|| other_settings(&m, cfg, units)) {
         return Ok(Found::Other { why });
     }
@@ -190,7 +190,7 @@ pub(crate) fn continued_decomposition(
         && levels as usize == h.len()
         && let Some(&longest) = h.last()
     {
-        let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+        let same = crate::cutoff::same_cutoff;
         let held = w
             .iter()
             .filter(|&&c| c <= longest || same(c, longest))
@@ -222,7 +222,7 @@ pub(crate) fn continued_decomposition(
 /// be continued as `want` to `want_levels` with `tolerance`, if it cannot:
 /// the same scheme and tolerance, and as many levels or more (a gaussian
 /// schedule may be extended by longer cut-offs).
-pub(crate) fn other_decomposition(
+fn other_decomposition(
     have: &store::Decomposition,
     levels: u32,
     want: &Scheme,
